@@ -1,0 +1,43 @@
+import os
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+import flexarm  # noqa: E402
+
+
+def three_link_arm(gravity=None, damping_ratio=0.0, boundary="payload"):
+    """A 3-link arm with unequal mode counts and every kind of inertia."""
+    L = flexarm.Link
+    return flexarm.FlexibleArm(
+        links=[
+            L(length=1.0, density=2.0, rigidity=30.0, tip_mass=0.5, tip_inertia=0.01),
+            L(length=0.7, density=1.0, rigidity=10.0, tip_mass=0.3, tip_inertia=0.002),
+            L(length=0.5, density=1.5, rigidity=5.0, tip_mass=0.2, tip_inertia=0.001),
+        ],
+        modes=[2, 3, 1],
+        hub_inertia=[0.1, 0.05, 0.02],
+        gravity=gravity,
+        damping_ratio=damping_ratio,
+        mode_boundary=boundary,
+    )
+
+
+@pytest.fixture
+def liu():
+    return flexarm.cases.liu2018()
+
+
+@pytest.fixture
+def arm3():
+    return three_link_arm(gravity=[0.0, -9.81], damping_ratio=0.02)
+
+
+def random_state(arm, rng, qscale=0.05):
+    N, n = arm.n_coordinates, arm.n_joints
+    x = rng.normal(size=N)
+    x[n:] *= qscale
+    xd = rng.normal(size=N)
+    return x, xd

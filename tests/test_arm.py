@@ -1,0 +1,235 @@
+"""Assumed-modes dynamics (Eq. 1): compiled kernels vs the NumPy reference, and physics checks."""
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import flexarm
+from flexarm import _dynamics_reference as ref
+from conftest import random_state, three_link_arm
+
+ARMS = {
+    "liu2018": lambda: flexarm.cases.liu2018(),
+    "deluca": lambda: flexarm.cases.deluca_siciliano1991(modes=3),
+    "three_link_gravity_damped": lambda: three_link_arm(gravity=[0.0, -9.81], damping_ratio=0.02),
+    "three_link_carried": lambda: three_link_arm(boundary="carried"),
+}
+
+
+@pytest.mark.parametrize("name", list(ARMS))
+def test_kernel_matches_numpy_reference(name):
+    arm = ARMS[name]()
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        x, xd = random_state(arm, rng)
+        M, H = arm.mass_matrix(x), arm.bias_forces(x, xd)
+        Mr, Hr = ref.mass_bias(arm, x, xd)
+        assert np.abs(M - Mr).max() <= 1e-12 * np.abs(M).max()
+        assert np.abs(H - Hr).max() <= 1e-12 * np.abs(H).max()
+        tau = rng.normal(size=arm.n_joints)
+        a, ar = arm.accelerations(x, xd, tau), ref.accelerations(arm, x, xd, tau)
+        # the solve amplifies rounding by cond(M); compare against it
+        assert np.abs(a - ar).max() <= 1e-12 * np.linalg.cond(M) * np.abs(ar).max()
+        np.testing.assert_allclose(arm.tip_positions(x), ref.tip_positions(arm, x), atol=1e-12)
+        assert abs(arm.energy(x, xd) - ref.energy(arm, x, xd)) <= 1e-12 * abs(ref.energy(arm, x, xd))
+
+
+def test_equation_of_motion_residual():
+    arm = ARMS["three_link_gravity_damped"]()
+    rng = np.random.default_rng(2)
+    x, xd = random_state(arm, rng)
+    tau = rng.normal(size=arm.n_joints)
+    xdd = arm.accelerations(x, xd, tau)
+    lhs = arm.mass_matrix(x) @ xdd + arm.bias_forces(x, xd) + arm.stiffness_matrix() @ x
+    rhs = np.concatenate([tau, np.zeros(arm.n_modes)])
+    np.testing.assert_allclose(lhs, rhs, atol=1e-9 * np.abs(lhs).max())
+
+
+def test_rigid_limit_two_link_formula():
+    # M_thetatheta(theta, q=0) of a flexible arm is the rigid two-link mass matrix of
+    # uniform rods with point masses and rotary inertias
+    L = flexarm.Link
+    l1, l2, r1, r2, m1, m2, J1, J2, h1, h2 = 0.9, 0.6, 3.0, 2.0, 1.5, 0.7, 0.02, 0.01, 0.3, 0.05
+    arm = flexarm.FlexibleArm(
+        [L(length=l1, density=r1, rigidity=50, tip_mass=m1, tip_inertia=J1),
+         L(length=l2, density=r2, rigidity=20, tip_mass=m2, tip_inertia=J2)],
+        modes=3, hub_inertia=[h1, h2])
+    for t2 in (0.0, 0.7, 2.5, -1.9):
+        c2 = np.cos(t2)
+        M11 = r1 * l1**3 / 3 + m1 * l1**2 + r2 * (l1**2 * l2 + l2**3 / 3 + l1 * l2**2 * c2) \
+            + m2 * (l1**2 + l2**2 + 2 * l1 * l2 * c2) + J1 + J2 + h1 + h2
+        M12 = r2 * (l2**3 / 3 + l1 * l2**2 * c2 / 2) + m2 * (l2**2 + l1 * l2 * c2) + J2 + h2
+        M22 = r2 * l2**3 / 3 + m2 * l2**2 + J2 + h2
+        M = arm.mass_matrix(arm.configuration([0.4, t2]))
+        np.testing.assert_allclose(M[:2, :2], [[M11, M12], [M12, M22]], rtol=1e-13)
+
+
+@pytest.mark.parametrize("name", ["liu2018", "three_link_gravity_damped"])
+def test_mass_matrix_symmetric_positive_definite(name):
+    arm = ARMS[name]()
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        x, _ = random_state(arm, rng)
+        M = arm.mass_matrix(x)
+        np.testing.assert_array_equal(M, M.T)
+        assert np.linalg.eigvalsh(M).min() > 0
+
+
+def _dM(arm, x, h=1e-6):
+    N = arm.n_coordinates
+    out = np.empty((N, N, N))
+    for i in range(N):
+        e = np.zeros(N)
+        e[i] = h
+        out[i] = (arm.mass_matrix(x + e) - arm.mass_matrix(x - e)) / (2 * h)
+    return out
+
+
+def test_coriolis_from_christoffel_symbols_and_skew_symmetry():
+    arm = three_link_arm()  # no gravity, no damping: H = C(x, xd) xd
+    rng = np.random.default_rng(4)
+    x, xd = random_state(arm, rng, qscale=0.1)
+    dM = _dM(arm, x)  # dM[i] = dM/dx_i
+    # C_kj = sum_i 1/2 (dM_kj/dx_i + dM_ki/dx_j - dM_ij/dx_k) xd_i
+    C = 0.5 * (np.einsum("ikj,i->kj", dM, xd) + np.einsum("jki,i->kj", dM, xd) - np.einsum("kij,i->kj", dM, xd))
+    H = arm.bias_forces(x, xd)
+    np.testing.assert_allclose(C @ xd, H, atol=1e-7 * np.abs(H).max())
+    Mdot = np.einsum("ikj,i->kj", dM, xd)
+    S = Mdot - 2 * C
+    assert np.abs(S + S.T).max() < 1e-7 * np.abs(Mdot).max()
+    # and the model's own H is consistent with the skew property: xd^T (Mdot/2 xd - H) = 0
+    assert abs(xd @ (0.5 * Mdot @ xd - H)) < 1e-7 * np.abs(Mdot).max() * (xd @ xd)
+
+
+@pytest.mark.parametrize("name", ["liu2018", "three_link_gravity_damped"])
+def test_energy_conservation(name):
+    arm = ARMS[name]().replace(damping_ratio=0.0)
+    N, n = arm.n_coordinates, arm.n_joints
+    x0 = arm.configuration(np.full(n, 0.3))
+    x0[n:] = 0.01
+    xd0 = arm.configuration(np.full(n, 2.0))
+    tau = np.zeros(n)
+
+    def f(t, y):
+        return np.concatenate([y[N:], arm.accelerations(y[:N], y[N:], tau)])
+
+    sol = solve_ivp(f, (0.0, 2.0), np.concatenate([x0, xd0]), method="DOP853", rtol=1e-12, atol=1e-12,
+                    t_eval=np.linspace(0, 2, 201))
+    energy = np.array([arm.energy(y[:N], y[N:]) for y in sol.y.T])
+    assert np.abs(energy - energy[0]).max() / abs(energy[0]) < 1e-8
+    # the motion is non-trivial: deflection energy is exchanged
+    assert np.ptp(sol.y[n:N], axis=1).max() > 1e-3
+
+
+def test_damping_dissipates_at_modal_rate():
+    arm = ARMS["three_link_gravity_damped"]().replace(gravity=None)
+    N, n = arm.n_coordinates, arm.n_joints
+    rng = np.random.default_rng(5)
+    x, xd = random_state(arm, rng)
+    # dE/dt = -xd^T D xd with zero torque
+    M = arm.mass_matrix(x)
+    xdd = arm.accelerations(x, xd, np.zeros(n))
+    dM = _dM(arm, x)
+    Mdot = np.einsum("ikj,i->kj", dM, xd)
+    dE = xd @ M @ xdd + 0.5 * xd @ Mdot @ xd + x @ arm.stiffness_matrix() @ xd
+    np.testing.assert_allclose(dE, -xd @ arm.damping_matrix() @ xd, rtol=1e-6)
+    modes = arm.mode_shapes[0]
+    np.testing.assert_allclose(arm.damping_matrix()[n, n], 2 * 0.02 * modes.frequencies[0] * modes.modal_masses()[0])
+
+
+def test_kinematics_tip_deflection_and_end_effector():
+    arm = flexarm.cases.liu2018()
+    x = arm.configuration([np.pi / 2, 0.0])
+    np.testing.assert_allclose(arm.end_effector(x), [0.0, 3.6], atol=1e-14)
+    x[2:] = [0.01, 0.002, -0.003, 0.0005]
+    np.testing.assert_allclose(arm.tip_deflections(x), [0.012, -0.0025])
+    # link 2 frame turned by theta1 + theta2 + w1'(l1)
+    slope1 = arm.mode_shapes[0].shape(np.array([2.0]), 1)[:, 0] @ x[2:4]
+    a2 = np.pi / 2 + slope1
+    expect = np.array([-0.012, 2.0]) + np.array([np.cos(a2) * 1.6 + np.sin(a2) * 0.0025, np.sin(a2) * 1.6 - np.cos(a2) * 0.0025])
+    np.testing.assert_allclose(arm.end_effector(x), expect, atol=1e-14)
+    np.testing.assert_allclose(arm.deflection(1, x, [1.6]), [-0.0025])
+
+
+def test_stiffness_matrix_layout(liu):
+    K = liu.stiffness_matrix()
+    assert np.all(K[:2] == 0) and np.all(K[:, :2] == 0)
+    freqs = np.concatenate(liu.mode_frequencies())
+    masses = np.concatenate([m.modal_masses() for m in liu.mode_shapes])
+    np.testing.assert_allclose(np.diag(K)[2:], freqs**2 * masses, rtol=1e-12)
+
+
+def test_deluca_siciliano_published_mode_frequencies():
+    arm = flexarm.cases.deluca_siciliano1991()
+    hz = [f / (2 * np.pi) for f in arm.mode_frequencies()]
+    np.testing.assert_allclose(hz[0], [0.48, 1.80], atol=0.005)
+    np.testing.assert_allclose(hz[1], [2.18, 15.91], atol=0.005)
+
+
+def test_payload_boundary_is_default_and_differs_from_carried():
+    a = flexarm.cases.deluca_siciliano1991(mode_boundary="payload")
+    # the carried boundary loads link 1 with link 2 and the payload: much lower frequencies
+    assert a.mode_frequencies()[0][0] > 1.5 * flexarm.cases.deluca_siciliano1991().mode_frequencies()[0][0]
+    assert a.mode_frequencies()[0][1] > 10 * flexarm.cases.deluca_siciliano1991().mode_frequencies()[0][1]
+    np.testing.assert_allclose(a.mode_frequencies()[1], flexarm.cases.deluca_siciliano1991().mode_frequencies()[1])
+
+
+def test_payload_increase():
+    arm = flexarm.cases.liu2018(payload_increase=24.75)
+    assert [k.tip_mass for k in arm.links] == [34.75, 29.75]
+    assert arm.mode_frequencies()[1][0] < flexarm.cases.liu2018().mode_frequencies()[1][0]
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        (dict(length=0.0, density=1, rigidity=1), "length"),
+        (dict(length=-1.0, density=1, rigidity=1), "length"),
+        (dict(length=np.inf, density=1, rigidity=1), "length"),
+        (dict(length=1, density=0.0, rigidity=1), "density"),
+        (dict(length=1, density=np.nan, rigidity=1), "density"),
+        (dict(length=1, density=1, rigidity=-2.0), "rigidity"),
+        (dict(length=1, density=1, rigidity=1, tip_mass=-0.1), "tip_mass"),
+        (dict(length=1, density=1, rigidity=1, tip_inertia=-1e-3), "tip_inertia"),
+        (dict(length="a", density=1, rigidity=1), "length"),
+    ],
+)
+def test_invalid_link(kwargs, field):
+    with pytest.raises(ValueError, match=field) as err:
+        flexarm.Link(**kwargs)
+    assert "must be" in str(err.value)
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        (dict(modes=0), "modes"),
+        (dict(modes=[2]), "modes"),
+        (dict(modes=[2, 0]), r"modes\[1\]"),
+        (dict(modes=1.5), "modes"),
+        (dict(damping_ratio=1.0), "damping_ratio"),
+        (dict(damping_ratio=-0.1), "damping_ratio"),
+        (dict(mode_boundary="free"), "mode_boundary"),
+        (dict(hub_inertia=[0.1]), "hub_inertia"),
+        (dict(hub_inertia=[0.1, -1.0]), r"hub_inertia\[1\]"),
+        (dict(gravity=[0.0]), "gravity"),
+        (dict(gravity=[0.0, np.inf]), r"gravity\[1\]"),
+    ],
+)
+def test_invalid_arm(kwargs, field):
+    L = flexarm.Link(length=1, density=1, rigidity=1)
+    with pytest.raises(ValueError, match=field):
+        flexarm.FlexibleArm([L, L], **kwargs)
+
+
+def test_invalid_arm_links_and_states(liu):
+    with pytest.raises(ValueError, match="links"):
+        flexarm.FlexibleArm([])
+    with pytest.raises(ValueError, match=r"links\[0\]"):
+        flexarm.FlexibleArm([1.0])
+    with pytest.raises(ValueError, match="x must have shape"):
+        liu.mass_matrix(np.zeros(5))
+    with pytest.raises(ValueError, match="tau must have shape"):
+        liu.accelerations(np.zeros(6), np.zeros(6), np.zeros(3))
+    with pytest.raises(ValueError, match="joints"):
+        liu.natural_frequencies([0, 0], joints="clamped")

@@ -1,0 +1,78 @@
+"""Clamped-mass mode shapes against textbook roots and beam identities."""
+
+import numpy as np
+import pytest
+
+from flexarm.modes import clamped_mass_modes, clamped_mass_roots
+
+
+def test_cantilever_roots():
+    np.testing.assert_allclose(clamped_mass_roots(3), [1.87510, 4.69409, 7.85476], atol=5e-6)
+    # asymptotic roots (2k - 1) pi / 2 for high modes
+    r = clamped_mass_roots(12)
+    np.testing.assert_allclose(r[6:], (2 * np.arange(7, 13) - 1) * np.pi / 2, rtol=1e-8)
+
+
+def test_tip_mass_ratio_one_roots():
+    np.testing.assert_allclose(clamped_mass_roots(2, mass_ratio=1.0), [1.24792, 4.03114], atol=5e-6)
+
+
+def test_roots_satisfy_classical_frequency_equation():
+    # classical basis phi = A (cosh - cos) + B (sinh - sin); the two tip rows
+    # phi2/b^2 - j x^3 phi1/b = 0 and phi3/b^3 + mu x phi = 0 give a 2x2 determinant
+    mu, j = 0.7, 0.05
+    for x in clamped_mass_roots(6, mu, j):
+        ch, sh, c, s = np.cosh(x), np.sinh(x), np.cos(x), np.sin(x)
+        row1 = np.array([ch + c - j * x**3 * (sh + s), sh + s - j * x**3 * (ch - c)])
+        row2 = np.array([sh - s + mu * x * (ch - c), ch + c + mu * x * (sh - s)])
+        det = row1[0] * row2[1] - row1[1] * row2[0]
+        scale = np.linalg.norm(row1) * np.linalg.norm(row2)
+        assert abs(det) < 1e-11 * scale
+
+
+def test_shapes_boundary_conditions_and_normalisation():
+    l, rho, EI, M, J = 1.3, 2.0, 7.0, 0.9, 0.03
+    modes = clamped_mass_modes(5, l, rho, EI, M, J)
+    s0, sl = np.array([0.0]), np.array([l])
+    np.testing.assert_allclose(modes.shape(s0)[:, 0], 0, atol=1e-12)
+    np.testing.assert_allclose(modes.shape(s0, 1)[:, 0], 0, atol=1e-10)
+    np.testing.assert_allclose(modes.shape(sl)[:, 0], 1, atol=1e-12)
+    beta4 = (modes.roots / l) ** 4
+    # EI phi''(l) = omega^2 J phi'(l) ; EI phi'''(l) = -omega^2 M phi(l), with omega^2 = beta^4 EI / rho
+    d2, d1, d3 = modes.shape(sl, 2)[:, 0], modes.shape(sl, 1)[:, 0], modes.shape(sl, 3)[:, 0]
+    np.testing.assert_allclose(d2, J * beta4 / rho * d1, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(d3, -M * beta4 / rho * 1.0, rtol=1e-9)
+    # beam equation phi'''' = beta^4 phi inside
+    s = np.linspace(0.1, l, 7)
+    np.testing.assert_allclose(modes.shape(s, 4), beta4[:, None] * modes.shape(s), rtol=1e-8, atol=1e-8)
+
+
+def test_integrals_accurate_to_1e12():
+    # clamped-free identity: ∫ phi^2 = l phi(l)^2 / 4
+    modes = clamped_mass_modes(8, 1.7, 1.0, 1.0)
+    g = modes.integrals()
+    np.testing.assert_allclose(np.diag(g["int_phi_phi"]), 1.7 / 4, rtol=1e-12)
+    # orthogonality with the tip mass and inertia, and K = diag(omega^2 m)
+    l, rho, EI, M, J = 1.3, 2.0, 7.0, 0.9, 0.03
+    modes = clamped_mass_modes(6, l, rho, EI, M, J)
+    g = modes.integrals()
+    W = rho * g["int_phi_phi"] + M * np.outer(g["tip"], g["tip"]) + J * np.outer(g["tip_slope"], g["tip_slope"])
+    K = EI * g["int_dd_dd"]
+    mm = modes.modal_masses()
+    np.testing.assert_allclose(np.diag(W), mm, rtol=1e-13)
+    off = W - np.diag(np.diag(W))
+    assert np.abs(off).max() < 1e-12 * mm.max()
+    np.testing.assert_allclose(K, np.diag(modes.frequencies**2 * mm), atol=1e-12 * K.max(), rtol=0)
+    # ∫ phi ds from the beam equation: ∫ phi'''' = phi'''(l) - phi'''(0) = beta^4 ∫ phi
+    beta4 = (modes.roots / l) ** 4
+    d3 = modes.shape(np.array([l, 0.0]), 3)
+    np.testing.assert_allclose(g["int_phi"], (d3[:, 0] - d3[:, 1]) / beta4, rtol=1e-12)
+
+
+def test_invalid_inputs():
+    with pytest.raises(ValueError, match="count"):
+        clamped_mass_roots(0)
+    with pytest.raises(ValueError, match="mass_ratio"):
+        clamped_mass_roots(2, mass_ratio=-1)
+    with pytest.raises(ValueError, match="inertia_ratio"):
+        clamped_mass_roots(2, inertia_ratio=np.inf)

@@ -1,0 +1,121 @@
+"""Two-time-scale analysis (section 2.2): mu, slow subsystem and manifold, fast subsystem."""
+
+import numpy as np
+import pytest
+
+import flexarm
+from flexarm.timescale import (
+    boundary_layer_correction, fast_subsystem, inverse_mass_blocks, perturbation_parameter,
+    quasi_static_deflection, slow_manifold, slow_subsystem,
+)
+from conftest import three_link_arm
+
+
+def test_liu2018_design_quantities():
+    pp = flexarm.perturbation_parameter(flexarm.cases.liu2018())
+    assert round(pp.mu, 4) == 0.0167
+    assert round(pp.omega_min, 2) == 59.81
+    assert pp.omega_min <= pp.grid_omega.min() + 1e-12
+    # mu is 1 / the smallest free frequency at the reported configuration
+    arm = flexarm.cases.liu2018()
+    np.testing.assert_allclose(arm.natural_frequencies(pp.theta)[0], pp.omega_min, rtol=1e-10)
+    np.testing.assert_allclose(pp.mu * pp.omega_min, 1.0)
+
+
+def test_perturbation_parameter_depends_on_range_and_is_a_minimum():
+    arm = flexarm.cases.liu2018()
+    full = perturbation_parameter(arm, resolution=37)
+    narrow = perturbation_parameter(arm, ranges=[(0, 0), (0.0, 0.3)], resolution=7)
+    assert narrow.omega_min >= full.omega_min
+    assert narrow.mu <= full.mu
+    with pytest.raises(ValueError, match="ranges"):
+        perturbation_parameter(arm, ranges=[(0, 1)])
+    with pytest.raises(ValueError, match="resolution"):
+        perturbation_parameter(arm, resolution=1)
+
+
+def test_inverse_mass_identity(arm3):
+    b = inverse_mass_blocks(arm3, [0.2, 0.9, -0.4])
+    lhs = np.linalg.inv(b.M_tt)
+    rhs = b.N_tt - b.N_tq @ np.linalg.solve(b.N_qq, b.N_tq.T)
+    np.testing.assert_allclose(lhs, rhs, rtol=1e-10, atol=1e-12 * np.abs(lhs).max())
+
+
+def test_free_frequencies_are_eigenvalues_of_Nqq_K(arm3):
+    theta = [0.0, 0.5, 1.0]
+    b = inverse_mass_blocks(arm3, theta)
+    n = arm3.n_joints
+    K = arm3.stiffness_matrix()[n:, n:]
+    lam = np.sort(np.linalg.eigvals(b.N_qq @ K).real)
+    np.testing.assert_allclose(arm3.natural_frequencies(theta, "free"), np.sqrt(lam), rtol=1e-9)
+    lam_l = np.sort(np.linalg.eigvals(np.linalg.solve(b.M_qq, K)).real)
+    np.testing.assert_allclose(arm3.natural_frequencies(theta, "locked"), np.sqrt(lam_l), rtol=1e-9)
+    # freeing the joints can only raise the flexible frequencies (interlacing)
+    assert np.all(arm3.natural_frequencies(theta, "free") >= arm3.natural_frequencies(theta, "locked"))
+
+
+def test_slow_subsystem_is_rigid_arm_and_matches_full_model_at_q0():
+    arm = three_link_arm(gravity=[0.0, -9.81])
+    theta, dtheta, tau = np.array([0.3, -0.6, 0.9]), np.array([0.5, -1.0, 0.7]), np.array([2.0, -1.0, 0.4])
+    slow = slow_subsystem(arm, theta, dtheta)
+    x, xd = arm.configuration(theta), arm.configuration(dtheta)
+    np.testing.assert_allclose(slow.M_tt, arm.mass_matrix(x)[:3, :3])
+    np.testing.assert_allclose(slow.H_theta, arm.bias_forces(x, xd)[:3])
+    # Eq. (8): theta_s'' = M_tt^-1 (tau - H_theta)
+    np.testing.assert_allclose(slow.accelerations(tau), np.linalg.solve(slow.M_tt, tau - slow.H_theta))
+    np.testing.assert_allclose(slow.total_disturbance(), slow.accelerations(np.zeros(3)), rtol=1e-12)
+    assert np.abs(slow.total_disturbance()).max() > 1.0  # gravity and Coriolis are felt
+
+
+def test_slow_manifold_is_the_quasi_static_deflection():
+    # on the slow manifold (q = q_s, dq = 0) the full model's modal accelerations vanish
+    # to first order: they are much smaller than at q = 0, and shrink quadratically with tau
+    arm = flexarm.cases.liu2018()
+    theta, dtheta = np.array([0.2, 0.8]), np.array([0.3, -0.2])
+    ratios = []
+    for scale in (1.0, 0.1):
+        tau = scale * np.array([40.0, 15.0])
+        qs = quasi_static_deflection(arm, theta, dtheta * np.sqrt(scale), tau)
+        x = arm.configuration(theta)
+        xd = arm.configuration(dtheta * np.sqrt(scale))
+        acc0 = arm.accelerations(x, xd, tau)[2:]
+        x[2:] = qs
+        acc_s = arm.accelerations(x, xd, tau)[2:]
+        ratios.append(np.abs(acc_s).max() / np.abs(acc0).max())
+    assert ratios[0] < 0.05 and ratios[1] < ratios[0] / 5
+    mu = 0.0167
+    np.testing.assert_allclose(slow_manifold(arm, theta, dtheta, tau, mu) * mu**2, quasi_static_deflection(arm, theta, dtheta, tau))
+    # Eq. (6) residual is zero
+    b = inverse_mass_blocks(arm, theta)
+    slow = slow_subsystem(arm, theta, dtheta)
+    zs = slow_manifold(arm, theta, dtheta, tau, mu)
+    K = mu**2 * arm.stiffness_matrix()[2:, 2:]
+    res = b.N_tq.T @ (tau - slow.H_theta) - b.N_qq @ (K @ zs + slow.H_q)
+    assert np.abs(res).max() < 1e-9 * np.abs(b.N_tq.T @ tau).max()
+
+
+def test_fast_subsystem_structure_and_frequencies(liu):
+    pp = perturbation_parameter(liu, resolution=19)
+    fs = fast_subsystem(liu, [0.0, 1.1], pp.mu)
+    assert fs.A.shape == (8, 8) and fs.B.shape == (8, 2)
+    np.testing.assert_allclose(fs.natural_frequencies(), pp.mu * liu.natural_frequencies([0.0, 1.1]), rtol=1e-9)
+    assert fs.is_controllable()
+    sys = fs.state_space()
+    np.testing.assert_allclose(sys.A, fs.A)
+    np.testing.assert_allclose(sys.B, fs.B)
+    assert np.linalg.matrix_rank(fs.controllability_matrix()) == 8
+
+
+def test_fast_subsystem_uncontrollable_when_a_link_is_decoupled():
+    # a single-link arm whose mode has zero coupling is not controllable: emulate by zeroing B
+    arm = flexarm.cases.liu2018()
+    fs = fast_subsystem(arm, [0.0, 0.3], 0.0167)
+    from dataclasses import replace
+    bad = replace(fs, B=np.zeros_like(fs.B))
+    assert not bad.is_controllable()
+
+
+def test_boundary_layer_correction():
+    K = np.arange(16.0).reshape(2, 8)
+    zs = np.array([1.0, 2.0, 3.0, 4.0])
+    np.testing.assert_allclose(boundary_layer_correction(K, zs), K[:, :4] @ zs)
