@@ -40,9 +40,12 @@ def test_equation_of_motion_residual():
     x, xd = random_state(arm, rng)
     tau = rng.normal(size=arm.n_joints)
     xdd = arm.accelerations(x, xd, tau)
-    lhs = arm.mass_matrix(x) @ xdd + arm.bias_forces(x, xd) + arm.stiffness_matrix() @ x
+    M = arm.mass_matrix(x)
+    lhs = M @ xdd + arm.bias_forces(x, xd) + arm.stiffness_matrix() @ x
     rhs = np.concatenate([tau, np.zeros(arm.n_modes)])
-    np.testing.assert_allclose(lhs, rhs, atol=1e-9 * np.abs(lhs).max())
+    # residual relative to the size of the terms that cancel (the inertial forces)
+    scale = np.abs(M).max() * np.abs(xdd).max()
+    np.testing.assert_allclose(lhs, rhs, atol=1e-12 * scale)
 
 
 def test_rigid_limit_two_link_formula():

@@ -6,9 +6,11 @@ Rejection Control for a Multiple-Flexible-Link Manipulator", J. Harbin Inst.
 Technol. 25(1):18-28, 2018.
 """
 
-from . import cases
+from . import cases, controllers, trajectories
 from .arm import FlexibleArm, Link
 from .io import load_arm, save_arm
+from .results import SimulationResult, load_result
+from .simulation import SimulationDiverged, simulate
 from .modes import ClampedMassModes, clamped_mass_modes, clamped_mass_roots
 from .timescale import (
     FastSubsystem,
@@ -44,4 +46,10 @@ __all__ = [
     "fast_subsystem",
     "FastSubsystem",
     "boundary_layer_correction",
+    "controllers",
+    "trajectories",
+    "simulate",
+    "SimulationDiverged",
+    "SimulationResult",
+    "load_result",
 ]

@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 __all__ = ["main"]
 
 
@@ -39,6 +41,85 @@ def _cmd_analyze(args) -> int:
     return 0
 
 
+_EXPERIMENT_KEYS = {"case", "arm", "controller", "speed", "final", "payload", "duration", "dt", "control_every",
+                    "plant_modes", "output", "controller_parameters"}
+
+
+def _experiment_from_toml(path: str) -> dict:
+    import tomllib
+
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"experiment file {path!r} does not exist")
+    with p.open("rb") as fh:
+        try:
+            data = tomllib.load(fh)
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{path}: not valid TOML: {exc}") from None
+    unknown = set(data) - _EXPERIMENT_KEYS
+    if unknown:
+        raise ValueError(f"unknown key(s) {sorted(unknown)} in {path}: allowed are {sorted(_EXPERIMENT_KEYS)}")
+    return data
+
+
+def _cmd_simulate(args) -> int:
+    from math import pi
+
+    from . import controllers, trajectories
+    from .simulation import SimulationDiverged, simulate
+
+    exp = _experiment_from_toml(args.experiment) if args.experiment else {}
+    get = lambda key, default: exp.get(key, default) if getattr(args, key, None) is None else getattr(args, key)  # noqa: E731
+    arm_spec = args.arm or exp.get("arm") or args.case or exp.get("case") or "liu2018"
+    arm = _load_arm(arm_spec)
+    payload = float(get("payload", 0.0))
+    plant_modes = get("plant_modes", None)
+    plant = arm.with_payload_increase(payload) if payload else arm
+    if plant_modes is not None:
+        plant = plant.replace(modes=int(plant_modes))
+    name = get("controller", "adrc-npd")
+    overrides = dict(exp.get("controller_parameters", {}))
+    for item in args.set or []:
+        if "=" not in item:
+            raise ValueError(f"--set {item!r} must look like NAME=VALUE")
+        key, value = item.split("=", 1)
+        overrides[key] = json.loads(value)
+    ctrl = controllers.from_paper(name, arm, **overrides)
+    n = arm.n_joints
+    speed = get("speed", 2.0)
+    final = get("final", None)
+    if final is None:
+        final = [pi / 3, pi / 4] if n == 2 else [pi / 4] * n
+    traj = trajectories.Maneuver(final=final, speed=speed if not np.isscalar(speed) else [speed] * n)
+    duration = float(get("duration", 6.0))
+    dt = float(get("dt", 5e-4))
+    status = "ok"
+    error = None
+    try:
+        res = simulate(arm, ctrl, traj, duration=duration, dt=dt, plant=plant, control_every=int(get("control_every", 1)))
+    except SimulationDiverged as exc:
+        res, status, error = exc.partial, "diverged", str(exc)
+    metrics = res.metrics()
+    output = get("output", None)
+    if output:
+        res.save(output)
+    if args.json:
+        print(json.dumps({"controller": name, "status": status, "error": error, "metrics": metrics}, indent=2,
+                         default=float))
+    else:
+        print(f"{name} on {arm_spec} (payload +{payload:g} kg), maneuver speed {speed} rad/s, {duration:g} s, dt {dt:g} s")
+        if error:
+            print(f"DIVERGED: {error}")
+        keys = ["overshoot", "settling_time", "rms_error", "peak_deflection", "residual_vibration", "peak_torque"]
+        units = ["%", "s", "rad", "m", "m", "N m"]
+        print("joint " + "".join(f"{k + ' [' + u + ']':>26s}" for k, u in zip(keys, units)))
+        for m in metrics:
+            print(f"{m['joint']:>5d} " + "".join(f"{m[k]:>26.5g}" for k in keys))
+        if output:
+            print(f"time series written to {output}")
+    return 0 if status == "ok" else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="flexarm", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -48,6 +129,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resolution", type=int, default=None, help="grid points per joint for mu (default 73)")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
     p.set_defaults(func=_cmd_analyze)
+
+    p = sub.add_parser("simulate", help="closed-loop simulation of one controller; prints the metrics table",
+                       description="Simulate the composite controller on an arm following the paper's maneuver "
+                                   "(section 4.1) and print per-joint metrics. Exit status 1 if the run diverged.")
+    p.add_argument("experiment", nargs="?", default=None,
+                   help="optional TOML experiment file (keys: case, arm, controller, speed, final, payload, duration, "
+                        "dt, control_every, plant_modes, output, [controller_parameters]); options override it")
+    p.add_argument("--case", default=None, help="built-in case (default liu2018)")
+    p.add_argument("--arm", default=None, help="ARM.toml instead of a built-in case")
+    p.add_argument("--controller", default=None, choices=["pd", "adrc-pd", "adrc-npd"], help="default adrc-npd")
+    p.add_argument("--speed", type=float, default=None, help="maneuver speed omega (rad/s), default 2")
+    p.add_argument("--payload", type=float, default=None, help="payload increase dM_p of the plant (kg), default 0")
+    p.add_argument("--plant-modes", dest="plant_modes", type=int, default=None,
+                   help="modes per link of the plant (default: as the design model)")
+    p.add_argument("--duration", type=float, default=None, help="simulated time (s), default 6")
+    p.add_argument("--dt", type=float, default=None, help="RK4 step (s), default 0.0005")
+    p.add_argument("--control-every", dest="control_every", type=int, default=None,
+                   help="control period in RK4 steps (default 1)")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="controller parameter override, JSON value (e.g. --set eso_omega0=10); repeatable")
+    p.add_argument("--output", default=None, help="write the time series to run.csv or run.nc")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=_cmd_simulate)
     return parser
 
 

@@ -29,7 +29,6 @@ import numbers
 from dataclasses import dataclass
 from typing import NamedTuple
 
-import control
 import numpy as np
 import scipy.linalg
 
@@ -231,7 +230,7 @@ class LinearESO:
         C[0] = 1.0
         return A, B, C, eso_gains(self.omega0, n)
 
-    def state_space(self) -> control.StateSpace:
+    def state_space(self) -> "control.StateSpace":  # noqa: F821
         """The continuous observer as a :class:`control.StateSpace`.
 
         ``xhat' = (A - L C) xhat + [L, B] [y, u]^T``, outputs ``xhat``
@@ -239,6 +238,8 @@ class LinearESO:
         """
         A, B, C, L = self.continuous()
         n = self.n_states
+        import control  # python-control is slow to import: only when asked
+
         return control.ss(
             A - np.outer(L, C), np.column_stack([L, B]), np.eye(n),
             np.zeros((n, 2)), inputs=["y", "u"],
@@ -310,6 +311,8 @@ class LinearESO:
         Ad = (Phi - np.eye(n)) / dt
         An = Ad * tinv[None, :] / tinv[:, None] / nu
         cn = Phi[0, :] * tinv
+        import control
+
         Kn = np.asarray(control.acker(An.T, cn.reshape(n, 1), [mu] * n),
                         dtype=float).ravel()
         got = np.poly(An - np.outer(Kn, cn))

@@ -1,0 +1,289 @@
+"""Compiled closed loop: plant (Eq. 1), RK4, TD, ESO, PD/NPD, decoupling law, LQR + BLC.
+
+Private module; :func:`flexarm.simulate` is the wrapper and
+:mod:`flexarm._simulation_reference` the plain-Python loop of the same maths.
+Everything here takes arrays and writes into preallocated outputs.
+
+Sampled-data loop, at step ``k`` (``t_k = k dt``):
+
+1. if ``k`` is a control instant (every ``control_every`` steps): measure
+   ``theta(t_k)`` and the design model's modal coordinates ``q_d = C_q q``,
+   update the controller and hold ``tau = tau_s + tau_f`` for one control period;
+2. if ``k`` is a save instant: store the state and the held controller signals;
+3. advance the plant one RK4 step with ``tau`` held; check for divergence.
+
+Status codes: 0 finished, 1 state not finite, 2 state beyond its limit,
+3 plant mass matrix not positive definite, 4 design-model mass matrix not
+positive definite.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ._dynamics_kernels import WORK_ROWS, accelerations_k, cholesky_solve_k, mass_bias_k
+from .control._kernels import eso_step_euler_k, eso_step_zoh_k, td_step_k, virtual_control_k
+
+STATUS_MESSAGES = {
+    1: "the state became non-finite",
+    2: "the state exceeded its divergence limit",
+    3: "the plant mass matrix lost positive definiteness",
+    4: "the design-model mass matrix lost positive definiteness",
+}
+
+
+@njit(cache=True)
+def rk4_step_k(x, xd, tau, dt, plant, stiff, bufs, stage):
+    """One classical RK4 step of ``M xdd + H + K x = [tau; 0]`` in place on ``x, xd``.
+
+    ``plant`` is the tuple of arm arrays, ``bufs`` the tuple (M, H, rhs, L, work),
+    ``stage`` a (10, N) scratch array.  Returns False if the mass matrix is not
+    positive definite at a stage.
+    """
+    (nm, off, ln, c0, c1, c2, jt, jh, v, sv, w, tip, sl, g, damp) = plant
+    M, H, rhs, L, work = bufs
+    N = x.shape[0]
+    xs = stage[0]
+    vs = stage[1]
+    a1 = stage[2]
+    a2 = stage[3]
+    a3 = stage[4]
+    a4 = stage[5]
+    ok = accelerations_k(x, xd, tau, nm, off, ln, c0, c1, c2, jt, jh, v, sv, w, tip, sl, g, damp, stiff, M, H, rhs, L, work, a1)
+    h2 = 0.5 * dt
+    for r in range(N):
+        xs[r] = x[r] + h2 * xd[r]
+        vs[r] = xd[r] + h2 * a1[r]
+    ok &= accelerations_k(xs, vs, tau, nm, off, ln, c0, c1, c2, jt, jh, v, sv, w, tip, sl, g, damp, stiff, M, H, rhs, L, work, a2)
+    # velocities at stages: k1 = xd, k2 = xd + h/2 a1, k3 = xd + h/2 a2, k4 = xd + h a3
+    for r in range(N):
+        xs[r] = x[r] + h2 * (xd[r] + h2 * a1[r])
+        vs[r] = xd[r] + h2 * a2[r]
+    ok &= accelerations_k(xs, vs, tau, nm, off, ln, c0, c1, c2, jt, jh, v, sv, w, tip, sl, g, damp, stiff, M, H, rhs, L, work, a3)
+    for r in range(N):
+        xs[r] = x[r] + dt * (xd[r] + h2 * a2[r])
+        vs[r] = xd[r] + dt * a3[r]
+    ok &= accelerations_k(xs, vs, tau, nm, off, ln, c0, c1, c2, jt, jh, v, sv, w, tip, sl, g, damp, stiff, M, H, rhs, L, work, a4)
+    h6 = dt / 6.0
+    for r in range(N):
+        v1 = xd[r]
+        v2 = xd[r] + h2 * a1[r]
+        v3 = xd[r] + h2 * a2[r]
+        v4 = xd[r] + dt * a3[r]
+        x[r] += h6 * (v1 + 2.0 * v2 + 2.0 * v3 + v4)
+        xd[r] += h6 * (a1[r] + 2.0 * a2[r] + 2.0 * a3[r] + a4[r])
+    return ok
+
+
+@njit(cache=True)
+def controller_step_k(
+    k_ctrl, theta_m, dtheta_m, qd_m, dqd_true, ref_pos, ref_vel, ref_acc,
+    design, d_stiff_inv, ipar, fpar, kp, kd, tkp, tkd, ap, dp, ad, dd, td_par,
+    eso_Phi, eso_Gamma, eso_gain, eso_b0, Kf, td_state, eso_state, u_prev, y_prev, qtd_state,
+    dbufs, cwork, tau_s, tau_f, td_out,
+):
+    """Controller update at one control instant; writes ``tau_s``, ``tau_f``, ``td_out`` (n, 3).
+
+    ``ipar`` = [slow_kind (0 ADRC, 1 PD), feedback (0 PD, 1 NPD), eso_kind (0 ZOH, 1 Euler),
+    use_fast, use_blc, rate_kind (0 TD, 1 true)]; ``fpar`` = [Tc, mu, rate_td_r, rate_td_h0].
+    Returns False if the design model's mass matrix is not positive definite.
+    """
+    n = theta_m.shape[0]
+    nqd = qd_m.shape[0]
+    Nd = n + nqd
+    slow_kind = ipar[0]
+    fb_kind = ipar[1]
+    eso_kind = ipar[2]
+    use_fast = ipar[3]
+    use_blc = ipar[4]
+    rate_kind = ipar[5]
+    Tc = fpar[0]
+    mu = fpar[1]
+    (nm, off, ln, c0, c1, c2, jt, jh, v, sv, w, tip, sl, g, damp) = design
+    M, H, rhs, L, work = dbufs
+    xs = cwork[0]
+    vs = cwork[1]
+    u = cwork[2]
+    rate_est = cwork[3]
+    esow = cwork[4]
+    qs = cwork[5]
+    acc = cwork[6]
+    # design model at the measured angles, q = 0 (slow quantities), with the rate estimate
+    if slow_kind == 0:
+        for i in range(n):
+            # TD cascade on the desired trajectory (section 3.1)
+            td_step_k(td_state[i, 0:2], ref_pos[k_ctrl, i], td_par[i, 0], td_par[i, 1], Tc)
+            td_step_k(td_state[i, 2:4], td_state[i, 1], td_par[i, 2], td_par[i, 3], Tc)
+            td_out[i, 0] = td_state[i, 0]
+            td_out[i, 1] = td_state[i, 1]
+            td_out[i, 2] = td_state[i, 3]
+            # ESO fed the measured angle and the virtual control actually applied
+            if eso_kind == 0:
+                eso_step_zoh_k(eso_state[i], theta_m[i], u_prev[i], eso_Phi[i], eso_Gamma[i], eso_gain[i], esow)
+            else:
+                eso_step_euler_k(eso_state[i], y_prev[i], u_prev[i], eso_gain[i], eso_b0[i], Tc, esow)
+            y_prev[i] = theta_m[i]
+            rate_est[i] = eso_state[i, 1]
+    else:
+        for i in range(n):
+            td_out[i, 0] = ref_pos[k_ctrl, i]
+            td_out[i, 1] = ref_vel[k_ctrl, i]
+            td_out[i, 2] = ref_acc[k_ctrl, i]
+            rate_est[i] = dtheta_m[i]
+    for r in range(Nd):
+        xs[r] = 0.0
+        vs[r] = 0.0
+    for i in range(n):
+        xs[i] = theta_m[i]
+        vs[i] = rate_est[i]
+    mass_bias_k(xs, vs, nm, off, ln, c0, c1, c2, jt, jh, v, sv, w, tip, sl, g, damp, M, H, work)
+    if slow_kind == 0:
+        for i in range(n):
+            x3 = eso_state[i, 2]
+            u[i] = virtual_control_k(fb_kind, td_out[i, 0], td_out[i, 1], td_out[i, 2], eso_state[i, 0], eso_state[i, 1],
+                                     x3, kp[i], kd[i], ap[i], dp[i], ad[i], dd[i])
+        # decoupling law tau_s = M_thetatheta,s u (section 3.1)
+        for i in range(n):
+            s = 0.0
+            for j in range(n):
+                s += M[i, j] * u[j]
+            tau_s[i] = s
+            u_prev[i] = u[i]
+    else:
+        for i in range(n):
+            tau_s[i] = tkp[i] * (ref_pos[k_ctrl, i] - theta_m[i]) + tkd[i] * (ref_vel[k_ctrl, i] - dtheta_m[i])
+    for i in range(n):
+        tau_f[i] = 0.0
+    if use_fast == 1:
+        # rate of the measured deflections
+        for j in range(nqd):
+            if rate_kind == 0:
+                td_step_k(qtd_state[j], qd_m[j], fpar[2], fpar[3], Tc)
+                rate_est[n + j] = qtd_state[j, 1]
+            else:
+                rate_est[n + j] = dqd_true[j]
+        # slow manifold q_s = -K^-1 [M_qtheta M_tt^-1 (tau_s - H_theta) + H_q]   (Eq. 7, see controllers.py)
+        for j in range(nqd):
+            qs[j] = 0.0
+        if use_blc == 1:
+            for i in range(n):
+                rhs[i] = tau_s[i] - H[i]
+            ok = cholesky_solve_k(M[:n, :n], rhs[:n], L[:n, :n], acc[:n])
+            if not ok:
+                return False
+            for j in range(nqd):
+                s = H[n + j]
+                for i in range(n):
+                    s += M[n + j, i] * acc[i]
+                rhs[n + j] = s
+            for j in range(nqd):
+                s = 0.0
+                for l in range(nqd):
+                    s -= d_stiff_inv[j, l] * rhs[n + l]
+                qs[j] = s
+        inv_mu2 = 1.0 / (mu * mu)
+        inv_mu = 1.0 / mu
+        for i in range(n):
+            s = 0.0
+            for j in range(nqd):
+                s += Kf[i, j] * (qd_m[j] - qs[j]) * inv_mu2 + Kf[i, nqd + j] * rate_est[n + j] * inv_mu
+            tau_f[i] = -s
+    return True
+
+
+@njit(cache=True)
+def closed_loop_k(
+    plant, p_stiff, design, d_stiff_inv, Cq, ipar, fpar, kp, kd, tkp, tkd, ap, dp, ad, dd, td_par,
+    eso_Phi, eso_Gamma, eso_gain, eso_b0, eso_x0, Kf, ref_pos, ref_vel, ref_acc, x, xd, dt, n_steps, control_every,
+    save_every, limits, rate_limit, out_t, out_x, out_xd, out_td, out_eso, out_taus, out_tauf,
+):
+    """Run the sampled-data closed loop for ``n_steps`` RK4 steps.
+
+    Returns ``(status, step)``: ``status`` 0 on success, else a code of
+    :data:`STATUS_MESSAGES` and the step at which the run stopped; saved rows up
+    to that step are valid.
+    """
+    n = tkp.shape[0]
+    Np = x.shape[0]
+    nqd = Cq.shape[0]
+    nqp = Np - n
+    Nd = n + nqd
+    ne = eso_Phi.shape[1]
+    # plant buffers
+    pb = (np.empty((Np, Np)), np.empty(Np), np.empty(Np), np.empty((Np, Np)), np.empty((WORK_ROWS, Np)))
+    stage = np.empty((10, Np))
+    db = (np.empty((Nd, Nd)), np.empty(Nd), np.empty(Nd), np.empty((Nd, Nd)), np.empty((WORK_ROWS, Nd)))
+    cwork = np.zeros((7, max(Nd, ne)))
+    td_state = np.zeros((n, 4))
+    eso_state = np.zeros((n, ne))
+    u_prev = np.zeros(n)
+    y_prev = np.zeros(n)
+    qtd_state = np.zeros((nqd, 2))
+    theta_m = np.empty(n)
+    dtheta_m = np.empty(n)
+    qd_m = np.empty(nqd)
+    dqd_m = np.empty(nqd)
+    tau = np.zeros(n)
+    tau_s = np.zeros(n)
+    tau_f = np.zeros(n)
+    td_out = np.zeros((n, 3))
+    for i in range(n):
+        td_state[i, 0] = ref_pos[0, i]
+        for j in range(ne):
+            eso_state[i, j] = eso_x0[i, j]
+        y_prev[i] = x[i]
+    for j in range(nqd):
+        s = 0.0
+        for l in range(nqp):
+            s += Cq[j, l] * x[n + l]
+        qtd_state[j, 0] = s
+    k_ctrl = 0
+    row = 0
+    for k in range(n_steps + 1):
+        if k % control_every == 0:
+            for i in range(n):
+                theta_m[i] = x[i]
+                dtheta_m[i] = xd[i]
+            for j in range(nqd):
+                s = 0.0
+                sd = 0.0
+                for l in range(nqp):
+                    s += Cq[j, l] * x[n + l]
+                    sd += Cq[j, l] * xd[n + l]
+                qd_m[j] = s
+                dqd_m[j] = sd
+            ok = controller_step_k(
+                k_ctrl, theta_m, dtheta_m, qd_m, dqd_m, ref_pos, ref_vel, ref_acc, design, d_stiff_inv, ipar, fpar,
+                kp, kd, tkp, tkd, ap, dp, ad, dd, td_par, eso_Phi, eso_Gamma, eso_gain, eso_b0, Kf, td_state, eso_state, u_prev,
+                y_prev, qtd_state, db, cwork, tau_s, tau_f, td_out,
+            )
+            if not ok:
+                return 4, k
+            for i in range(n):
+                tau[i] = tau_s[i] + tau_f[i]
+            k_ctrl += 1
+        if k % save_every == 0:
+            out_t[row] = k * dt
+            for r in range(Np):
+                out_x[row, r] = x[r]
+                out_xd[row, r] = xd[r]
+            for i in range(n):
+                out_taus[row, i] = tau_s[i]
+                out_tauf[row, i] = tau_f[i]
+                for j in range(3):
+                    out_td[row, i, j] = td_out[i, j]
+                for j in range(ne):
+                    out_eso[row, i, j] = eso_state[i, j]
+            row += 1
+        if k == n_steps:
+            break
+        ok = rk4_step_k(x, xd, tau, dt, plant, p_stiff, pb, stage)
+        if not ok:
+            return 3, k + 1
+        for r in range(Np):
+            if not (np.isfinite(x[r]) and np.isfinite(xd[r])):
+                return 1, k + 1
+            if abs(x[r]) > limits[r] or abs(xd[r]) > rate_limit:
+                return 2, k + 1
+    return 0, n_steps

@@ -1,0 +1,157 @@
+"""Closed-loop simulator: compiled loop vs the plain-Python loop, RK4 accuracy, divergence, inputs."""
+
+from math import pi
+
+import numpy as np
+import pytest
+
+import flexarm
+from flexarm._simulation_reference import simulate_reference
+from flexarm.controllers import from_paper
+from flexarm.simulation import _build_result, measurement_matrix, prepare, run_compiled
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return flexarm.cases.liu2018()
+
+
+@pytest.fixture(scope="module")
+def controllers(arm):
+    return {name: from_paper(name, arm, mu_resolution=19) for name in flexarm.controllers.CONTROLLER_NAMES}
+
+
+def _run_both(setup, **ref_kwargs):
+    status, step, _, _ = run_compiled(setup)
+    assert status == 0
+    comp = _build_result(setup, setup.n_saved)
+    ref = simulate_reference(setup, **ref_kwargs)
+    return comp, ref
+
+
+def _compare(comp, ref, tol=1e-9):
+    n = comp.n_joints
+    scale = lambda a: max(1.0, np.abs(a).max())  # noqa: E731
+    np.testing.assert_allclose(comp.t, ref["t"], rtol=0, atol=1e-15)
+    for name, c, r in [
+        ("theta", comp.theta, ref["x"][:, :n]), ("q", comp.q, ref["x"][:, n:]), ("dtheta", comp.dtheta, ref["xd"][:, :n]),
+        ("dq", comp.dq, ref["xd"][:, n:]), ("tau_s", comp.tau_s, ref["tau_s"]), ("tau_f", comp.tau_f, ref["tau_f"]),
+    ]:
+        err = np.abs(c - r).max() / scale(r)
+        assert err < tol, (name, err)
+
+
+@pytest.mark.parametrize("name", ["pd", "adrc-pd", "adrc-npd"])
+def test_compiled_loop_equals_python_loop(arm, controllers, name):
+    # PD diverges quickly on the substitute arm at 0.5 ms (see docs/control.md); use a short window
+    traj = flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(50.0, 50.0))
+    setup = prepare(arm, controllers[name], traj, duration=0.002 if name == "pd" else 0.1, dt=5e-4)
+    comp, ref = _run_both(setup)
+    _compare(comp, ref)
+    if name != "pd":
+        np.testing.assert_allclose(comp.eso, ref["eso"], rtol=1e-9, atol=1e-9 * np.abs(ref["eso"]).max())
+        np.testing.assert_allclose(comp.ddtheta_d_hat, ref["td"][:, :, 2], rtol=1e-9, atol=1e-12)
+
+
+def test_compiled_loop_equals_python_loop_with_numpy_plant_and_options(arm):
+    # Euler ESO, true deflection rates, control every 2 steps, a plant with 3 modes per link and extra payload
+    ctrl = from_paper("adrc-npd", arm, eso_discretization="euler", rate_source="true", mu_resolution=19)
+    plant = flexarm.cases.liu2018(payload_increase=5.0, modes=3)
+    traj = flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(10.0, 10.0))
+    setup = prepare(arm, ctrl, traj, duration=0.01, dt=5e-4, plant=plant, control_every=2, save_every=2)
+    comp, ref = _run_both(setup, dynamics="numpy")
+    _compare(comp, ref)
+    assert comp.q.shape[1] == 6 and comp.t.size == 11
+
+
+def test_rk4_fourth_order_on_the_same_sampled_data_loop(arm):
+    # fixed control period 2 ms; RK4 step dt = Tc / k; reference: DOP853 (rtol 1e-11) between samples
+    ctrl = from_paper("adrc-pd", arm, rate_source="true", mu_resolution=19)
+    traj = flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(50.0, 50.0))
+    Tc, T = 2e-3, 0.06
+    ref_setup = prepare(arm, ctrl, traj, duration=T, dt=Tc, control_every=1)
+    ref = simulate_reference(ref_setup, integrator="dop853")
+    errors = []
+    for k in (1, 2, 4):
+        setup = prepare(arm, ctrl, traj, duration=T, dt=Tc / k, control_every=k, save_every=k)
+        status, _, _, _ = run_compiled(setup)
+        assert status == 0
+        res = _build_result(setup, setup.n_saved)
+        errors.append(np.abs(res.q - ref["x"][:, 2:]).max())
+    orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    assert np.all(orders > 3.5), (errors, orders)
+
+
+def test_divergence_is_reported_with_time_and_state(arm, controllers):
+    traj = flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(2.0, 2.0))
+    with pytest.raises(flexarm.SimulationDiverged) as err:
+        flexarm.simulate(arm, controllers["pd"], traj, duration=1.0)
+    e = err.value
+    assert "t = " in str(e) and "diverged" in str(e)
+    assert 0 < e.time < 1.0
+    assert set(e.state) == set(arm.coordinate_labels())
+    assert e.partial.t[-1] <= e.time and np.all(np.isfinite(e.partial.theta))
+
+
+def test_measurement_matrix(arm):
+    np.testing.assert_allclose(measurement_matrix(arm, arm), np.eye(4), atol=1e-12)
+    plant = flexarm.cases.liu2018(modes=4)
+    C = measurement_matrix(arm, plant)
+    assert C.shape == (4, 8)
+    # the plant's first modes ARE the design modes (same boundary problem): C = [I 0] per link
+    np.testing.assert_allclose(C[:2, :2], np.eye(2), atol=1e-10)
+    np.testing.assert_allclose(C[:2, 4:], 0, atol=1e-12)
+    # the reconstruction is the L2 fit: its residual is orthogonal to the design shapes on link 1
+    q_p = np.array([0.01, 0.002, -0.001, 0.0003, 0.004, -0.001, 0.0005, 0.0001])
+    qd = C @ q_p
+    md, mp = arm.mode_shapes[0], plant.mode_shapes[0]
+    s, w = md.quadrature()
+    resid = q_p[:4] @ mp.shape(s) - qd[:2] @ md.shape(s)
+    assert np.abs((md.shape(s) * w) @ resid).max() < 1e-12
+    assert np.sqrt(w @ resid**2) > 1e-4  # ...and it is not trivially zero (modes 3, 4 are not representable)
+
+
+def test_result_content(arm, controllers):
+    traj = flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(50.0, 50.0))
+    res = flexarm.simulate(arm, controllers["adrc-npd"], traj, duration=0.05, save_every=10)
+    assert res.t.shape == (11,) and res.theta.shape == (11, 2) and res.theta_d.shape == (11, 2)
+    np.testing.assert_allclose(res.theta_d, traj.evaluate(res.t)[0])
+    np.testing.assert_allclose(res.tip_deflection, res.q[:, :2].sum(1)[:, None] * [1, 0] + res.q[:, 2:].sum(1)[:, None] * [0, 1])
+    np.testing.assert_allclose(res.end_effector[0], [3.6, 0.0], atol=1e-12)
+    assert res.eso.shape == (11, 2, 3)
+    m = res.metrics()
+    assert len(m) == 2 and {"overshoot", "settling_time", "rms_error"} <= set(m[0])
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        (dict(duration=-1.0), "duration"),
+        (dict(duration=1.0, dt=0.0), "dt"),
+        (dict(duration=1.0, dt=0.1), "dt"),
+        (dict(duration=1.0001, dt=5e-4), "duration"),
+        (dict(duration=1.0, control_every=0), "control_every"),
+        (dict(duration=1.0, save_every=1.5), "save_every"),
+        (dict(duration=1.0, x0=np.zeros(3)), "x0"),
+    ],
+)
+def test_invalid_inputs(arm, controllers, kwargs, field):
+    traj = flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(2.0, 2.0))
+    with pytest.raises(ValueError, match=field):
+        flexarm.simulate(arm, controllers["adrc-pd"], traj, **kwargs)
+
+
+def test_invalid_controller_and_trajectory(arm, controllers):
+    traj = flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(2.0, 2.0))
+    with pytest.raises(ValueError, match="controller"):
+        flexarm.simulate(arm, "adrc-pd", traj, duration=1.0)
+    with pytest.raises(ValueError, match="trajectory"):
+        flexarm.simulate(arm, controllers["pd"], flexarm.trajectories.Maneuver(final=(1.0,), speed=(1.0,)), duration=1.0)
+    with pytest.raises(ValueError, match="name"):
+        from_paper("lqr", arm)
+    with pytest.raises(ValueError, match="unknown controller parameter"):
+        from_paper("pd", arm, gain=3)
+    with pytest.raises(ValueError, match="eso_omega0"):
+        from_paper("adrc-pd", arm, eso_omega0=-1.0)
+    with pytest.raises(ValueError, match="lqr_Q"):
+        from_paper("adrc-pd", arm, lqr_Q=(1.0, 2.0))
