@@ -40,3 +40,27 @@ def test_analyze_bad_input(capsys):
 def test_console_script_runs():
     out = subprocess.run([sys.executable, "-m", "flexarm.cli", "analyze", "--resolution", "9"], capture_output=True, text=True)
     assert out.returncode == 0 and "Perturbation parameter" in out.stdout
+
+
+def test_simulate_json_and_output(tmp_path, capsys):
+    out = tmp_path / "run.nc"
+    code = main(["simulate", "--controller", "adrc-npd", "--speed", "50", "--duration", "0.2", "--output", str(out), "--json"])
+    report = json.loads(capsys.readouterr().out)
+    assert code == 0 and report["status"] == "ok" and len(report["metrics"]) == 2
+    import flexarm
+    res = flexarm.load_result(out)
+    assert res.t[-1] == 0.2 and res.controller == "adrc-npd"
+    # the metrics printed are those of the saved series
+    np.testing.assert_allclose(res.metrics()[0]["rms_error"], report["metrics"][0]["rms_error"])
+
+
+def test_simulate_divergence_exit_code_and_experiment_file(tmp_path, capsys):
+    exp = tmp_path / "exp.toml"
+    exp.write_text('controller = "pd"\nspeed = 2.0\nduration = 0.5\n')
+    assert main(["simulate", str(exp), "--json"]) == 1
+    report = json.loads(capsys.readouterr().out)
+    assert report["status"] == "diverged" and "t = " in report["error"]
+    bad = tmp_path / "bad.toml"
+    bad.write_text('controler = "pd"\n')
+    assert main(["simulate", str(bad)]) == 2
+    assert "controler" in capsys.readouterr().err

@@ -81,3 +81,105 @@ def format_analysis(report: dict) -> str:
     out.append(f"Fast subsystem: {fs['states']} states, {fs['inputs']} inputs, "
                f"{'controllable' if fs['controllable'] else 'NOT controllable'} (PBH test)")
     return "\n".join(out)
+
+
+def slow_loop_bandwidth(kp: float, kd: float) -> float:
+    """-3 dB bandwidth (rad/s) of the slow closed loop without feedforward (section 4.1).
+
+    ``T(s) = (kd s + kp) / (s^2 + kd s + kp)``, the tracking transfer function of
+    the double integrator under the PD law of Eq. (13) with the feedforward term
+    removed; ``|T(j w)| = 1/sqrt(2)`` is solved with :func:`scipy.optimize.brentq`.
+    Poles at -2.5 (kp = 6.25, kd = 5) give 6.20 rad/s, the paper's figure.
+    """
+    from scipy.optimize import brentq
+
+    def gap(w):
+        s = 1j * w
+        return abs((kd * s + kp) / (s * s + kd * s + kp)) - 1.0 / np.sqrt(2.0)
+
+    hi = 1.0
+    while gap(hi) > 0:
+        hi *= 2.0
+    return float(brentq(gap, 1e-9, hi, xtol=1e-12))
+
+
+def td_bandwidth(h0: float) -> float:
+    """-3 dB bandwidth of the TD in its linear zone, where it acts as ``1 / (h0 s + 1)^2``: ``sqrt(sqrt(2) - 1) / h0``."""
+    return float(np.sqrt(np.sqrt(2.0) - 1.0) / h0)
+
+
+def analyze_controller(controller, theta=None, dt: float = 5e-4) -> dict:
+    """Design quantities and linear stability of a composite controller (plain data).
+
+    Keys: ``gains`` (kp, kd, ESO gains, PD torque gains), ``slow_loop_bandwidth_rad_s``,
+    ``time_scales`` (TD, ESO and PD bandwidths per joint, Remark 3.1, and the arm's
+    locked and free frequencies at the design configuration), ``K_f`` (n x 2m),
+    ``linear`` (least-damped closed-loop eigenvalues, continuous and sampled, at the
+    LQR design configuration and at ``theta`` if given).
+    """
+    from .control import eso_gains
+    from .linear_analysis import linearize_closed_loop
+
+    arm = controller.design_arm
+    n = arm.n_joints
+    ne = 2 + controller.eso_extended_states
+    bw = [slow_loop_bandwidth(kp, kd) for kp, kd in zip(controller.kp, controller.kd)]
+    configs = [tuple(controller.lqr_theta)] + ([tuple(map(float, theta))] if theta is not None else [])
+    linear = []
+    for th in configs:
+        entry = {"theta_rad": list(th)}
+        for key, sampled in (("continuous", False), ("sampled", True)):
+            lin = linearize_closed_loop(controller, th, sampled=sampled, dt=dt)
+            entry[key] = {"stable": lin.is_stable, "spectral_abscissa": lin.spectral_abscissa, "least_damped": lin.table()[:4]}
+        linear.append(entry)
+    th0 = np.array(controller.lqr_theta)
+    return {
+        "controller": controller.name,
+        "gains": {
+            "kp": list(controller.kp), "kd": list(controller.kd),
+            "eso_gains": [eso_gains(w, ne).tolist() for w in controller.eso_omega0],
+            "torque_kp": list(controller.torque_kp), "torque_kd": list(controller.torque_kd),
+        },
+        "slow_loop_bandwidth_rad_s": bw,
+        "time_scales": {
+            "pd_bandwidth_rad_s": bw,
+            "eso_bandwidth_rad_s": list(controller.eso_omega0),
+            "td_stage1_bandwidth_rad_s": [td_bandwidth(h) for h in controller.td_h10],
+            "td_stage2_bandwidth_rad_s": [td_bandwidth(h) for h in controller.td_h20],
+            "remark_3_1_holds": bool(all(min(e, td_bandwidth(h)) > b for e, h, b in zip(controller.eso_omega0, controller.td_h10, bw))),
+            "locked_frequencies_rad_s": arm.natural_frequencies(th0, "locked").tolist(),
+            "free_frequencies_rad_s": arm.natural_frequencies(th0, "free").tolist(),
+        },
+        "mu_s": controller.mu,
+        "lqr_theta_rad": list(controller.lqr_theta),
+        "K_f": np.asarray(controller.K_f).tolist(),
+        "linear": linear,
+        "n_joints": n,
+    }
+
+
+def format_controller_analysis(rep: dict) -> str:
+    """Text form of :func:`analyze_controller`."""
+    out = [f"Controller {rep['controller']}"]
+    g = rep["gains"]
+    out.append(f"  kp = {_nums(g['kp'])}, kd = {_nums(g['kd'])}; PD torque gains K_P = {_nums(g['torque_kp'])}, "
+               f"K_D = {_nums(g['torque_kd'])}")
+    out.append(f"  ESO gains per joint: {g['eso_gains']}")
+    ts = rep["time_scales"]
+    out.append(f"  slow-loop bandwidth (-3 dB, no feedforward): {_nums(rep['slow_loop_bandwidth_rad_s'])} rad/s")
+    out.append(f"  TD bandwidths (linear zone): stage 1 {_nums(ts['td_stage1_bandwidth_rad_s'])}, stage 2 "
+               f"{_nums(ts['td_stage2_bandwidth_rad_s'])} rad/s; ESO {_nums(ts['eso_bandwidth_rad_s'])} rad/s; "
+               f"Remark 3.1 (TD and ESO faster than PD): {'holds' if ts['remark_3_1_holds'] else 'does not hold'}")
+    out.append(f"  arm at the LQR configuration: locked {_nums(ts['locked_frequencies_rad_s'])} rad/s, "
+               f"free {_nums(ts['free_frequencies_rad_s'])} rad/s")
+    out.append(f"  mu = {rep['mu_s']:.5f} s; K_f (rows = joints):")
+    for row in rep["K_f"]:
+        out.append("    " + "  ".join(f"{v:9.4f}" for v in row))
+    for entry in rep["linear"]:
+        out.append(f"  linearised closed loop at theta = [{_nums(entry['theta_rad'], '{:.4f}')}] rad:")
+        for key in ("continuous", "sampled"):
+            e = entry[key]
+            lead = e["least_damped"][0]
+            out.append(f"    {key:<10}: {'stable' if e['stable'] else 'UNSTABLE'}, max Re = {e['spectral_abscissa']:.4g} 1/s "
+                       f"(eigenvalue {lead['real']:.4g} {lead['imag']:+.4g}j, damping {lead['damping_ratio']:.3f})")
+    return "\n".join(out)
