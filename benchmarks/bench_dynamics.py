@@ -2,7 +2,12 @@
 
 Prints the time per call of the compiled kernel called from compiled code
 (the way the simulator calls it), for liu2018 and for n = 1..6 links and
-m = 1..5 modes per link, next to the plain NumPy reference.
+m = 1..5 modes per link, next to the plain NumPy reference.  Shapes with
+generated straight-line code (``SPECIALISED_MODES``) are marked ``*``; for
+liu2018 the generic loops are timed as well.
+
+Each time is the best over many short batches, so that other processes on the
+machine disturb it little.
 
     python benchmarks/bench_dynamics.py [--quick]
 """
@@ -20,19 +25,27 @@ from flexarm import _dynamics_kernels as k
 from flexarm import _dynamics_reference as ref
 
 
-@njit(cache=True)
-def _loop(reps, x, xd, tau, nmodes, off, length, c0, c1, c2, jtip, jhub, v, sv, w, tip, slope, gravity, damping, stiff,
-          M, H, rhs, L, work, xdd):
-    acc = 0.0
-    for r in range(reps):
-        x[0] += 1e-9  # defeat hoisting
-        k.accelerations_k(x, xd, tau, nmodes, off, length, c0, c1, c2, jtip, jhub, v, sv, w, tip, slope, gravity,
-                          damping, stiff, M, H, rhs, L, work, xdd)
-        acc += xdd[0]
-    return acc
+def _make_loop(kernel):
+    @njit
+    def loop(reps, x, xd, tau, nmodes, off, length, c0, c1, c2, jtip, jhub, v, sv, w, tip, slope, gravity, damping,
+             stiff, M, H, rhs, L, work, xdd):
+        acc = 0.0
+        for r in range(reps):
+            x[0] += 1e-9  # defeat hoisting
+            kernel(x, xd, tau, nmodes, off, length, c0, c1, c2, jtip, jhub, v, sv, w, tip, slope, gravity, damping,
+                   stiff, M, H, rhs, L, work, xdd)
+            acc += xdd[0]
+        return acc
+
+    return loop
 
 
-def compiled_cost(arm, reps=200_000) -> float:
+_loop = _make_loop(k.accelerations_k)
+
+
+def compiled_cost(arm, reps=200_000, loop=None) -> float:
+    """Best seconds per call over batches of ~1 ms, ``reps`` calls in all."""
+    loop = _loop if loop is None else loop
     N, n = arm.n_coordinates, arm.n_joints
     rng = np.random.default_rng(0)
     x = rng.normal(size=N) * 0.3
@@ -42,12 +55,15 @@ def compiled_cost(arm, reps=200_000) -> float:
     a = arm.arrays
     bufs = (np.empty((N, N)), np.empty(N), np.empty(N), np.empty((N, N)), np.empty((k.WORK_ROWS, N)), np.empty(N))
     args = (x, xd, tau, *a.dynamics_args(), a.stiff, *bufs)
-    _loop(10, *args)
+    loop(10, *args)
+    t0 = time.perf_counter()
+    loop(100, *args)
+    batch = int(min(max(100, 1e-3 / max((time.perf_counter() - t0) / 100, 1e-9)), reps))
     best = np.inf
-    for _ in range(3):
+    for _ in range(max(3, reps // batch)):
         t0 = time.perf_counter()
-        _loop(reps, *args)
-        best = min(best, (time.perf_counter() - t0) / reps)
+        loop(batch, *args)
+        best = min(best, (time.perf_counter() - t0) / batch)
     return best
 
 
@@ -72,20 +88,23 @@ def main():
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--quick", action="store_true", help="fewer repetitions")
     args = p.parse_args()
-    reps = 20_000 if args.quick else 200_000
+    reps = 100_000 if args.quick else 1_000_000
     arm = flexarm.cases.liu2018()
     c = compiled_cost(arm, reps)
-    print(f"liu2018 (n=2, m=2, N=6): compiled accelerations {c * 1e9:.0f} ns/call "
-          f"(target < 1000 ns), NumPy reference {numpy_cost(arm) * 1e6:.0f} us/call")
+    generic = compiled_cost(arm, reps, _make_loop(k._accelerations_kernel(())))
+    tag = "generated code" if tuple(arm.modes) in k.SPECIALISED_MODES else "generic loops"
+    print(f"liu2018 (n=2, m=2, N=6): compiled accelerations {c * 1e9:.0f} ns/call ({tag}; generic loops "
+          f"{generic * 1e9:.0f} ns/call) (target < 1000 ns), NumPy reference {numpy_cost(arm) * 1e6:.0f} us/call")
     print()
-    print("compiled ns/call (NumPy reference us/call in brackets)")
-    print("n \\ m " + "".join(f"{m:>18d}" for m in range(1, 6)))
+    print("compiled ns/call (NumPy reference us/call in brackets; * generated code)")
+    print("n \\ m " + "".join(f"{m:>19d}" for m in range(1, 6)))
     for n in range(1, 7):
         row = []
         for m in range(1, 6):
             a = chain(n, m)
-            row.append(f"{compiled_cost(a, reps // 4) * 1e9:8.0f} [{numpy_cost(a, 3) * 1e6:6.0f}]")
-        print(f"{n:<5d} " + "".join(f"{r:>18s}" for r in row))
+            mark = "*" if tuple(a.modes) in k.SPECIALISED_MODES else " "
+            row.append(f"{compiled_cost(a, reps // 10) * 1e9:8.0f}{mark}[{numpy_cost(a, 3) * 1e6:6.0f}]")
+        print(f"{n:<5d} " + "".join(f"{r:>19s}" for r in row))
 
 
 if __name__ == "__main__":

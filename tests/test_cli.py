@@ -44,7 +44,7 @@ def test_console_script_runs():
 
 def test_simulate_json_and_output(tmp_path, capsys):
     out = tmp_path / "run.nc"
-    code = main(["simulate", "--controller", "adrc-npd", "--speed", "50", "--duration", "0.2", "--output", str(out), "--json"])
+    code = main(["simulate", "--controller", "adrc-npd", "--speed", "2", "--duration", "0.2", "--output", str(out), "--json"])
     report = json.loads(capsys.readouterr().out)
     assert code == 0 and report["status"] == "ok" and len(report["metrics"]) == 2
     import flexarm

@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ._dynamics_kernels import WORK_ROWS, accelerations_k, cholesky_solve_k, mass_bias_k
+from ._dynamics_kernels import WORK_ROWS, _borrow, accelerations_k, cholesky_solve_k, mass_bias_k
 from .control._kernels import eso_step_euler_k, eso_step_zoh_k, td_step_k, virtual_control_k
 
 STATUS_MESSAGES = {
@@ -41,15 +41,21 @@ def rk4_step_k(x, xd, tau, dt, plant, stiff, bufs, stage):
     ``stage`` a (10, N) scratch array.  Returns False if the mass matrix is not
     positive definite at a stage.
     """
+    # borrowed views (no reference counting) of everything passed on 4 times per step
     (nm, off, ln, c0, c1, c2, jt, jh, v, sv, w, tip, sl, g, damp) = plant
+    nm, off, ln, c0, c1, c2 = _borrow(nm), _borrow(off), _borrow(ln), _borrow(c0), _borrow(c1), _borrow(c2)
+    jt, jh, v, sv, w, tip = _borrow(jt), _borrow(jh), _borrow(v), _borrow(sv), _borrow(w), _borrow(tip)
+    sl, g, damp, stiff = _borrow(sl), _borrow(g), _borrow(damp), _borrow(stiff)
     M, H, rhs, L, work = bufs
+    M, H, rhs, L, work = _borrow(M), _borrow(H), _borrow(rhs), _borrow(L), _borrow(work)
+    x, xd, tau = _borrow(x), _borrow(xd), _borrow(tau)
     N = x.shape[0]
-    xs = stage[0]
-    vs = stage[1]
-    a1 = stage[2]
-    a2 = stage[3]
-    a3 = stage[4]
-    a4 = stage[5]
+    xs = _borrow(stage[0])
+    vs = _borrow(stage[1])
+    a1 = _borrow(stage[2])
+    a2 = _borrow(stage[3])
+    a3 = _borrow(stage[4])
+    a4 = _borrow(stage[5])
     ok = accelerations_k(x, xd, tau, nm, off, ln, c0, c1, c2, jt, jh, v, sv, w, tip, sl, g, damp, stiff, M, H, rhs, L, work, a1)
     h2 = 0.5 * dt
     for r in range(N):
@@ -89,6 +95,19 @@ def controller_step_k(
     use_fast, use_blc, rate_kind (0 TD, 1 true)]; ``fpar`` = [Tc, mu, rate_td_r, rate_td_h0].
     Returns False if the design model's mass matrix is not positive definite.
     """
+    (nm, off, ln, c0, c1, c2, jt, jh, v, sv, w, tip, sl, g, damp) = design
+    nm, off, ln, c0, c1, c2 = _borrow(nm), _borrow(off), _borrow(ln), _borrow(c0), _borrow(c1), _borrow(c2)
+    jt, jh, v, sv, w, tip = _borrow(jt), _borrow(jh), _borrow(v), _borrow(sv), _borrow(w), _borrow(tip)
+    sl, g, damp = _borrow(sl), _borrow(g), _borrow(damp)
+    M, H, rhs, L, work = dbufs
+    M, H, rhs, L, work = _borrow(M), _borrow(H), _borrow(rhs), _borrow(L), _borrow(work)
+    theta_m, dtheta_m, qd_m, dqd_true = _borrow(theta_m), _borrow(dtheta_m), _borrow(qd_m), _borrow(dqd_true)
+    ref_pos, ref_vel, ref_acc, d_stiff_inv = _borrow(ref_pos), _borrow(ref_vel), _borrow(ref_acc), _borrow(d_stiff_inv)
+    ipar, fpar, kp, kd, tkp, tkd = _borrow(ipar), _borrow(fpar), _borrow(kp), _borrow(kd), _borrow(tkp), _borrow(tkd)
+    ap, dp, ad, dd, td_par = _borrow(ap), _borrow(dp), _borrow(ad), _borrow(dd), _borrow(td_par)
+    eso_Phi, eso_Gamma, eso_gain, eso_b0, Kf = _borrow(eso_Phi), _borrow(eso_Gamma), _borrow(eso_gain), _borrow(eso_b0), _borrow(Kf)
+    td_state, eso_state, u_prev, y_prev = _borrow(td_state), _borrow(eso_state), _borrow(u_prev), _borrow(y_prev)
+    qtd_state, cwork, tau_s, tau_f, td_out = _borrow(qtd_state), _borrow(cwork), _borrow(tau_s), _borrow(tau_f), _borrow(td_out)
     n = theta_m.shape[0]
     nqd = qd_m.shape[0]
     Nd = n + nqd
@@ -100,29 +119,28 @@ def controller_step_k(
     rate_kind = ipar[5]
     Tc = fpar[0]
     mu = fpar[1]
-    (nm, off, ln, c0, c1, c2, jt, jh, v, sv, w, tip, sl, g, damp) = design
-    M, H, rhs, L, work = dbufs
-    xs = cwork[0]
-    vs = cwork[1]
-    u = cwork[2]
-    rate_est = cwork[3]
-    esow = cwork[4]
-    qs = cwork[5]
-    acc = cwork[6]
+    xs = _borrow(cwork[0])
+    vs = _borrow(cwork[1])
+    u = _borrow(cwork[2])
+    rate_est = _borrow(cwork[3])
+    esow = _borrow(cwork[4])
+    qs = _borrow(cwork[5])
+    acc = _borrow(cwork[6])
     # design model at the measured angles, q = 0 (slow quantities), with the rate estimate
     if slow_kind == 0:
         for i in range(n):
             # TD cascade on the desired trajectory (section 3.1)
-            td_step_k(td_state[i, 0:2], ref_pos[k_ctrl, i], td_par[i, 0], td_par[i, 1], Tc)
-            td_step_k(td_state[i, 2:4], td_state[i, 1], td_par[i, 2], td_par[i, 3], Tc)
+            td_step_k(_borrow(td_state[i, 0:2]), ref_pos[k_ctrl, i], td_par[i, 0], td_par[i, 1], Tc)
+            td_step_k(_borrow(td_state[i, 2:4]), td_state[i, 1], td_par[i, 2], td_par[i, 3], Tc)
             td_out[i, 0] = td_state[i, 0]
             td_out[i, 1] = td_state[i, 1]
             td_out[i, 2] = td_state[i, 3]
             # ESO fed the measured angle and the virtual control actually applied
             if eso_kind == 0:
-                eso_step_zoh_k(eso_state[i], theta_m[i], u_prev[i], eso_Phi[i], eso_Gamma[i], eso_gain[i], esow)
+                eso_step_zoh_k(_borrow(eso_state[i]), theta_m[i], u_prev[i], _borrow(eso_Phi[i]), _borrow(eso_Gamma[i]),
+                               _borrow(eso_gain[i]), esow)
             else:
-                eso_step_euler_k(eso_state[i], y_prev[i], u_prev[i], eso_gain[i], eso_b0[i], Tc, esow)
+                eso_step_euler_k(_borrow(eso_state[i]), y_prev[i], u_prev[i], _borrow(eso_gain[i]), eso_b0[i], Tc, esow)
             y_prev[i] = theta_m[i]
             rate_est[i] = eso_state[i, 1]
     else:
@@ -159,7 +177,7 @@ def controller_step_k(
         # rate of the measured deflections
         for j in range(nqd):
             if rate_kind == 0:
-                td_step_k(qtd_state[j], qd_m[j], fpar[2], fpar[3], Tc)
+                td_step_k(_borrow(qtd_state[j]), qd_m[j], fpar[2], fpar[3], Tc)
                 rate_est[n + j] = qtd_state[j, 1]
             else:
                 rate_est[n + j] = dqd_true[j]
@@ -169,7 +187,7 @@ def controller_step_k(
         if use_blc == 1:
             for i in range(n):
                 rhs[i] = tau_s[i] - H[i]
-            ok = cholesky_solve_k(M[:n, :n], rhs[:n], L[:n, :n], acc[:n])
+            ok = cholesky_solve_k(_borrow(M[:n, :n]), _borrow(rhs[:n]), _borrow(L[:n, :n]), _borrow(acc[:n]))
             if not ok:
                 return False
             for j in range(nqd):
@@ -238,6 +256,20 @@ def closed_loop_k(
         for l in range(nqp):
             s += Cq[j, l] * x[n + l]
         qtd_state[j, 0] = s
+    # borrowed views (no reference counting in the hot loop); the owners live until return
+    (p0, p1, p2, p3, p4, p5, p6, p7, p8, p9, p10, p11, p12, p13, p14) = plant
+    plant_b = (_borrow(p0), _borrow(p1), _borrow(p2), _borrow(p3), _borrow(p4), _borrow(p5), _borrow(p6), _borrow(p7),
+               _borrow(p8), _borrow(p9), _borrow(p10), _borrow(p11), _borrow(p12), _borrow(p13), _borrow(p14))
+    (d0, d1, d2, d3, d4, d5, d6, d7, d8, d9, d10, d11, d12, d13, d14) = design
+    design_b = (_borrow(d0), _borrow(d1), _borrow(d2), _borrow(d3), _borrow(d4), _borrow(d5), _borrow(d6), _borrow(d7),
+                _borrow(d8), _borrow(d9), _borrow(d10), _borrow(d11), _borrow(d12), _borrow(d13), _borrow(d14))
+    pb_b = (_borrow(pb[0]), _borrow(pb[1]), _borrow(pb[2]), _borrow(pb[3]), _borrow(pb[4]))
+    db_b = (_borrow(db[0]), _borrow(db[1]), _borrow(db[2]), _borrow(db[3]), _borrow(db[4]))
+    stage_b, cwork_b, td_state_b, eso_state_b = _borrow(stage), _borrow(cwork), _borrow(td_state), _borrow(eso_state)
+    u_prev_b, y_prev_b, qtd_state_b = _borrow(u_prev), _borrow(y_prev), _borrow(qtd_state)
+    theta_b, dtheta_b, qd_b, dqd_b = _borrow(theta_m), _borrow(dtheta_m), _borrow(qd_m), _borrow(dqd_m)
+    tau_b, tau_s_b, tau_f_b, td_out_b = _borrow(tau), _borrow(tau_s), _borrow(tau_f), _borrow(td_out)
+    x_b, xd_b, p_stiff_b = _borrow(x), _borrow(xd), _borrow(p_stiff)
     k_ctrl = 0
     row = 0
     for k in range(n_steps + 1):
@@ -254,9 +286,9 @@ def closed_loop_k(
                 qd_m[j] = s
                 dqd_m[j] = sd
             ok = controller_step_k(
-                k_ctrl, theta_m, dtheta_m, qd_m, dqd_m, ref_pos, ref_vel, ref_acc, design, d_stiff_inv, ipar, fpar,
-                kp, kd, tkp, tkd, ap, dp, ad, dd, td_par, eso_Phi, eso_Gamma, eso_gain, eso_b0, Kf, td_state, eso_state, u_prev,
-                y_prev, qtd_state, db, cwork, tau_s, tau_f, td_out,
+                k_ctrl, theta_b, dtheta_b, qd_b, dqd_b, ref_pos, ref_vel, ref_acc, design_b, d_stiff_inv, ipar, fpar,
+                kp, kd, tkp, tkd, ap, dp, ad, dd, td_par, eso_Phi, eso_Gamma, eso_gain, eso_b0, Kf, td_state_b,
+                eso_state_b, u_prev_b, y_prev_b, qtd_state_b, db_b, cwork_b, tau_s_b, tau_f_b, td_out_b,
             )
             if not ok:
                 return 4, k
@@ -278,7 +310,7 @@ def closed_loop_k(
             row += 1
         if k == n_steps:
             break
-        ok = rk4_step_k(x, xd, tau, dt, plant, p_stiff, pb, stage)
+        ok = rk4_step_k(x_b, xd_b, tau_b, dt, plant_b, p_stiff_b, pb_b, stage_b)
         if not ok:
             return 3, k + 1
         for r in range(Np):

@@ -37,7 +37,14 @@ def _cmd_analyze(args) -> int:
 
     arm = _load_arm(args.case, args.modes)
     report = analyze_arm(arm, resolution=args.resolution)
-    print(json.dumps(report, indent=2) if args.json else format_analysis(report))
+    text = format_analysis(report)
+    if args.controller:
+        from .analysis import analyze_controller, format_controller_analysis
+        from .controllers import from_paper
+
+        report["controller"] = analyze_controller(from_paper(args.controller, arm, mu_resolution=args.resolution))
+        text += "\n" + format_controller_analysis(report["controller"])
+    print(json.dumps(report, indent=2) if args.json else text)
     return 0
 
 
@@ -104,8 +111,9 @@ def _cmd_simulate(args) -> int:
     if output:
         res.save(output)
     if args.json:
-        print(json.dumps({"controller": name, "status": status, "error": error, "metrics": metrics}, indent=2,
-                         default=float))
+        clean = [{k: (v if not isinstance(v, float) or np.isfinite(v) else None) for k, v in m.items()} for m in metrics]
+        print(json.dumps({"controller": name, "status": status, "error": error, "metrics": clean}, indent=2,
+                         default=float, allow_nan=False))
     else:
         print(f"{name} on {arm_spec} (payload +{payload:g} kg), maneuver speed {speed} rad/s, {duration:g} s, dt {dt:g} s")
         if error:
@@ -127,6 +135,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("case", nargs="?", default="liu2018", help="built-in case name or ARM.toml (default liu2018)")
     p.add_argument("--modes", type=int, default=None, help="assumed modes per link (overrides the case)")
     p.add_argument("--resolution", type=int, default=None, help="grid points per joint for mu (default 73)")
+    p.add_argument("--controller", default=None, choices=["pd", "adrc-pd", "adrc-npd"],
+                   help="also analyse this controller: gains, bandwidths, K_f, linearised closed-loop stability")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
     p.set_defaults(func=_cmd_analyze)
 
@@ -152,6 +162,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--output", default=None, help="write the time series to run.csv or run.nc")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=_cmd_simulate)
+
+    from .reproduce.cli import add_parser as add_reproduce
+    from .sweep.cli import add_parsers as add_sweep
+
+    add_reproduce(sub)
+    add_sweep(sub)
     return parser
 
 

@@ -153,7 +153,7 @@ def prepare(arm, controller, trajectory, duration, dt=5e-4, plant=None, control_
     Cq = measurement_matrix(design, plant)
     if divergence_limit is None:
         lengths = np.array([link.length for link in plant.links])
-        limits = np.concatenate([np.full(n, 1.0e3), np.repeat(10.0 * lengths, plant.modes)])
+        limits = np.concatenate([np.full(n, 1.0e3), np.repeat(lengths, plant.modes)])
         rate_limit = 1.0e7
     else:
         limits = np.full(Np, positive("divergence_limit", divergence_limit))
@@ -252,7 +252,8 @@ def simulate(arm, controller, trajectory, duration, dt=5e-4, plant=None, control
     x0, xd0 : array, optional
         Initial plant state; default at rest at the trajectory's initial angles, undeformed.
     divergence_limit : float, optional
-        Bound on every coordinate; default 1000 rad on angles and 10 link lengths on modal coordinates.
+        Bound on every coordinate; default 1000 rad on angles and one link length on every modal
+        coordinate (a deflection of the order of the link's length is outside the small-deflection model).
 
     Returns
     -------
@@ -273,11 +274,11 @@ def simulate(arm, controller, trajectory, duration, dt=5e-4, plant=None, control
         rows = max(1, min(rows, (step - 1) // setup.save_every + 1))
         partial = _build_result(setup, rows)
         labels = setup.plant.coordinate_labels()
-        worst = int(np.nanargmax(np.where(np.isfinite(x), np.abs(x), np.inf)))
+        worst = int(np.argmax(np.where(np.isfinite(x), np.abs(x), np.inf)))
         state = {lab: float(v) for lab, v in zip(labels, x)}
         raise SimulationDiverged(
             f"simulation diverged at t = {step * setup.dt:.6g} s (step {step}): {_sk.STATUS_MESSAGES[int(status)]}; "
-            f"largest coordinate {labels[worst]} = {x[worst]:.6g}, largest rate {np.nanmax(np.abs(xd)):.6g}",
+            f"largest coordinate {labels[worst]} = {x[worst]:.6g}, largest rate {np.max(np.where(np.isfinite(xd), np.abs(xd), np.inf)):.6g}",
             time=step * setup.dt, state=state, partial=partial,
         )
     return _build_result(setup, setup.n_saved)

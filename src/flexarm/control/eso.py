@@ -51,6 +51,28 @@ def _integer(name: str, value, minimum: int) -> int:
     return out
 
 
+def _ackermann(A, b, poles) -> np.ndarray:
+    """Ackermann's formula: ``k`` with ``eig(A - b k) = poles`` for a single-input pair.
+
+    ``k = e_n^T W_c^-1 p(A)``, ``W_c = [b, A b, ..., A^(n-1) b]``, ``p`` the
+    desired characteristic polynomial (evaluated by Horner's scheme).  Written
+    out here (instead of python-control's ``acker``) so that building an
+    observer does not import python-control.
+    """
+    n = A.shape[0]
+    cols = [np.asarray(b, dtype=float).ravel()]
+    for _ in range(n - 1):
+        cols.append(A @ cols[-1])
+    Wc = np.column_stack(cols)
+    coeffs = np.real(np.poly(poles))
+    pA = np.zeros_like(A)
+    for c in coeffs:
+        pA = pA @ A + c * np.eye(n)
+    en = np.zeros(n)
+    en[-1] = 1.0
+    return np.linalg.solve(Wc.T, en) @ pA
+
+
 def eso_gains(omega0, n_states) -> np.ndarray:
     r"""Bandwidth-parametrised ESO gains (section 3.1).
 
@@ -311,10 +333,7 @@ class LinearESO:
         Ad = (Phi - np.eye(n)) / dt
         An = Ad * tinv[None, :] / tinv[:, None] / nu
         cn = Phi[0, :] * tinv
-        import control
-
-        Kn = np.asarray(control.acker(An.T, cn.reshape(n, 1), [mu] * n),
-                        dtype=float).ravel()
+        Kn = _ackermann(An.T, cn, np.full(n, mu))
         got = np.poly(An - np.outer(Kn, cn))
         want = np.poly(np.full(n, mu))
         if not np.allclose(got, want, rtol=0.0, atol=1e-8):

@@ -1,0 +1,29 @@
+"""``python -m flexarm.sweep sweep|results ...``: the sweep commands without the main ``flexarm`` CLI."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from .cli import add_parsers
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m flexarm.sweep", description="flexarm sweeps: sweep | results")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_parsers(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except ValueError as exc:
+        print(f"flexarm {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,175 @@
+"""Compiled dynamics kernels: generated (specialised) vs generic code paths, failure returns,
+scratch handling, and the absence of reference counting in the compiled accelerations_k."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from numba import njit
+
+import flexarm
+from flexarm import _dynamics_kernels as k
+from flexarm import _dynamics_reference as ref
+from conftest import random_state, three_link_arm
+
+# one extra kernel with generated code for more shapes, and one generic-only kernel
+EXTRA_SHAPES = ((2, 3, 1), (2,))
+SPECIALISED_ARMS = {
+    "liu2018": lambda: flexarm.cases.liu2018(),
+    "liu2018_gravity_damped_hubs": lambda: flexarm.cases.liu2018(damping_ratio=0.03).replace(
+        gravity=[1.5, -9.81], hub_inertia=[0.2, 0.1]),
+    "deluca_3_modes": lambda: flexarm.cases.deluca_siciliano1991(modes=3),
+    "three_link": lambda: three_link_arm(gravity=[0.0, -9.81], damping_ratio=0.02),
+    "one_link": lambda: flexarm.FlexibleArm(
+        [flexarm.Link(length=0.8, density=1.5, rigidity=20.0, tip_mass=0.4, tip_inertia=0.003)],
+        modes=2, gravity=[0.3, -9.81], hub_inertia=[0.05]),
+}
+
+
+@pytest.fixture(scope="module")
+def extra_kernel():
+    return k._accelerations_kernel(k.SPECIALISED_MODES + EXTRA_SHAPES)
+
+
+@pytest.fixture(scope="module")
+def generic_kernel():
+    return k._accelerations_kernel(())
+
+
+def call(kernel, arm, x, xd, tau, arrays=None, fill=np.nan):
+    """Run an accelerations kernel with scratch buffers full of ``fill``."""
+    a = arm.arrays if arrays is None else arrays
+    N = arm.n_coordinates
+    bufs = (np.full((N, N), fill), np.full(N, fill), np.full(N, fill), np.full((N, N), fill),
+            np.full((k.WORK_ROWS, N), fill))
+    xdd = np.full(N, fill)
+    ok = kernel(x, xd, tau, *a.dynamics_args(), a.stiff, *bufs, xdd)
+    return ok, xdd
+
+
+def test_liu2018_is_specialised():
+    assert (2, 2) in k.SPECIALISED_MODES and (3, 3) in k.SPECIALISED_MODES
+
+
+@pytest.mark.parametrize("name", list(SPECIALISED_ARMS))
+def test_generated_and_generic_match_reference(name, extra_kernel, generic_kernel):
+    arm = SPECIALISED_ARMS[name]()
+    assert tuple(arm.modes) in k.SPECIALISED_MODES + EXTRA_SHAPES
+    rng = np.random.default_rng(11)
+    for _ in range(4):
+        x, xd = random_state(arm, rng)
+        tau = rng.normal(size=arm.n_joints)
+        expect = ref.accelerations(arm, x, xd, tau)
+        tol = 1e-12 * np.linalg.cond(arm.mass_matrix(x)) * np.abs(expect).max()
+        for kernel in (extra_kernel, generic_kernel, k.accelerations_k):
+            ok, xdd = call(kernel, arm, x, xd, tau)
+            assert ok
+            assert np.abs(xdd - expect).max() <= tol
+
+
+def test_generated_code_keeps_general_tip_values(extra_kernel, generic_kernel):
+    # phi(l) = 1 for the shipped modes, but the kernels must not rely on it
+    arm = three_link_arm(gravity=[0.2, -9.81])
+    a = arm.arrays
+    rng = np.random.default_rng(12)
+    arrays = dataclasses.replace(a, tip=a.tip * rng.uniform(0.5, 1.5, size=a.tip.shape))
+    x, xd = random_state(arm, rng)
+    tau = rng.normal(size=arm.n_joints)
+    ok1, a1 = call(extra_kernel, arm, x, xd, tau, arrays)
+    ok2, a2 = call(generic_kernel, arm, x, xd, tau, arrays)
+    assert ok1 and ok2
+    assert np.abs(a1 - a2).max() <= 1e-12 * np.linalg.cond(arm.mass_matrix(x)) * np.abs(a2).max()
+    assert np.abs(a1 - call(generic_kernel, arm, x, xd, tau)[1]).max() > 1e-6 * np.abs(a2).max()
+
+
+@pytest.mark.parametrize("fill", [0.0, np.nan, 1e300])
+def test_scratch_contents_do_not_matter(fill, extra_kernel, generic_kernel):
+    arm = three_link_arm(gravity=[0.0, -9.81], damping_ratio=0.02)
+    rng = np.random.default_rng(13)
+    x, xd = random_state(arm, rng)
+    tau = rng.normal(size=arm.n_joints)
+    for kernel in (extra_kernel, generic_kernel):
+        ok, xdd = call(kernel, arm, x, xd, tau, fill=fill)
+        ok0, xdd0 = call(kernel, arm, x, xd, tau, fill=0.0)
+        assert ok and ok0
+        np.testing.assert_array_equal(xdd, xdd0)
+    M = np.full((arm.n_coordinates,) * 2, fill)
+    H = np.full(arm.n_coordinates, fill)
+    k.mass_bias_k(x, xd, *arm.arrays.dynamics_args(), M, H, np.full((k.WORK_ROWS, arm.n_coordinates), fill))
+    Mr, Hr = ref.mass_bias(arm, x, xd)
+    assert np.abs(M - Mr).max() <= 1e-12 * np.abs(Mr).max()
+    assert np.abs(H - Hr).max() <= 1e-12 * np.abs(Hr).max()
+
+
+@pytest.mark.parametrize("name", ["liu2018", "three_link"])
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_non_finite_configuration_fails(name, bad, extra_kernel, generic_kernel):
+    arm = SPECIALISED_ARMS[name]()
+    rng = np.random.default_rng(14)
+    for i in range(arm.n_coordinates):
+        x, xd = random_state(arm, rng)
+        x[i] = bad
+        for kernel in (extra_kernel, generic_kernel, k.accelerations_k):
+            assert not call(kernel, arm, x, xd, np.zeros(arm.n_joints))[0]
+
+
+@pytest.mark.parametrize("name", ["liu2018", "three_link"])
+@pytest.mark.parametrize("field, value", [("jhub", -1e3), ("w", np.nan), ("c2", -1e4)])
+def test_not_positive_definite_fails(name, field, value, extra_kernel, generic_kernel):
+    arm = SPECIALISED_ARMS[name]()
+    a = arm.arrays
+    arrays = dataclasses.replace(a, **{field: np.full_like(getattr(a, field), value)})
+    x, xd = random_state(arm, np.random.default_rng(15))
+    for kernel in (extra_kernel, generic_kernel, k.accelerations_k):
+        assert not call(kernel, arm, x, xd, np.zeros(arm.n_joints), arrays)[0]
+
+
+@pytest.mark.slow
+def test_no_reference_counting_in_compiled_kernels():
+    # numba's incref/decref of ~25 array arguments cost more than the dynamics itself
+    arm = flexarm.cases.liu2018()
+    x, xd = random_state(arm, np.random.default_rng(16))
+    kernel = k._accelerations_kernel(k.SPECIALISED_MODES, cache=False)
+    call(kernel, arm, x, xd, np.zeros(arm.n_joints))
+    mass_bias = njit(**dict(k._OPTS, cache=False))(k.mass_bias_k.py_func)
+    N = arm.n_coordinates
+    mass_bias(x, xd, *arm.arrays.dynamics_args(), np.empty((N, N)), np.empty(N), np.empty((k.WORK_ROWS, N)))
+    for disp in (kernel, mass_bias):
+        ir = disp.inspect_llvm(disp.signatures[0])
+        names = [(d.split("(")[0].split("@")[-1], d) for d in ir.split("\ndefine ")[1:]]
+        bodies = [d for name, d in names if not name.startswith(("_ZN7cpython", "cfunc", "NRT_"))]
+        assert bodies
+        for body in bodies:
+            assert "@NRT_incref(" not in body and "@NRT_decref(" not in body
+
+
+def test_cholesky_solve_k():
+    rng = np.random.default_rng(17)
+    N = 7
+    A = rng.normal(size=(N, N))
+    A = A @ A.T + N * np.eye(N)
+    b = rng.normal(size=N)
+    L = np.empty((N, N))
+    out = np.empty(N)
+    assert k.cholesky_solve_k(A, b, L, out)
+    np.testing.assert_allclose(A @ out, b, atol=1e-12)
+    np.testing.assert_allclose(np.tril(L, -1) + np.diag(1 / np.diag(L)), np.linalg.cholesky(A), atol=1e-12)
+    # strided views (as the controller passes M[:n, :n]) and out aliasing b
+    big = np.zeros((N + 3, N + 3))
+    big[:N, :N] = A
+    bb = b.copy()
+    assert k.cholesky_solve_k(big[:N, :N], bb, np.empty((N + 3, N + 3))[:N, :N], bb)
+    np.testing.assert_allclose(A @ bb, b, atol=1e-12)
+    bad = A.copy()
+    bad[3, 3] = -1.0
+    assert not k.cholesky_solve_k(bad, b, L, out)
+    bad = A.copy()
+    bad[4, 2] = np.nan
+    assert not k.cholesky_solve_k(bad, b, L, out)
+
+
+@pytest.mark.parametrize("modes", [(1,), (3,), (1, 1), (2, 2), (4, 1), (2, 3, 1), (1, 1, 1, 1)])
+def test_generated_source_is_valid_python(modes):
+    src = k._accelerations_source((modes,))
+    compile(src, "<generated>", "exec")
+    assert src.count("np.cos(") == len(modes)  # link 1's only under gravity

@@ -1,0 +1,419 @@
+"""``flexarm reproduce``: the report of the paper's case study (quick set), its numbers, figures and HTML."""
+
+import csv
+import html
+import json
+import math
+import os
+import re
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import flexarm
+from flexarm.reproduce import ReproductionSettings, default_settings, run_measures, slow_loop_bandwidth
+from flexarm.reproduce.claims import VERDICTS, evaluate_claims
+from flexarm.reproduce.cli import parse_overrides
+from flexarm.reproduce.figures import arm_shape
+from flexarm.reproduce.measures import METRIC_KEYS, vibration_decay_time
+from flexarm.reproduce.pipeline import experiment_specs, normalise_overrides
+from flexarm.reproduce.runner import RunOutcome, RunSpec, deflection_runaway, truncate_result
+
+FIGURES = [f"fig{k:02d}" for k in range(4, 12)]
+CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+# --------------------------------------------------------------------------- the quick report, once
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("report")
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    proc = subprocess.run([sys.executable, "-m", "flexarm.reproduce", "--out", str(out), "--quick", "--workers", "2"],
+                          capture_output=True, text=True, timeout=900, env=env)
+    assert proc.returncode == 0, f"reproduce failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-6000:]}"
+    summary = json.loads((out / "summary.json").read_text(),
+                         parse_constant=lambda c: pytest.fail(f"summary.json is not strict JSON: {c}"))
+    return out, summary, proc
+
+
+def _close(a, b):
+    if a is None or b is None:
+        return a is None and b is None
+    if isinstance(a, float) and math.isnan(a):
+        return b is None or (isinstance(b, float) and math.isnan(b))
+    return math.isclose(float(a), float(b), rel_tol=1e-12, abs_tol=0.0)
+
+
+def _none_if_nan(v):
+    return None if isinstance(v, float) and not math.isfinite(v) else v
+
+
+def test_command_output(report):
+    out, summary, proc = report
+    assert "report:" in proc.stdout and "report.html" in proc.stdout
+    assert "figure runs" in proc.stderr and "sweep runs and figures" in proc.stderr  # tqdm bars on stderr
+    assert summary["settings"]["quick"] is True
+    assert summary["command"].startswith("flexarm reproduce")
+
+
+def test_every_file_written(report):
+    out, summary, _ = report
+    for name in ["report.html", "report.md", "summary.json", "animation.gif", "sweep_speed.csv", "sweep_payload.csv",
+                 "runs.csv", "table_performance.csv", "table_design.csv", "table_kf.csv", "claims.csv"]:
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    for fig in FIGURES:
+        entry = summary["figures"][fig]
+        assert entry["file"] == f"{fig}.png"
+        assert entry["data"], fig
+        for data in entry["data"]:
+            assert (out / data).is_file(), (fig, data)
+
+
+def test_figures_are_valid_images(report):
+    from PIL import Image
+
+    out, _, _ = report
+    for fig in FIGURES:
+        path = out / f"{fig}.png"
+        with Image.open(path) as im:
+            im.verify()
+        with Image.open(path) as im:
+            assert im.format == "PNG"
+            assert im.size[0] >= 1200 and im.size[1] >= 800, (fig, im.size)
+            im.load()
+            assert np.unique(np.asarray(im.convert("L"))).size > 10, f"{fig} looks blank"
+    with Image.open(out / "animation.gif") as im:
+        assert im.format == "GIF" and im.n_frames > 5
+
+
+def test_summary_equals_metrics_recomputed_from_saved_series(report):
+    out, summary, _ = report
+    s = summary["settings"]
+    checked_ok = checked_div = 0
+    for run in summary["runs"]:
+        if not run["file"]:
+            continue
+        res = flexarm.load_result(out / run["file"])
+        assert res.controller == run["controller"]
+        assert res.n_samples == run["n_samples"]
+        assert math.isclose(float(res.trajectory.speed[0]), run["speed"])
+        if run["status"] == "ok":
+            metrics, extras = run_measures(res, s["band"], s["vibration_fraction"])
+            for mine, theirs in zip(metrics, run["metrics"]):
+                for key in METRIC_KEYS:
+                    assert _close(_none_if_nan(mine[key]), theirs[key]), (run["id"], key, mine[key], theirs[key])
+            for key, values in extras.items():
+                for mine, theirs in zip(values, run["extras"][key]):
+                    assert _close(_none_if_nan(mine), theirs), (run["id"], key)
+            assert math.isclose(res.t[-1], s["duration"])
+            checked_ok += 1
+        else:
+            assert run["diverged_at"] is not None and run["message"]
+            assert all(m[k] is None for m in run["metrics"] for k in METRIC_KEYS), run["id"]
+            assert res.t[-1] <= run["diverged_at"] + 1e-9
+            checked_div += 1
+    assert checked_ok + checked_div == 15  # the figure runs: 5 cases x 3 controllers
+
+
+def test_tables_and_csv_agree_with_the_runs(report):
+    out, summary, _ = report
+    runs = {r["id"]: r for r in summary["runs"]}
+    for row in summary["tables"]["performance"]:
+        run = runs[row["run_id"]]
+        m = run["metrics"][row["joint"] - 1]
+        assert _close(row["overshoot"], m["overshoot"]) and _close(row["settling_time"], m["settling_time"])
+        assert row["status"] == run["status"]
+    with (out / "sweep_speed.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 3 * len(summary["settings"]["speed_grid"])
+    for row in rows:
+        run = runs[row["run_id"]]
+        assert row["status"] == run["status"]
+        for j in (1, 2):
+            for key in ("overshoot", "settling_time", "rms_error"):
+                v = row[f"{key}_{j}"]
+                assert _close(None if v == "" else float(v), run["metrics"][j - 1][key]), (row["run_id"], key)
+    assert summary["counts"]["runs"] == len(summary["runs"])
+    assert summary["counts"]["diverged"] == sum(r["status"] == "diverged" for r in summary["runs"])
+
+
+def test_claims_have_verdicts_from_the_numbers(report):
+    out, summary, _ = report
+    runs = {r["id"]: r for r in summary["runs"]}
+    assert len(summary["claims"]) >= 30
+    for c in summary["claims"]:
+        assert c["verdict"] in VERDICTS, c
+        assert c["evidence"]
+        diverged = [runs[i] for i in c["diverged_runs"]]
+        assert all(r["status"] == "diverged" for r in diverged)
+        if diverged:
+            assert c["verdict"] == "does not hold (diverged)", c["id"]
+        else:
+            assert c["verdict"] != "does not hold (diverged)", c["id"]
+    ids = {c["id"] for c in summary["claims"]}
+    assert {"S1", "4.2c", "4.3b", "4.4a", "4.4g", "4.4l", "A1", "A5"} <= ids
+
+
+def test_report_states_settings_design_and_divergence(report):
+    out, summary, _ = report
+    md = (out / "report.md").read_text()
+    for fig in FIGURES:
+        assert f"{fig}.png" in md
+    assert "animation.gif" in md and "magnified" in md
+    assert "6.20" in md and "-3 dB" in md           # the paper's slow-loop bandwidth and how ours is computed
+    assert "K_f" in md and "0.0167" in md and "59.81" in md
+    assert "4 s per run" in md
+    for run in summary["runs"]:
+        if run["file"] and run["status"] == "diverged":
+            assert f"diverged at t = {run['diverged_at']:.3g} s" in md, run["id"]
+    design = {r["quantity"]: r for r in summary["design"]["rows"]}
+    bw = design["slow-loop bandwidth"]
+    assert bw["paper_value"] == 6.20
+    assert math.isclose(np.atleast_1d(bw["value"])[0], 6.2059838, rel_tol=1e-6)
+    assert summary["design"]["K_f"]["paper"][0][0] == -0.0342 and len(summary["design"]["K_f"]["ours"]) == 2
+    assert summary["animation"]["magnification"] >= 1
+
+
+def _chromium():
+    path = shutil.which("chromium") or ("/usr/bin/chromium" if os.path.exists("/usr/bin/chromium") else None)
+    if path is None:
+        msg = ("the chromium binary is missing: install Debian's chromium package (.ci/run does "
+               "'apt-get install -y chromium')")
+        if os.environ.get("CI"):
+            pytest.fail(msg)
+        pytest.skip(msg)
+    return path
+
+
+_CHECK = """<script>
+window.__errors = [];
+window.addEventListener('error', function (e) {
+  var t = e.target;
+  window.__errors.push('error: ' + (e.message || (t && (t.src || t.href)) || 'unknown'));
+}, true);
+(function () {
+  var orig = console.error;
+  console.error = function () {
+    window.__errors.push('console.error: ' + Array.prototype.join.call(arguments, ' '));
+    return orig.apply(console, arguments);
+  };
+})();
+window.addEventListener('load', function () {
+  var imgs = Array.prototype.slice.call(document.images);
+  var pre = document.createElement('pre');
+  pre.id = '__check';
+  pre.textContent = JSON.stringify({
+    images: imgs.map(function (i) { return [i.getAttribute('src'), i.complete, i.naturalWidth, i.naturalHeight]; }),
+    errors: window.__errors
+  });
+  document.body.appendChild(pre);
+});
+</script>"""
+
+
+def test_report_html_in_headless_chromium(report, tmp_path):
+    chromium = _chromium()
+    out, summary, _ = report
+    text = (out / "report.html").read_text()
+    assert "<script" not in text  # the report itself needs no JavaScript
+    assert "http://" not in text and "https://" not in text  # opens from disk, nothing remote
+    flags = CHROMIUM_FLAGS + [f"--user-data-dir={tmp_path / 'profile'}"]
+
+    shot = tmp_path / "report.png"
+    proc = subprocess.run([chromium, *flags, f"--screenshot={shot}", "--window-size=1280,2400",
+                           "--virtual-time-budget=10000", (out / "report.html").as_uri()],
+                          capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0 and shot.is_file(), proc.stderr[-3000:]
+    from PIL import Image
+
+    with Image.open(shot) as im:
+        assert im.size == (1280, 2400)
+        assert np.unique(np.asarray(im.convert("L"))).size > 10
+
+    # same page with a probe script next to it (relative image paths resolve the same way)
+    probe = out / "_chromium_check.html"
+    probe.write_text(text.replace("<head>", "<head>\n" + _CHECK, 1))
+    proc = subprocess.run([chromium, *flags, "--enable-logging=stderr", "--v=0", "--virtual-time-budget=10000",
+                           "--dump-dom", probe.as_uri()], capture_output=True, text=True, timeout=180)
+    probe.unlink()
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    m = re.search(r'<pre id="__check">(.*?)</pre>', proc.stdout, re.S)
+    assert m, f"probe result missing from the DOM:\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}"
+    result = json.loads(html.unescape(m.group(1)))
+    srcs = [i[0] for i in result["images"]]
+    assert set(srcs) == {f"{f}.png" for f in FIGURES} | {"animation.gif"}, srcs
+    broken = [i for i in result["images"] if not (i[1] and i[2] > 0)]
+    assert not broken, f"images that did not load: {broken}"
+    assert result["errors"] == [], result["errors"]
+    console = [line for line in proc.stderr.splitlines() if ":CONSOLE" in line]
+    assert console == [], console
+
+
+# --------------------------------------------------------------------------- units (fast)
+def test_slow_loop_bandwidth_is_the_minus_3_db_point():
+    kp, kd = 6.25, 5.0
+    w = slow_loop_bandwidth(kp, kd)
+    g = abs((kd * 1j * w + kp) / ((1j * w) ** 2 + kd * 1j * w + kp))
+    assert math.isclose(g, 1 / math.sqrt(2), rel_tol=1e-12)
+    assert round(w, 2) == 6.21 and abs(w - 6.20) < 0.01  # the paper prints 6.20
+    with pytest.raises(ValueError):
+        slow_loop_bandwidth(0.0, 5.0)
+
+
+def test_arm_shape_follows_the_model_kinematics():
+    arm = flexarm.cases.liu2018()
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        x = np.concatenate([rng.uniform(-2, 2, 2), rng.normal(scale=0.05, size=arm.n_modes)])
+        for mag in (1.0, 10.0):
+            shapes = arm_shape(arm, x, mag)
+            xm = x.copy()
+            xm[2:] *= mag
+            tips = arm.tip_positions(xm)
+            for i, pts in enumerate(shapes):
+                assert np.allclose(pts[-1], tips[i], atol=1e-12)
+            assert np.allclose(shapes[0][0], 0.0) and np.allclose(shapes[1][0], tips[0])
+    rigid = arm_shape(arm, np.array([0.0, np.pi / 2, 0.3, 0.1, 0.2, 0.0]), 0.0, points=2)
+    assert np.allclose(rigid[1][-1], [2.0, 1.6])
+
+
+def test_vibration_decay_time():
+    t = np.linspace(0, 10, 1001)
+    w = np.exp(-t)[:, None] * np.sin(20 * t)[:, None]
+    d = vibration_decay_time(t, w, 0.05)[0]
+    assert 2.5 < d < 3.2  # exp(-t) = 0.05 near t = 3
+    assert np.isnan(vibration_decay_time(t, np.sin(t)[:, None], 0.05)[0])  # never decays
+    assert np.isnan(vibration_decay_time(t, np.zeros((t.size, 1)))[0])
+
+
+def test_add_parser_hooks_into_an_argparse_cli():
+    import argparse
+
+    from flexarm.reproduce.cli import add_parser, run_command
+
+    parser = argparse.ArgumentParser(prog="flexarm")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_parser(sub)
+    args = parser.parse_args(["reproduce", "--out", "x", "--quick", "--workers", "3", "--set", "eso_omega0=30"])
+    assert args.func is run_command and args.command == "reproduce"
+    assert args.out == "x" and args.quick and args.workers == 3 and args.set == ["eso_omega0=30"]
+    args = parser.parse_args(["reproduce"])
+    assert args.out == "flexarm-report" and not args.quick and args.workers is None and args.case == "liu2018"
+    proc = subprocess.run([sys.executable, "-m", "flexarm.reproduce", "--help"], capture_output=True, text=True)
+    assert proc.returncode == 0 and "--quick" in proc.stdout and "--workers" in proc.stdout
+
+
+def test_overrides_parsing():
+    assert parse_overrides(["eso_omega0=30", "adrc-npd.kp=[4, 4]", "rate_source=true"]) == {
+        "eso_omega0": 30, "adrc-npd": {"kp": [4, 4]}, "rate_source": True}
+    per = normalise_overrides({"eso_omega0": 30.0, "adrc-npd": {"eso_omega0": 10.0, "kp": 4.0}})
+    assert per["pd"] == {"eso_omega0": 30.0} and per["adrc-npd"] == {"eso_omega0": 10.0, "kp": 4.0}
+    with pytest.raises(ValueError):
+        parse_overrides(["nonsense"])
+    with pytest.raises(ValueError):
+        normalise_overrides({"adrc-pd": 3.0})
+
+
+def test_settings_and_experiment_set():
+    full = default_settings()
+    assert len(full.speed_grid) >= 25 and min(full.speed_grid) == 1.0 and max(full.speed_grid) == 50.0
+    assert len(full.payload_levels) >= 5 and full.payload_levels[0] == 0.0 and full.payload_levels[-1] == 24.75
+    assert full.duration == 8.0 and full.dt == 5e-4
+    plan = experiment_specs(full)
+    keys = [s.key for s in plan["specs"]]
+    assert len(keys) == len(set(keys))
+    series = [s for s in plan["specs"] if s.keep_series]
+    assert len(series) == 15  # Figs. 4-7 and 10, three controllers each
+    assert len(plan["speed_sweep"]) == 3 * len(full.speed_grid)
+    with pytest.raises(ValueError):
+        ReproductionSettings(duration=1.0001, speed_grid=(1,), payload_levels=(0,), payload_speed_grid=(1,))
+    with pytest.raises(ValueError):
+        ReproductionSettings(speed_grid=(), payload_levels=(0,), payload_speed_grid=(1,))
+
+
+def _fake(ctrl, speed, payload, diverged=False, os_=(5.0, 5.0), ts=(2.0, 2.0)):
+    spec = RunSpec(ctrl, speed, payload)
+    metrics = [{"joint": j + 1, **{k: (math.nan if diverged else 1.0) for k in METRIC_KEYS}} for j in range(2)]
+    if not diverged:
+        for j in range(2):
+            metrics[j]["overshoot"], metrics[j]["settling_time"] = os_[j], ts[j]
+    extras = {"vibration_decay_time": [1.0, 1.0], "reference_end_fraction": [0.3, 0.3],
+              "initial_stage_peak_error": [0.1, 0.1]}
+    return RunOutcome(spec=spec, status="diverged" if diverged else "ok", diverged_at=0.01 if diverged else None,
+                      message="x" if diverged else None, metrics=metrics, extras=extras, wall_time=0.0, n_samples=1)
+
+
+def test_claim_verdicts_follow_the_numbers():
+    s = default_settings(True)
+    claim = [c for c in flexarm.reproduce.claims.CLAIMS if c.id == "4.2c"]
+
+    def verdict(outcomes):
+        return evaluate_claims({o.spec.key: o for o in outcomes}, s, claims=claim)[0]["verdict"]
+
+    good = [_fake("adrc-pd", 2.0, 0.0, os_=(4.75, 4.82), ts=(2.49, 2.29)),
+            _fake("pd", 2.0, 0.0, os_=(8.76, 13.2), ts=(2.99, 3.17))]
+    assert verdict(good) == "holds"
+    bad = [_fake("adrc-pd", 2.0, 0.0, os_=(9.0, 4.82), ts=(2.49, 2.29)), good[1]]
+    assert verdict(bad) == "does not hold"
+    unsettled_adrc = [_fake("adrc-pd", 2.0, 0.0, os_=(4.75, 4.82), ts=(math.nan, 2.29)), good[1]]
+    assert verdict(unsettled_adrc) == "does not hold"  # not settled = longer than the record
+    diverged = [good[0], _fake("pd", 2.0, 0.0, diverged=True)]
+    assert verdict(diverged) == "does not hold (diverged)"
+    assert verdict(good[:1]) == "not evaluated"
+
+
+def test_every_claim_evaluates_when_no_run_diverged():
+    from flexarm.reproduce.measures import EXTRA_KEYS
+
+    s = default_settings()
+    rng = np.random.default_rng(0)
+    outcomes = {}
+    for spec in experiment_specs(s)["specs"]:
+        metrics = [{"joint": j + 1, **{k: float(rng.uniform(0.1, 5.0)) for k in METRIC_KEYS}} for j in range(2)]
+        extras = {k: [float(rng.uniform(0.1, 1.0)) for _ in range(2)] for k in EXTRA_KEYS}
+        outcomes[spec.key] = RunOutcome(spec=spec, status="ok", diverged_at=None, message=None, metrics=metrics,
+                                        extras=extras, wall_time=0.0, n_samples=1)
+    design = {"separation": {"free_over_bandwidth": 9.6, "omega_min_free_rad_s": 59.8, "slow_bandwidth_rad_s": 6.2,
+                             "lowest_locked_rad_s": 4.9, "eso_omega0_rad_s": 20.0}}
+    claims = evaluate_claims(outcomes, s, design)
+    assert {c["verdict"] for c in claims} <= {"holds", "does not hold"}
+    assert next(c for c in claims if c["id"] == "S1")["verdict"] == "holds"
+    assert next(c for c in claims if c["id"] == "P1")["verdict"] == "holds"
+
+
+def test_deflection_runaway_cuts_the_run():
+    arm = flexarm.cases.liu2018()
+    ctrl = flexarm.controllers.from_paper("adrc-npd", arm)
+    traj = flexarm.trajectories.Maneuver(final=(np.pi / 3, np.pi / 4), speed=(2.0, 2.0))
+    res = flexarm.simulate(arm, ctrl, traj, duration=0.05)
+    assert deflection_runaway(res, arm, 1.0) is None
+    hit = deflection_runaway(res, arm, 1e-9)
+    assert hit is not None
+    k, link, value = hit
+    assert abs(value) > 1e-9 * arm.links[link].length
+    cut = truncate_result(res, k + 1)
+    assert cut.n_samples == k + 1 and np.array_equal(cut.theta, res.theta[: k + 1])
+    assert deflection_runaway(res, arm, None) is None
+
+
+def test_custom_settings_and_overrides(tmp_path):
+    tiny = ReproductionSettings(duration=0.3, speed_grid=(2.0, 50.0), payload_levels=(0.0, 24.75),
+                                payload_speed_grid=(2.0, 50.0), error_speed=10.0, animation_duration=0.2,
+                                animation_frame_step=0.1, figure_dpi=100)
+    summary = flexarm.reproduce.run_reproduction(tmp_path, workers=1, settings=tiny, progress=False,
+                                                 controller_overrides={"eso_omega0": 30.0,
+                                                                       "adrc-npd": {"eso_omega0": 25.0}})
+    assert summary["controllers"]["adrc-pd"]["eso_omega0"] == [30.0, 30.0]
+    assert summary["controllers"]["adrc-npd"]["eso_omega0"] == [25.0, 25.0]
+    assert summary["controller_overrides"]["pd"] == {"eso_omega0": 30.0}
+    assert summary["settings"]["duration"] == 0.3 and summary["workers"] == 1
+    md = (tmp_path / "report.md").read_text()
+    assert "eso_omega0" in md and "Controller overrides: none" not in md
+    for fig in FIGURES:
+        assert (tmp_path / f"{fig}.png").is_file()
+    with pytest.raises(ValueError):
+        flexarm.reproduce.run_reproduction(tmp_path, case="no-such-case", settings=tiny)
