@@ -171,14 +171,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv=None) -> int:
-    parser = build_parser()
+def run_parser(parser: argparse.ArgumentParser, argv=None, name: str | None = None) -> int:
+    """Parse ``argv`` and run the chosen command; a ``ValueError`` becomes a one-line error and exit status 2."""
     args = parser.parse_args(argv)
     try:
         return args.func(args)
     except ValueError as exc:
-        print(f"flexarm {args.command}: error: {exc}", file=sys.stderr)
+        print(f"flexarm {name or args.command}: error: {exc}", file=sys.stderr)
         return 2
+
+
+def main(argv=None) -> int:
+    return run_parser(build_parser(), argv)
 
 
 if __name__ == "__main__":  # pragma: no cover

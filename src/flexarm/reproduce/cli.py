@@ -9,7 +9,6 @@ from __future__ import annotations
 import argparse
 import json
 import shlex
-import sys
 
 __all__ = ["add_parser", "build_parser", "main", "run_command", "parse_overrides"]
 
@@ -95,10 +94,6 @@ def run_command(args) -> int:
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        return args.func(args)
-    except ValueError as exc:
-        print(f"flexarm reproduce: error: {exc}", file=sys.stderr)
-        return 2
+    from ..cli import run_parser
+
+    return run_parser(build_parser(), argv, name="reproduce")

@@ -58,7 +58,7 @@ class ReproductionSettings:
     deflection_limit : float or None
         A run also counts as diverged, from the first sample on, when the tip deflection of a link
         exceeds this multiple of its length (the assumed-modes model describes small deflections;
-        ``flexarm.simulate`` itself stops only at 10 link lengths).  ``None``: only ``SimulationDiverged``.
+        ``flexarm.simulate`` itself stops when a single modal coordinate exceeds the link length).  ``None``: only ``SimulationDiverged``.
     animation_duration, animation_frame_step : float
         Simulated time shown in the GIF and time between frames (s).
     animation_fps : int

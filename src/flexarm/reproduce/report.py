@@ -133,7 +133,7 @@ def write_report(out: Path, summary: dict, settings) -> None:
         f"root-mean-square); residual vibration = RMS tip deflection after the desired maneuver ends (t > pi/omega); "
         f"vibration decay time = last time |tip deflection| exceeds {s['vibration_fraction']:.0%} of its peak.",
         "A run **diverged** when flexarm.simulate raises SimulationDiverged (state non-finite or beyond its "
-        "limits: 1000 rad on angles, 10 link lengths on modal coordinates)"
+        "limits: 1000 rad on angles, one link length on every modal coordinate)"
         + (f" or, from the first such sample on, when a link's tip deflection exceeds {s['deflection_limit']:g} x "
            f"its length (the assumed-modes model describes small deflections)" if s.get("deflection_limit") else "")
         + "; the run is cut there, its metrics are NaN.",
