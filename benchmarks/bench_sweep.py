@@ -161,6 +161,8 @@ def main(argv=None) -> int:
     load1 = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"machine: {os.cpu_count()} cores, 1-min load average {load0:.2f} at start, {load1:.2f} at end "
           "(other processes' load lowers the parallel figures)")
+    print("note: a case that diverges stops there (see ok/failed), so the rates depend on the current physics; "
+          "the single-case loop runs the same cases")
     if "processes" in results and "threads" in results:
         pick = "processes" if results["processes"] >= results["threads"] else "threads"
         print(f"local engine: {pick} ({results['processes']:.2f} vs {results['threads']:.2f} cases/s)")

@@ -231,3 +231,22 @@ def test_worker_death_loses_chunks_but_not_the_store(tmp_path, monkeypatch):
     again = run_sweep(spec, tmp_path / "w", workers=2, engine="processes", progress=False)
     assert again.skipped == s.ran and again.ran == s.lost and again.lost == 0
     assert len(load_results(tmp_path / "w")) == 8
+
+
+def test_adaptive_chunk_size():
+    from flexarm.sweep.runner import _AdaptiveSize, auto_chunk_size
+
+    s = _AdaptiveSize(initial=10, target=2.0, slots=2, total=1000)
+    sizes = [s()]
+    s.observe(worker_s=0.1, cases=10)  # 10 ms per case: chunks grow towards 2 s of work ...
+    sizes += [s() for _ in range(3)]
+    assert sizes[1] > 10 and sum(sizes) <= 1000
+    while s.left > 0:
+        s.observe(worker_s=0.1, cases=10)
+        sizes.append(s())
+    assert sum(sizes) == 1000 and sizes[-1] <= 3  # ... and shrink at the end (no long last chunk)
+    fixed = _AdaptiveSize(initial=7, target=2.0, slots=2, total=20, fixed=True)
+    fixed.observe(0.1, 10)
+    assert [fixed() for _ in range(3)] == [7, 7, 6]
+    spec = build_spec(speed="1:50:1000", duration=5.0)
+    assert 1 <= auto_chunk_size(spec, 1000, 2, "processes") <= auto_chunk_size(spec, 1000, 2, "dask") <= 125

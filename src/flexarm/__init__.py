@@ -6,7 +6,7 @@ Rejection Control for a Multiple-Flexible-Link Manipulator", J. Harbin Inst.
 Technol. 25(1):18-28, 2018.
 """
 
-from . import cases, controllers, trajectories
+from . import cases, controllers, sweep, trajectories
 from .arm import FlexibleArm, Link
 from .io import load_arm, save_arm
 from .results import SimulationResult, load_result
@@ -47,6 +47,7 @@ __all__ = [
     "FastSubsystem",
     "boundary_layer_correction",
     "controllers",
+    "sweep",
     "trajectories",
     "simulate",
     "SimulationDiverged",

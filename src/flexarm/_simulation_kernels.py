@@ -210,7 +210,7 @@ def controller_step_k(
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def closed_loop_k(
     plant, p_stiff, design, d_stiff_inv, Cq, ipar, fpar, kp, kd, tkp, tkd, ap, dp, ad, dd, td_par,
     eso_Phi, eso_Gamma, eso_gain, eso_b0, eso_x0, Kf, ref_pos, ref_vel, ref_acc, x, xd, dt, n_steps, control_every,

@@ -22,7 +22,10 @@ bounded number of chunks in flight, so neither the case list nor the results
 are ever held in memory.  The chunk size is chosen so a chunk takes about
 ``CHUNK_SECONDS`` of worker time (the per-chunk cost -- a Dask round trip,
 pickling, writing one parquet part -- is a few to a few tens of ms, i.e.
-well under 5 %), but small enough that every worker gets several chunks.
+well under 5 %), but small enough that every worker gets several chunks: it
+starts from an estimate of the case cost and follows the measured cost as
+chunks come back (diverging cases stop early and are much cheaper), shrinking
+towards the end so no worker is left with a long last chunk.
 """
 
 from __future__ import annotations
@@ -213,13 +216,40 @@ def check_runnable(spec: SweepSpec) -> None:
             raise ValueError(f"the spec's case ({shown}) cannot be built: {exc}") from None
 
 
-def _chunks(cases, size):
+def _chunks(cases, sizer):
+    """Consecutive blocks of the case stream; ``sizer()`` gives the size of the next block."""
     it = iter(cases)
     while True:
-        block = list(islice(it, size))
+        block = list(islice(it, sizer()))
         if not block:
             return
         yield [(c.case_id, c.params) for c in block]
+
+
+class _AdaptiveSize:
+    """Chunk size from the measured cost of a case: ~``target`` s of work per chunk, and never so
+    large that the remaining cases make fewer than 2 chunks per worker slot (no straggling tail)."""
+
+    def __init__(self, initial, target, slots, total, fixed=False):
+        self.size = self.max_size = initial
+        self.target = target
+        self.slots = slots
+        self.left = total  # cases not yet handed out
+        self.fixed = fixed
+
+    def __call__(self):
+        size = min(self.size, self.left) if self.left > 0 else 1
+        self.left -= size
+        return max(1, size)
+
+    def observe(self, worker_s, cases):
+        if self.fixed or cases <= 0 or worker_s <= 0:
+            return
+        per_case = worker_s / cases
+        by_time = math.ceil(self.target / per_case)
+        by_balance = math.ceil(self.left / (2 * self.slots)) if self.left > 0 else 1
+        self.size = int(max(1, min(by_time, by_balance, 1000)))
+        self.max_size = max(self.max_size, self.size)
 
 
 # ---------------------------------------------------------------------------
@@ -465,9 +495,10 @@ def run_sweep(spec: SweepSpec, out, *, workers: int | None = None, scheduler=Non
                 eng = _DaskEngine(core, scheduler)
             summary.workers = eng.slots
             size = chunk_size or auto_chunk_size(spec, to_run, eng.slots, engine)
+            sizer = _AdaptiveSize(size, CHUNK_SECONDS.get(engine, 1.0), eng.slots, to_run, fixed=bool(chunk_size))
             summary.chunk_size = size
             window = max_in_flight or (2 * eng.slots if engine != "serial" else 1)
-            chunks = _chunks(pending(), size)
+            chunks = _chunks(pending(), sizer)
             t_run = time.perf_counter()
             summary.run_s = -t_run  # completed below (or on interruption)
             exhausted = False
@@ -505,6 +536,8 @@ def run_sweep(spec: SweepSpec, out, *, workers: int | None = None, scheduler=Non
                 summary.done += len(rows) - n_failed
                 summary.worker_s += wsec
                 summary.chunks += 1
+                sizer.observe(summary.worker_s, summary.ran)
+                summary.chunk_size = sizer.max_size
                 bar.update(len(rows))
                 if summary.failed:
                     bar.set_postfix(failed=summary.failed, refresh=False)
