@@ -53,16 +53,9 @@ _EXPERIMENT_KEYS = {"case", "arm", "controller", "speed", "final", "payload", "d
 
 
 def _experiment_from_toml(path: str) -> dict:
-    import tomllib
+    from .io import read_toml
 
-    p = Path(path)
-    if not p.is_file():
-        raise ValueError(f"experiment file {path!r} does not exist")
-    with p.open("rb") as fh:
-        try:
-            data = tomllib.load(fh)
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"{path}: not valid TOML: {exc}") from None
+    data = read_toml(path, "experiment file")
     unknown = set(data) - _EXPERIMENT_KEYS
     if unknown:
         raise ValueError(f"unknown key(s) {sorted(unknown)} in {path}: allowed are {sorted(_EXPERIMENT_KEYS)}")

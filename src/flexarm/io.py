@@ -26,7 +26,7 @@ from pathlib import Path
 
 from .arm import FlexibleArm, Link
 
-__all__ = ["load_arm", "arm_from_dict", "arm_to_toml", "save_arm"]
+__all__ = ["load_arm", "arm_from_dict", "arm_to_toml", "save_arm", "read_toml"]
 
 _ARM_KEYS = {"modes", "damping_ratio", "mode_boundary", "hub_inertia", "gravity"}
 _LINK_KEYS = {"length", "density", "rigidity", "tip_mass", "tip_inertia"}
@@ -59,15 +59,21 @@ def arm_from_dict(data: dict) -> FlexibleArm:
     return FlexibleArm(links=built, **arm_table)
 
 
-def load_arm(path) -> FlexibleArm:
-    """Load an arm from a TOML file."""
+def read_toml(path, what: str = "file") -> dict:
+    """Parse a TOML file; a missing file or invalid TOML is a ``ValueError`` naming ``what`` and the path."""
     path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{what} = {str(path)!r} is not allowed: must be an existing .toml file")
     with path.open("rb") as fh:
         try:
-            data = tomllib.load(fh)
+            return tomllib.load(fh)
         except tomllib.TOMLDecodeError as exc:
             raise ValueError(f"{path}: not valid TOML: {exc}") from None
-    return arm_from_dict(data)
+
+
+def load_arm(path) -> FlexibleArm:
+    """Load an arm from a TOML file."""
+    return arm_from_dict(read_toml(path, "arm file"))
 
 
 def _fmt(value) -> str:

@@ -270,8 +270,8 @@ def simulate(arm, controller, trajectory, duration, dt=5e-4, plant=None, control
     setup = prepare(arm, controller, trajectory, duration, dt, plant, control_every, save_every, x0, xd0, divergence_limit)
     status, step, x, xd = run_compiled(setup)
     if status != 0:
-        rows = min(step // setup.save_every + 1, setup.n_saved) if step > 0 else 1
-        rows = max(1, min(rows, (step - 1) // setup.save_every + 1))
+        # rows saved before the step that failed: instants 0 .. step - 1
+        rows = (step - 1) // setup.save_every + 1 if step > 0 else 1
         partial = _build_result(setup, rows)
         labels = setup.plant.coordinate_labels()
         worst = int(np.argmax(np.where(np.isfinite(x), np.abs(x), np.inf)))

@@ -79,13 +79,14 @@ import json
 import math
 import os
 import re
-import tomllib
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
+
+from ..io import read_toml
 
 __all__ = [
     "SweepSpec",
@@ -914,14 +915,7 @@ def _joint_list(label, value, n, check, scalar):
 def load_spec(path) -> SweepSpec:
     """Read and validate a TOML spec (an arm file named in it is relative to the spec)."""
     path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"SPEC = {str(path)!r} is not allowed: must be an existing .toml file")
-    with path.open("rb") as fh:
-        try:
-            data = tomllib.load(fh)
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"{path}: not valid TOML: {exc}") from None
-    return SweepSpec.from_dict(data, base_dir=path.parent)
+    return SweepSpec.from_dict(read_toml(path, "SPEC"), base_dir=path.parent)
 
 
 def build_spec(spec=None, *, case=None, controller=None, speed=None, payload=None, duration=None, dt=None,
@@ -941,13 +935,7 @@ def build_spec(spec=None, *, case=None, controller=None, speed=None, payload=Non
         data = copy.deepcopy(dict(spec))
     else:
         path = Path(spec)
-        if not path.is_file():
-            raise ValueError(f"SPEC = {str(spec)!r} is not allowed: must be an existing .toml file")
-        with path.open("rb") as fh:
-            try:
-                data = tomllib.load(fh)
-            except tomllib.TOMLDecodeError as exc:
-                raise ValueError(f"{path}: not valid TOML: {exc}") from None
+        data = read_toml(path, "SPEC")
         base_dir = path.parent
 
     def table(name):
