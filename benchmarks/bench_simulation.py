@@ -3,9 +3,11 @@
 For each controller on liu2018 (2 links x 2 modes) and on 3x3 and 4x4 arms
 (links x modes), times a 10 s run at dt = 0.5 ms (20,000 RK4 steps, controller
 every step) once compiled, and compares with the plain-Python loop
-(:mod:`flexarm._simulation_reference`) on a short run.  Runs that diverge
-(the paper's settings are unstable on the substitute arm, see docs/control.md)
-are timed over the steps they completed, and that is printed.  Also prints
+(:mod:`flexarm._simulation_reference`) on a short run.  The timed run holds the
+initial configuration (a Step to it, from rest): all 20,000 steps run and the
+per-step work is the same as during a maneuver.  The paper's maneuver is also
+run: with the paper's settings it diverges on the substitute arm (see
+docs/control.md), so it is timed over the steps it completed, printed too.  Also prints
 the start-up time of a new process that imports flexarm and simulates with the
 on-disk numba cache.
 
@@ -72,15 +74,20 @@ def main():
     arms = [("liu2018 (2x2)", flexarm.cases.liu2018())]
     if not args.quick:
         arms += [("3x3", chain(3, 3)), ("4x4", chain(4, 4))]
-    print(f"{'arm':<16}{'controller':<10}{'steps/s':>12}{'steps done':>12}{'status':>8}{'python steps/s':>16}{'speed-up':>10}")
+    print(f"{'arm':<16}{'controller':<10}{'steps/s':>12}{'python steps/s':>16}{'speed-up':>10}"
+          f"{'maneuver steps/s':>18}{'(steps before divergence)':>27}")
     for label, arm in arms:
         n = arm.n_joints
+        hold = flexarm.trajectories.Step(final=[0.0] * n)
         traj = flexarm.trajectories.Maneuver(final=[pi / 3, pi / 4] + [pi / 6] * (n - 2), speed=[2.0] * n)
         for name in flexarm.controllers.CONTROLLER_NAMES:
             ctrl = flexarm.controllers.from_paper(name, arm, mu_resolution=19)
-            sps, steps, status = steps_per_second(arm, ctrl, traj, duration, repeats=2 if args.quick else 3)
-            py = python_steps_per_second(arm, ctrl, traj, steps=min(40, max(steps, 2)))
-            print(f"{label:<16}{name:<10}{sps:>12,.0f}{steps:>12d}{status:>8d}{py:>16,.0f}{sps / py:>10,.0f}")
+            sps, steps, status = steps_per_second(arm, ctrl, hold, duration, repeats=2 if args.quick else 3)
+            assert status == 0 and steps == 20000
+            py = python_steps_per_second(arm, ctrl, hold, steps=40)
+            msps, msteps, mstatus = steps_per_second(arm, ctrl, traj, duration, repeats=2)
+            tail = "finished" if mstatus == 0 else f"diverged after {msteps}"
+            print(f"{label:<16}{name:<10}{sps:>12,.0f}{py:>16,.0f}{sps / py:>10,.0f}{msps:>18,.0f}{tail:>27}")
     out = subprocess.run([sys.executable, "-c", STARTUP], capture_output=True, text=True, check=True).stdout.split()
     print(f"new process: import + build controller {out[0]} s, first simulate call (cached kernels) {out[1]} s")
 
