@@ -26,7 +26,7 @@ import numpy as np
 import scipy.linalg
 
 from . import _dynamics_kernels as _k
-from ._validation import choice, in_interval, integer_at_least, nonnegative, positive
+from ._validation import choice, in_interval, integer_at_least, nonnegative, per_joint, positive
 from .modes import ClampedMassModes, clamped_mass_modes
 
 __all__ = ["Link", "FlexibleArm", "ArmArrays"]
@@ -147,25 +147,12 @@ class FlexibleArm:
             if not isinstance(link, Link):
                 raise ValueError(f"links[{i}] must be a flexarm.Link, got {type(link).__name__}")
         n = len(links)
-        if np.isscalar(modes):
-            counts = (integer_at_least("modes", modes, 1),) * n
-        else:
-            counts = tuple(modes)
-            if len(counts) != n:
-                raise ValueError(f"modes must be an int or have {n} entries (one per link), got {len(counts)}")
-            counts = tuple(integer_at_least(f"modes[{i}]", c, 1) for i, c in enumerate(counts))
+        counts = per_joint("modes", modes, n, lambda name, v: integer_at_least(name, v, 1))
         self.links = links
         self.modes = counts
         self.damping_ratio = in_interval("damping_ratio", damping_ratio, 0.0, 1.0)
         self.mode_boundary = choice("mode_boundary", mode_boundary, MODE_BOUNDARIES)
-        if hub_inertia is None:
-            hub = (0.0,) * n
-        else:
-            hub = tuple(hub_inertia)
-            if len(hub) != n:
-                raise ValueError(f"hub_inertia must have {n} entries (one per joint), got {len(hub)}")
-            hub = tuple(nonnegative(f"hub_inertia[{i}]", h) for i, h in enumerate(hub))
-        self.hub_inertia = hub
+        self.hub_inertia = (0.0,) * n if hub_inertia is None else per_joint("hub_inertia", hub_inertia, n, nonnegative)
         if gravity is None:
             grav = (0.0, 0.0)
         else:

@@ -46,6 +46,7 @@ import numpy as np
 import scipy.linalg
 
 from ._validation import choice, integer_at_least, nonnegative, positive
+from ._validation import per_joint as _per_joint
 from .control import PAPER_NPD_PARAMETERS, PAPER_TD_PARAMETERS, pd_gains_from_poles
 from .timescale import fast_subsystem, inverse_mass_blocks, perturbation_parameter
 
@@ -71,15 +72,6 @@ def lqr_gain(A, B, Q, R) -> np.ndarray:
     """
     P = scipy.linalg.solve_continuous_are(A, B, Q, R)
     return np.linalg.solve(R, B.T @ P)
-
-
-def _per_joint(name, value, n, check):
-    if np.isscalar(value):
-        return (check(name, value),) * n
-    items = list(value)
-    if len(items) != n:
-        raise ValueError(f"{name} must have {n} entries (one per joint), got {len(items)}")
-    return tuple(check(f"{name}[{i}]", v) for i, v in enumerate(items))
 
 
 def _alpha(name, value):
