@@ -157,6 +157,17 @@ def _per_joint(
     return arr
 
 
+def _endpoints(cls: str, final: Any, initial: Any) -> tuple[FloatArray, FloatArray]:
+    """Validated ``final`` (n,) and ``initial`` (n,; zeros when ``None``) of a trajectory."""
+    final = _per_joint(cls, "final", final, None)
+    if initial is None:
+        initial = np.zeros(final.size)
+        initial.flags.writeable = False
+    else:
+        initial = _per_joint(cls, "initial", initial, final.size)
+    return final, initial
+
+
 def _as_time(t: ArrayLike) -> FloatArray:
     """Validate evaluation times: scalar or 1-D, finite."""
     arr = np.asarray(t, dtype=np.float64)
@@ -298,14 +309,8 @@ class Maneuver(Trajectory):
 
     def __post_init__(self) -> None:
         cls = type(self).__name__
-        final = _per_joint(cls, "final", self.final, None)
-        n = final.size
-        speed = _per_joint(cls, "speed", self.speed, n, lower=0.0, lower_open=True)
-        if self.initial is None:
-            initial = np.zeros(n)
-            initial.flags.writeable = False
-        else:
-            initial = _per_joint(cls, "initial", self.initial, n)
+        final, initial = _endpoints(cls, self.final, self.initial)
+        speed = _per_joint(cls, "speed", self.speed, final.size, lower=0.0, lower_open=True)
         object.__setattr__(self, "final", final)
         object.__setattr__(self, "speed", speed)
         object.__setattr__(self, "initial", initial)
@@ -393,14 +398,8 @@ class Step(Trajectory):
 
     def __post_init__(self) -> None:
         cls = type(self).__name__
-        final = _per_joint(cls, "final", self.final, None)
-        n = final.size
-        time = _per_joint(cls, "time", self.time, n, lower=0.0, lower_open=False)
-        if self.initial is None:
-            initial = np.zeros(n)
-            initial.flags.writeable = False
-        else:
-            initial = _per_joint(cls, "initial", self.initial, n)
+        final, initial = _endpoints(cls, self.final, self.initial)
+        time = _per_joint(cls, "time", self.time, final.size, lower=0.0, lower_open=False)
         object.__setattr__(self, "final", final)
         object.__setattr__(self, "time", time)
         object.__setattr__(self, "initial", initial)
