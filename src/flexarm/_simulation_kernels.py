@@ -33,6 +33,20 @@ STATUS_MESSAGES = {
 }
 
 
+@njit(inline="always")
+def _borrow_arm(a):
+    """The 15 arm arrays of ``ArmArrays.dynamics_args()`` as borrowed views (no reference counting)."""
+    return (_borrow(a[0]), _borrow(a[1]), _borrow(a[2]), _borrow(a[3]), _borrow(a[4]), _borrow(a[5]), _borrow(a[6]),
+            _borrow(a[7]), _borrow(a[8]), _borrow(a[9]), _borrow(a[10]), _borrow(a[11]), _borrow(a[12]),
+            _borrow(a[13]), _borrow(a[14]))
+
+
+@njit(inline="always")
+def _borrow_bufs(b):
+    """The solver buffers (M, H, rhs, L, work) as borrowed views."""
+    return (_borrow(b[0]), _borrow(b[1]), _borrow(b[2]), _borrow(b[3]), _borrow(b[4]))
+
+
 @njit(cache=True)
 def rk4_step_k(x, xd, tau, dt, plant, stiff, bufs, stage):
     """One classical RK4 step of ``M xdd + H + K x = [tau; 0]`` in place on ``x, xd``.
@@ -42,13 +56,9 @@ def rk4_step_k(x, xd, tau, dt, plant, stiff, bufs, stage):
     positive definite at a stage.
     """
     # borrowed views (no reference counting) of everything passed on 4 times per step
-    (nm, off, ln, c0, c1, c2, jt, jh, v, sv, w, tip, sl, g, damp) = plant
-    nm, off, ln, c0, c1, c2 = _borrow(nm), _borrow(off), _borrow(ln), _borrow(c0), _borrow(c1), _borrow(c2)
-    jt, jh, v, sv, w, tip = _borrow(jt), _borrow(jh), _borrow(v), _borrow(sv), _borrow(w), _borrow(tip)
-    sl, g, damp, stiff = _borrow(sl), _borrow(g), _borrow(damp), _borrow(stiff)
-    M, H, rhs, L, work = bufs
-    M, H, rhs, L, work = _borrow(M), _borrow(H), _borrow(rhs), _borrow(L), _borrow(work)
-    x, xd, tau = _borrow(x), _borrow(xd), _borrow(tau)
+    (nm, off, ln, c0, c1, c2, jt, jh, v, sv, w, tip, sl, g, damp) = _borrow_arm(plant)
+    M, H, rhs, L, work = _borrow_bufs(bufs)
+    x, xd, tau, stiff = _borrow(x), _borrow(xd), _borrow(tau), _borrow(stiff)
     N = x.shape[0]
     xs = _borrow(stage[0])
     vs = _borrow(stage[1])
@@ -95,12 +105,8 @@ def controller_step_k(
     use_fast, use_blc, rate_kind (0 TD, 1 true)]; ``fpar`` = [Tc, mu, rate_td_r, rate_td_h0].
     Returns False if the design model's mass matrix is not positive definite.
     """
-    (nm, off, ln, c0, c1, c2, jt, jh, v, sv, w, tip, sl, g, damp) = design
-    nm, off, ln, c0, c1, c2 = _borrow(nm), _borrow(off), _borrow(ln), _borrow(c0), _borrow(c1), _borrow(c2)
-    jt, jh, v, sv, w, tip = _borrow(jt), _borrow(jh), _borrow(v), _borrow(sv), _borrow(w), _borrow(tip)
-    sl, g, damp = _borrow(sl), _borrow(g), _borrow(damp)
-    M, H, rhs, L, work = dbufs
-    M, H, rhs, L, work = _borrow(M), _borrow(H), _borrow(rhs), _borrow(L), _borrow(work)
+    (nm, off, ln, c0, c1, c2, jt, jh, v, sv, w, tip, sl, g, damp) = _borrow_arm(design)
+    M, H, rhs, L, work = _borrow_bufs(dbufs)
     theta_m, dtheta_m, qd_m, dqd_true = _borrow(theta_m), _borrow(dtheta_m), _borrow(qd_m), _borrow(dqd_true)
     ref_pos, ref_vel, ref_acc, d_stiff_inv = _borrow(ref_pos), _borrow(ref_vel), _borrow(ref_acc), _borrow(d_stiff_inv)
     ipar, fpar, kp, kd, tkp, tkd = _borrow(ipar), _borrow(fpar), _borrow(kp), _borrow(kd), _borrow(tkp), _borrow(tkd)
@@ -257,14 +263,8 @@ def closed_loop_k(
             s += Cq[j, l] * x[n + l]
         qtd_state[j, 0] = s
     # borrowed views (no reference counting in the hot loop); the owners live until return
-    (p0, p1, p2, p3, p4, p5, p6, p7, p8, p9, p10, p11, p12, p13, p14) = plant
-    plant_b = (_borrow(p0), _borrow(p1), _borrow(p2), _borrow(p3), _borrow(p4), _borrow(p5), _borrow(p6), _borrow(p7),
-               _borrow(p8), _borrow(p9), _borrow(p10), _borrow(p11), _borrow(p12), _borrow(p13), _borrow(p14))
-    (d0, d1, d2, d3, d4, d5, d6, d7, d8, d9, d10, d11, d12, d13, d14) = design
-    design_b = (_borrow(d0), _borrow(d1), _borrow(d2), _borrow(d3), _borrow(d4), _borrow(d5), _borrow(d6), _borrow(d7),
-                _borrow(d8), _borrow(d9), _borrow(d10), _borrow(d11), _borrow(d12), _borrow(d13), _borrow(d14))
-    pb_b = (_borrow(pb[0]), _borrow(pb[1]), _borrow(pb[2]), _borrow(pb[3]), _borrow(pb[4]))
-    db_b = (_borrow(db[0]), _borrow(db[1]), _borrow(db[2]), _borrow(db[3]), _borrow(db[4]))
+    plant_b, design_b = _borrow_arm(plant), _borrow_arm(design)
+    pb_b, db_b = _borrow_bufs(pb), _borrow_bufs(db)
     stage_b, cwork_b, td_state_b, eso_state_b = _borrow(stage), _borrow(cwork), _borrow(td_state), _borrow(eso_state)
     u_prev_b, y_prev_b, qtd_state_b = _borrow(u_prev), _borrow(y_prev), _borrow(qtd_state)
     theta_b, dtheta_b, qd_b, dqd_b = _borrow(theta_m), _borrow(dtheta_m), _borrow(qd_m), _borrow(dqd_m)
