@@ -41,3 +41,18 @@ def random_state(arm, rng, qscale=0.05):
     x[n:] *= qscale
     xd = rng.normal(size=N)
     return x, xd
+
+
+def stiff_geared_arm(modes=1):
+    """A stiff two-link arm with reflected motor inertia on which the paper's three controllers are stable.
+
+    Locked-joint frequencies 103 / 315 rad/s (theta_2 = pi/2), well above the ESO (20 rad/s) and slow-loop
+    (6.2 rad/s) bandwidths, so the nominal loops track (used to test features of the closed loop whose effect
+    must be visible against a working baseline).
+    """
+    L = flexarm.Link
+    return flexarm.FlexibleArm(
+        links=[L(length=1.0, density=2.0, rigidity=2e4, tip_mass=1.0), L(length=0.8, density=1.5, rigidity=1e4, tip_mass=0.5)],
+        modes=modes,
+        hub_inertia=[1.0, 0.5],
+    )

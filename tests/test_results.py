@@ -102,7 +102,7 @@ def test_metrics_uses_total_torque_and_trajectory():
 def test_to_xarray_dims_coords_units():
     r = make_result()
     ds = r.to_xarray()
-    assert dict(ds.sizes) == {"time": 201, "joint": 2, "mode": 4, "eso_state": 3, "axis": 2}
+    assert dict(ds.sizes) == {"time": 201, "joint": 2, "mode": 4, "design_mode": 4, "eso_state": 3, "axis": 2}
     assert list(ds.joint.values) == [1, 2]
     assert list(ds["mode"].values) == ["q11", "q12", "q21", "q22"]
     assert list(ds.eso_state.values) == ["x1", "x2", "x3"]
@@ -123,10 +123,10 @@ def test_to_pandas_columns():
     r = make_result()
     df = r.to_pandas()
     assert df.index.name == "time"
-    assert df.shape == (201, 6 * 2 + 2 * 4 + 2 * 3 + 3 * 2 + 2)
+    assert df.shape == (201, 6 * 2 + 2 * 4 + 2 * 3 + 5 * 2 + 4 + 2)
     for col in ("theta_1", "theta_d_2", "dtheta_1", "theta_d_hat_1", "ddtheta_d_hat_2", "q11",
-                "q22", "dq21", "tau_s_1", "tau_f_2", "tip_deflection_1", "ee_x", "ee_y",
-                "eso_1_3", "eso_2_1"):
+                "q22", "dq21", "tau_s_1", "tau_f_2", "tau_applied_1", "theta_measured_2", "qm_q12",
+                "tip_deflection_1", "ee_x", "ee_y", "eso_1_3", "eso_2_1"):
         assert col in df.columns, col
     np.testing.assert_array_equal(df["eso_2_3"].to_numpy(), r.eso[:, 1, 2])
     np.testing.assert_array_equal(df["q21"].to_numpy(), r.q[:, 2])

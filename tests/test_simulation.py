@@ -64,6 +64,31 @@ def test_compiled_loop_equals_python_loop_with_numpy_plant_and_options(arm):
     assert comp.q.shape[1] == 6 and comp.t.size == 11
 
 
+@pytest.mark.parametrize("name", ["pd", "adrc-pd", "adrc-npd"])
+def test_compiled_loop_equals_python_loop_with_sensors_actuators_and_schedule(name):
+    # every realism option at once, a gain schedule, and a plant with more modes and a payload
+    from conftest import stiff_geared_arm
+
+    from flexarm.actuation import Actuators
+    from flexarm.sensing import Sensors
+
+    arm = stiff_geared_arm()
+    ctrl = from_paper(name, arm, lqr_schedule=12, mu_resolution=19)
+    plant = stiff_geared_arm(modes=2).with_payload_increase(0.5)
+    traj = flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(50.0, 50.0))
+    sens = Sensors(encoder_counts=2048, angle_noise=1e-4, deflection_noise=1e-5, delay=1, seed=5)
+    act = Actuators(torque_limit=(40.0, 15.0), torque_rate_limit=2e4)
+    setup = prepare(arm, ctrl, traj, duration=0.3, dt=5e-4, plant=plant, control_every=2, sensors=sens, actuators=act)
+    comp, ref = _run_both(setup)
+    _compare(comp, ref)
+    for key, c in (("tau", comp.tau_applied), ("theta_m", comp.theta_measured), ("q_m", comp.q_measured)):
+        np.testing.assert_allclose(c, ref[key], rtol=1e-9, atol=1e-9 * max(1.0, np.abs(ref[key]).max()))
+    # the options were active: saturation reached, and theta_2 moved across several schedule cells
+    assert np.isclose(np.abs(comp.tau_applied).max(axis=0), [40.0, 15.0]).any()
+    cells = np.unique(np.floor((comp.theta_measured[:, 1] % (2 * pi)) / (2 * pi / 12)))
+    assert cells.size >= 2
+
+
 def test_rk4_fourth_order_on_the_same_sampled_data_loop(arm):
     # fixed control period 1 ms; RK4 step dt = Tc / k; reference: DOP853 (rtol 1e-11) between samples
     ctrl = from_paper("adrc-pd", arm, rate_source="true", mu_resolution=19)

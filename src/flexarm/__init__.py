@@ -7,10 +7,12 @@ Technol. 25(1):18-28, 2018.
 """
 
 from . import cases, controllers, sweep, trajectories
+from .actuation import Actuators
 from .arm import FlexibleArm, Link
 from .io import load_arm, save_arm
 from .results import SimulationResult, load_result
 from .simulation import SimulationDiverged, simulate
+from .sensing import Sensors
 from .modes import ClampedMassModes, clamped_mass_modes, clamped_mass_roots
 from .timescale import (
     FastSubsystem,
@@ -50,6 +52,8 @@ __all__ = [
     "sweep",
     "trajectories",
     "simulate",
+    "Sensors",
+    "Actuators",
     "SimulationDiverged",
     "SimulationResult",
     "load_result",

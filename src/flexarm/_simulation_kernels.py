@@ -96,10 +96,20 @@ def rk4_step_k(x, xd, tau, dt, plant, stiff, bufs, stage):
 def controller_step_k(
     k_ctrl, theta_m, dtheta_m, qd_m, dqd_true, ref_pos, ref_vel, ref_acc,
     design, d_stiff_inv, ipar, fpar, kp, kd, tkp, tkd, ap, dp, ad, dd, td_par,
-    eso_Phi, eso_Gamma, eso_gain, eso_b0, Kf, td_state, eso_state, u_prev, y_prev, qtd_state,
-    dbufs, cwork, tau_s, tau_f, td_out,
+    eso_Phi, eso_Gamma, eso_gain, eso_b0, Kf_table, Kf_work, td_state, eso_state, u_prev, y_prev, qtd_state,
+    dbufs, cwork, tau_s, tau_f, td_out, tau_max, tau_rate, tau_app, dtau,
 ):
     """Controller update at one control instant; writes ``tau_s``, ``tau_f``, ``td_out`` (n, 3).
+
+    ``Kf_table`` is ``(G, n, 2 nq)``: one fast gain (``G = 1``) or a schedule over
+    ``theta_2 in [0, 2 pi)`` interpolated linearly and periodically into ``Kf_work``.
+
+    Actuator limits (``ipar[7] = 1``, :mod:`flexarm.actuation`): ``tau_app`` holds
+    the torque applied in the previous period on entry and the new applied torque
+    on return.  With ``eso_input = "applied"`` (``ipar[6] = 0``) the controller is
+    limit-aware: the slow torque is limited before the boundary-layer correction
+    uses it, and the ESO's next input is the virtual control actually applied,
+    ``M_tt^-1 (tau_a - tau_f)``.  Without limits ``tau_app = tau_s + tau_f``.
 
     ``ipar`` = [slow_kind (0 ADRC, 1 PD), feedback (0 PD, 1 NPD), eso_kind (0 ZOH, 1 Euler),
     use_fast, use_blc, rate_kind (0 TD, 1 true)]; ``fpar`` = [Tc, mu, rate_td_r, rate_td_h0].
@@ -111,9 +121,10 @@ def controller_step_k(
     ref_pos, ref_vel, ref_acc, d_stiff_inv = _borrow(ref_pos), _borrow(ref_vel), _borrow(ref_acc), _borrow(d_stiff_inv)
     ipar, fpar, kp, kd, tkp, tkd = _borrow(ipar), _borrow(fpar), _borrow(kp), _borrow(kd), _borrow(tkp), _borrow(tkd)
     ap, dp, ad, dd, td_par = _borrow(ap), _borrow(dp), _borrow(ad), _borrow(dd), _borrow(td_par)
-    eso_Phi, eso_Gamma, eso_gain, eso_b0, Kf = _borrow(eso_Phi), _borrow(eso_Gamma), _borrow(eso_gain), _borrow(eso_b0), _borrow(Kf)
+    eso_Phi, eso_Gamma, eso_gain, eso_b0 = _borrow(eso_Phi), _borrow(eso_Gamma), _borrow(eso_gain), _borrow(eso_b0)
     td_state, eso_state, u_prev, y_prev = _borrow(td_state), _borrow(eso_state), _borrow(u_prev), _borrow(y_prev)
     qtd_state, cwork, tau_s, tau_f, td_out = _borrow(qtd_state), _borrow(cwork), _borrow(tau_s), _borrow(tau_f), _borrow(td_out)
+    tau_max, tau_rate, tau_app, dtau = _borrow(tau_max), _borrow(tau_rate), _borrow(tau_app), _borrow(dtau)
     n = theta_m.shape[0]
     nqd = qd_m.shape[0]
     Nd = n + nqd
@@ -177,9 +188,32 @@ def controller_step_k(
     else:
         for i in range(n):
             tau_s[i] = tkp[i] * (ref_pos[k_ctrl, i] - theta_m[i]) + tkd[i] * (ref_vel[k_ctrl, i] - dtheta_m[i])
+    act_on = ipar[7] == 1
+    aware = act_on and ipar[6] == 0
+    if aware:
+        # limit-aware: the slow torque within the actuator's reach before the BLC uses it
+        for i in range(n):
+            lim = _limit_torque(tau_s[i], tau_app[i], tau_max[i], tau_rate[i] * Tc)
+            dtau[i] = lim - tau_s[i]
+            tau_s[i] = lim
     for i in range(n):
         tau_f[i] = 0.0
     if use_fast == 1:
+        G = Kf_table.shape[0]
+        if G == 1:
+            Kf = _borrow(Kf_table[0])
+        else:
+            # gain schedule over theta_2 (controllers.scheduled_gain)
+            Kf = _borrow(Kf_work)
+            two_pi = 2.0 * np.pi
+            pos = (theta_m[1] % two_pi) / two_pi * G
+            fl = np.floor(pos)
+            wgt = pos - fl
+            g0 = int(fl) % G
+            g1 = (g0 + 1) % G
+            for i in range(n):
+                for c in range(2 * nqd):
+                    Kf[i, c] = (1.0 - wgt) * Kf_table[g0, i, c] + wgt * Kf_table[g1, i, c]
         # rate of the measured deflections
         for j in range(nqd):
             if rate_kind == 0:
@@ -213,16 +247,56 @@ def controller_step_k(
             for j in range(nqd):
                 s += Kf[i, j] * (qd_m[j] - qs[j]) * inv_mu2 + Kf[i, nqd + j] * rate_est[n + j] * inv_mu
             tau_f[i] = -s
+    if act_on:
+        for i in range(n):
+            cmd = tau_s[i] + tau_f[i]
+            a = _limit_torque(cmd, tau_app[i], tau_max[i], tau_rate[i] * Tc)
+            tau_app[i] = a
+            if aware:
+                dtau[i] += a - cmd
+        if aware and slow_kind == 0:
+            # the ESO's next input: the virtual control actually applied, u + M_tt^-1 (tau_a - tau_f - M_tt u)
+            ok = cholesky_solve_k(_borrow(M[:n, :n]), dtau, _borrow(L[:n, :n]), dtau)
+            if not ok:
+                return False
+            for i in range(n):
+                u_prev[i] += dtau[i]
+    else:
+        for i in range(n):
+            tau_app[i] = tau_s[i] + tau_f[i]
     return True
+
+
+@njit(inline="always")
+def _limit_torque(cmd, prev, tau_max, step_max):
+    """Rate limit (``|tau - prev| <= step_max``) then saturation (``|tau| <= tau_max``); NaN passes as NaN."""
+    a = cmd
+    if a - prev > step_max:
+        a = prev + step_max
+    elif a - prev < -step_max:
+        a = prev - step_max
+    if a > tau_max:
+        a = tau_max
+    elif a < -tau_max:
+        a = -tau_max
+    return a
 
 
 @njit(cache=True, nogil=True)
 def closed_loop_k(
     plant, p_stiff, design, d_stiff_inv, Cq, ipar, fpar, kp, kd, tkp, tkd, ap, dp, ad, dd, td_par,
-    eso_Phi, eso_Gamma, eso_gain, eso_b0, eso_x0, Kf, ref_pos, ref_vel, ref_acc, x, xd, dt, n_steps, control_every,
-    save_every, limits, rate_limit, out_t, out_x, out_xd, out_td, out_eso, out_taus, out_tauf,
+    eso_Phi, eso_Gamma, eso_gain, eso_b0, eso_x0, Kf_table, ref_pos, ref_vel, ref_acc, x, xd, dt, n_steps, control_every,
+    save_every, limits, rate_limit, noise_theta, noise_q, tau_max, tau_rate,
+    out_t, out_x, out_xd, out_td, out_eso, out_taus, out_tauf, out_tau, out_thm, out_qm,
 ):
     """Run the sampled-data closed loop for ``n_steps`` RK4 steps.
+
+    ``ipar`` = [slow_kind, feedback, eso_kind, use_fast, use_blc, rate_kind,
+    eso_input (0 applied, 1 commanded), actuator limits on, delay (samples)];
+    ``fpar`` = [Tc, mu, rate_td_r, rate_td_h0, encoder quantum (0 = off)].
+    ``noise_theta`` ``(K or 0, n)`` and ``noise_q`` ``(K or 0, nq)`` are the
+    sensor noise samples of the ``K`` control instants (:mod:`flexarm.sensing`);
+    ``tau_max``, ``tau_rate`` the actuator limits (:mod:`flexarm.actuation`).
 
     Returns ``(status, step)``: ``status`` 0 on success, else a code of
     :data:`STATUS_MESSAGES` and the step at which the run stopped; saved rows up
@@ -234,6 +308,8 @@ def closed_loop_k(
     nqp = Np - n
     Nd = n + nqd
     ne = eso_Phi.shape[1]
+    delay = ipar[8]
+    quantum = fpar[4]
     # plant buffers
     pb = (np.empty((Np, Np)), np.empty(Np), np.empty(Np), np.empty((Np, Np)), np.empty((WORK_ROWS, Np)))
     stage = np.empty((10, Np))
@@ -248,9 +324,13 @@ def closed_loop_k(
     dtheta_m = np.empty(n)
     qd_m = np.empty(nqd)
     dqd_m = np.empty(nqd)
+    # measurement ring buffer for the delay: rows theta, dtheta, q, dq of the last delay + 1 instants
+    ring = np.zeros((delay + 1, 2 * Nd))
     tau = np.zeros(n)
     tau_s = np.zeros(n)
     tau_f = np.zeros(n)
+    dtau = np.zeros(n)
+    Kf_work = np.zeros((n, 2 * nqd))
     td_out = np.zeros((n, 3))
     for i in range(n):
         td_state[i, 0] = ref_pos[0, i]
@@ -269,13 +349,21 @@ def closed_loop_k(
     u_prev_b, y_prev_b, qtd_state_b = _borrow(u_prev), _borrow(y_prev), _borrow(qtd_state)
     theta_b, dtheta_b, qd_b, dqd_b = _borrow(theta_m), _borrow(dtheta_m), _borrow(qd_m), _borrow(dqd_m)
     tau_b, tau_s_b, tau_f_b, td_out_b = _borrow(tau), _borrow(tau_s), _borrow(tau_f), _borrow(td_out)
-    x_b, xd_b, p_stiff_b = _borrow(x), _borrow(xd), _borrow(p_stiff)
+    x_b, xd_b, p_stiff_b, kfw_b, dtau_b = _borrow(x), _borrow(xd), _borrow(p_stiff), _borrow(Kf_work), _borrow(dtau)
+    n_nt = noise_theta.shape[0]
+    n_nq = noise_q.shape[0]
     k_ctrl = 0
     row = 0
     for k in range(n_steps + 1):
         if k % control_every == 0:
+            # sensors (flexarm.sensing): quantise, add noise, then delay
             for i in range(n):
-                theta_m[i] = x[i]
+                th = x[i]
+                if quantum > 0.0:
+                    th = quantum * np.floor(th / quantum + 0.5)
+                if n_nt > 0:
+                    th += noise_theta[k_ctrl, i]
+                theta_m[i] = th
                 dtheta_m[i] = xd[i]
             for j in range(nqd):
                 s = 0.0
@@ -283,17 +371,33 @@ def closed_loop_k(
                 for l in range(nqp):
                     s += Cq[j, l] * x[n + l]
                     sd += Cq[j, l] * xd[n + l]
+                if n_nq > 0:
+                    s += noise_q[k_ctrl, j]
                 qd_m[j] = s
                 dqd_m[j] = sd
+            if delay > 0:
+                slot = k_ctrl % (delay + 1)
+                for i in range(n):
+                    ring[slot, i] = theta_m[i]
+                    ring[slot, Nd + i] = dtheta_m[i]
+                for j in range(nqd):
+                    ring[slot, n + j] = qd_m[j]
+                    ring[slot, Nd + n + j] = dqd_m[j]
+                src = (k_ctrl - delay) % (delay + 1) if k_ctrl >= delay else 0
+                for i in range(n):
+                    theta_m[i] = ring[src, i]
+                    dtheta_m[i] = ring[src, Nd + i]
+                for j in range(nqd):
+                    qd_m[j] = ring[src, n + j]
+                    dqd_m[j] = ring[src, Nd + n + j]
             ok = controller_step_k(
                 k_ctrl, theta_b, dtheta_b, qd_b, dqd_b, ref_pos, ref_vel, ref_acc, design_b, d_stiff_inv, ipar, fpar,
-                kp, kd, tkp, tkd, ap, dp, ad, dd, td_par, eso_Phi, eso_Gamma, eso_gain, eso_b0, Kf, td_state_b,
-                eso_state_b, u_prev_b, y_prev_b, qtd_state_b, db_b, cwork_b, tau_s_b, tau_f_b, td_out_b,
+                kp, kd, tkp, tkd, ap, dp, ad, dd, td_par, eso_Phi, eso_Gamma, eso_gain, eso_b0, Kf_table, kfw_b,
+                td_state_b, eso_state_b, u_prev_b, y_prev_b, qtd_state_b, db_b, cwork_b, tau_s_b, tau_f_b, td_out_b,
+                tau_max, tau_rate, tau_b, dtau_b,
             )
             if not ok:
                 return 4, k
-            for i in range(n):
-                tau[i] = tau_s[i] + tau_f[i]
             k_ctrl += 1
         if k % save_every == 0:
             out_t[row] = k * dt
@@ -303,10 +407,14 @@ def closed_loop_k(
             for i in range(n):
                 out_taus[row, i] = tau_s[i]
                 out_tauf[row, i] = tau_f[i]
+                out_tau[row, i] = tau[i]
+                out_thm[row, i] = theta_m[i]
                 for j in range(3):
                     out_td[row, i, j] = td_out[i, j]
                 for j in range(ne):
                     out_eso[row, i, j] = eso_state[i, j]
+            for j in range(nqd):
+                out_qm[row, j] = qd_m[j]
             row += 1
         if k == n_steps:
             break

@@ -23,6 +23,11 @@ def _td_step(state, u, r, h0, h):
     return np.array(cref.td_step_ref(float(state[0]), float(state[1]), float(u), r, h0, h))
 
 
+def _limit(cmd, prev, tau_max, step_max):
+    """Rate limit around the previous applied torque, then saturation."""
+    return np.clip(np.clip(cmd, prev - step_max, prev + step_max), -tau_max, tau_max)
+
+
 def _rk4(f, x, xd, dt):
     a1 = f(x, xd)
     a2 = f(x + 0.5 * dt * xd, xd + 0.5 * dt * a1)
@@ -47,17 +52,24 @@ def simulate_reference(setup, dynamics="compiled", integrator="rk4", rtol=1e-11,
 
     Returns
     -------
-    dict of arrays: ``t, x, xd, td, eso, tau_s, tau_f`` at the saved instants.
+    dict of arrays: ``t, x, xd, td, eso, tau_s, tau_f, tau`` (applied), ``theta_m, q_m`` (measured) at the
+    saved instants.
     """
-    (plant_t, p_stiff, design_t, d_stiff_inv, Cq, ipar, fpar, kp, kd, tkp, tkd, ap, dp, ad, dd, td_par, eso_Phi,
-     eso_Gamma, eso_gain, eso_b0, eso_x0, Kf, ref_pos, ref_vel, ref_acc, x0, xd0, dt, n_steps, control_every,
-     save_every, limits, rate_limit) = setup.args[:-7]
+    a = setup.arg
+    d_stiff_inv, Cq, ipar, fpar = a("d_stiff_inv"), a("Cq"), a("ipar"), a("fpar")
+    kp, kd, tkp, tkd, ap, dp, ad, dd, td_par = (a(k) for k in ("kp", "kd", "tkp", "tkd", "ap", "dp", "ad", "dd", "td_par"))
+    eso_Phi, eso_Gamma, eso_gain, eso_b0, eso_x0 = (a(k) for k in ("eso_Phi", "eso_Gamma", "eso_gain", "eso_b0", "eso_x0"))
+    Kf_table, ref_pos, ref_vel, ref_acc = a("Kf_table"), a("ref_pos"), a("ref_vel"), a("ref_acc")
+    x0, xd0, dt, n_steps, control_every, save_every = (a(k) for k in ("x", "xd", "dt", "n_steps", "control_every",
+                                                                      "save_every"))
+    noise_theta, noise_q, tau_max, tau_rate = a("noise_theta"), a("noise_q"), a("tau_max"), a("tau_rate")
     plant = setup.plant
     design = setup.controller.design_arm
     n = plant.n_joints
     nqd = design.n_modes
-    slow_kind, fb_kind, eso_kind, use_fast, use_blc, rate_kind = (int(v) for v in ipar)
-    Tc, mu, rtd_r, rtd_h0 = fpar
+    slow_kind, fb_kind, eso_kind, use_fast, use_blc, rate_kind, eso_input, act_on, delay = (int(v) for v in ipar)
+    Tc, mu, rtd_r, rtd_h0, quantum = fpar
+    history = []  # measurements of past control instants (for the delay)
     if dynamics == "compiled":
         def acc(x, xd, tau):
             return plant.accelerations(x, xd, tau)
@@ -79,13 +91,23 @@ def simulate_reference(setup, dynamics="compiled", integrator="rk4", rtol=1e-11,
     tau_s = np.zeros(n)
     tau_f = np.zeros(n)
     td_out = np.zeros((n, 3))
-    rows = {k: [] for k in ("t", "x", "xd", "td", "eso", "tau_s", "tau_f")}
+    rows = {k: [] for k in ("t", "x", "xd", "td", "eso", "tau_s", "tau_f", "tau", "theta_m", "q_m")}
     k_ctrl = 0
+    theta = x[:n].copy()
+    q_meas = Cq @ x[n:]
     for k in range(n_steps + 1):
         if k % control_every == 0:
+            # sensors: quantise, add noise, delay (flexarm.sensing)
             theta = x[:n].copy()
+            if quantum > 0:
+                theta = quantum * np.floor(theta / quantum + 0.5)
+            if noise_theta.shape[0]:
+                theta = theta + noise_theta[k_ctrl]
             q_meas = Cq @ x[n:]
-            dq_true = Cq @ xd[n:]
+            if noise_q.shape[0]:
+                q_meas = q_meas + noise_q[k_ctrl]
+            history.append((theta, xd[:n].copy(), q_meas, Cq @ xd[n:]))
+            theta, dtheta_meas, q_meas, dq_true = history[max(k_ctrl - delay, 0)]
             if slow_kind == 0:
                 rate = np.zeros(n)
                 for i in range(n):
@@ -103,7 +125,7 @@ def simulate_reference(setup, dynamics="compiled", integrator="rk4", rtol=1e-11,
                     rate[i] = eso[i, 1]
                 td_out = np.stack([td1[:, 0], td1[:, 1], td2[:, 1]], axis=1)
             else:
-                rate = xd[:n].copy()
+                rate = dtheta_meas.copy()
                 td_out = np.stack([ref_pos[k_ctrl], ref_vel[k_ctrl], ref_acc[k_ctrl]], axis=1)
             xs = design.configuration(theta)
             vs = design.configuration(rate)
@@ -122,7 +144,13 @@ def simulate_reference(setup, dynamics="compiled", integrator="rk4", rtol=1e-11,
                 tau_s = M[:n, :n] @ u
                 u_prev = u.copy()
             else:
-                tau_s = tkp * (ref_pos[k_ctrl] - theta) + tkd * (ref_vel[k_ctrl] - xd[:n])
+                tau_s = tkp * (ref_pos[k_ctrl] - theta) + tkd * (ref_vel[k_ctrl] - dtheta_meas)
+            aware = act_on and eso_input == 0
+            if aware:
+                # limit-aware controller: slow torque limited before the BLC uses it
+                limited = _limit(tau_s, tau, tau_max, tau_rate * Tc)
+                shortfall = limited - tau_s
+                tau_s = limited
             tau_f = np.zeros(n)
             if use_fast:
                 if rate_kind == 0:
@@ -135,8 +163,25 @@ def simulate_reference(setup, dynamics="compiled", integrator="rk4", rtol=1e-11,
                 if use_blc:
                     theta_dd_s = np.linalg.solve(M[:n, :n], tau_s - H[:n])
                     qs = -d_stiff_inv @ (M[n:, :n] @ theta_dd_s + H[n:])
+                G = Kf_table.shape[0]
+                if G == 1:
+                    Kf = Kf_table[0]
+                else:
+                    pos = (theta[1] % (2 * np.pi)) / (2 * np.pi) * G
+                    g0 = int(np.floor(pos)) % G
+                    w = pos - np.floor(pos)
+                    Kf = (1 - w) * Kf_table[g0] + w * Kf_table[(g0 + 1) % G]
                 tau_f = -Kf @ np.concatenate([(q_meas - qs) / mu**2, dq_est / mu])
-            tau = tau_s + tau_f
+            cmd = tau_s + tau_f
+            if act_on:
+                # actuators: rate limit then saturation (flexarm.actuation)
+                applied = _limit(cmd, tau, tau_max, tau_rate * Tc)
+                if aware and slow_kind == 0:
+                    # ESO input: the virtual control actually applied, M_tt^-1 (tau_a - tau_f)
+                    u_prev = u_prev + np.linalg.solve(M[:n, :n], shortfall + applied - cmd)
+                tau = applied
+            else:
+                tau = cmd
             k_ctrl += 1
         if k % save_every == 0:
             rows["t"].append(k * dt)
@@ -146,6 +191,9 @@ def simulate_reference(setup, dynamics="compiled", integrator="rk4", rtol=1e-11,
             rows["eso"].append(eso.copy())
             rows["tau_s"].append(np.array(tau_s))
             rows["tau_f"].append(np.array(tau_f))
+            rows["tau"].append(np.array(tau))
+            rows["theta_m"].append(np.array(theta))
+            rows["q_m"].append(np.array(q_meas))
         if k == n_steps:
             break
         if integrator == "rk4":

@@ -50,7 +50,8 @@ from ._validation import per_joint as _per_joint
 from .control import PAPER_NPD_PARAMETERS, PAPER_TD_PARAMETERS, pd_gains_from_poles
 from .timescale import fast_subsystem, inverse_mass_blocks, perturbation_parameter
 
-__all__ = ["CompositeController", "from_paper", "CONTROLLER_NAMES", "lqr_gain", "default_lqr_weights"]
+__all__ = ["CompositeController", "from_paper", "CONTROLLER_NAMES", "lqr_gain", "default_lqr_weights",
+           "scheduled_lqr_gains", "scheduled_gain"]
 
 CONTROLLER_NAMES = ("pd", "adrc-pd", "adrc-npd")
 
@@ -128,6 +129,18 @@ class CompositeController:
         Source of ``dq/dt`` for the fast loop.
     rate_td_r, rate_td_h0 : float
         TD on the measured deflections (``h0 = None``: the control period).
+    eso_input : {"applied", "commanded"}
+        Virtual control fed to the ESO when the actuators limit the torque
+        (:class:`flexarm.actuation.Actuators`): the one actually applied
+        (default, no observer wind-up) or the commanded one.
+    lqr_schedule : int or None
+        ``None``: one LQR gain, designed at ``lqr_theta``.  An integer ``G``:
+        the gain is scheduled over the configuration, designed on ``G``
+        equally spaced values of ``theta_2`` in ``[0, 2 pi)`` (the fast
+        subsystem of a two-link arm depends on ``theta_2`` only) and
+        interpolated linearly and periodically at the measured ``theta_2``.
+    K_f_schedule : numpy.ndarray
+        ``(G, n, 2 sum m_i)`` gains of the schedule (``(1, ...)`` = ``K_f`` without one).
     """
 
     name: str
@@ -159,6 +172,9 @@ class CompositeController:
     rate_source: str
     rate_td_r: float
     rate_td_h0: float | None
+    eso_input: str = "applied"
+    lqr_schedule: int | None = None
+    K_f_schedule: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def n_joints(self) -> int:
@@ -173,7 +189,7 @@ class CompositeController:
         out = {}
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
-            if f.name == "design_arm":
+            if f.name in ("design_arm", "K_f_schedule"):
                 continue
             out[f.name] = v.tolist() if isinstance(v, np.ndarray) else v
         return out
@@ -183,7 +199,7 @@ _OVERRIDABLE = {
     "kp", "kd", "poles", "torque_kp", "torque_kd", "alpha_p", "delta_p", "alpha_d", "delta_d",
     "td_r1", "td_h10", "td_r2", "td_h20", "eso_omega0", "eso_extended_states", "eso_discretization",
     "fast", "boundary_layer_correction", "lqr_Q", "lqr_R", "lqr_theta", "mu", "rate_source", "rate_td_r",
-    "rate_td_h0", "initial_theta", "mu_resolution",
+    "rate_td_h0", "initial_theta", "mu_resolution", "eso_input", "lqr_schedule",
 }
 
 
@@ -277,6 +293,16 @@ def from_paper(name: str, arm, **overrides) -> CompositeController:
     rate_td_r = positive("rate_td_r", o.pop("rate_td_r", 1.0e6))
     h0 = o.pop("rate_td_h0", None)
     rate_td_h0 = None if h0 is None else positive("rate_td_h0", h0)
+    eso_input = choice("eso_input", o.pop("eso_input", "applied"), ("applied", "commanded"))
+    schedule = o.pop("lqr_schedule", None)
+    if schedule is None:
+        K_sched = K_f[None, :, :].copy()
+    else:
+        schedule = integer_at_least("lqr_schedule", schedule, 2)
+        if n != 2:
+            raise ValueError(f"lqr_schedule is available for two-link arms (the fast subsystem then depends on "
+                             f"theta_2 only), got an arm with {n} joints; use lqr_schedule=None")
+        K_sched = scheduled_lqr_gains(arm, mu, schedule, np.diag(lqr_Q), np.diag(lqr_R))
     return CompositeController(
         name=name, design_arm=arm, slow_law="pd" if name == "pd" else "adrc",
         feedback="npd" if name == "adrc-npd" else "pd", kp=kp, kd=kd, torque_kp=torque_kp, torque_kd=torque_kd,
@@ -284,7 +310,35 @@ def from_paper(name: str, arm, **overrides) -> CompositeController:
         td_r2=td_r2, td_h20=td_h20, eso_omega0=eso_omega0, eso_extended_states=eso_ext,
         eso_discretization=eso_disc, fast=fast, boundary_layer_correction=blc, lqr_Q=lqr_Q, lqr_R=lqr_R,
         lqr_theta=lqr_theta, mu=mu, K_f=K_f, rate_source=rate_source, rate_td_r=rate_td_r, rate_td_h0=rate_td_h0,
+        eso_input=eso_input, lqr_schedule=schedule, K_f_schedule=K_sched,
     )
+
+
+def scheduled_lqr_gains(arm, mu, count, Q, R) -> np.ndarray:
+    """LQR gains of the fast subsystem (section 3.2) on ``count`` values ``theta_2 = 2 pi g / count``.
+
+    Returns an array ``(count, n, 2 sum m_i)``; ``theta_1`` is irrelevant (the
+    fast subsystem of a planar arm depends on the relative angles only).
+    Between grid points the simulator interpolates linearly (periodic in theta_2).
+    """
+    out = []
+    for g in range(count):
+        th = np.array([0.0, 2.0 * np.pi * g / count])
+        fs = fast_subsystem(arm, th, mu)
+        out.append(lqr_gain(fs.A, fs.B, Q, R))
+    return np.ascontiguousarray(np.array(out))
+
+
+def scheduled_gain(controller, theta) -> np.ndarray:
+    """The fast gain the controller applies at configuration ``theta`` (schedule interpolated, if any)."""
+    Ks = controller.K_f_schedule
+    if Ks is None or Ks.shape[0] == 1:
+        return controller.K_f
+    G = Ks.shape[0]
+    pos = (float(theta[1]) % (2.0 * np.pi)) / (2.0 * np.pi) * G
+    g0 = int(np.floor(pos)) % G
+    w = pos - np.floor(pos)
+    return (1.0 - w) * Ks[g0] + w * Ks[(g0 + 1) % G]
 
 
 def _lookup(table, key, joint):

@@ -21,6 +21,12 @@ name               shape         meaning (units)
 ``eso``            (T, n, k)     ESO states; state ``x_j`` in rad/s^(j-1)
 ``tau_s``          (T, n)        slow (rigid) control torque (N m)
 ``tau_f``          (T, n)        fast (vibration) control torque (N m)
+``tau_applied``    (T, n)        torque applied to the plant (N m): ``tau_s + tau_f``
+                                 unless the actuators limit it
+``theta_measured`` (T, n)        joint angles as the controller received them
+                                 (quantised, noisy, delayed; rad)
+``q_measured``     (T, nqd)      design-model modal coordinates as the controller
+                                 received them (m)
 ``tip_deflection`` (T, n)        tip deflection of each link (m)
 ``end_effector``   (T, 2)        end-effector position x, y (m)
 =================  ============  =====================================
@@ -84,6 +90,9 @@ VARIABLES: dict[str, tuple[tuple[str, ...], str, str]] = {
     ),
     "tau_s": (("time", "joint"), "N m", "slow-subsystem control torque"),
     "tau_f": (("time", "joint"), "N m", "fast-subsystem control torque"),
+    "tau_applied": (("time", "joint"), "N m", "joint torque applied to the plant (after actuator limits)"),
+    "theta_measured": (("time", "joint"), "rad", "joint angle as measured by the controller (sensor model)"),
+    "q_measured": (("time", "design_mode"), "m", "design-model modal coordinate as measured by the controller"),
     "tip_deflection": (("time", "joint"), "m", "tip deflection of link"),
     "end_effector": (("time", "axis"), "m", "end-effector position"),
 }
@@ -143,6 +152,14 @@ class SimulationResult:
         Slow control torque (N m).
     tau_f : array_like, shape (T, n), optional
         Fast control torque (N m); zeros if omitted.
+    tau_applied : array_like, shape (T, n), optional
+        Torque applied to the plant (N m); ``tau_s + tau_f`` if omitted.
+    theta_measured : array_like, shape (T, n), optional
+        Joint angles the controller received (rad); ``theta`` if omitted.
+    q_measured : array_like, shape (T, nqd), optional
+        Design-model modal coordinates the controller received (m); ``q`` if omitted.
+    design_mode_labels : sequence of str, optional
+        ``nqd`` labels of the columns of ``q_measured``; ``mode_labels`` if omitted.
     tip_deflection : array_like, shape (T, n)
         Tip deflection of each link (m).
     end_effector : array_like, shape (T, 2)
@@ -194,6 +211,10 @@ class SimulationResult:
         ddtheta_d_hat: ArrayLike | None = None,
         eso: ArrayLike | None = None,
         tau_f: ArrayLike | None = None,
+        tau_applied: ArrayLike | None = None,
+        theta_measured: ArrayLike | None = None,
+        q_measured: ArrayLike | None = None,
+        design_mode_labels: Sequence[str] | None = None,
         mode_labels: Sequence[str] | None = None,
         attrs: Mapping[str, Any] | None = None,
     ) -> None:
@@ -283,6 +304,30 @@ class SimulationResult:
         self.eso = _read_only(eso_arr)
         self.tau_s = _read_only(joint_array("tau_s", tau_s, None))
         self.tau_f = _read_only(joint_array("tau_f", tau_f, 0.0))
+        if tau_applied is None:
+            self.tau_applied = _read_only(self.tau_s + self.tau_f)
+        else:
+            self.tau_applied = _read_only(joint_array("tau_applied", tau_applied, None))
+        if theta_measured is None:
+            self.theta_measured = _read_only(self.theta.copy())
+        else:
+            self.theta_measured = _read_only(joint_array("theta_measured", theta_measured, None))
+        if q_measured is None:
+            qm = q_arr.copy()
+            dlabels = list(labels)
+        else:
+            qm = self._array("q_measured", q_measured)
+            if qm.ndim != 2 or qm.shape[0] != T:
+                raise ValueError(f"q_measured must have shape ({T}, nqd); got {qm.shape}")
+            if design_mode_labels is None:
+                dlabels = _default_mode_labels(n, qm.shape[1])
+            else:
+                dlabels = [str(v) for v in design_mode_labels]
+                if len(dlabels) != qm.shape[1] or len(set(dlabels)) != len(dlabels):
+                    raise ValueError(f"design_mode_labels must be {qm.shape[1]} unique strings (one per column of "
+                                     f"q_measured); got {design_mode_labels!r}")
+        self.q_measured = _read_only(qm)
+        self.design_mode_labels = dlabels
         self.tip_deflection = _read_only(joint_array("tip_deflection", tip_deflection, None))
         self.end_effector = _read_only(ee)
         self.controller = controller
@@ -369,8 +414,8 @@ class SimulationResult:
 
     @property
     def tau(self) -> FloatArray:
-        """Total joint torque ``tau_s + tau_f``, shape ``(T, n)``, N m."""
-        return self.tau_s + self.tau_f
+        """Joint torque applied to the plant, shape ``(T, n)``, N m (``tau_s + tau_f`` without actuator limits)."""
+        return self.tau_applied
 
     def __repr__(self) -> str:
         return (
@@ -386,8 +431,8 @@ class SimulationResult:
         """Per-joint performance metrics (:func:`flexarm.metrics.joint_metrics`).
 
         Uses the raw desired trajectory ``theta_d`` for the RMS error, the
-        trajectory's ``initial``/``final``/``end_time`` and the total torque
-        ``tau_s + tau_f``.
+        trajectory's ``initial``/``final``/``end_time`` and the applied torque
+        ``tau_applied``.
 
         Parameters
         ----------
@@ -446,6 +491,8 @@ class SimulationResult:
                       {"units": "1", "long_name": "joint / link index (1-based)"}),
             "mode": ("mode", np.array(self.mode_labels, dtype=str),
                      {"units": "1", "long_name": "modal coordinate label (link, mode)"}),
+            "design_mode": ("design_mode", np.array(self.design_mode_labels, dtype=str),
+                            {"units": "1", "long_name": "modal coordinate of the controller's design model"}),
             "eso_state": ("eso_state", np.array([f"x{j}" for j in range(1, k + 1)], dtype=str),
                           {"units": "1", "long_name": "ESO state label"}),
             "eso_units": ("eso_state", np.array(_eso_units(k), dtype=str),
@@ -496,6 +543,7 @@ class SimulationResult:
 
         labels = [str(s) for s in ds["mode"].values] if "mode" in ds.coords else []
         nq = len(labels)
+        dlabels = [str(s) for s in ds["design_mode"].values] if "design_mode" in ds.coords else list(labels)
         k = int(ds.attrs.get("n_eso_states", ds.sizes.get("eso_state", 0)))
         traj = trajectory_from_dict(json.loads(str(ds.attrs["trajectory"])))
         user_attrs = {}
@@ -516,6 +564,10 @@ class SimulationResult:
             eso=get("eso", (T, n, k)),
             tau_s=get("tau_s", (T, n)),
             tau_f=get("tau_f", (T, n)),
+            tau_applied=get("tau_applied", (T, n)) if "tau_applied" in ds.variables else None,
+            theta_measured=get("theta_measured", (T, n)) if "theta_measured" in ds.variables else None,
+            q_measured=get("q_measured", (T, len(dlabels))) if "q_measured" in ds.variables else None,
+            design_mode_labels=dlabels if "q_measured" in ds.variables else None,
             tip_deflection=get("tip_deflection", (T, n)),
             end_effector=get("end_effector", (T, 2)),
             controller=str(ds.attrs["controller"]),
@@ -555,14 +607,16 @@ class SimulationResult:
         for i in range(n):
             for j in range(self.n_eso_states):
                 cols[f"eso_{i + 1}_{j + 1}"] = self.eso[:, i, j]
-        for name in ("tau_s", "tau_f", "tip_deflection"):
+        for name in ("tau_s", "tau_f", "tau_applied", "theta_measured", "tip_deflection"):
             arr = getattr(self, name)
             for i in range(n):
                 cols[f"{name}_{i + 1}"] = arr[:, i]
+        for c, label in enumerate(self.design_mode_labels):
+            cols[f"qm_{label}"] = self.q_measured[:, c]
         cols["ee_x"] = self.end_effector[:, 0]
         cols["ee_y"] = self.end_effector[:, 1]
         if len(cols) != (
-            6 * n + 2 * self.n_modes + n * self.n_eso_states + 3 * n + 2
+            6 * n + 2 * self.n_modes + n * self.n_eso_states + 5 * n + len(self.design_mode_labels) + 2
         ):  # pragma: no cover - only on label collisions
             raise ValueError("mode_labels collide with other column names")
         index = pd.Index(np.array(self.t), name="time")

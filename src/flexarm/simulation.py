@@ -10,6 +10,7 @@ keeps a plain-Python loop of the same maths for tests.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,11 +19,13 @@ from numba import njit
 from . import _dynamics_kernels as _dk
 from . import _simulation_kernels as _sk
 from ._validation import integer_at_least, positive
+from .actuation import Actuators
+from .sensing import Sensors
 from .control import LinearESO
 from .results import SimulationResult
 from .trajectories import Trajectory
 
-__all__ = ["simulate", "SimulationDiverged", "measurement_matrix", "LoopSetup", "prepare", "run_compiled"]
+__all__ = ["simulate", "SimulationDiverged", "measurement_matrix", "LoopSetup", "LOOP_ARGUMENTS", "prepare", "run_compiled"]
 
 
 class SimulationDiverged(FloatingPointError):
@@ -62,9 +65,22 @@ def measurement_matrix(design, plant) -> np.ndarray:
     return C
 
 
+#: Names of the arguments of the compiled loop :func:`flexarm._simulation_kernels.closed_loop_k`, in order.
+LOOP_ARGUMENTS = (
+    "plant", "p_stiff", "design", "d_stiff_inv", "Cq", "ipar", "fpar", "kp", "kd", "tkp", "tkd", "ap", "dp", "ad", "dd",
+    "td_par", "eso_Phi", "eso_Gamma", "eso_gain", "eso_b0", "eso_x0", "Kf_table", "ref_pos", "ref_vel", "ref_acc", "x",
+    "xd", "dt", "n_steps", "control_every", "save_every", "limits", "rate_limit", "noise_theta", "noise_q", "tau_max",
+    "tau_rate", "out_t", "out_x", "out_xd", "out_td", "out_eso", "out_taus", "out_tauf", "out_tau", "out_thm", "out_qm",
+)
+
+
 @dataclass(frozen=True)
 class LoopSetup:
-    """Everything the compiled loop needs, in arrays (built by :func:`prepare`)."""
+    """Everything the compiled loop needs, in arrays (built by :func:`prepare`).
+
+    ``args`` is the argument tuple of the compiled loop, in the order of
+    :data:`LOOP_ARGUMENTS`; :meth:`arg` fetches one by name.
+    """
 
     args: tuple
     n_steps: int
@@ -76,6 +92,12 @@ class LoopSetup:
     dt: float
     control_every: int
     save_every: int
+    sensors: Sensors = Sensors()
+    actuators: Actuators = Actuators()
+
+    def arg(self, name: str):
+        """The loop argument called ``name`` (see :data:`LOOP_ARGUMENTS`)."""
+        return self.args[LOOP_ARGUMENTS.index(name)]
 
 
 def _design_tuple(arm):
@@ -83,10 +105,16 @@ def _design_tuple(arm):
 
 
 def prepare(arm, controller, trajectory, duration, dt=5e-4, plant=None, control_every=1, save_every=1, x0=None, xd0=None,
-            divergence_limit=None) -> LoopSetup:
+            divergence_limit=None, sensors=None, actuators=None) -> LoopSetup:
     """Validate inputs and build the arrays of a closed-loop run (no simulation)."""
     from .controllers import CompositeController
 
+    sensors = Sensors() if sensors is None else sensors
+    actuators = Actuators() if actuators is None else actuators
+    if not isinstance(sensors, Sensors):
+        raise ValueError(f"sensors must be a flexarm.sensing.Sensors, got {type(sensors).__name__}")
+    if not isinstance(actuators, Actuators):
+        raise ValueError(f"actuators must be a flexarm.actuation.Actuators, got {type(actuators).__name__}")
     if not isinstance(controller, CompositeController):
         raise ValueError(f"controller must be built by flexarm.controllers.from_paper, got {type(controller).__name__}")
     if not isinstance(trajectory, Trajectory):
@@ -144,9 +172,15 @@ def prepare(arm, controller, trajectory, duration, dt=5e-4, plant=None, control_
         0 if controller.eso_discretization == "zoh" else 1,
         int(controller.fast), int(controller.boundary_layer_correction),
         0 if controller.rate_source == "td" else 1,
+        0 if controller.eso_input == "applied" else 1,
+        0 if actuators.ideal else 1,
+        sensors.delay,
     ], dtype=np.int64)
     h0 = controller.rate_td_h0 if controller.rate_td_h0 is not None else Tc
-    fpar = np.array([Tc, controller.mu, controller.rate_td_r, h0])
+    fpar = np.array([Tc, controller.mu, controller.rate_td_r, h0, sensors.angle_quantum])
+    noise_theta, noise_q = sensors.noise(n_ctrl, n, design.n_modes)
+    tau_max, tau_rate = actuators.arrays(n)
+    K_table = controller.K_f_schedule if controller.K_f_schedule is not None else controller.K_f[None]
     nd = design.n_joints
     Kd = design.arrays.stiff[nd:, nd:]
     d_stiff_inv = np.linalg.inv(Kd)
@@ -160,17 +194,20 @@ def prepare(arm, controller, trajectory, duration, dt=5e-4, plant=None, control_
         rate_limit = 1.0e7
     n_saved = n_steps // save_every + 1
     T = lambda *shape: np.zeros(shape)  # noqa: E731
-    outs = (T(n_saved), T(n_saved, Np), T(n_saved, Np), T(n_saved, n, 3), T(n_saved, n, ne), T(n_saved, n), T(n_saved, n))
+    nqd = design.n_modes
+    outs = (T(n_saved), T(n_saved, Np), T(n_saved, Np), T(n_saved, n, 3), T(n_saved, n, ne), T(n_saved, n), T(n_saved, n),
+            T(n_saved, n), T(n_saved, n), T(n_saved, nqd))
     f = lambda v: np.asarray(v, dtype=float)  # noqa: E731
     args = (
         _design_tuple(plant), plant.arrays.stiff, _design_tuple(design), d_stiff_inv, Cq, ipar, fpar,
         f(controller.kp), f(controller.kd), f(controller.torque_kp), f(controller.torque_kd), f(controller.alpha_p),
         f(controller.delta_p), f(controller.alpha_d), f(controller.delta_d), td_par, eso_Phi, eso_Gamma, eso_gain,
-        eso_b0, eso_x0, np.ascontiguousarray(controller.K_f), ref_pos, ref_vel, ref_acc, x, xd, dt, n_steps,
-        control_every, save_every, limits, rate_limit, *outs,
+        eso_b0, eso_x0, np.ascontiguousarray(K_table), ref_pos, ref_vel, ref_acc, x, xd, dt, n_steps,
+        control_every, save_every, limits, rate_limit, noise_theta, noise_q, tau_max, tau_rate, *outs,
     )
     return LoopSetup(args=args, n_steps=n_steps, n_saved=n_saved, control_period=Tc, plant=plant, controller=controller,
-                     trajectory=trajectory, dt=dt, control_every=control_every, save_every=save_every)
+                     trajectory=trajectory, dt=dt, control_every=control_every, save_every=save_every,
+                     sensors=sensors, actuators=actuators)
 
 
 @njit(cache=True)
@@ -188,7 +225,8 @@ def _kinematics_rows(X, nmodes, off, length, tip, slope, tips_out, defl_out):
 
 
 def _build_result(setup: LoopSetup, rows: int) -> SimulationResult:
-    out_t, out_x, out_xd, out_td, out_eso, out_taus, out_tauf = setup.args[-7:]
+    (out_t, out_x, out_xd, out_td, out_eso, out_taus, out_tauf, out_tau, out_thm,
+     out_qm) = (setup.arg(k) for k in LOOP_ARGUMENTS[-10:])
     sl = slice(0, rows)
     plant = setup.plant
     n = plant.n_joints
@@ -205,11 +243,25 @@ def _build_result(setup: LoopSetup, rows: int) -> SimulationResult:
         t=t, theta=X[:, :n], dtheta=out_xd[sl, :n], q=X[:, n:], dq=out_xd[sl, n:], theta_d=theta_d,
         theta_d_hat=out_td[sl, :, 0] if adrc else None, dtheta_d_hat=out_td[sl, :, 1] if adrc else None,
         ddtheta_d_hat=out_td[sl, :, 2] if adrc else None, eso=out_eso[sl] if adrc else None,
-        tau_s=out_taus[sl], tau_f=out_tauf[sl], tip_deflection=defl, end_effector=tips[:, -1, :],
+        tau_s=out_taus[sl], tau_f=out_tauf[sl], tau_applied=out_tau[sl], theta_measured=out_thm[sl],
+        q_measured=out_qm[sl], design_mode_labels=ctrl.design_arm.coordinate_labels()[n:],
+        tip_deflection=defl, end_effector=tips[:, -1, :],
         controller=ctrl.name, trajectory=setup.trajectory, dt=setup.dt, control_period=setup.control_period,
         mode_labels=plant.coordinate_labels()[n:],
-        attrs={"plant_payload_kg": float(plant.links[-1].tip_mass), "mu_s": float(ctrl.mu)},
+        attrs=_run_attrs(setup),
     )
+
+
+def _run_attrs(setup: LoopSetup) -> dict:
+    """Metadata of a run kept with its result (sensor and actuator settings included)."""
+    plant, ctrl = setup.plant, setup.controller
+    attrs = {"plant_payload_kg": float(plant.links[-1].tip_mass), "mu_s": float(ctrl.mu)}
+    for key, val in setup.sensors.to_dict().items():
+        attrs[f"sensors_{key}"] = "none" if val is None else val
+    for key, val in setup.actuators.to_dict().items():
+        attrs[f"actuators_{key}"] = "none" if val is None else (json.dumps(list(val)) if isinstance(val, tuple) else val)
+    attrs["eso_input"] = ctrl.eso_input
+    return attrs
 
 
 def run_compiled(setup: LoopSetup):
@@ -218,14 +270,15 @@ def run_compiled(setup: LoopSetup):
     The initial state in ``setup`` is not modified, so a setup can be run again.
     """
     args = list(setup.args)
-    x, xd = args[25].copy(), args[26].copy()
-    args[25], args[26] = x, xd
+    ix, ixd = LOOP_ARGUMENTS.index("x"), LOOP_ARGUMENTS.index("xd")
+    x, xd = args[ix].copy(), args[ixd].copy()
+    args[ix], args[ixd] = x, xd
     status, step = _sk.closed_loop_k(*args)
     return int(status), int(step), x, xd
 
 
 def simulate(arm, controller, trajectory, duration, dt=5e-4, plant=None, control_every=1, save_every=1, x0=None, xd0=None,
-             divergence_limit=None) -> SimulationResult:
+             divergence_limit=None, sensors=None, actuators=None) -> SimulationResult:
     """Simulate the closed loop of ``controller`` on an arm following ``trajectory``.
 
     Parameters
@@ -254,6 +307,10 @@ def simulate(arm, controller, trajectory, duration, dt=5e-4, plant=None, control
     divergence_limit : float, optional
         Bound on every coordinate; default 1000 rad on angles and one link length on every modal
         coordinate (a deflection of the order of the link's length is outside the small-deflection model).
+    sensors : flexarm.sensing.Sensors, optional
+        Encoder quantisation, measurement noise (seeded) and delay; default ideal sensors.
+    actuators : flexarm.actuation.Actuators, optional
+        Torque saturation and rate limits; default unlimited torque.
 
     Returns
     -------
@@ -267,7 +324,8 @@ def simulate(arm, controller, trajectory, duration, dt=5e-4, plant=None, control
         If the state becomes non-finite or runaway; the message names the time
         and the coordinates, ``.partial`` holds the results up to then.
     """
-    setup = prepare(arm, controller, trajectory, duration, dt, plant, control_every, save_every, x0, xd0, divergence_limit)
+    setup = prepare(arm, controller, trajectory, duration, dt, plant, control_every, save_every, x0, xd0, divergence_limit,
+                    sensors, actuators)
     status, step, x, xd = run_compiled(setup)
     if status != 0:
         # rows saved before the step that failed: instants 0 .. step - 1

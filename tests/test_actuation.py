@@ -1,0 +1,84 @@
+"""Actuator limits (flexarm.actuation): saturation and rate limits respected, ESO fed the applied torque."""
+
+from math import pi
+
+import numpy as np
+import pytest
+from conftest import stiff_geared_arm
+
+import flexarm
+from flexarm.actuation import Actuators
+from flexarm.controllers import from_paper
+from flexarm.trajectories import Maneuver
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return stiff_geared_arm()
+
+
+FAST = Maneuver(final=(pi / 3, pi / 4), speed=(50.0, 50.0))
+
+
+@pytest.mark.parametrize("name", ["pd", "adrc-pd", "adrc-npd"])
+def test_saturation_and_rate_limit_respected(arm, name):
+    ctrl = from_paper(name, arm, mu_resolution=19)
+    limit, rate = (12.0, 6.0), 400.0
+    res = flexarm.simulate(arm, ctrl, FAST, duration=2.0, control_every=2, actuators=Actuators(torque_limit=limit,
+                                                                                                torque_rate_limit=rate))
+    tau = res.tau_applied
+    assert np.all(np.abs(tau) <= np.array(limit) * (1 + 1e-12))
+    Tc = res.control_period
+    assert np.abs(np.diff(tau, axis=0)).max() <= rate * Tc * (1 + 1e-9)
+    assert np.abs(tau[0]).max() <= rate * Tc * (1 + 1e-9)  # from rest (zero torque before the start)
+    # the limits are active (the unlimited loop asks for much more), and the held torque is piecewise constant
+    free = flexarm.simulate(arm, ctrl, FAST, duration=2.0, control_every=2)
+    assert np.abs(free.tau_applied).max() > 3 * max(limit)
+    np.testing.assert_array_equal(tau[1::2], tau[0:-1:2])
+    # metrics report the applied torque
+    assert max(m["peak_torque"] for m in res.metrics()) <= max(limit) * (1 + 1e-12)
+
+
+def test_eso_fed_applied_torque_does_not_wind_up(arm):
+    # torque limit of 10 N m, far below the ~900 N m the fast maneuver asks for
+    act = Actuators(torque_limit=10.0)
+    out = {}
+    for eso_input in ("applied", "commanded"):
+        ctrl = from_paper("adrc-pd", arm, eso_input=eso_input, mu_resolution=19)
+        res = flexarm.simulate(arm, ctrl, FAST, duration=6.0, actuators=act)
+        out[eso_input] = res.metrics()
+    applied, commanded = out["applied"], out["commanded"]
+    # fed the applied torque, the loop recovers: both joints settle within 2 % before the end
+    assert all(np.isfinite(m["settling_time"]) for m in applied)
+    # fed the commanded torque, the observer winds up: overshoots of hundreds of % and no settling
+    assert all(not np.isfinite(m["settling_time"]) for m in commanded)
+    for a, c in zip(applied, commanded):
+        assert a["overshoot"] < 0.5 * c["overshoot"]
+
+
+def test_limits_off_reproduce_the_unlimited_loop(arm):
+    ctrl = from_paper("adrc-npd", arm, mu_resolution=19)
+    a = flexarm.simulate(arm, ctrl, FAST, duration=0.5)
+    b = flexarm.simulate(arm, ctrl, FAST, duration=0.5, actuators=Actuators(torque_limit=1e9, torque_rate_limit=1e12))
+    np.testing.assert_allclose(b.theta, a.theta, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(a.tau_applied, a.tau_s + a.tau_f)
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    ({"torque_limit": 0.0}, "torque_limit"), ({"torque_limit": -5.0}, "torque_limit"),
+    ({"torque_rate_limit": float("inf")}, "torque_rate_limit"), ({"torque_limit": (1.0, -1.0)}, r"torque_limit\[1\]"),
+])
+def test_bad_actuator_settings_name_the_field(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        Actuators(**kwargs)
+
+
+def test_per_joint_limits_need_one_entry_per_joint(arm):
+    ctrl = from_paper("pd", arm, mu_resolution=19)
+    with pytest.raises(ValueError, match="torque_limit must have 2 entries"):
+        flexarm.simulate(arm, ctrl, FAST, duration=0.1, actuators=Actuators(torque_limit=(1.0, 2.0, 3.0)))
+
+
+def test_eso_input_is_validated(arm):
+    with pytest.raises(ValueError, match="eso_input"):
+        from_paper("adrc-pd", arm, eso_input="estimated", mu_resolution=19)
