@@ -173,3 +173,36 @@ def test_generated_source_is_valid_python(modes):
     src = k._accelerations_source((modes,))
     compile(src, "<generated>", "exec")
     assert src.count("np.cos(") == len(modes)  # link 1's only under gravity
+
+
+@pytest.mark.parametrize("name", list(SPECIALISED_ARMS))
+def test_slow_mass_bias_equals_the_reference_for_undeformed_links(name):
+    # M(theta, 0), H(theta, dtheta, 0, 0): generated for (2, 2) and (3, 3), generic loops otherwise
+    arm = SPECIALISED_ARMS[name]()
+    a = arm.arrays
+    N, n = arm.n_coordinates, arm.n_joints
+    rng = np.random.default_rng(5)
+    for _ in range(4):
+        x, xd = np.zeros(N), np.zeros(N)
+        x[:n] = rng.uniform(-np.pi, np.pi, n)
+        xd[:n] = rng.normal(size=n)
+        M, H = np.full((N, N), np.nan), np.full(N, np.nan)
+        k.slow_mass_bias_k(x, xd, *a.dynamics_args(), M, H, np.full((k.WORK_ROWS, N), np.nan))
+        M_ref, H_ref = ref.mass_bias(arm, x, xd)
+        np.testing.assert_allclose(M, M_ref, rtol=0, atol=1e-12 * np.abs(M_ref).max())
+        np.testing.assert_allclose(H, H_ref, rtol=0, atol=1e-12 * max(1.0, np.abs(H_ref).max()))
+        # and it is the full kernel's value at that state
+        M2, H2 = np.empty((N, N)), np.empty(N)
+        k.mass_bias_k(x, xd, *a.dynamics_args(), M2, H2, np.empty((k.WORK_ROWS, N)))
+        np.testing.assert_allclose(M, M2, rtol=0, atol=1e-13 * np.abs(M2).max())
+        np.testing.assert_allclose(H, H2, rtol=0, atol=1e-13 * max(1.0, np.abs(H2).max()))
+
+
+def test_slow_source_folds_every_modal_coordinate():
+    src = k._slow_mass_bias_source()
+    body = src.split("if n == 2", 1)[1].split("else:\n        mass_bias_k", 1)[0]
+    # the generated branches read angles and joint rates only
+    import re
+    reads = set(re.findall(r"\bxd?\[(\d+)\]", body))
+    assert reads <= {"0", "1", "2"}
+    assert "None" not in src

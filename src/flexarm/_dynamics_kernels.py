@@ -440,13 +440,17 @@ def _sum(*terms):
     return out
 
 
-def _specialised_lines(modes):
+def _specialised_lines(modes, rigid=False):
     """Straight-line body of accelerations_k for these mode counts (the algorithm of
     :func:`_assemble`, the right-hand side and :func:`_ldl_solve`, unrolled).
 
     Every intermediate is a local scalar; values known to be 0 or 1 (the origin
     Jacobian of link 1, the angle row, ...) are folded away.  Sets ``ok`` and
     writes ``xdd``.
+
+    ``rigid=True``: the body of :func:`slow_mass_bias_k` instead, ``M(theta, 0)`` and
+    ``H(theta, dtheta, 0, 0)`` (undeformed links, the slow quantities of Eqs. 5-8)
+    with every modal coordinate and rate folded to zero, written in the public order.
     """
     n = len(modes)
     off = [n + sum(modes[:i]) for i in range(n)]
@@ -502,7 +506,7 @@ def _specialised_lines(modes):
         else:
             let(cb, f"np.cos({be})")
             let(sb, f"np.sin({be})")
-            gxp, gyp = f"gn{i - 1}x", f"gn{i - 1}y"
+            gxp, gyp = gnext
         gxi = let(f"g{i}x", f"{cb} * {gxp} + {sb} * {gyp}")
         gyi = let(f"g{i}y", f"{cb} * {gyp} - {sb} * {gxp}")
         dal2 = let(f"dal2_{i}", f"{dal} * {dal}")
@@ -510,8 +514,8 @@ def _specialised_lines(modes):
         c1i = let(f"c1_{i}", f"c1[{i}]")
         jt = let(f"jt{i}", f"jtip[{i}]")
         li = let(f"l{i}", f"length[{i}]")
-        q = [let(f"q{i}_{j}", f"x[{o + j}]") for j in range(m)]
-        qd = [let(f"qd{i}_{j}", f"xd[{o + j}]") for j in range(m)]
+        q = [None if rigid else let(f"q{i}_{j}", f"x[{o + j}]") for j in range(m)]
+        qd = [None if rigid else let(f"qd{i}_{j}", f"xd[{o + j}]") for j in range(m)]
         for j in range(m):
             qname[o + j] = q[j]
         vv = [let(f"v{i}_{j}", f"v[{i}, {j}]") for j in range(m)]
@@ -523,15 +527,15 @@ def _specialised_lines(modes):
         dd = let(f"dd{i}", _sum(*[_mul(tp[j], qd[j]) for j in range(m)]))
         sq = let(f"sq{i}", _sum(*[_mul(sl[j], q[j]) for j in range(m)]))
         sqd = let(f"sqd{i}", _sum(*[_mul(sl[j], qd[j]) for j in range(m)]))
-        wq = [let(f"wq{i}_{j}", _sum(*[f"w[{i}, {j}, {k}] * {q[k]}" for k in range(m)])) for j in range(m)]
+        wq = [let(f"wq{i}_{j}", _sum(*[_mul(f"w[{i}, {j}, {k}]", q[k]) for k in range(m)])) for j in range(m)]
         qwq = let(f"qwq{i}", _sum(*[_mul(wq[j], q[j]) for j in range(m)]))
         qwdq = let(f"qwdq{i}", _sum(*[_mul(wq[j], qd[j]) for j in range(m)]))
         for j in range(m):
-            add(Hv, p + j, f"h{p + j}", _sum(_mul(gyi, vv[j]), ("-", _mul(dal2, wq[j])), f"damping[{o + j}] * {qd[j]}"))
-        caa = let(f"caa{i}", f"{qwq} + c2[{i}] + jhub[{i}] + {jt}")
-        bx = let(f"bx{i}", f"{c0i} * {gxi} - {dal2} * {c1i} - 2.0 * {dal} * {vdq}")
-        by = let(f"by{i}", f"{c0i} * {gyi} - {dal2} * {vq}")
-        ba = let(f"ba{i}", f"{c1i} * {gyi} - {vq} * {gxi} + 2.0 * {dal} * {qwdq}")
+            add(Hv, p + j, f"h{p + j}", _sum(_mul(gyi, vv[j]), ("-", _mul(dal2, wq[j])), _mul(f"damping[{o + j}]", qd[j])))
+        caa = let(f"caa{i}", _sum(qwq, f"c2[{i}]", f"jhub[{i}]", jt))
+        bx = let(f"bx{i}", _sum(_mul(c0i, gxi), ("-", _mul(dal2, c1i)), ("-", _mul("2.0", _mul(dal, vdq)))))
+        by = let(f"by{i}", _sum(_mul(c0i, gyi), ("-", _mul(dal2, vq))))
+        ba = let(f"ba{i}", _sum(_mul(c1i, gyi), ("-", _mul(vq, gxi)), _mul("2.0", _mul(dal, qwdq))))
         px, py, fx, fy, fa = {}, {}, {}, {}, {}
         Xn, Yn = {}, {}
         for r in range(p):
@@ -565,9 +569,19 @@ def _specialised_lines(modes):
         a[T] = "1.0"
         X[T] = None
         Y[T] = None
-        let(f"gn{i}x", f"{gxi} - {dal2} * {li} - 2.0 * {dal} * {dd}")
-        let(f"gn{i}y", f"{gyi} - {dal2} * {d}")
+        gnext = (let(f"gn{i}x", _sum(gxi, ("-", _mul(dal2, li)), ("-", _mul("2.0", _mul(dal, dd))))),
+                 let(f"gn{i}y", _sum(gyi, ("-", _mul(dal2, d)))))
         sq_prev, sqd_prev = sq, sqd
+    if rigid:
+        out.append("# M(theta, 0) and H(theta, dtheta, 0, 0) in the public order")
+        for c in range(N):
+            for r in range(c + 1):
+                e = Mv.get((c, r)) or "0.0"
+                out.append(f"M[{pub[c]}, {pub[r]}] = {e}")
+                if r != c:
+                    out.append(f"M[{pub[r]}, {pub[c]}] = {e}")
+            out.append(f"H[{pub[c]}] = {Hv.get(c) or '0.0'}")
+        return out
     out.append("# right-hand side tau - H - K x, internal order")
     rhs = {}
     for t in range(N):
@@ -645,6 +659,43 @@ def _accelerations_kernel(shapes=SPECIALISED_MODES, cache=True):
 
 
 accelerations_k = _accelerations_kernel(SPECIALISED_MODES, cache=True)
+
+_SLOW_ARGS = "x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, v, sv, w, tip, slope, gravity, damping, M, H, work"
+
+
+def _slow_mass_bias_source(shapes=SPECIALISED_MODES) -> str:
+    """Source of :func:`slow_mass_bias_k`: generated code per shape, :func:`mass_bias_k` otherwise."""
+    src = ["@njit(**_OPTS)", f"def slow_mass_bias_k({_SLOW_ARGS}):",
+           '    """``M(theta, 0)`` and ``H(theta, dtheta, 0, 0)``: the undeformed arm (slow quantities, Eqs. 5-8).',
+           "",
+           "    ``x``, ``xd`` (N,) must hold the angles and joint rates with zero modal",
+           "    coordinates and rates (only their first n entries are read by the generated",
+           "    code); writes ``M`` (N, N) and ``H`` (N,) in the public order, as",
+           "    :func:`mass_bias_k` does at that state.  The controller evaluates this on its",
+           "    design model every control period (decoupling law, slow manifold).",
+           '    """']
+    src += [f"    {name} = _borrow({name})" for name in _SLOW_ARGS.split(", ")]
+    src.append("    n = nmodes.shape[0]")
+    kw = "if"
+    for modes in shapes:
+        n = len(modes)
+        cond = [f"n == {n}"] + [f"nmodes[{i}] == {m}" for i, m in enumerate(modes)]
+        cond += [f"off[{i}] == {n + sum(modes[:i])}" for i in range(n)] + [f"x.shape[0] == {n + sum(modes)}"]
+        src.append(f"    {kw} " + " and ".join(cond) + ":")
+        src += ["        " + line for line in _specialised_lines(tuple(modes), rigid=True)]
+        kw = "elif"
+    src += ["    else:", f"        mass_bias_k({_SLOW_ARGS})", ""]
+    return "\n".join(src)
+
+
+def _slow_mass_bias_kernel():
+    ns = dict(globals())
+    # attributed past the end of this file (after accelerations_k's lines) for numba's on-disk cache
+    exec(compile("\n" * 200_000 + _slow_mass_bias_source(), __file__, "exec"), ns)
+    return ns["slow_mass_bias_k"]
+
+
+slow_mass_bias_k = _slow_mass_bias_kernel()
 
 
 @njit(cache=True)

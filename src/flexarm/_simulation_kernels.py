@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ._dynamics_kernels import WORK_ROWS, _borrow, accelerations_k, cholesky_solve_k, mass_bias_k
+from ._dynamics_kernels import WORK_ROWS, _borrow, accelerations_k, cholesky_solve_k, slow_mass_bias_k
 from .control._kernels import eso_step_euler_k, eso_step_zoh_k, td_step_k, virtual_control_k
 
 STATUS_MESSAGES = {
@@ -172,7 +172,7 @@ def controller_step_k(
     for i in range(n):
         xs[i] = theta_m[i]
         vs[i] = rate_est[i]
-    mass_bias_k(xs, vs, nm, off, ln, c0, c1, c2, jt, jh, v, sv, w, tip, sl, g, damp, M, H, work)
+    slow_mass_bias_k(xs, vs, nm, off, ln, c0, c1, c2, jt, jh, v, sv, w, tip, sl, g, damp, M, H, work)
     if slow_kind == 0:
         for i in range(n):
             x3 = eso_state[i, 2]
