@@ -64,3 +64,35 @@ def test_simulate_divergence_exit_code_and_experiment_file(tmp_path, capsys):
     bad.write_text('controler = "pd"\n')
     assert main(["simulate", str(bad)]) == 2
     assert "controler" in capsys.readouterr().err
+
+
+def test_simulate_sensors_and_actuators_from_options_and_file(tmp_path, capsys):
+    import flexarm
+
+    out = tmp_path / "run.nc"
+    code = main(["simulate", "--controller", "adrc-pd", "--duration", "0.3", "--encoder-counts", "1024", "--delay", "2",
+                 "--torque-limit", "7,4", "--torque-rate-limit", "1e4", "--output", str(out), "--json"])
+    capsys.readouterr()
+    assert code == 0
+    res = flexarm.load_result(out)
+    q = 2 * np.pi / 1024
+    assert np.abs(res.theta_measured / q - np.round(res.theta_measured / q)).max() < 1e-9
+    assert np.all(np.abs(res.tau_applied) <= np.array([7.0, 4.0]) + 1e-12)
+    assert res.attrs["sensors_delay"] == 2 and res.attrs["sensors_encoder_counts"] == 1024
+    # the same from an experiment file's [sensors] / [actuators] tables
+    exp = tmp_path / "exp.toml"
+    exp.write_text('controller = "adrc-pd"\nduration = 0.3\n[sensors]\nencoder_counts = 1024\ndelay = 2\n'
+                   f'[actuators]\ntorque_limit = [7.0, 4.0]\ntorque_rate_limit = 1e4\noutput = "x"\n'.replace('output = "x"\n', ''))
+    out2 = tmp_path / "run2.nc"
+    assert main(["simulate", str(exp), "--output", str(out2)]) == 0
+    np.testing.assert_array_equal(flexarm.load_result(out2).theta, res.theta)
+    # bad values name the field
+    capsys.readouterr()
+    exp.write_text('[sensors]\ndelay = -3\n')
+    assert main(["simulate", str(exp)]) == 2
+    assert "delay" in capsys.readouterr().err
+    exp.write_text('[actuators]\ntorque_limt = 3\n')
+    assert main(["simulate", str(exp)]) == 2
+    assert "torque_limt" in capsys.readouterr().err
+    assert main(["simulate", "--torque-limit", "lots"]) == 2
+    assert "--torque-limit" in capsys.readouterr().err

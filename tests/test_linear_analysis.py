@@ -73,3 +73,208 @@ def test_gravity_rejected():
     arm = flexarm.cases.liu2018().replace(gravity=[0.0, -9.81])
     with pytest.raises(ValueError, match="gravity"):
         plant_linearization(arm, [0.0, 0.0])
+
+
+# ---------------------------------------------------------------------------------------------
+# Loop-at-a-time stability margins
+# ---------------------------------------------------------------------------------------------
+
+import control  # noqa: E402
+
+from flexarm.linear_analysis import JointLoopMargins, broken_loop, joint_loop_margins, loop_margins  # noqa: E402
+
+THETA = [0.0, np.pi / 2]
+
+
+@pytest.fixture(scope="module")
+def stiff_arm():
+    # stiff links with hub inertia: the ADRC loops are linearly stable here (unlike liu2018)
+    return flexarm.FlexibleArm(links=[flexarm.Link(length=1.0, density=2.0, rigidity=2e4, tip_mass=1.0),
+                                      flexarm.Link(length=0.8, density=1.5, rigidity=1e4, tip_mass=0.5)],
+                               modes=1, hub_inertia=[1.0, 0.5])
+
+
+def _pd_double_integrator_crossover(kp, kd, J):
+    # |(kp + kd j w) / (J (j w)^2)| = 1  <=>  J^2 w^4 - kd^2 w^2 - kp^2 = 0; pm = atan(kd w / kp)
+    wc = np.sqrt((kd**2 + np.sqrt(kd**4 + 4.0 * J**2 * kp**2)) / (2.0 * J**2))
+    return wc, np.degrees(np.arctan(kd * wc / kp))
+
+
+def test_broken_loop_of_pd_on_a_double_integrator_has_the_closed_form_margins():
+    J, kp, kd = 2.0, 3.0, 1.5
+    A_cl = [[0.0, 1.0], [-kp / J, -kd / J]]  # J theta'' = tau, tau = -kp theta - kd theta'
+    L = broken_loop(A_cl, [[0.0], [1.0 / J]], [[-kp, -kd]], 0)
+    assert isinstance(L, control.StateSpace) and L.isctime()
+    w = np.array([0.3, 2.0, 40.0])
+    np.testing.assert_allclose(L(1j * w), (kp + kd * 1j * w) / (J * (1j * w) ** 2), rtol=1e-12)
+    m = loop_margins(L, w_min=1e-3, w_max=1e3)
+    wc, pm = _pd_double_integrator_crossover(kp, kd, J)
+    assert m["wgc"] == pytest.approx(wc, rel=1e-10)
+    assert m["pm"] == pytest.approx(pm, rel=1e-10)
+    assert m["gm"] == np.inf and np.isnan(m["wpc"])  # the phase tends to -180 deg at DC but never crosses
+    ww = np.geomspace(1e-2, 1e2, 400001)
+    assert m["sm"] == pytest.approx(np.abs(1.0 + (kp + kd * 1j * ww) / (J * (1j * ww) ** 2)).min(), rel=1e-8)
+
+
+def test_pd_on_a_stiff_single_link_has_the_rigid_double_integrator_phase_margin():
+    # K_P = kp M, K_D = kd M on an almost rigid joint of inertia M: L -> (kp + kd s) / s^2
+    arm = flexarm.FlexibleArm(links=[flexarm.Link(length=1.0, density=2.0, rigidity=1e6, tip_mass=1.0)],
+                              modes=1, hub_inertia=[1.0])
+    ctrl = from_paper("pd", arm, fast=False)
+    m = joint_loop_margins(ctrl, [0.0])
+    assert isinstance(m, JointLoopMargins) and m.closed_loop_stable
+    wc, pm = _pd_double_integrator_crossover(6.25, 5.0, 1.0)  # poles at -2.5
+    assert m.wgc[0] == pytest.approx(wc, rel=1e-4)
+    assert m.pm[0] == pytest.approx(pm, abs=2e-3)
+    assert m.gm[0] == np.inf
+    assert m.open_loop_integrators == (2,) and m.open_loop_unstable_poles == (0,)
+
+
+def test_margins_agree_with_the_polynomial_method_where_it_is_well_conditioned(stiff_arm):
+    # continuous-time loops: python-control's default (transfer-function) method is accurate there
+    ctrl = from_paper("adrc-npd", stiff_arm)
+    m = joint_loop_margins(ctrl, THETA)
+    for i, L in enumerate(m.loops):
+        gm, pm, sm, wpc, wgc, wms = control.stability_margins(L)
+        np.testing.assert_allclose([m.gm[i], m.pm[i], m.wpc[i], m.wgc[i]], [gm, pm, wpc, wgc], rtol=1e-6)
+        # the vector margin is a minimum: check it against a brute-force sweep of the exact response
+        # (the polynomial method misses the high-frequency minimum of joint 2: 1.55 instead of 1.005)
+        w = np.geomspace(1e-2, 1e5, 20001)
+        brute = np.abs(1.0 + L(1j * w)).min()
+        if np.isfinite(m.wms[i]):
+            assert abs(1.0 + L(1j * m.wms[i])) == pytest.approx(m.sm[i], rel=1e-12)
+        else:  # strictly proper: |1 + L| -> 1 at infinite frequency
+            assert m.sm[i] == 1.0
+        assert m.sm[i] <= min(brute, sm) * (1 + 1e-12)  # no lower value anywhere on the sweep
+    assert m.wms[0] == pytest.approx(15.866, rel=1e-4) and m.wms[1] == np.inf
+
+
+def _closed_with_gain(L, k):
+    # negative feedback v = -k y around L: characteristic polynomial det(sI - A) (1 + k L)
+    return np.linalg.eigvals(L.A - k * L.B @ L.C)
+
+
+def _loop_with_actuator_gain(monkeypatch, ctrl, joint, k, sampled):
+    # independent of the loop cutting: the full linearisation with column `joint` of the plant's
+    # input matrix scaled by k (the actuator's gain)
+    import flexarm.linear_analysis as la
+
+    original = la.plant_linearization
+
+    def scaled(arm, theta0):
+        A, B, M = original(arm, theta0)
+        B = B.copy()
+        B[:, joint] *= k
+        return A, B, M
+
+    with monkeypatch.context() as mp:
+        mp.setattr(la, "plant_linearization", scaled)
+        return la.linearize_closed_loop(ctrl, THETA, sampled=sampled)
+
+
+@pytest.mark.parametrize("sampled", [False, True])
+@pytest.mark.parametrize("name", ["pd", "adrc-npd"])
+def test_scaling_a_joint_by_its_margin_puts_a_closed_loop_pole_on_the_stability_boundary(stiff_arm, name, sampled,
+                                                                                         monkeypatch):
+    ctrl = from_paper(name, stiff_arm)
+    assert linearize_closed_loop(ctrl, THETA, sampled=sampled).is_stable
+    m = joint_loop_margins(ctrl, THETA, sampled=sampled)
+    assert m.closed_loop_stable and m.sampled == sampled
+    T = m.period
+
+    def distance(lam, w):  # of the (equivalent continuous) eigenvalues from j w, relative
+        return np.min(np.abs(lam - 1j * w)) / w
+
+    checked_gain = 0
+    for i, L in enumerate(m.loops):
+        assert L.isdtime(strict=True) == sampled and (not sampled or L.dt == T)
+        if np.isfinite(m.gm[i]):
+            z = np.exp(1j * m.wpc[i] * T) if sampled else 1j * m.wpc[i]
+            assert abs(1.0 + m.gm[i] * L(z)) < 1e-9
+            at = _loop_with_actuator_gain(monkeypatch, ctrl, i, m.gm[i], sampled)
+            assert distance(at.eigenvalues, m.wpc[i]) < 1e-7, (i, at.table()[:2])
+            # just inside the margin the loop is stable, just outside unstable
+            assert _loop_with_actuator_gain(monkeypatch, ctrl, i, m.gm[i] ** 0.98, sampled).is_stable
+            assert not _loop_with_actuator_gain(monkeypatch, ctrl, i, m.gm[i] ** 1.02, sampled).is_stable
+            checked_gain += 1
+        # the actuator-gain interval between the nearest crossovers: stable inside, marginal at its ends
+        lo, hi = m.gm_lower[i], m.gm_upper[i]
+        assert lo < 1.0 <= hi and m.gm[i] in (lo, hi) + ((np.inf,) if lo == 0.0 else ())
+        for k in (lo, hi):
+            if 0.0 < k < np.inf:
+                assert abs(_loop_with_actuator_gain(monkeypatch, ctrl, i, k, sampled).spectral_abscissa) < 1e-6
+        # a phase lag pm at actuator i (complex gain exp(-j pm)) puts a pole at j w_gc
+        lam = _closed_with_gain(L, np.exp(-1j * np.radians(m.pm[i])))
+        if sampled:
+            lam = np.log(lam.astype(complex)) / T
+        assert distance(lam, m.wgc[i]) < 1e-7
+    assert checked_gain == (0 if (name == "pd" and not sampled) else 2)  # continuous PD: gm = inf
+
+
+def test_sampled_margins_converge_to_the_continuous_ones(stiff_arm):
+    ctrl = from_paper("adrc-npd", stiff_arm)
+    cont = joint_loop_margins(ctrl, THETA)
+    coarse, fine = (joint_loop_margins(ctrl, THETA, sampled=True, dt=dt) for dt in (1e-4, 1e-5))
+    for key in ("gm", "wpc", "pm", "wgc", "sm"):
+        c = np.array(getattr(cont, key))
+        e_coarse = np.abs(np.array(getattr(coarse, key)) - c) / np.abs(c)
+        e_fine = np.abs(np.array(getattr(fine, key)) - c) / np.abs(c)
+        assert np.all(e_fine < 1e-2), (key, e_fine)
+        # first order in the control period (ZOH); the vector margin of joint 2 sits near the
+        # Nyquist frequency and converges more slowly
+        assert np.all(e_fine < (0.3 if key == "sm" else 0.15) * e_coarse), (key, e_coarse, e_fine)
+
+
+def test_unstable_closed_loop_margins_are_flagged(arm):
+    from flexarm.analysis import analyze_controller, format_controller_analysis
+
+    ctrl = from_paper("adrc-npd", arm, mu_resolution=19)
+    m = joint_loop_margins(ctrl, THETA)
+    assert not m.closed_loop_stable and m.spectral_abscissa > 0
+    assert all(np.isfinite(m.pm)) and len(m.table()) == 2
+    rep = analyze_controller(ctrl)
+    e = rep["linear"][0]["continuous"]
+    assert e["margins_meaningful"] is False and len(e["joint_margins"]) == 2
+    text = format_controller_analysis(rep)
+    assert "joint loop margins" in text and "not meaningful" in text
+
+
+def test_stable_report_and_cli_json(tmp_path, stiff_arm, capsys):
+    from flexarm.cli import main
+    from flexarm.io import save_arm
+    import json
+
+    path = tmp_path / "stiff.toml"
+    save_arm(stiff_arm, path)
+    assert main(["analyze", str(path), "--controller", "adrc-pd", "--resolution", "19", "--json"]) == 0
+    out = capsys.readouterr().out
+    assert "NaN" not in out and "Infinity" not in out
+    rep = json.loads(out)["controller"]
+    for key in ("continuous", "sampled"):
+        e = rep["linear"][0][key]
+        assert e["stable"] and e["margins_meaningful"]
+        for row in e["joint_margins"]:
+            assert row["phase_margin_deg"] > 0 and 0 < row["vector_margin"]
+    assert main(["analyze", str(path), "--controller", "adrc-pd", "--resolution", "19"]) == 0
+    text = capsys.readouterr().out
+    assert "joint loop margins" in text and "not meaningful" not in text
+
+
+def test_margin_inputs_are_validated(stiff_arm):
+    ctrl = from_paper("pd", stiff_arm)
+    with pytest.raises(ValueError, match="dt"):
+        joint_loop_margins(ctrl, THETA, sampled=True, dt=0.0)
+    with pytest.raises(ValueError, match="control_every"):
+        joint_loop_margins(ctrl, THETA, sampled=True, control_every=0)
+    with pytest.raises(ValueError, match="theta0"):
+        joint_loop_margins(ctrl, [0.0])
+    with pytest.raises(ValueError, match="joint"):
+        broken_loop(np.eye(2), np.ones((2, 1)), np.ones((1, 2)), 1)
+    L = broken_loop(-np.eye(2), np.ones((2, 1)), np.ones((1, 2)), 0)
+    with pytest.raises(ValueError, match="w_max"):
+        loop_margins(L, w_min=1.0)
+    with pytest.raises(ValueError, match="w_min"):
+        loop_margins(L, w_min=0.0, w_max=10.0)
+    Ld = broken_loop(0.5 * np.eye(2), np.ones((2, 1)), np.ones((1, 2)), 0, period=1e-3)
+    with pytest.raises(ValueError, match="w_max"):
+        loop_margins(Ld, w_min=1.0, w_max=2 * np.pi / 1e-3)

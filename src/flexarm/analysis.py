@@ -5,6 +5,8 @@ Computation only; :mod:`flexarm.cli` formats it.
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 
 from .timescale import fast_subsystem, perturbation_parameter
@@ -115,10 +117,14 @@ def analyze_controller(controller, theta=None, dt: float = 5e-4) -> dict:
     ``time_scales`` (TD, ESO and PD bandwidths per joint, Remark 3.1, and the arm's
     locked and free frequencies at the design configuration), ``K_f`` (n x 2m),
     ``linear`` (least-damped closed-loop eigenvalues, continuous and sampled, at the
-    LQR design configuration and at ``theta`` if given).
+    LQR design configuration and at ``theta`` if given, with the loop-at-a-time
+    margins of every joint loop, ``joint_margins``, from
+    :func:`flexarm.linear_analysis.joint_loop_margins`: the loop broken at the
+    actuator of joint ``i``, all others closed; ``margins_meaningful`` is
+    ``False`` when the intact loop is unstable).
     """
     from .control import eso_gains
-    from .linear_analysis import linearize_closed_loop
+    from .linear_analysis import joint_loop_margins, linearize_closed_loop
 
     arm = controller.design_arm
     n = arm.n_joints
@@ -131,6 +137,9 @@ def analyze_controller(controller, theta=None, dt: float = 5e-4) -> dict:
         for key, sampled in (("continuous", False), ("sampled", True)):
             lin = linearize_closed_loop(controller, th, sampled=sampled, dt=dt)
             entry[key] = {"stable": lin.is_stable, "spectral_abscissa": lin.spectral_abscissa, "least_damped": lin.table()[:4]}
+            margins = joint_loop_margins(controller, th, sampled=sampled, dt=dt)
+            entry[key]["margins_meaningful"] = margins.closed_loop_stable
+            entry[key]["joint_margins"] = margins.table()
         linear.append(entry)
     th0 = np.array(controller.lqr_theta)
     return {
@@ -182,4 +191,31 @@ def format_controller_analysis(rep: dict) -> str:
             lead = e["least_damped"][0]
             out.append(f"    {key:<10}: {'stable' if e['stable'] else 'UNSTABLE'}, max Re = {e['spectral_abscissa']:.4g} 1/s "
                        f"(eigenvalue {lead['real']:.4g} {lead['imag']:+.4g}j, damping {lead['damping_ratio']:.3f})")
+            if "joint_margins" in e:
+                out.extend(_format_joint_margins(e))
     return "\n".join(out)
+
+
+def _format_joint_margins(e: dict) -> list[str]:
+    def val(v, fmt, missing="-"):
+        if v is None:  # keep the column: same width and alignment, no precision
+            return re.sub(r"\.\d+[a-z]", "", fmt).format(missing)
+        return fmt.format(v)
+
+    out = ["      joint loop margins (loop broken at the joint's actuator, others closed):",
+           "      joint   GM [dB] (ratio) at w_pc [rad/s]   gain range   PM [deg] at w_gc [rad/s]   "
+           "vector margin at [rad/s]   open-loop RHP poles"]
+    for m in e["joint_margins"]:
+        gm = "inf" if m["gain_margin"] is None else f"{m['gain_margin_db']:+.2f} ({m['gain_margin']:.4g})"
+        upper = "inf" if m["gain_margin_upper"] is None else f"{m['gain_margin_upper']:.3g}"
+        rng = f"{m['gain_margin_lower']:.3g}-{upper}"
+        out.append(f"      {m['joint']:>5}   {gm:>15} at {val(m['phase_crossover_rad_s'], '{:<10.4g}')}   {rng:>10}   "
+                   f"{val(m['phase_margin_deg'], '{:>8.2f}')} at {val(m['gain_crossover_rad_s'], '{:<10.4g}')}   "
+                   f"{val(m['vector_margin'], '{:>13.4f}')} at {val(m['vector_margin_rad_s'], '{:<8.4g}', 'inf')}   "
+                   f"{m['open_loop_unstable_poles']:>19}")
+    if not e["margins_meaningful"]:
+        out.append("      the closed loop is UNSTABLE: these margins are not meaningful (not a distance to instability)")
+    else:
+        out.append("      (GM < 0 dB: a lower margin, the loop destabilises when that joint's gain drops by the ratio; "
+                   "gain range: nearest crossover gains below and above 1)")
+    return out

@@ -49,7 +49,32 @@ def _cmd_analyze(args) -> int:
 
 
 _EXPERIMENT_KEYS = {"case", "arm", "controller", "speed", "final", "payload", "duration", "dt", "control_every",
-                    "plant_modes", "output", "controller_parameters"}
+                    "plant_modes", "output", "controller_parameters", "sensors", "actuators"}
+_SENSOR_KEYS = ("encoder_counts", "angle_noise", "deflection_noise", "delay", "seed")
+_ACTUATOR_KEYS = ("torque_limit", "torque_rate_limit")
+
+
+def _table(exp: dict, name: str, allowed) -> dict:
+    """The ``[name]`` table of an experiment file, checked against ``allowed`` keys."""
+    table = exp.get(name, {})
+    if not isinstance(table, dict):
+        raise ValueError(f"[{name}] in the experiment file must be a table, got {table!r}")
+    unknown = set(table) - set(allowed)
+    if unknown:
+        raise ValueError(f"unknown key(s) {sorted(unknown)} in [{name}]: allowed are {list(allowed)}")
+    return dict(table)
+
+
+def _per_joint_option(name: str, text):
+    """``"5"`` -> 5.0, ``"5,3"`` -> (5.0, 3.0) (per-joint limits on the command line)."""
+    if text is None or not isinstance(text, str):
+        return text
+    try:
+        parts = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise ValueError(f"--{name.replace('_', '-')} = {text!r} must be a number or comma-separated numbers "
+                         "(one per joint), each > 0") from None
+    return parts[0] if len(parts) == 1 else tuple(parts)
 
 
 def _experiment_from_toml(path: str) -> dict:
@@ -66,6 +91,8 @@ def _cmd_simulate(args) -> int:
     from math import pi
 
     from . import controllers, trajectories
+    from .actuation import Actuators
+    from .sensing import Sensors
     from .simulation import SimulationDiverged, simulate
 
     exp = _experiment_from_toml(args.experiment) if args.experiment else {}
@@ -85,6 +112,16 @@ def _cmd_simulate(args) -> int:
         key, value = item.split("=", 1)
         overrides[key] = json.loads(value)
     ctrl = controllers.from_paper(name, arm, **overrides)
+    sens = _table(exp, "sensors", _SENSOR_KEYS)
+    for key in _SENSOR_KEYS:
+        if getattr(args, key, None) is not None:
+            sens[key] = getattr(args, key)
+    act = _table(exp, "actuators", _ACTUATOR_KEYS)
+    for key in _ACTUATOR_KEYS:
+        if getattr(args, key, None) is not None:
+            act[key] = _per_joint_option(key, getattr(args, key))
+    act = {k: (tuple(v) if isinstance(v, list) else v) for k, v in act.items()}
+    sensors, actuators = Sensors(**sens), Actuators(**act)
     n = arm.n_joints
     speed = get("speed", 2.0)
     final = get("final", None)
@@ -96,7 +133,8 @@ def _cmd_simulate(args) -> int:
     status = "ok"
     error = None
     try:
-        res = simulate(arm, ctrl, traj, duration=duration, dt=dt, plant=plant, control_every=int(get("control_every", 1)))
+        res = simulate(arm, ctrl, traj, duration=duration, dt=dt, plant=plant, control_every=int(get("control_every", 1)),
+                       sensors=sensors, actuators=actuators)
     except SimulationDiverged as exc:
         res, status, error = exc.partial, "diverged", str(exc)
     metrics = res.metrics()
@@ -129,7 +167,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--modes", type=int, default=None, help="assumed modes per link (overrides the case)")
     p.add_argument("--resolution", type=int, default=None, help="grid points per joint for mu (default 73)")
     p.add_argument("--controller", default=None, choices=["pd", "adrc-pd", "adrc-npd"],
-                   help="also analyse this controller: gains, bandwidths, K_f, linearised closed-loop stability")
+                   help="also analyse this controller: gains, bandwidths, K_f, linearised closed-loop stability "
+                        "and the gain/phase/vector margins of each joint loop (broken at its actuator)")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
     p.set_defaults(func=_cmd_analyze)
 
@@ -138,7 +177,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "(section 4.1) and print per-joint metrics. Exit status 1 if the run diverged.")
     p.add_argument("experiment", nargs="?", default=None,
                    help="optional TOML experiment file (keys: case, arm, controller, speed, final, payload, duration, "
-                        "dt, control_every, plant_modes, output, [controller_parameters]); options override it")
+                        "dt, control_every, plant_modes, output, [controller_parameters], [sensors], [actuators]); "
+                        "options override it")
     p.add_argument("--case", default=None, help="built-in case (default liu2018)")
     p.add_argument("--arm", default=None, help="ARM.toml instead of a built-in case")
     p.add_argument("--controller", default=None, choices=["pd", "adrc-pd", "adrc-npd"], help="default adrc-npd")
@@ -152,6 +192,20 @@ def build_parser() -> argparse.ArgumentParser:
                    help="control period in RK4 steps (default 1)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="controller parameter override, JSON value (e.g. --set eso_omega0=10); repeatable")
+    g = p.add_argument_group("sensors (flexarm.sensing; default ideal)")
+    g.add_argument("--encoder-counts", dest="encoder_counts", type=int, default=None,
+                   help="encoder counts per revolution on the joint angles (>= 4)")
+    g.add_argument("--angle-noise", dest="angle_noise", type=float, default=None,
+                   help="std of white noise on the measured joint angles (rad)")
+    g.add_argument("--deflection-noise", dest="deflection_noise", type=float, default=None,
+                   help="std of white noise on the measured modal deflections (m)")
+    g.add_argument("--delay", type=int, default=None, help="measurement delay in control samples")
+    g.add_argument("--seed", type=int, default=None, help="seed of the sensor noise (default 0)")
+    g = p.add_argument_group("actuators (flexarm.actuation; default unlimited)")
+    g.add_argument("--torque-limit", dest="torque_limit", default=None, metavar="TAU[,TAU...]",
+                   help="torque saturation (N m), one value or one per joint")
+    g.add_argument("--torque-rate-limit", dest="torque_rate_limit", default=None, metavar="R[,R...]",
+                   help="torque rate limit (N m/s), one value or one per joint")
     p.add_argument("--output", default=None, help="write the time series to run.csv or run.nc")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=_cmd_simulate)
