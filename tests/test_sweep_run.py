@@ -250,3 +250,95 @@ def test_adaptive_chunk_size():
     assert [fixed() for _ in range(3)] == [7, 7, 6]
     spec = build_spec(speed="1:50:1000", duration=5.0)
     assert 1 <= auto_chunk_size(spec, 1000, 2, "processes") <= auto_chunk_size(spec, 1000, 2, "dask") <= 125
+
+
+# ---------------------------------------------------------------------------
+# sensors and actuators (issue 6), on a stiff geared arm whose nominal closed loops track
+# ---------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def geared(tmp_path_factory):
+    from conftest import stiff_geared_arm
+    from flexarm.io import save_arm
+
+    path = tmp_path_factory.mktemp("arm") / "geared.toml"
+    save_arm(stiff_geared_arm(), path)
+    return path
+
+
+def test_torque_limit_grid_bounds_the_stored_peak_torque(geared, tmp_path):
+    spec = build_spec({"arm": {"file": str(geared)}}, controller="pd,adrc-npd", torque_limit="inf,10,5", duration=0.5)
+    s = run_sweep(spec, tmp_path / "t", workers=1, progress=False)
+    df = load_results(tmp_path / "t")
+    assert s.ran == 6 and (df.status == "ok").all(), df.error.tolist()
+    assert sorted(df.torque_limit.unique()) == [5.0, 10.0, math.inf]
+    for _, row in df.iterrows():
+        for j in (1, 2):
+            assert row[f"peak_torque_{j}"] <= row["torque_limit"] * (1 + 1e-12)
+    # the limits bind: unlimited, the maneuver needs more than 10 N m on joint 1
+    free = df[df.torque_limit == math.inf]
+    assert (free.peak_torque_1 > 10.0).all()
+    assert (df[df.torque_limit == 5.0].peak_torque_1 == 5.0).all()
+
+
+def test_sensor_settings_give_the_numbers_of_simulate(geared, tmp_path):
+    from flexarm.io import load_arm
+    from flexarm.sensing import Sensors
+
+    spec = build_spec({"arm": {"file": str(geared)}, "sensors": {"delay": 1, "angle_noise": 1e-5}},
+                      controller="pd,adrc-npd", speed="2", duration=0.5)
+    run_sweep(spec, tmp_path / "d", workers=1, progress=False)
+    df = load_results(tmp_path / "d")
+    assert (df.delay == 1).all() and (df.angle_noise == 1e-5).all() and df.noise_seed.nunique() == 1
+    arm = load_arm(geared)
+    traj = flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(2.0, 2.0))
+    for _, row in df.iterrows():
+        assert row["status"] == "ok", row["error"]
+        sensors = Sensors(delay=1, angle_noise=1e-5, seed=int(row["noise_seed"]))
+        ctrl = flexarm.controllers.from_paper(row["controller"], arm)
+        res = flexarm.simulate(arm, ctrl, traj, duration=0.5, dt=5e-4, sensors=sensors)
+        ideal = flexarm.simulate(arm, ctrl, traj, duration=0.5, dt=5e-4)
+        for j, m in enumerate(res.metrics(), start=1):
+            for k, v in m.items():
+                if k != "joint":
+                    assert row[f"{k}_{j}"] == v or (math.isnan(v) and math.isnan(row[f"{k}_{j}"]))
+        assert row["rms_error_1"] != ideal.metrics()[0]["rms_error"]  # the sensors made a difference
+
+
+def test_noise_seeds_differ_between_draws_and_reproduce_across_runs(geared, tmp_path):
+    # the plant is the same in every draw (std 0): draws differ only by their noise sequences
+    mc = {"ei_scale": {"dist": "normal", "mean": 1.0, "std": 0.0}}
+    spec = build_spec({"arm": {"file": str(geared)}, "sensors": {"angle_noise": 1e-4, "deflection_noise": 1e-5}},
+                      controller="adrc-npd", speed="2", duration=0.3, draws=4, seed=9, montecarlo=mc)
+    run_sweep(spec, tmp_path / "a", workers=1, progress=False)
+    run_sweep(spec, tmp_path / "b", workers=2, engine="processes", chunk_size=1, progress=False)
+    a = table(tmp_path / "a")
+    pd.testing.assert_frame_equal(a, table(tmp_path / "b"))
+    assert (a.status == "ok").all() and sorted(a.draw) == [0, 1, 2, 3]
+    assert a.noise_seed.nunique() == 4 and a.rms_error_1.nunique() == 4
+    # a fixed seed: the same noise in every draw, so the same numbers
+    fixed = build_spec({"arm": {"file": str(geared)}, "sensors": {"angle_noise": 1e-4, "deflection_noise": 1e-5,
+                                                                  "seed": 5}},
+                       controller="adrc-npd", speed="2", duration=0.3, draws=2, seed=9, montecarlo=mc)
+    run_sweep(fixed, tmp_path / "f", workers=1, progress=False)
+    f = load_results(tmp_path / "f")
+    assert (f.noise_seed == 5).all() and f.rms_error_1.nunique() == 1
+
+
+def test_cli_sensor_actuator_and_plant_mode_axes(geared, tmp_path, capsys):
+    out = tmp_path / "cli"
+    argv = ["sweep", "--case", str(geared), "--controller", "adrc-npd", "--torque-limit", "inf,20", "--delay", "0,1",
+            "--angle-noise", "1e-5", "--plant-modes", "1,2", "--duration", "0.2", "--out", str(out), "--workers", "1",
+            "--no-progress"]
+    assert sweep_main(argv[:-3] + ["--dry-run"]) == 0
+    assert "8 cases: controller (1), modes (2), angle_noise (1), delay (2), torque_limit (2)" in capsys.readouterr().out
+    assert sweep_main(argv) == 0
+    assert re.search(r"8 in the spec: \d done", capsys.readouterr().out)
+    df = load_results(out)
+    assert {"torque_limit", "delay", "angle_noise", "modes", "noise_seed"} <= set(df.columns)
+    assert sorted(df.modes.unique()) == [1, 2] and sorted(df.delay.unique()) == [0, 1]
+    assert sweep_main(["results", str(out), "--by", "torque_limit"]) == 0
+    assert "torque_limit" in capsys.readouterr().out
+    assert sweep_main(["sweep", "--delay", "-1", "--out", str(tmp_path / "e")]) == 2
+    assert "grid.delay[0] = -1 is not allowed: must be an integer >= 0" in capsys.readouterr().err
+    assert sweep_main(["sweep", "--torque-limit", "0", "--out", str(tmp_path / "e")]) == 2
+    assert "grid.torque_limit[0] = 0 is not allowed: must be a number > 0, or inf for no limit" in capsys.readouterr().err

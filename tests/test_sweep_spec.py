@@ -38,7 +38,7 @@ def test_parse_values_ranges_and_lists():
 # validation: key, value and what is allowed in every message
 # ---------------------------------------------------------------------------
 @pytest.mark.parametrize("sections, pattern", [
-    ({"grd": {}}, r"unknown key grd = \{\}: allowed keys are arm, controller"),
+    ({"grd": {}}, r"unknown key grd = \{\}: allowed keys are actuators, arm, controller"),
     ({"plant": {"payload": -1.0}}, r"plant\.payload = -1\.0 is not allowed: must be a finite number >= 0"),
     ({"plant": {"pay_load": 1.0}}, r"unknown key plant\.pay_load = 1\.0: allowed keys are .*payload"),
     ({"grid": {"speed": "1:50"}}, r"grid\.speed = '1:50' is not allowed: must be 'start:stop:count'"),
@@ -240,3 +240,172 @@ def test_to_dict_round_trip():
     again = SweepSpec.from_dict(s.to_dict())
     assert [c.case_id for c in again.iter_cases()] == [c.case_id for c in s.iter_cases()]
     assert again.store_identity() == s.store_identity()
+
+
+# ---------------------------------------------------------------------------
+# sensors and actuators (issue 6)
+# ---------------------------------------------------------------------------
+@pytest.mark.parametrize("sections, pattern", [
+    ({"sensors": {"delay": -1}}, r"sensors\.delay = -1 is not allowed: must be an integer >= 0"),
+    ({"sensors": {"delay": 1.5}}, r"sensors\.delay = 1\.5 is not allowed: must be an integer >= 0"),
+    ({"sensors": {"encoder_counts": 2}},
+     r"sensors\.encoder_counts = 2 is not allowed: must be an integer >= 4 \(counts per revolution\), or 0"),
+    ({"sensors": {"angle_noise": -1e-3}}, r"sensors\.angle_noise = -0\.001 is not allowed: must be a finite number >= 0"),
+    ({"sensors": {"deflection_noise": "high"}},
+     r"sensors\.deflection_noise = 'high' is not allowed: must be a finite number >= 0"),
+    ({"sensors": {"seed": -2}}, r"sensors\.seed = -2 is not allowed: must be an integer >= 0"),
+    ({"sensors": {"noise": 1e-3}}, r"unknown key sensors\.noise = 0\.001: allowed keys are .*angle_noise.*seed"),
+    ({"sensors": 3}, r"sensors = 3 is not allowed: must be a table \[sensors\]"),
+    ({"actuators": {"torque_limit": 0.0}},
+     r"actuators\.torque_limit = 0\.0 is not allowed: must be a number > 0, or inf for no limit"),
+    ({"actuators": {"torque_rate_limit": [1.0, 2.0, 3.0]}},
+     r"actuators\.torque_rate_limit = \[1\.0, 2\.0, 3\.0\] is not allowed: must be a number or a list of 2"),
+    ({"actuators": {"torque_limit": [100.0, -1.0]}},
+     r"actuators\.torque_limit\[1\] = -1\.0 is not allowed: must be a finite number > 0"),
+    ({"actuators": {"torque_limt": 1.0}}, r"unknown key actuators\.torque_limt = 1\.0: allowed keys are torque_limit"),
+    ({"grid": {"torque_limit": [100.0, 0.0]}},
+     r"grid\.torque_limit\[1\] = 0\.0 is not allowed: must be a number > 0, or inf"),
+    ({"grid": {"encoder_counts": [1024, 3]}}, r"grid\.encoder_counts\[1\] = 3 is not allowed: must be an integer >= 4"),
+    ({"grid": {"delay": "0:1:3"}}, r"grid\.delay\[1\] = 0\.5 is not allowed: must be an integer >= 0"),
+    ({"grid": {"angle_noise": [0.0, -1.0]}}, r"grid\.angle_noise\[1\] = -1\.0 is not allowed: must be a finite number >= 0"),
+    ({"grid": {"eso_input": ["applied", "measured"]}},
+     r"grid\.eso_input\[1\] = 'measured' is not allowed: must be one of 'applied', 'commanded'"),
+    ({"sensors": {"delay": 1}, "grid": {"delay": [0, 2]}}, r"delay is fixed in \[sensors\] and varied in \[grid\]"),
+    ({"sensors": {"seed": 1}, "grid": {"noise_seed": [0, 2]}},
+     r"noise_seed is fixed in \[sensors\] \(as seed\) and varied in \[grid\]"),
+    ({"actuators": {"torque_limit": 10.0}, "montecarlo": {"draws": 2, "torque_limit": {"dist": "uniform", "low": 5, "high": 9}}},
+     r"torque_limit is fixed in \[actuators\] and varied in \[montecarlo\]"),
+    ({"montecarlo": {"draws": 5, "angle_noise": {"dist": "uniform", "low": 0.0, "high": 1e-3}}},
+     r"unknown key montecarlo\.angle_noise = .*: allowed keys are .*torque_limit"),
+])
+def test_invalid_sensor_and_actuator_settings_name_the_key(sections, pattern):
+    with pytest.raises(ValueError, match=pattern):
+        spec(**sections)
+
+
+def test_delay_grid_of_whole_floats_is_accepted():
+    # "0:4:5" is numpy.linspace: whole-number floats are accepted for integer settings
+    assert spec(grid={"delay": "0:4:5"}).grid["delay"] == (0, 1, 2, 3, 4)
+
+
+# The ids below were computed before [sensors] / [actuators] existed (flexarm before issue 6).  They
+# change only if the liu2018 case data or the defaults of the spec change -- and then old stores of
+# these specs could not be resumed anyway.
+OLD_SPECS = {
+    "grid": (dict(grid={"controller": ["pd", "adrc-npd"], "speed": [2.0, 4.0], "payload": [0.0, 24.75],
+                        "modes": [2, 3]}),
+             ["bb464b72b9fb4561", "09fa527e5f269354", "65b325c197617ab6", "8730043562ef5d3f"]),
+    "mc": (dict(plant={"ei_scale": 0.9}, controller={"eso_omega0": 25.0, "pd": {"fast": False}},
+                simulation={"duration": 2.0},
+                montecarlo={"draws": 3, "seed": 5, "payload": {"dist": "uniform", "low": 0.0, "high": 2.0}}),
+           ["29cf919b503312a3", "fc5ebe6401d73709", "fe0be63fe2c47ea6"]),
+}
+
+
+@pytest.mark.parametrize("name", list(OLD_SPECS))
+def test_specs_without_the_new_tables_keep_their_case_ids(name):
+    import hashlib
+    import json
+
+    sections, ids = OLD_SPECS[name]
+    s = spec(**sections)
+    got = [c.case_id for c in itertools.islice(s.iter_cases(), len(ids))]
+    assert got == ids
+    # the formula of the ids, independently of the case data: BLAKE2 of the five fixed sections, then of the params
+    ident = {k: getattr(s, k) for k in ("arm", "plant", "controller", "trajectory", "simulation")}
+    assert s.identity() == ident and s.store_identity()["swept"] == s.swept
+    dump = lambda o: json.dumps(o, sort_keys=True, separators=(",", ":"), allow_nan=False)  # noqa: E731
+    base = hashlib.blake2b(dump(ident).encode(), digest_size=16).hexdigest()
+    first = next(iter(s.iter_cases()))
+    assert first.case_id == hashlib.blake2b((base + dump(first.params)).encode(), digest_size=8).hexdigest()
+    # settings at their "off" values are the same experiment: same ids, same store identity
+    off = spec(**sections, sensors={"delay": 0, "angle_noise": 0.0, "encoder_counts": 0},
+               actuators={"torque_limit": math.inf})
+    assert [c.case_id for c in itertools.islice(off.iter_cases(), len(ids))] == ids
+    assert off.store_identity() == s.store_identity()
+    # no new columns either (the "off" settings written out are shown, as any given setting)
+    assert s.realism_columns() == {} and not {"noise_seed", "delay", "angle_noise"} & set(s.column_types())
+    assert list(off.realism_columns()) == ["encoder_counts", "angle_noise", "delay", "noise_seed", "torque_limit"]
+
+
+def test_example_spec_ids_unchanged():
+    s = load_spec(EXAMPLES / "liu2018_speeds.toml")
+    assert [c.case_id for c in itertools.islice(s.iter_cases(), 3)] == \
+        ["c2bb98f3c3fe9ed9", "9adb2bacf0ba91f9", "76fee65498968c4c"]
+
+
+def test_sensor_and_actuator_settings_enter_the_ids():
+    base = dict(grid={"controller": ["pd", "adrc-npd"], "speed": [2.0, 4.0]})
+    ids = {c.case_id for c in spec(**base).iter_cases()}
+    variants = [dict(sensors={"delay": 1}), dict(sensors={"angle_noise": 1e-4}), dict(sensors={"encoder_counts": 4096}),
+                dict(sensors={"seed": 0}), dict(actuators={"torque_limit": 100.0}),
+                dict(actuators={"torque_limit": [100.0, 50.0]}), dict(actuators={"torque_rate_limit": 1e4})]
+    seen = set(ids)
+    for v in variants:
+        other = {c.case_id for c in spec(**base, **v).iter_cases()}
+        assert len(other) == 4 and not other & seen, v
+        seen |= other
+    # as grid axes: every value its own ids; extending the axis keeps the existing ones
+    g = {c.case_id for c in spec(grid={**base["grid"], "torque_limit": [math.inf, 100.0]}).iter_cases()}
+    g3 = {c.case_id for c in spec(grid={**base["grid"], "torque_limit": [math.inf, 100.0, 50.0]}).iter_cases()}
+    assert len(g) == 8 and g < g3 and not g & seen
+
+
+def test_sensor_and_actuator_columns_and_round_trip():
+    s = spec(sensors={"angle_noise": 1e-4, "delay": 2, "encoder_counts": 4096},
+             actuators={"torque_limit": [300.0, 100.0], "torque_rate_limit": 1e4},
+             grid={"controller": ["pd", "adrc-npd"], "deflection_noise": [0.0, 1e-4], "modes": [2, 3]})
+    cols = s.column_types()
+    assert list(cols)[:12] == ["case_id", "controller", "modes", "deflection_noise", "encoder_counts", "angle_noise",
+                               "delay", "noise_seed", "torque_limit_1", "torque_limit_2", "torque_rate_limit", "status"]
+    assert cols["delay"] == cols["encoder_counts"] == cols["noise_seed"] == "int64"
+    assert cols["torque_limit_1"] == cols["deflection_noise"] == "float64"
+    again = SweepSpec.from_dict(s.to_dict())
+    assert again.to_dict()["sensors"] == {"encoder_counts": 4096, "angle_noise": 1e-4, "delay": 2}
+    assert [c.case_id for c in again.iter_cases()] == [c.case_id for c in s.iter_cases()]
+    assert again.store_identity() == s.store_identity()
+    # a torque limit of inf on the grid is "no limit" and hashes fine
+    t = spec(grid={"torque_limit": "inf,100"})
+    assert t.grid["torque_limit"] == (math.inf, 100.0) and len({c.case_id for c in t.iter_cases()}) == 2
+    assert SweepSpec.from_dict(t.to_dict()).base_key == t.base_key
+
+
+def test_noise_seeds_differ_between_draws_and_grid_points():
+    from flexarm.sweep import noise_seed
+
+    mc = {"draws": 50, "seed": 4, "payload": {"dist": "uniform", "low": 0.0, "high": 1.0}}
+    s = spec(sensors={"angle_noise": 1e-4}, grid={"controller": ["pd", "adrc-npd"], "delay": [0, 1]}, montecarlo=mc)
+    seeds = {}
+    for c in s.iter_cases():
+        seeds.setdefault((c.params["delay"], c.params["draw"]), set()).add(noise_seed(c.params, s.sensors))
+    # the two controllers of a grid point and draw share one seed ...
+    assert all(len(v) == 1 for v in seeds.values())
+    # ... every (grid point, draw) has its own
+    flat = [next(iter(v)) for v in seeds.values()]
+    assert len(set(flat)) == len(flat) == 100 and all(0 <= x < 2 ** 63 for x in flat)
+    # reproducible: a rebuilt spec gives the same seeds
+    again = spec(sensors={"angle_noise": 1e-4}, grid={"controller": ["pd", "adrc-npd"], "delay": [0, 1]}, montecarlo=mc)
+    assert [noise_seed(c.params, again.sensors) for c in again.iter_cases()] == \
+        [noise_seed(c.params, s.sensors) for c in s.iter_cases()]
+    # a fixed seed or a seed axis wins
+    fixed = spec(sensors={"angle_noise": 1e-4, "seed": 11}, montecarlo=mc)
+    assert {noise_seed(c.params, fixed.sensors) for c in fixed.iter_cases()} == {11}
+    axis = spec(sensors={"angle_noise": 1e-4}, grid={"noise_seed": "0:4:5"})
+    assert [noise_seed(c.params, axis.sensors) for c in axis.iter_cases()] == [0, 1, 2, 3, 4]
+
+
+def test_cli_builder_sensor_and_actuator_axes_equal_toml(tmp_path):
+    a = build_spec(controller="pd,adrc-npd", angle_noise="0,1e-4", deflection_noise="1e-4", encoder_counts="0,4096",
+                   delay="0:2:3", torque_limit="inf,200", torque_rate_limit="1e4", plant_modes="2,3,4")
+    (tmp_path / "s.toml").write_text(
+        '[grid]\ncontroller = ["pd", "adrc-npd"]\nangle_noise = [0, 1e-4]\ndeflection_noise = [1e-4]\n'
+        'encoder_counts = [0, 4096]\ndelay = [0, 1, 2]\ntorque_limit = [inf, 200]\ntorque_rate_limit = [1e4]\n'
+        'modes = [2, 3, 4]\n')
+    b = load_spec(tmp_path / "s.toml")
+    assert a.n_cases == b.n_cases == 2 * 2 * 2 * 3 * 2 * 3
+    assert [c.case_id for c in a.iter_cases()] == [c.case_id for c in b.iter_cases()]
+    # an option replaces the file's fixed value
+    (tmp_path / "f.toml").write_text('[sensors]\ndelay = 3\nangle_noise = 1e-3\n[actuators]\ntorque_limit = [9.0, 8.0]\n')
+    c = build_spec(tmp_path / "f.toml", delay="1,2", torque_limit="50")
+    assert c.sensors == {"angle_noise": 1e-3} and c.actuators == {} and c.grid["delay"] == (1, 2)
+    assert c.grid["torque_limit"] == (50.0,)

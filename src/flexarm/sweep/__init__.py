@@ -19,6 +19,7 @@ from .spec import (
     SweepSpec,
     build_spec,
     load_spec,
+    noise_seed,
     parse_values,
 )
 from .store import load_results, load_timeseries, read_store_spec
@@ -30,6 +31,7 @@ __all__ = [
     "load_spec",
     "build_spec",
     "parse_values",
+    "noise_seed",
     "run_sweep",
     "SweepSummary",
     "SweepInterrupted",

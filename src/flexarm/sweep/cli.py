@@ -56,6 +56,13 @@ def add_parsers(subparsers) -> None:
     p.add_argument("--controller", help="controllers to sweep, e.g. pd,adrc-pd,adrc-npd (default adrc-npd)")
     p.add_argument("--speed", help="maneuver speeds (rad/s), e.g. 1:50:50")
     p.add_argument("--payload", help="payload increases of the plant (kg), e.g. 0,8.25,16.5,24.75")
+    p.add_argument("--plant-modes", help="assumed modes per link of the plant (grid axis modes), e.g. 2,3,4")
+    p.add_argument("--angle-noise", help="std of white noise on the measured joint angles (rad), e.g. 0,1e-4,1e-3")
+    p.add_argument("--deflection-noise", help="std of white noise on the measured modal coordinates (m), e.g. 0,1e-4")
+    p.add_argument("--encoder-counts", help="encoder counts per revolution (0: no quantisation), e.g. 0,1024,4096")
+    p.add_argument("--delay", help="measurement delay in control samples, e.g. 0,1,2,4")
+    p.add_argument("--torque-limit", help="torque saturation of every joint (N m; inf: none), e.g. inf,200,100")
+    p.add_argument("--torque-rate-limit", help="torque rate limit of every joint (N m/s; inf: none), e.g. inf,1e4")
     p.add_argument("--duration", type=float, help="simulated time per case (s, default 5)")
     p.add_argument("--dt", type=float, help="RK4 step (s, default 5e-4)")
     p.add_argument("--grid", type=_key_value, action="append", default=[], metavar="NAME=VALUES",
@@ -90,6 +97,9 @@ def _spec_from_args(args):
         args.spec, case=args.case, controller=args.controller, speed=args.speed, payload=args.payload,
         duration=args.duration, dt=args.dt, grid=dict(args.grid), draws=args.draws, seed=args.seed,
         montecarlo=dict(args.mc) or None, timeseries=args.timeseries, decimation=args.decimation,
+        angle_noise=args.angle_noise, deflection_noise=args.deflection_noise, encoder_counts=args.encoder_counts,
+        delay=args.delay, torque_limit=args.torque_limit, torque_rate_limit=args.torque_rate_limit,
+        plant_modes=args.plant_modes,
     )
 
 

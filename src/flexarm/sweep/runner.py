@@ -199,7 +199,7 @@ def _progress_bar(total: int, enabled: bool):
 def check_runnable(spec: SweepSpec) -> None:
     """Build (not run) the first case of every controller: settings only the builders can check fail now."""
     from ..simulation import prepare
-    from .worker import build_case_inputs
+    from .worker import build_case_inputs, case_realism
 
     core = spec.core()
     axes = {k: v[0] for k, v in spec.grid.items()}
@@ -209,8 +209,9 @@ def check_runnable(spec: SweepSpec) -> None:
         params.update({k: d.nominal for k, d in spec.distributions.items()})
         try:
             arm, ctrl, traj, plant, sim = build_case_inputs(core, params)
+            sensors, actuators, _ = case_realism(core, params)
             prepare(arm, ctrl, traj, sim["duration"], sim["dt"], plant, sim["control_every"], sim["save_every"],
-                    divergence_limit=sim.get("divergence_limit"))
+                    divergence_limit=sim.get("divergence_limit"), sensors=sensors, actuators=actuators)
         except ValueError as exc:
             shown = ", ".join(f"{k} = {v!r}" for k, v in params.items())
             raise ValueError(f"the spec's case ({shown}) cannot be built: {exc}") from None

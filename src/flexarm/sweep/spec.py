@@ -33,6 +33,17 @@ Layout (every table optional; see ``docs/sweeps.md``)::
     band = 0.02                # settling band
     # divergence_limit = 100.0 # bound on every coordinate (default: simulate's)
 
+    [sensors]                  # non-ideal measurements (flexarm.sensing.Sensors); all off by default
+    encoder_counts = 4096      # counts per revolution (0: no quantisation)
+    angle_noise = 1e-4         # rad, std of white noise on the joint angles
+    deflection_noise = 1e-4    # m, std of white noise on the measured modal coordinates
+    delay = 1                  # control samples
+    # seed = 0                 # noise seed of every case (default: derived per case, see noise_seed)
+
+    [actuators]                # torque limits (flexarm.actuation.Actuators); off by default
+    torque_limit = 200.0       # N m: one value for every joint or a list (inf: no limit)
+    torque_rate_limit = 5e3    # N m/s
+
     [grid]                     # the cross product of every axis
     controller = ["pd", "adrc-pd", "adrc-npd"]
     speed = "1:50:50"          # start:stop:count (inclusive, numpy.linspace)
@@ -66,7 +77,16 @@ chunk reuses one controller) and Monte Carlo draw ``k`` is drawn from
 not depend on the grid, on the number of draws or on the order of execution.
 A case id is a 64-bit BLAKE2 hash (16 hex digits) of the spec's fixed settings
 and the case's parameters: the same case has the same id in every run, which is
-how an interrupted sweep resumes.
+how an interrupted sweep resumes.  Sensor and actuator settings enter the hash
+only when they are on, so specs without ``[sensors]`` / ``[actuators]`` keep the
+ids they had before those tables existed.
+
+The measurement-noise seed of a case (:func:`noise_seed`) is ``[sensors] seed``
+or a ``noise_seed`` grid value when given, and otherwise a 63-bit BLAKE2 hash of
+the case's parameters *other than the controller settings* (its grid point
+without the controller axis and controller overrides, plus the Monte Carlo seed
+and draw index): it differs between grid points and between draws, is the same
+in every run, and the controllers compared at one point see the same noise.
 """
 
 from __future__ import annotations
@@ -95,6 +115,7 @@ __all__ = [
     "load_spec",
     "build_spec",
     "parse_values",
+    "noise_seed",
     "METRIC_NAMES",
     "TIMESERIES_VARIABLES",
     "DEFAULT_VARIABLES",
@@ -113,7 +134,8 @@ TIMESERIES_VARIABLES = {
 }
 DEFAULT_VARIABLES = ("theta", "theta_d", "tip_deflection", "tau_s", "tau_f")
 
-_SECTIONS = ("arm", "plant", "controller", "trajectory", "simulation", "grid", "montecarlo", "output", "execution")
+_SECTIONS = ("arm", "plant", "controller", "trajectory", "simulation", "sensors", "actuators", "grid", "montecarlo",
+             "output", "execution")
 _ARM_KEYS = ("case", "file", "modes")
 _SIM_DEFAULTS = {"duration": 5.0, "dt": 5e-4, "control_every": 1, "save_every": 1, "band": 0.02}
 _OUTPUT_DEFAULTS = {"metrics": list(METRIC_NAMES), "timeseries": False, "decimation": 10,
@@ -122,6 +144,16 @@ _EXECUTION_KEYS = ("workers", "scheduler", "chunk_size", "engine")
 ENGINES = ("auto", "serial", "processes", "threads", "dask")
 _DISTRIBUTIONS = {"uniform": ("low", "high"), "normal": ("mean", "std"), "lognormal": ("median", "sigma")}
 _RESERVED_COLUMNS = ("case_id", "status", "error", "seed", "draw", "elapsed_s", "timeseries")
+#: [sensors] table key -> parameter name (the noise seed is a grid axis ``noise_seed``: ``seed`` is Monte Carlo's)
+_SENSOR_KEYS = {"encoder_counts": "encoder_counts", "angle_noise": "angle_noise", "deflection_noise": "deflection_noise",
+                "delay": "delay", "seed": "noise_seed"}
+_ACTUATOR_KEYS = ("torque_limit", "torque_rate_limit")
+#: value of each setting that means "off" (the paper's ideal sensors and actuators)
+_OFF = {"encoder_counts": 0, "angle_noise": 0.0, "deflection_noise": 0.0, "delay": 0, "torque_limit": math.inf,
+        "torque_rate_limit": math.inf}
+#: order of the sensor / actuator columns of the result table
+_REALISM_ORDER = ("encoder_counts", "angle_noise", "deflection_noise", "delay", "noise_seed", "torque_limit",
+                  "torque_rate_limit")
 
 
 def _fmt(value) -> str:
@@ -234,6 +266,28 @@ def _per_joint_or_scalar(scalar_check):
     return check
 
 
+def _encoder_counts(label, value):
+    allowed = "an integer >= 4 (counts per revolution), or 0 for no quantisation"
+    if isinstance(value, bool):
+        raise _err(label, value, allowed)
+    if isinstance(value, (float, np.floating)) and float(value).is_integer():
+        value = int(value)
+    if not isinstance(value, (int, np.integer)) or not (value == 0 or value >= 4):
+        raise _err(label, value, allowed)
+    return int(value)
+
+
+def _limit(label, value):
+    """A torque (rate) limit: a number > 0, or inf for no limit."""
+    allowed = "a number > 0, or inf for no limit"
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise _err(label, value, allowed)
+    v = float(value)
+    if math.isnan(v) or v <= 0.0:
+        raise _err(label, value, allowed)
+    return v
+
+
 def _float_list(label, value):
     if not isinstance(value, (list, tuple)) or not value:
         raise _err(label, value, "a non-empty list of numbers")
@@ -259,7 +313,7 @@ class Param:
 
     @property
     def drawable(self) -> bool:
-        return self.kind == "float" and self.section in ("override", "plant", "trajectory")
+        return self.kind == "float" and self.section in ("override", "plant", "trajectory", "actuators")
 
 
 _OVERRIDE_PARAMS = {
@@ -275,6 +329,8 @@ _OVERRIDE_PARAMS = {
     "mu_resolution": ("int", _int_at_least(2)),
     "eso_discretization": ("str", _choice(("zoh", "euler"))),
     "rate_source": ("str", _choice(("td", "true"))),
+    "eso_input": ("str", _choice(("applied", "commanded"))),
+    "lqr_schedule": ("int", _int_at_least(2)),
     "fast": ("bool", _boolean),
     "boundary_layer_correction": ("bool", _boolean),
     "lqr_Q": ("list", _float_list),
@@ -315,6 +371,17 @@ def parameter_table(n_joints: int) -> dict[str, Param]:
         "band": P("band", "simulation", "float", _band, "settling band (fraction of the amplitude)"),
         "divergence_limit": P("divergence_limit", "simulation", "float", _positive,
                               "bound on every coordinate (default: simulate's)"),
+        "encoder_counts": P("encoder_counts", "sensors", "int", _encoder_counts,
+                            "encoder counts per revolution on every joint (0: no quantisation)"),
+        "angle_noise": P("angle_noise", "sensors", "float", _nonnegative, "std of white noise on joint angles (rad)"),
+        "deflection_noise": P("deflection_noise", "sensors", "float", _nonnegative,
+                              "std of white noise on measured modal coordinates (m)"),
+        "delay": P("delay", "sensors", "int", _int_at_least(0), "measurement delay (control samples)"),
+        "noise_seed": P("noise_seed", "sensors", "int", _int_at_least(0), "seed of the measurement noise"),
+        "torque_limit": P("torque_limit", "actuators", "float", _limit,
+                          "torque saturation of every joint (N m; inf: none)"),
+        "torque_rate_limit": P("torque_rate_limit", "actuators", "float", _limit,
+                               "torque rate limit of every joint (N m/s; inf: none)"),
     })
     for i in range(1, n_joints + 1):
         table[f"ei_scale_{i}"] = P(f"ei_scale_{i}", "plant", "float", _positive, f"factor on EI of plant link {i}")
@@ -469,15 +536,49 @@ class Case:
     params: dict
 
 
+def _jsonable(obj):
+    """``obj`` with infinite floats as the strings ``"inf"`` / ``"-inf"`` (JSON has no infinity)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else ("inf" if obj > 0 else ("-inf" if obj < 0 else obj))
+    if isinstance(obj, Mapping):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    return obj
+
+
 def _canonical(obj) -> str:
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    # finite data (every spec without torque limits of inf) serialises exactly as it always has
+    return json.dumps(_jsonable(obj), sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
 def _hash(text: str, size: int = 8) -> str:
     return hashlib.blake2b(text.encode(), digest_size=size).hexdigest()
 
 
-_SECTION_ORDER = {"controller": 0, "override": 1, "plant": 2, "trajectory": 3, "simulation": 4}
+_SECTION_ORDER = {"controller": 0, "override": 1, "plant": 2, "trajectory": 3, "simulation": 4, "sensors": 5,
+                  "actuators": 6}
+
+
+def noise_seed(params: Mapping, sensors: Mapping | None = None) -> int:
+    """The measurement-noise seed of a case with parameters ``params``.
+
+    ``params["noise_seed"]`` (a grid axis) or ``sensors["noise_seed"]`` (``[sensors] seed``)
+    when given; otherwise the first 63 bits of a BLAKE2 hash of the case's parameters
+    except the controller settings (the controller axis and controller overrides), the
+    Monte Carlo ``seed`` and ``draw`` included.  So the seed differs between grid points
+    and Monte Carlo draws, is the same in every run and for any number of workers, and
+    the controllers compared at one grid point / draw face the same noise sequence.
+    """
+    if "noise_seed" in params:
+        return int(params["noise_seed"])
+    if sensors and "noise_seed" in sensors:
+        return int(sensors["noise_seed"])
+    from ..controllers import _OVERRIDABLE
+
+    point = {k: v for k, v in params.items() if k != "controller" and k not in _OVERRIDABLE}
+    digest = hashlib.blake2b(("flexarm.sweep noise " + _canonical(point)).encode(), digest_size=8).digest()
+    return int.from_bytes(digest, "big") >> 1
 
 
 @dataclass(frozen=True, eq=False)
@@ -502,6 +603,9 @@ class SweepSpec:
         Monte Carlo draws per grid point (0: no Monte Carlo) and seed.
     distributions : dict
         Name -> :class:`Distribution`.
+    sensors, actuators : dict
+        Fixed ``[sensors]`` / ``[actuators]`` settings under their parameter names
+        (``[sensors] seed`` is ``noise_seed``); empty when the tables are absent.
     """
 
     arm: dict
@@ -519,6 +623,8 @@ class SweepSpec:
     execution: dict
     source: dict = field(repr=False)
     base_key: str = field(repr=False, default="")
+    sensors: dict = field(default_factory=dict)
+    actuators: dict = field(default_factory=dict)
 
     # ------------------------------------------------------------------ building
     @classmethod
@@ -628,6 +734,23 @@ class SweepSpec:
                 raise _unknown("simulation.", key, value, [*_SIM_DEFAULTS, "divergence_limit"])
             sim[key] = p.check(f"simulation.{key}", value)
 
+        # ---- sensors and actuators (fixed; off unless given)
+        sensors = {}
+        for key, value in dict(data.get("sensors", {})).items():
+            if key not in _SENSOR_KEYS:
+                raise _unknown("sensors.", key, value, _SENSOR_KEYS)
+            sensors[_SENSOR_KEYS[key]] = params[_SENSOR_KEYS[key]].check(f"sensors.{key}", value)
+        actuators = {}
+        for key, value in dict(data.get("actuators", {})).items():
+            if key not in _ACTUATOR_KEYS:
+                raise _unknown("actuators.", key, value, _ACTUATOR_KEYS)
+            if isinstance(value, (list, tuple)):
+                if len(value) != n:
+                    raise _err(f"actuators.{key}", value, f"a number or a list of {n} numbers > 0 (one per joint)")
+                actuators[key] = [_positive(f"actuators.{key}[{i}]", v) for i, v in enumerate(value)]
+            else:
+                actuators[key] = _limit(f"actuators.{key}", value)
+
         # ---- grid
         grid_t = dict(data.get("grid", {}))
         if names is not None:
@@ -677,7 +800,8 @@ class SweepSpec:
 
         # ---- no parameter in two places
         fixed_names = {**{k: "plant" for k in plant}, **{k: "controller" for k in overrides},
-                       **{k: "simulation" for k in dict(data.get("simulation", {}))}}
+                       **{k: "simulation" for k in dict(data.get("simulation", {}))},
+                       **{k: "sensors" for k in sensors}, **{k: "actuators" for k in actuators}}
         for key, where in (("speed", "trajectory"),):
             if key in traj_t:
                 fixed_names[key] = where
@@ -687,7 +811,8 @@ class SweepSpec:
         for key in list(grid) + list(distributions):
             if key in fixed_names:
                 where = "grid" if key in grid else "montecarlo"
-                raise ValueError(f"{key} is fixed in [{fixed_names[key]}] and varied in [{where}]: give it in one place")
+                fixed = f"[{fixed_names[key]}]" + (" (as seed)" if key == "noise_seed" else "")
+                raise ValueError(f"{key} is fixed in {fixed} and varied in [{where}]: give it in one place")
             if key != "controller" and params[key].section == "override":
                 for cname, sub in per_controller.items():
                     if key in sub:
@@ -747,7 +872,7 @@ class SweepSpec:
             arm=arm.to_dict(), arm_source=source, n_joints=n, plant=plant,
             controller={"overrides": overrides, "per_controller": per_controller}, trajectory=traj,
             simulation=sim, grid=grid, draws=draws, seed=seed, distributions=distributions, output=out,
-            execution=execution, source=data,
+            execution=execution, source=data, sensors=sensors, actuators=actuators,
         )
         object.__setattr__(spec, "base_key", _hash(_canonical(spec.identity()), 16))
         spec._check_combinations(params)
@@ -786,11 +911,21 @@ class SweepSpec:
 
     # ------------------------------------------------------------------ identity
     def identity(self) -> dict:
-        """The fixed settings that, with a case's parameters, determine its numbers (hashed into case ids)."""
-        return {
+        """The fixed settings that, with a case's parameters, determine its numbers (hashed into case ids).
+
+        Sensor and actuator settings are included only when they are on (a setting at its "off" value,
+        e.g. ``delay = 0``, is left out; ``[sensors] seed`` whenever given), so a spec without
+        ``[sensors]`` / ``[actuators]`` has the identity -- and the case ids -- it had before they existed.
+        """
+        ident = {
             "arm": self.arm, "plant": self.plant, "controller": self.controller, "trajectory": self.trajectory,
             "simulation": self.simulation,
         }
+        for name, table in (("sensors", self.sensors), ("actuators", self.actuators)):
+            on = {k: v for k, v in table.items() if k not in _OFF or v != _OFF[k]}
+            if on:
+                ident[name] = on
+        return ident
 
     def store_identity(self) -> dict:
         """What a result store must agree on to be resumed or extended (grid axes and draws may grow)."""
@@ -819,6 +954,11 @@ class SweepSpec:
             "grid": {k: list(v) for k, v in self.grid.items()},
             "output": dict(self.output),
         }
+        if self.sensors:
+            inverse = {v: k for k, v in _SENSOR_KEYS.items()}
+            d["sensors"] = {inverse[k]: v for k, v in self.sensors.items()}
+        if self.actuators:
+            d["actuators"] = {k: (list(v) if isinstance(v, list) else v) for k, v in self.actuators.items()}
         if self.draws:
             d["montecarlo"] = {"draws": self.draws, "seed": self.seed,
                                **{k: v.to_dict() for k, v in self.distributions.items()}}
@@ -831,6 +971,7 @@ class SweepSpec:
         return {
             "arm": self.arm, "plant": self.plant, "controller": self.controller, "trajectory": self.trajectory,
             "simulation": self.simulation, "output": self.output, "base_key": self.base_key,
+            "sensors": self.sensors, "actuators": self.actuators, "realism": list(self.realism_columns()),
         }
 
     # ------------------------------------------------------------------ columns
@@ -839,6 +980,33 @@ class SweepSpec:
         """Parameter columns of the result table, in order."""
         return list(self.grid) + sorted(self.distributions)
 
+    def realism_columns(self) -> dict[str, str]:
+        """Columns of the fixed sensor / actuator settings and of the noise seed -> type (empty when all are off).
+
+        A fixed setting appears under its name (a per-joint ``torque_limit`` list as
+        ``torque_limit_1``, ``torque_limit_2``, ...); ``noise_seed`` (the seed each case
+        used, :func:`noise_seed`) appears whenever measurement noise is set anywhere.
+        Swept settings are parameter columns already.
+        """
+        params = parameter_table(self.n_joints)
+        kinds = {"float": "float64", "int": "int64"}
+        varied = set(self.swept)
+        used = set(self.sensors) | set(self.actuators) | varied
+        cols = {}
+        for k in _REALISM_ORDER:
+            if k in varied:
+                continue
+            if k == "noise_seed":
+                if used & {"angle_noise", "deflection_noise", "noise_seed"}:
+                    cols[k] = "int64"
+                continue
+            value = self.sensors.get(k, self.actuators.get(k))
+            if isinstance(value, list):
+                cols.update({f"{k}_{j}": "float64" for j in range(1, self.n_joints + 1)})
+            elif value is not None:
+                cols[k] = kinds[params[k].kind]
+        return cols
+
     def column_types(self) -> dict[str, str]:
         """Result-table column -> ``"string"``, ``"float64"``, ``"int64"`` or ``"bool"``."""
         params = parameter_table(self.n_joints)
@@ -846,6 +1014,7 @@ class SweepSpec:
         cols = {"case_id": "string"}
         for k in self.swept:
             cols[k] = kinds[params[k].kind]
+        cols.update(self.realism_columns())
         if self.draws:
             cols["seed"] = "int64"
             cols["draw"] = "int64"
@@ -920,10 +1089,14 @@ def load_spec(path) -> SweepSpec:
 
 def build_spec(spec=None, *, case=None, controller=None, speed=None, payload=None, duration=None, dt=None,
                grid=None, draws=None, seed=None, montecarlo=None, timeseries=None, decimation=None,
-               metrics=None) -> SweepSpec:
+               metrics=None, angle_noise=None, deflection_noise=None, encoder_counts=None, delay=None,
+               torque_limit=None, torque_rate_limit=None, plant_modes=None) -> SweepSpec:
     """The command line's spec: an optional TOML file (path or dict) with the options applied on top.
 
-    ``controller``, ``speed``, ``payload`` and every ``grid`` entry become grid
+    ``controller``, ``speed``, ``payload``, the sensor and actuator options
+    (``angle_noise``, ``deflection_noise``, ``encoder_counts``, ``delay``,
+    ``torque_limit``, ``torque_rate_limit``: one value for every joint per case),
+    ``plant_modes`` (the grid axis ``modes``) and every ``grid`` entry become grid
     axes (a value list: ``"pd,adrc-npd"``, ``"1:50:50"``, ``[0, 8.25]``);
     ``duration``/``dt`` are fixed simulation settings; ``case`` is a built-in
     case name or an arm TOML file; ``montecarlo`` maps names to distribution tables.
@@ -960,14 +1133,21 @@ def build_spec(spec=None, *, case=None, controller=None, speed=None, payload=Non
         axes["speed"] = speed
     if payload is not None:
         axes["payload"] = payload
+    for key, value in (("angle_noise", angle_noise), ("deflection_noise", deflection_noise),
+                       ("encoder_counts", encoder_counts), ("delay", delay), ("torque_limit", torque_limit),
+                       ("torque_rate_limit", torque_rate_limit), ("modes", plant_modes)):
+        if value is not None:
+            axes[key] = value
     if axes:
         g = table("grid")
         for key, value in axes.items():
             g[key] = value
             # an axis given on the command line replaces a fixed value of the file
-            for section in ("plant", "simulation", "montecarlo"):
+            for section in ("plant", "simulation", "montecarlo", "actuators"):
                 if isinstance(data.get(section), dict):
                     data[section].pop(key, None)
+            if isinstance(data.get("sensors"), dict):
+                data["sensors"].pop("seed" if key == "noise_seed" else key, None)
             if key == "speed" and isinstance(data.get("trajectory"), dict):
                 data["trajectory"].pop("speed", None)
             if isinstance(data.get("controller"), dict) and key != "controller":

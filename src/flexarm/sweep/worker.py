@@ -24,7 +24,7 @@ from dataclasses import replace as _replace
 
 import numpy as np
 
-__all__ = ["run_case", "run_chunk", "ChunkResult", "warmup", "build_case_inputs"]
+__all__ = ["run_case", "run_chunk", "ChunkResult", "warmup", "build_case_inputs", "case_realism"]
 
 _LOCK = threading.Lock()
 
@@ -132,6 +132,8 @@ def build_case_inputs(core, params):
         if key in ("controller", "seed", "draw"):
             continue
         section = table[key].section
+        if section in ("sensors", "actuators"):
+            continue  # case_realism
         if section == "override":
             overrides[key] = value
         elif section == "plant":
@@ -149,6 +151,64 @@ def build_case_inputs(core, params):
     plant = _plant(core, plant_params)
     trajectory = Maneuver(final=tuple(traj["final"]), speed=tuple(traj["speed"]), initial=tuple(traj["initial"]))
     return arm, controller, trajectory, plant, sim
+
+
+def case_realism(core, params):
+    """``(sensors, actuators, columns)`` of one case.
+
+    ``sensors`` / ``actuators`` are the :class:`flexarm.sensing.Sensors` /
+    :class:`flexarm.actuation.Actuators` of the case (``None``: ideal, as without
+    the tables), from the spec's fixed ``[sensors]`` / ``[actuators]`` settings
+    with the case's grid / Monte Carlo values on top; ``columns`` are the values
+    of the fixed settings and the noise seed for the result table
+    (:meth:`SweepSpec.realism_columns`).
+    """
+    from ..actuation import Actuators
+    from ..sensing import Sensors
+    from .spec import noise_seed
+
+    fixed_s = core.get("sensors") or {}
+    fixed_a = core.get("actuators") or {}
+    wanted = core.get("realism") or ()
+    sens = dict(fixed_s)
+    act = dict(fixed_a)
+    for key in ("encoder_counts", "angle_noise", "deflection_noise", "delay", "noise_seed"):
+        if key in params:
+            sens[key] = params[key]
+    for key in ("torque_limit", "torque_rate_limit"):
+        if key in params:
+            act[key] = params[key]
+    columns = {}
+    for key in wanted:
+        if key == "noise_seed":
+            continue
+        base, _, j = key.rpartition("_")
+        if j.isdigit() and base in fixed_a and isinstance(fixed_a[base], list):
+            columns[key] = float(fixed_a[base][int(j) - 1])
+        else:
+            columns[key] = fixed_s.get(key, fixed_a.get(key))
+    sensors = actuators = None
+    if sens:
+        seed = noise_seed(params, fixed_s)
+        if "noise_seed" in wanted:
+            columns["noise_seed"] = seed
+        counts = sens.get("encoder_counts", 0)
+        sensors = Sensors(encoder_counts=counts if counts else None, angle_noise=sens.get("angle_noise", 0.0),
+                          deflection_noise=sens.get("deflection_noise", 0.0), delay=sens.get("delay", 0), seed=seed)
+        if sensors.ideal:
+            sensors = None
+
+    def limit(v):
+        if v is None or (not isinstance(v, list) and math.isinf(v)):
+            return None
+        return tuple(v) if isinstance(v, list) else v
+
+    if act:
+        actuators = Actuators(torque_limit=limit(act.get("torque_limit")),
+                              torque_rate_limit=limit(act.get("torque_rate_limit")))
+        if actuators.ideal:
+            actuators = None
+    return sensors, actuators, columns
 
 
 # ---------------------------------------------------------------------------
@@ -242,11 +302,13 @@ def run_case(core, case_id, params):
     res = None
     n = len(core["trajectory"]["final"])
     try:
+        sensors, actuators, columns = case_realism(core, params)
+        row.update(columns)
         arm, controller, trajectory, plant, sim = build_case_inputs(core, params)
         try:
             res = simulate(arm, controller, trajectory, duration=sim["duration"], dt=sim["dt"], plant=plant,
                            control_every=sim["control_every"], save_every=sim["save_every"],
-                           divergence_limit=sim.get("divergence_limit"))
+                           divergence_limit=sim.get("divergence_limit"), sensors=sensors, actuators=actuators)
         except SimulationDiverged as exc:
             res = exc.partial
             raise
