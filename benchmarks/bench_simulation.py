@@ -6,8 +6,9 @@ every step) once compiled, and compares with the plain-Python loop
 (:mod:`flexarm._simulation_reference`) on a short run.  The timed run holds the
 initial configuration (a Step to it, from rest): all 20,000 steps run and the
 per-step work is the same as during a maneuver.  The paper's maneuver is also
-run: with the paper's settings it diverges on the substitute arm (see
-docs/control.md), so it is timed over the steps it completed, printed too.  Also prints
+run: with the paper's settings it diverges on the substitute arm liu2018 (see
+docs/control.md), so it is timed over the steps it completed, printed too; on
+geared_two_link (docs/case_studies.md) the whole 10 s maneuver runs.  Also prints
 the start-up time of a new process that imports flexarm and simulates with the
 on-disk numba cache.
 
@@ -71,7 +72,7 @@ def main():
     p.add_argument("--quick", action="store_true", help="only liu2018, fewer repeats")
     args = p.parse_args()
     duration = 10.0
-    arms = [("liu2018 (2x2)", flexarm.cases.liu2018())]
+    arms = [("liu2018 (2x2)", flexarm.cases.liu2018()), ("geared (2x2)", flexarm.cases.geared_two_link())]
     if not args.quick:
         arms += [("3x3", chain(3, 3)), ("4x4", chain(4, 4))]
     print(f"{'arm':<16}{'controller':<10}{'steps/s':>12}{'python steps/s':>16}{'speed-up':>10}"

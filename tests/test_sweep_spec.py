@@ -409,3 +409,18 @@ def test_cli_builder_sensor_and_actuator_axes_equal_toml(tmp_path):
     c = build_spec(tmp_path / "f.toml", delay="1,2", torque_limit="50")
     assert c.sensors == {"angle_noise": 1e-3} and c.actuators == {} and c.grid["delay"] == (1, 2)
     assert c.grid["torque_limit"] == (50.0,)
+
+
+def test_the_documented_spec_example_loads(tmp_path):
+    # docs/sweeps.md shows every table at once; it must be a valid spec
+    import pathlib
+    import re
+
+    from flexarm.sweep import load_spec
+
+    doc = (pathlib.Path(__file__).parents[1] / "docs" / "sweeps.md").read_text()
+    block = re.findall(r"```toml\n(.*?)```", doc, re.S)[0]
+    path = tmp_path / "doc.toml"
+    path.write_text(block)
+    spec = load_spec(path)
+    assert spec.n_cases == 3 * 50 * 4 * 100
