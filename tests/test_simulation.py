@@ -180,3 +180,37 @@ def test_invalid_controller_and_trajectory(arm, controllers):
         from_paper("adrc-pd", arm, eso_omega0=-1.0)
     with pytest.raises(ValueError, match="lqr_Q"):
         from_paper("adrc-pd", arm, lqr_Q=(1.0, 2.0))
+
+
+def test_plant_with_more_modes_shows_spillover():
+    # design model: 2 modes per link; plant: 4 (modes 3, 4 unmodelled).  dt = 0.1 ms because the plant's
+    # highest mode (~5400 rad/s) is at the edge of RK4's stability at 0.5 ms; control period kept at 0.5 ms
+    arm = flexarm.cases.geared_two_link()
+    plant = flexarm.cases.geared_two_link(modes=4)
+    ctrl = from_paper("adrc-npd", arm, mu_resolution=19)
+    traj = flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(10.0, 10.0))
+    res = flexarm.simulate(arm, ctrl, traj, duration=1.0, dt=1e-4, control_every=5, plant=plant)
+    q = res.q
+    extra = [2, 3, 6, 7]  # q13, q14, q23, q24
+    assert [res.mode_labels[c] for c in extra] == ["q13", "q14", "q23", "q24"]
+    # the unmodelled modes are excited, well above round-off, but stay small next to the modelled ones
+    assert np.abs(q[:, extra]).max(axis=0).min() > 1e-7
+    assert np.abs(q[:, 2]).max() < 0.01 * np.abs(q[:, 0]).max()
+    # observation spillover: the controller's deflection measurement is the plant's first two modes plus
+    # the fit of modes 3, 4 onto the design shapes (measurement_matrix), nothing else
+    C = measurement_matrix(arm, plant)
+    at_samples = slice(0, None, 5)  # measurements are taken at the control instants and held
+    np.testing.assert_allclose(res.q_measured[at_samples], q[at_samples] @ C.T, rtol=0, atol=1e-12)
+    assert np.abs(res.q_measured - q[:, [0, 1, 4, 5]]).max() > 1e-5
+    # after the maneuver (t > pi / 10 s) q13 rings at a natural frequency that only the plant has
+    theta_f = np.array([pi / 3, pi / 4])
+    w_design = arm.natural_frequencies(theta_f, "free").max()
+    w_plant = plant.natural_frequencies(theta_f, "free")
+    late = res.t >= 0.5
+    sig = q[late, 2] - q[late, 2].mean()
+    spec = np.abs(np.fft.rfft(sig * np.hanning(sig.size)))
+    w = 2 * pi * np.fft.rfftfreq(sig.size, res.t[1] - res.t[0])
+    band = w > 1.2 * w_design
+    w_peak = w[band][np.argmax(spec[band])]
+    nearest = w_plant[np.argmin(np.abs(w_plant - w_peak))]
+    assert nearest > 1.2 * w_design and abs(w_peak - nearest) < 0.02 * nearest
