@@ -350,6 +350,14 @@ def closed_loop_k(
     theta_b, dtheta_b, qd_b, dqd_b = _borrow(theta_m), _borrow(dtheta_m), _borrow(qd_m), _borrow(dqd_m)
     tau_b, tau_s_b, tau_f_b, td_out_b = _borrow(tau), _borrow(tau_s), _borrow(tau_f), _borrow(td_out)
     x_b, xd_b, p_stiff_b, kfw_b, dtau_b = _borrow(x), _borrow(xd), _borrow(p_stiff), _borrow(Kf_work), _borrow(dtau)
+    # the loop's own array arguments too: passed on to controller_step_k every sample, they would
+    # otherwise be reference-counted (atomic increments/decrements) at each call
+    ref_pos, ref_vel, ref_acc, d_stiff_inv = _borrow(ref_pos), _borrow(ref_vel), _borrow(ref_acc), _borrow(d_stiff_inv)
+    ipar, fpar, kp, kd, tkp, tkd = _borrow(ipar), _borrow(fpar), _borrow(kp), _borrow(kd), _borrow(tkp), _borrow(tkd)
+    ap, dp, ad, dd, td_par = _borrow(ap), _borrow(dp), _borrow(ad), _borrow(dd), _borrow(td_par)
+    eso_Phi, eso_Gamma, eso_gain, eso_b0 = _borrow(eso_Phi), _borrow(eso_Gamma), _borrow(eso_gain), _borrow(eso_b0)
+    Kf_table, tau_max, tau_rate, Cq = _borrow(Kf_table), _borrow(tau_max), _borrow(tau_rate), _borrow(Cq)
+    noise_theta, noise_q, limits = _borrow(noise_theta), _borrow(noise_q), _borrow(limits)
     n_nt = noise_theta.shape[0]
     n_nq = noise_q.shape[0]
     k_ctrl = 0
