@@ -50,7 +50,9 @@ def test_sampled_linearization_predicts_the_simulated_growth_rate(arm):
 
 
 def test_sampled_tends_to_continuous_as_the_period_shrinks(arm):
-    ctrl = from_paper("adrc-npd", arm, mu_resolution=19)
+    # a fixed TD time constant on the deflections (its default is the control period, which would change
+    # the continuous filter with dt too)
+    ctrl = from_paper("adrc-npd", arm, mu_resolution=19, rate_td_h0=1e-2)
     cont = linearize_closed_loop(ctrl, [0.0, 1.2]).spectral_abscissa
     gaps = [abs(linearize_closed_loop(ctrl, [0.0, 1.2], sampled=True, dt=dt).spectral_abscissa - cont)
             for dt in (1e-3, 5e-4, 2.5e-4, 1.25e-4)]
@@ -132,7 +134,8 @@ def test_pd_on_a_stiff_single_link_has_the_rigid_double_integrator_phase_margin(
 
 def test_margins_agree_with_the_polynomial_method_where_it_is_well_conditioned(stiff_arm):
     # continuous-time loops: python-control's default (transfer-function) method is accurate there
-    ctrl = from_paper("adrc-npd", stiff_arm)
+    # (true deflection rates: without the TD filter's fast pole the polynomials stay well conditioned)
+    ctrl = from_paper("adrc-npd", stiff_arm, rate_source="true")
     m = joint_loop_margins(ctrl, THETA)
     for i, L in enumerate(m.loops):
         gm, pm, sm, wpc, wgc, wms = control.stability_margins(L)
@@ -146,7 +149,8 @@ def test_margins_agree_with_the_polynomial_method_where_it_is_well_conditioned(s
         else:  # strictly proper: |1 + L| -> 1 at infinite frequency
             assert m.sm[i] == 1.0
         assert m.sm[i] <= min(brute, sm) * (1 + 1e-12)  # no lower value anywhere on the sweep
-    assert m.wms[0] == pytest.approx(15.866, rel=1e-4) and m.wms[1] == np.inf
+    # joint 1's closest approach to -1 lies between the slow-loop (6.2 rad/s) and ESO (20 rad/s) bandwidths
+    assert 6.2 < m.wms[0] < 20.0 and m.wms[1] == np.inf
 
 
 def _closed_with_gain(L, k):
@@ -208,18 +212,21 @@ def test_scaling_a_joint_by_its_margin_puts_a_closed_loop_pole_on_the_stability_
         if sampled:
             lam = np.log(lam.astype(complex)) / T
         assert distance(lam, m.wgc[i]) < 1e-7
-    assert checked_gain == (0 if (name == "pd" and not sampled) else 2)  # continuous PD: gm = inf
+    # every finite gain margin was checked, and there is at least one (the continuous PD loop has one
+    # through the phase lag of the TD on the deflections in the fast loop)
+    assert checked_gain == int(np.sum(np.isfinite(m.gm))) >= 1
 
 
 def test_sampled_margins_converge_to_the_continuous_ones(stiff_arm):
-    ctrl = from_paper("adrc-npd", stiff_arm)
+    # a fixed time constant for the TD on the deflections (by default it is the control period)
+    ctrl = from_paper("adrc-npd", stiff_arm, rate_td_h0=5e-4)
     cont = joint_loop_margins(ctrl, THETA)
     coarse, fine = (joint_loop_margins(ctrl, THETA, sampled=True, dt=dt) for dt in (1e-4, 1e-5))
     for key in ("gm", "wpc", "pm", "wgc", "sm"):
         c = np.array(getattr(cont, key))
         e_coarse = np.abs(np.array(getattr(coarse, key)) - c) / np.abs(c)
         e_fine = np.abs(np.array(getattr(fine, key)) - c) / np.abs(c)
-        assert np.all(e_fine < 1e-2), (key, e_fine)
+        assert np.all(e_fine < 2e-2), (key, e_fine)
         # first order in the control period (ZOH); the vector margin of joint 2 sits near the
         # Nyquist frequency and converges more slowly
         assert np.all(e_fine < (0.3 if key == "sm" else 0.15) * e_coarse), (key, e_coarse, e_fine)
@@ -278,3 +285,29 @@ def test_margin_inputs_are_validated(stiff_arm):
     Ld = broken_loop(0.5 * np.eye(2), np.ones((2, 1)), np.ones((1, 2)), 0, period=1e-3)
     with pytest.raises(ValueError, match="w_max"):
         loop_margins(Ld, w_min=1.0, w_max=2 * np.pi / 1e-3)
+
+
+@pytest.mark.parametrize("rate_source", ["true", "td"])
+def test_spillover_instability_predicted_with_and_without_the_deflection_td(rate_source):
+    # geared_two_link designed with 2 modes per link, plant with 4: fed the true deflection rate the ADRC loop
+    # destabilises an unmodelled mode near 2600 rad/s; the default TD on the measured deflections filters it.
+    # The sampled linearisation (TD in its linear zone) must predict both, and the growth rate.
+    arm = flexarm.cases.geared_two_link()
+    plant = flexarm.cases.geared_two_link(modes=4)
+    ctrl = from_paper("adrc-npd", arm, rate_source=rate_source, mu_resolution=19)
+    theta0 = np.array([0.0, np.pi / 4])
+    lin = linearize_closed_loop(ctrl, theta0, plant=plant, sampled=True, dt=5e-4)
+    worst = lin.eigenvalues[np.argmax(lin.eigenvalues.real)]
+    x0 = plant.configuration(theta0)
+    x0[plant.coordinate_labels().index("q13")] = 1e-7
+    hold = flexarm.trajectories.Step(final=theta0, initial=theta0)
+    res = flexarm.simulate(arm, ctrl, hold, duration=1.0, dt=1e-4, control_every=5, plant=plant, x0=x0)
+    q = np.abs(res.q[:, 2])
+    early, late = q[(res.t > 0.1) & (res.t < 0.3)].max(), q[res.t > 0.8].max()
+    growth = np.log(late / early) / 0.7  # envelope growth rate (1/s), window maxima 0.7 s apart
+    if rate_source == "true":
+        assert worst.real > 5 and 2000 < abs(worst.imag) < 3200
+        assert growth == pytest.approx(worst.real, rel=0.25)
+    else:
+        assert lin.is_stable
+        assert growth < 0

@@ -3,10 +3,14 @@
 The plant (Eq. 1) is linearised about ``x = (theta0, q = 0)``, ``xd = 0``,
 ``tau = 0`` (an equilibrium of a horizontal arm), the regulator holds
 ``theta_d = theta0`` with the tracking differentiators bypassed (their
-outputs are then ``theta0, 0, 0``), the deflection rate is the true one (the
-TD on ``q`` is bypassed) and the NPD law is replaced by its slope at zero error,
-``fal'(0) = delta^(alpha - 1)``.  Everything else is the loop of
-:mod:`flexarm.controllers`:
+outputs are then ``theta0, 0, 0``) and the NPD law is replaced by its slope at
+zero error, ``fal'(0) = delta^(alpha - 1)``.  The deflection rate is the one the
+controller uses: with ``rate_source="true"`` the true rate; with the default
+``"td"`` the TD on the measured ``q`` in its linear zone
+(``|x1 - u + h0 x2| <= r h0^2``, 0.25 m for the defaults), where
+``f_fh = -(x1 - u)/h0^2 - 2 x2/h0``: a critically damped filter of time constant
+``h0`` (continuous loop), or the TD's own difference equation (sampled loop).
+Everything else is the loop of :mod:`flexarm.controllers`:
 
 * ADRC: linear ESO per joint, ``u = -xhat_3 + kp (theta0 - xhat_1) - kd xhat_2``,
   ``tau_s = M_thetatheta(theta0) u``;
@@ -151,7 +155,16 @@ def _controller_maps(controller, plant, theta0):
             qs_p, qs_e = np.zeros((nqd, nxp)), np.zeros((nqd, nxe))
         Gp = Gp - Kz @ (Sq - qs_p) - Kv @ Sv
         Ge = Ge + Kz @ qs_e
-    return Gp, Ge, Up, Ue, ne
+        rate = (Kv, Sq, Sv)
+    else:
+        rate = None
+    return Gp, Ge, Up, Ue, ne, rate
+
+
+def _rate_td_parameters(controller, period):
+    """``(h, h0)`` of the TD on the measured deflections (its step is the control period)."""
+    h0 = controller.rate_td_h0 if controller.rate_td_h0 is not None else period
+    return period, h0
 
 
 def _closed_loop_parts(controller, theta0, plant, sampled, dt, control_every):
@@ -167,17 +180,34 @@ def _closed_loop_parts(controller, theta0, plant, sampled, dt, control_every):
     n = plant.n_joints
     Np = plant.n_coordinates
     A, B, _ = plant_linearization(plant, theta0)
-    Gp, Ge, Up, Ue, ne = _controller_maps(controller, plant, theta0)
+    Gp, Ge, Up, Ue, ne, rate = _controller_maps(controller, plant, theta0)
     nxp, nxe = 2 * Np, n * ne
     labels = [f"{c}" for c in plant.coordinate_labels()] + [f"d{c}" for c in plant.coordinate_labels()]
     labels += [f"eso{i + 1}_{j + 1}" for i in range(n) for j in range(ne)]
-    G_tau = np.hstack([Gp, Ge])
-    B_tau = np.zeros((nxp + nxe, n))
+    # the TD on the measured deflections (rate_source="td"), in its linear zone
+    # (|x1 - u + h0 x2| <= r h0^2): f_fh = -(x1 - u)/h0^2 - 2 x2/h0
+    with_td = rate is not None and controller.rate_source == "td"
+    nqd = controller.design_arm.n_modes
+    nxt = 2 * nqd if with_td else 0
+    if with_td:
+        Kv, Sq, Sv = rate
+        Gp = Gp + Kv @ Sv  # the rate fed back is the TD's, not the true one
+        labels += [f"td_q{j + 1}" for j in range(nqd)] + [f"td_dq{j + 1}" for j in range(nqd)]
+    ns = nxp + nxe + nxt
+    G_tau = np.hstack([Gp, Ge] + ([np.zeros((n, nqd)), -Kv] if with_td else []))
+    B_tau = np.zeros((ns, n))
     if not sampled:
         B_tau[:nxp] = B
-        Acl = np.zeros((nxp + nxe, nxp + nxe))
-        Acl[:nxp, :nxp] = A + B @ Gp
-        Acl[:nxp, nxp:] = B @ Ge
+        Acl = np.zeros((ns, ns))
+        Acl[:nxp, :] = B @ G_tau
+        Acl[:nxp, :nxp] += A
+        if with_td:
+            _, h0 = _rate_td_parameters(controller, dt * control_every)
+            o = nxp + nxe
+            Acl[o:o + nqd, o + nqd:] = np.eye(nqd)
+            Acl[o + nqd:, o:o + nqd] = -np.eye(nqd) / h0**2
+            Acl[o + nqd:, o + nqd:] = -2.0 * np.eye(nqd) / h0
+            Acl[o + nqd:, :nxp] = Sq / h0**2
         for i in range(n if ne else 0):
             o = nxp + i * ne
             Ae = np.diag(np.ones(ne - 1), 1)
@@ -185,16 +215,26 @@ def _closed_loop_parts(controller, theta0, plant, sampled, dt, control_every):
             Acl[o:o + ne, o:o + ne] += Ae - np.outer(L, np.eye(ne)[0])
             Acl[o:o + ne, i] += L
             Acl[o + 1, :nxp] += Up[i]
-            Acl[o + 1, nxp:] += Ue[i]
+            Acl[o + 1, nxp:nxp + nxe] += Ue[i]
         return Acl, B_tau, G_tau, None, labels
     T = dt * control_every
     E = scipy.linalg.expm(np.block([[A, B], [np.zeros((n, nxp + n))]]) * T)
     Ad, Bd = E[:nxp, :nxp], E[:nxp, nxp:]
     B_tau[:nxp] = Bd
-    # state s_k = [xp_k; xe_k] with xe_k the ESO estimate after the correction with y_k
-    Phi = np.zeros((nxp + nxe, nxp + nxe))
-    Phi[:nxp, :nxp] = Ad + Bd @ Gp
-    Phi[:nxp, nxp:] = Bd @ Ge
+    # state s_k = [xp_k; xe_k; xt_k] with xe_k (xt_k) the ESO estimate (TD state) after the update with y_k
+    Phi = np.zeros((ns, ns))
+    Phi[:nxp, :] = Bd @ G_tau
+    Phi[:nxp, :nxp] += Ad
+    if with_td:
+        h, h0 = _rate_td_parameters(controller, T)
+        o = nxp + nxe
+        # x1' = x1 + h x2;  x2' = (1 - 2 h/h0) x2 - h/h0^2 (x1 - q_m(k+1)),  q_m(k+1) = Sq xp_{k+1}
+        Phi[o:o + nqd, o:o + nqd] = np.eye(nqd)
+        Phi[o:o + nqd, o + nqd:] = h * np.eye(nqd)
+        Phi[o + nqd:, o:o + nqd] = -h / h0**2 * np.eye(nqd)
+        Phi[o + nqd:, o + nqd:] = (1.0 - 2.0 * h / h0) * np.eye(nqd)
+        Phi[o + nqd:, :] += h / h0**2 * Sq @ Phi[:nxp, :]
+        B_tau[o + nqd:] = h / h0**2 * Sq @ Bd
     Cth = np.zeros((n, nxp))
     Cth[:, :n] = np.eye(n)
     for i in range(n if ne else 0):
@@ -206,7 +246,8 @@ def _closed_loop_parts(controller, theta0, plant, sampled, dt, control_every):
         # xe_{k+1} = IL (Pe xe_k + Ge u_k) + Lc theta_i(k+1)
         Phi[rows, nxp + o:nxp + o + ne] += IL @ Pe
         Phi[rows, :nxp] += np.outer(IL @ Ge_i, Up[i]) + np.outer(Lc, Cth[i] @ Phi[:nxp, :nxp])
-        Phi[rows, nxp:] += np.outer(IL @ Ge_i, Ue[i]) + np.outer(Lc, Cth[i] @ Phi[:nxp, nxp:])
+        Phi[rows, nxp:nxp + nxe] += np.outer(IL @ Ge_i, Ue[i])
+        Phi[rows, nxp:] += np.outer(Lc, Cth[i] @ Phi[:nxp, nxp:])
         B_tau[rows] = np.outer(Lc, Cth[i] @ Bd)  # the torque reaches the ESO through theta_i(k+1)
     return Phi, B_tau, G_tau, T, labels
 
