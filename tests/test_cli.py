@@ -82,7 +82,7 @@ def test_simulate_sensors_and_actuators_from_options_and_file(tmp_path, capsys):
     # the same from an experiment file's [sensors] / [actuators] tables
     exp = tmp_path / "exp.toml"
     exp.write_text('controller = "adrc-pd"\nduration = 0.3\n[sensors]\nencoder_counts = 1024\ndelay = 2\n'
-                   f'[actuators]\ntorque_limit = [7.0, 4.0]\ntorque_rate_limit = 1e4\noutput = "x"\n'.replace('output = "x"\n', ''))
+                   '[actuators]\ntorque_limit = [7.0, 4.0]\ntorque_rate_limit = 1e4\noutput = "x"\n'.replace('output = "x"\n', ''))
     out2 = tmp_path / "run2.nc"
     assert main(["simulate", str(exp), "--output", str(out2)]) == 0
     np.testing.assert_array_equal(flexarm.load_result(out2).theta, res.theta)

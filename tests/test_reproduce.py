@@ -417,3 +417,199 @@ def test_custom_settings_and_overrides(tmp_path):
         assert (tmp_path / f"{fig}.png").is_file()
     with pytest.raises(ValueError):
         flexarm.reproduce.run_reproduction(tmp_path, case="no-such-case", settings=tiny)
+
+
+# --------------------------------------------------------------------------- robustness studies (--extended)
+EXT_FIGURES = ["ext_sensors", "ext_torque", "ext_modes", "ext_montecarlo"]
+
+
+def _tiny_extended():
+    from flexarm.reproduce.extended import ExtendedSettings
+
+    return ExtendedSettings(quick=True, duration=3.0, noise_levels=(0.0, 3e-3), encoder_counts=(1024,), delays=(0, 4),
+                            torque_fractions=(0.25,), extra_modes=(1,), fine_substeps=2, draws=20, settle_time=2.5,
+                            figure_dpi=100, series_points=400)
+
+
+@pytest.fixture(scope="module")
+def extended_report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("extended")
+    tiny = ReproductionSettings(duration=0.2, speed_grid=(2.0, 50.0), payload_levels=(0.0,), payload_speed_grid=(2.0,),
+                                error_speed=10.0, animation_duration=0.1, animation_frame_step=0.05, figure_dpi=100)
+    returned = flexarm.reproduce.run_reproduction(out, workers=2, settings=tiny, progress=False, extended=True,
+                                                  extended_settings=_tiny_extended())
+    assert "extended" in returned
+    summary = json.loads((out / "summary.json").read_text(),
+                         parse_constant=lambda c: pytest.fail(f"summary.json is not strict JSON: {c}"))
+    return out, summary
+
+
+def _arm_of(ext):
+    from flexarm.reproduce.extended import resolve_extended_case
+
+    arm, name, _ = resolve_extended_case(ext["settings"]["case"])
+    assert name == ext["case"]["name"]
+    return arm
+
+
+def _direct(arm, row, ext):
+    """Redo a study run with flexarm.simulate from the parameters summary.json states."""
+    from dataclasses import replace
+
+    s = ext["settings"]
+    p = row["plant"]
+    plant = arm
+    if p["ei_scale"] != 1.0 or p["rho_scale"] != 1.0 or p["payload"] or p["modes"]:
+        plant = arm.replace(links=[replace(k, rigidity=k.rigidity * p["ei_scale"], density=k.density * p["rho_scale"],
+                                           tip_mass=k.tip_mass + p["payload"]) for k in arm.links],
+                            **({"modes": p["modes"]} if p["modes"] else {}))
+    ctrl = flexarm.controllers.from_paper(row["controller"], arm, **({"eso_input": row["eso_input"]}
+                                                                     if row["eso_input"] != "applied" else {}))
+    sens = flexarm.Sensors(**row["sensors"]) if row["sensors"] else None
+    act = flexarm.Actuators(torque_limit=tuple(row["actuators"]["torque_limit"])) if row["actuators"] else None
+    traj = flexarm.trajectories.Maneuver(final=tuple(s["final"]), speed=(s["speed"],) * 2)
+    k = row.get("substeps", 1)
+    res = flexarm.simulate(arm, ctrl, traj, duration=s["duration"], dt=s["dt"] / k, control_every=k, plant=plant,
+                           sensors=sens, actuators=act)
+    return res.metrics(band=s["band"])
+
+
+def test_extended_files_figures_and_report_sections(extended_report):
+    from PIL import Image
+
+    out, summary = extended_report
+    ext = summary["extended"]
+    for fig in EXT_FIGURES:
+        assert ext["figures"][fig]["file"] == f"{fig}.png"
+        path = out / f"{fig}.png"
+        with Image.open(path) as im:
+            im.verify()
+        with Image.open(path) as im:
+            assert im.format == "PNG" and im.size[0] >= 1200 and im.size[1] >= 800
+            im.load()
+            assert np.unique(np.asarray(im.convert("L"))).size > 10, f"{fig} looks blank"
+    for name in ["ext_sensors.csv", "ext_torque.csv", "ext_modes.csv", "ext_montecarlo.csv", "ext_settle_fraction.csv",
+                 "ext_series.npz"]:
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    md = (out / "report.md").read_text()
+    html_text = (out / "report.html").read_text()
+    for head in ["10. Robustness studies", "10.1 Sensor noise", "10.2 Torque limits", "10.3 Unmodelled modes",
+                 "10.4 Monte Carlo", "11. Files", "Why not liu2018"]:
+        assert head in md, head
+    assert md.count("**Verdict.**") == 4 and md.count("**Setup.**") == 4
+    for fig in EXT_FIGURES:
+        assert f"({fig}.png)" in md and f'src="{fig}.png"' in html_text
+    for key in ("sensors", "torque", "modes", "montecarlo"):
+        study = ext["studies"][key]
+        assert study["rows"] and study["verdict"] and all(isinstance(v, str) and v for v in study["verdict"])
+    assert ext["case"]["name"] != "liu2018"
+    record = ext["liu2018_record"]  # one row of each study on liu2018: its nominal loops diverge
+    assert record and all(r["status"] == "diverged" for r in record if r["study"] == "nominal")
+    # the verdict sentences carry the numbers of the table
+    mc = ext["studies"]["montecarlo"]
+    for c in ("pd", "adrc-pd", "adrc-npd"):
+        assert f"{100 * mc['aggregate'][c]['settled_by']['fraction']:.1f} %" in " ".join(mc["verdict"])
+
+
+def test_extended_rows_equal_direct_simulations(extended_report):
+    out, summary = extended_report
+    ext = summary["extended"]
+    arm = _arm_of(ext)
+    runs = [next(r for r in ext["studies"]["sensors"]["rows"] if r["kind"] == "noise" and r["level"] > 0
+                 and r["controller"] == "adrc-npd"),
+            next(r for r in ext["studies"]["torque"]["rows"] if r["fraction"] < 1 and r["eso_input"] == "commanded"),
+            next(r for r in ext["studies"]["modes"]["rows"] if r["extra_modes"] > 0 and r["controller"] == "pd")]
+    for row in runs:
+        assert row["status"] == "ok", row["run_id"]
+    checked = 0
+    for row in runs:
+        spec = ext["runs"][row["run_id"]]
+        metrics = _direct(arm, spec, ext)
+        for j, m in enumerate(metrics):
+            for key in ("overshoot", "settling_time", "rms_error", "residual_vibration", "peak_torque"):
+                assert _close(_none_if_nan(m[key]), row[key][j]), (row["run_id"], key, m[key], row[key][j])
+        checked += 1
+    assert checked == 3
+    # one Monte Carlo draw, with the plant built here from the drawn numbers
+    mrow = next(r for r in ext["studies"]["montecarlo"]["rows"] if r["controller"] == "adrc-pd" and r["draw"] == 3)
+    spec = {"controller": "adrc-pd", "eso_input": "applied", "sensors": None, "actuators": None,
+            "plant": {"modes": None, "ei_scale": mrow["ei_scale"], "rho_scale": mrow["rho_scale"],
+                      "payload": mrow["payload"]}}
+    metrics = _direct(arm, spec, ext)
+    for j, m in enumerate(metrics):
+        for key in ("overshoot", "settling_time", "rms_error"):
+            assert _close(_none_if_nan(m[key]), mrow[f"{key}_{j + 1}"]), (key, m[key], mrow[f"{key}_{j + 1}"])
+
+
+def test_extended_monte_carlo_counts(extended_report):
+    out, summary = extended_report
+    ext = summary["extended"]
+    s = ext["settings"]
+    mc = ext["studies"]["montecarlo"]
+    lo, hi = ext["payload_range"]
+    draws = mc["draws"]
+    assert len(draws) == s["draws"] == 20
+    for d in draws:
+        assert s["ei_range"][0] <= d["ei_scale"] <= s["ei_range"][1]
+        assert s["rho_range"][0] <= d["rho_scale"] <= s["rho_range"][1]
+        assert lo <= d["payload"] <= hi
+    with (out / "ext_montecarlo.csv").open() as fh:
+        csv_rows = list(csv.DictReader(fh))
+    assert len(csv_rows) == 3 * s["draws"]
+
+    def settled(r, t):
+        ts = [r["settling_time_1"], r["settling_time_2"]]
+        return r["status"] == "ok" and all(v is not None for v in ts) and max(ts) <= t
+
+    for c in ("pd", "adrc-pd", "adrc-npd"):
+        rows = [r for r in mc["rows"] if r["controller"] == c]
+        assert [r["draw"] for r in rows] == list(range(s["draws"]))  # same draws for every controller
+        agg = mc["aggregate"][c]
+        t = s["settle_time"]
+        assert agg["settled_by"]["fraction"] == sum(settled(r, t) for r in rows) / len(rows)
+        assert agg["diverged"] == sum(r["status"] != "ok" for r in rows)
+        for k, tk in enumerate(mc["t_grid"]):
+            assert agg["curve"][k] == sum(settled(r, tk) for r in rows) / len(rows)
+        cr = [r for r in csv_rows if r["controller"] == c]
+        assert sum(1 for r in cr if r["settle_time"] not in ("", "inf") and float(r["settle_time"]) <= t) == \
+            sum(settled(r, t) for r in rows)
+    # the same seed gives the same draws
+    from flexarm.reproduce.extended import mc_draws
+
+    again = mc_draws(_tiny_extended(), tuple(ext["payload_range"]))
+    assert [d["payload"] for d in again] == [d["payload"] for d in draws]
+
+
+def test_extended_settings_and_cli():
+    from flexarm.reproduce.cli import build_parser
+    from flexarm.reproduce.extended import ExtendedSettings, default_extended_settings
+
+    full, quick = default_extended_settings(), default_extended_settings(True)
+    assert full.draws >= 500 and quick.draws < full.draws and full.duration == 6.0 and full.dt == 5e-4
+    assert full.noise_levels[0] == 0.0 and len(full.noise_levels) >= 5 and full.band == 0.02
+    assert default_extended_settings(True, draws=7, case="stiff-geared-test-arm").draws == 7
+    with pytest.raises(ValueError):
+        ExtendedSettings(duration=1.0001)
+    with pytest.raises(ValueError):
+        ExtendedSettings(torque_fractions=(1.5,))
+    with pytest.raises(ValueError):
+        ExtendedSettings(ei_range=(1.2, 0.8))
+    args = build_parser().parse_args(["--extended", "--quick", "--draws", "30", "--extended-case", "geared_two_link"])
+    assert args.extended and args.draws == 30 and args.extended_case == "geared_two_link"
+    args = build_parser().parse_args([])
+    assert not args.extended and args.draws is None and args.extended_case is None
+    from flexarm.reproduce.cli import run_command
+
+    with pytest.raises(SystemExit):
+        run_command(build_parser().parse_args(["--draws", "30"]))
+
+
+def test_extended_fallback_arm_is_stable():
+    from flexarm.linear_analysis import linearize_closed_loop
+    from flexarm.reproduce.extended import FALLBACK_NAME, fallback_arm, resolve_extended_case
+
+    arm, name, _ = resolve_extended_case(FALLBACK_NAME)
+    assert name == FALLBACK_NAME and arm.modes == fallback_arm().modes
+    for c in ("pd", "adrc-pd", "adrc-npd"):
+        lin = linearize_closed_loop(flexarm.controllers.from_paper(c, arm), (0.0, 0.0), sampled=True, dt=5e-4)
+        assert lin.is_stable, c

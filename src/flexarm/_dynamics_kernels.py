@@ -487,6 +487,7 @@ def _specialised_lines(modes, rigid=False):
     out.append("gy = -gravity[1]")
     T = 0
     sq_prev = sqd_prev = None
+    gnext = None  # (x, y) of the next link's origin bias acceleration, set at the end of each link
     for i in range(n):
         m = modes[i]
         o = off[i]

@@ -15,7 +15,8 @@ __all__ = ["add_parser", "build_parser", "main", "run_command", "parse_overrides
 DESCRIPTION = (
     "Redo every simulation of section 4 of Liu, Liu & Meng (2018) (Figs. 4-11), compare with the numbers the paper "
     "prints, judge each of its claims, and write report.html, report.md, fig04.png..fig11.png, animation.gif, "
-    "summary.json and the data (CSV, NetCDF) into DIR."
+    "summary.json and the data (CSV, NetCDF) into DIR. With --extended, also the robustness studies of the three "
+    "controllers (sensor noise, torque limits, unmodelled modes, Monte Carlo; docs/robustness.md)."
 )
 
 
@@ -49,6 +50,15 @@ def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", metavar="[CONTROLLER.]NAME=VALUE",
                    help="controller parameter override (JSON value), for all controllers or one, e.g. "
                         "--set eso_omega0=30 --set adrc-npd.kp=[4,4]; repeatable")
+    p.add_argument("--extended", action="store_true",
+                   help="also run the robustness studies (sensor noise / quantisation / delay, torque limits and ESO "
+                        "wind-up, unmodelled modes, Monte Carlo over EI, rho and payload) on a stable arm; "
+                        "see docs/robustness.md")
+    p.add_argument("--draws", type=int, default=None, metavar="N",
+                   help="Monte Carlo draws of --extended (default 500; 40 with --quick)")
+    p.add_argument("--extended-case", default=None, metavar="NAME",
+                   help="arm of the --extended studies: a built-in case, ARM.toml or 'stiff-geared-test-arm' "
+                        "(default: geared_two_link if flexarm has it, else stiff-geared-test-arm)")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bars")
     p.set_defaults(func=run_command)
     return p
@@ -82,14 +92,37 @@ def run_command(args) -> int:
         argv += ["--case", args.case]
     for item in args.set or []:
         argv += ["--set", item]
+    extended = bool(getattr(args, "extended", False))
+    draws = getattr(args, "draws", None)
+    ext_case = getattr(args, "extended_case", None)
+    ext_settings = None
+    if not extended and (draws is not None or ext_case is not None):
+        raise SystemExit("flexarm reproduce: --draws and --extended-case need --extended")
+    if extended:
+        from .extended import default_extended_settings
+
+        argv.append("--extended")
+        if draws is not None:
+            argv += ["--draws", str(draws)]
+        if ext_case is not None:
+            argv += ["--extended-case", ext_case]
+        ext_settings = default_extended_settings(args.quick, draws=draws, case=ext_case)
     t0 = time.perf_counter()
     summary = run_reproduction(args.out, quick=args.quick, workers=args.workers, case=args.case,
-                               controller_overrides=overrides, progress=args.progress, command=shlex.join(argv))
+                               controller_overrides=overrides, progress=args.progress, command=shlex.join(argv),
+                               extended=extended, extended_settings=ext_settings)
     c = summary["counts"]
     v = c["verdicts"]
     print(f"report: {Path(args.out) / 'report.html'} ({c['runs']} runs, {c['diverged']} diverged; claims: "
           f"{v.get('holds', 0)} hold, {v.get('does not hold', 0)} do not hold, "
           f"{v.get('does not hold (diverged)', 0)} do not hold (diverged)) in {time.perf_counter() - t0:.1f} s")
+    ext = summary.get("extended")
+    if ext:
+        mc = ext["studies"]["montecarlo"]["aggregate"]
+        t_s = ext["settings"]["settle_time"]
+        print(f"robustness studies on {ext['case']['name']}: {ext['counts']['runs']} runs, {ext['counts']['diverged']} "
+              f"diverged, in {ext['timings']['total_s']:.1f} s; Monte Carlo ({ext['settings']['draws']} draws) settled "
+              f"by {t_s:g} s: " + ", ".join(f"{c} {100 * mc[c]['settled_by']['fraction']:.1f} %" for c in mc))
     return 0
 
 

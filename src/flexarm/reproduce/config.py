@@ -87,11 +87,7 @@ class ReproductionSettings:
     figure_dpi: int = 120
 
     def __post_init__(self):
-        if not (self.duration > 0 and self.dt > 0):
-            raise ValueError(f"duration and dt must be > 0, got {self.duration!r}, {self.dt!r}")
-        n_steps = round(self.duration / self.dt)
-        if abs(n_steps * self.dt - self.duration) > 1e-9 * self.duration:
-            raise ValueError(f"duration = {self.duration!r} must be a whole number of steps dt = {self.dt!r}")
+        check_duration_dt(self.duration, self.dt)
         for name in ("speed_grid", "payload_levels", "payload_speed_grid"):
             grid = _grid(getattr(self, name))
             if not grid:
@@ -136,3 +132,12 @@ def default_settings(quick: bool = False) -> ReproductionSettings:
         quick=False, duration=8.0, speed_grid=tuple(speeds),
         payload_levels=tuple(np.linspace(0.0, 24.75, 5)), payload_speed_grid=(1.0, 2.0, 5.0, 10.0, 20.0, 50.0),
     )
+
+
+def check_duration_dt(duration, dt):
+    """``duration`` and ``dt`` > 0, ``duration`` a whole number of steps ``dt``; ValueError naming them otherwise."""
+    if not (duration > 0 and dt > 0):
+        raise ValueError(f"duration and dt must be > 0, got {duration!r}, {dt!r}")
+    n_steps = round(duration / dt)
+    if abs(n_steps * dt - duration) > 1e-9 * duration:
+        raise ValueError(f"duration = {duration!r} must be a whole number of steps dt = {dt!r}")

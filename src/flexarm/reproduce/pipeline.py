@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import datetime as _dt
 import json
 import os
@@ -22,7 +21,7 @@ from .config import CONTROLLERS, ReproductionSettings, default_settings
 from .design import controller_settings, design_quantities, linear_stability
 from .measures import EXTRA_KEYS, METRIC_KEYS
 from .report import write_report
-from .runner import RunSpec, execute, nan_to_none, run_all, simulator_cache_is_warm, start_workers, warm_up
+from .runner import RunSpec, execute, nan_to_none, run_all, simulator_cache_is_warm, start_workers, warm_up, write_csv
 
 __all__ = ["run_reproduction", "resolve_case", "normalise_overrides", "experiment_specs", "FIGURES"]
 
@@ -130,15 +129,6 @@ def _row(outcome) -> dict:
     return row
 
 
-def _write_csv(path: Path, rows: list[dict], columns=None):
-    columns = columns or (list(rows[0]) if rows else [])
-    with path.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=columns, extrasaction="ignore")
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in columns})
-
-
 def _call(tag, fn, args):
     return tag, fn(*args)
 
@@ -169,7 +159,7 @@ def _parallel_map(tasks, workers, progress, desc):
 
 def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int | None = None, case="liu2018",
                      controller_overrides=None, settings: ReproductionSettings | None = None, progress: bool = True,
-                     command: str | None = None) -> dict:
+                     command: str | None = None, extended: bool = False, extended_settings=None) -> dict:
     """Run the whole reproduction of section 4 and write the report into ``out_dir``.
 
     Parameters
@@ -193,6 +183,11 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
         Progress bars on stderr.
     command : str, optional
         Command line recorded in the report.
+    extended : bool
+        Also run the robustness studies (:mod:`flexarm.reproduce.extended`: sensors, torque limits, unmodelled
+        modes, Monte Carlo) and add them to the report and to ``summary["extended"]``.
+    extended_settings : flexarm.reproduce.extended.ExtendedSettings, optional
+        Their experiment set (implies ``extended``); default ``default_extended_settings(quick)``.
 
     Returns
     -------
@@ -280,12 +275,12 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
     speed_rows = [_row(outcomes[k]) for k in plan["speed_sweep"]]
     payload_rows = [_row(outcomes[k]) for k in plan["payload_sweep"]]
     all_rows = [_row(o) for o in sorted(outcomes.values(), key=lambda o: (o.spec.controller, o.spec.payload, o.spec.speed))]
-    _write_csv(out / "sweep_speed.csv", speed_rows)
-    _write_csv(out / "sweep_payload.csv", payload_rows)
+    write_csv(out / "sweep_speed.csv", speed_rows)
+    write_csv(out / "sweep_payload.csv", payload_rows)
     for r in all_rows:
         r["message"] = outcomes[(r["controller"], round(r["speed"], 10), round(r["payload"], 10))].message
         r["file"] = files.get((r["controller"], round(r["speed"], 10), round(r["payload"], 10)))
-    _write_csv(out / "runs.csv", all_rows)
+    write_csv(out / "runs.csv", all_rows)
 
     perf_rows = []
     for speed in (settings.slow_speed, settings.fast_speed):
@@ -300,8 +295,8 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
                     "settling_time": nan_to_none(m["settling_time"]), "settling_time_paper": pp["settling_time"][j - 1],
                     "rms_error": nan_to_none(m["rms_error"]), "run_id": o.spec.run_id,
                 })
-    _write_csv(out / "table_performance.csv", perf_rows)
-    _write_csv(out / "table_design.csv", [{k: (json.dumps(v) if isinstance(v, (list, dict)) else v)
+    write_csv(out / "table_performance.csv", perf_rows)
+    write_csv(out / "table_design.csv", [{k: (json.dumps(v) if isinstance(v, (list, dict)) else v)
                                            for k, v in r.items()} for r in design["rows"]],
                ["quantity", "unit", "ours", "paper", "note", "value", "paper_value"])
     kf = design["K_f"]
@@ -310,7 +305,7 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
         for k, col in enumerate(kf["columns"]):
             kf_rows.append({"row": i + 1, "column": col, "ours": kf["ours"][i][k],
                             "paper": kf["paper"][i][k] if i < len(kf["paper"]) and k < len(kf["paper"][i]) else None})
-    _write_csv(out / "table_kf.csv", kf_rows)
+    write_csv(out / "table_kf.csv", kf_rows)
     timings["data_files_s"] = time.perf_counter() - t0
 
     # stage 3: the sweep figures (they need every run)
@@ -323,8 +318,20 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
 
     # ------------------------------------------------------------------ claims
     claims = evaluate_claims(outcomes, settings, design)
-    _write_csv(out / "claims.csv", claims, ["id", "source", "claim", "criterion", "verdict", "evidence", "figure",
+    write_csv(out / "claims.csv", claims, ["id", "source", "claim", "criterion", "verdict", "evidence", "figure",
                                             "runs_used", "runs_diverged"])
+
+    # ------------------------------------------------------------------ robustness studies (--extended)
+    ext = None
+    if extended or extended_settings is not None:
+        from .extended import ExtendedSettings, default_extended_settings, run_extended
+
+        t0 = time.perf_counter()
+        es = extended_settings if extended_settings is not None else default_extended_settings(quick)
+        if not isinstance(es, ExtendedSettings):
+            raise ValueError(f"extended_settings must be an ExtendedSettings, got {type(es).__name__}")
+        ext = run_extended(out, es, workers=workers, progress=progress)
+        timings["extended_s"] = time.perf_counter() - t0
 
     # ------------------------------------------------------------------ summary
     fig_data = {fig: [files[k] for k in keys.values()] for fig, keys in plan["figures"].items()}
@@ -377,6 +384,8 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
         "runs": runs,
         "timings": timings,
     }
+    if ext is not None:
+        summary["extended"] = ext
     t0 = time.perf_counter()
     summary["timings"]["total_s"] = time.perf_counter() - t_start
     write_report(out, summary, settings)

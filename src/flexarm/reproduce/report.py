@@ -125,7 +125,7 @@ def write_report(out: Path, summary: dict, settings) -> None:
         f"{s['payload_increase']:g} kg. Fig. 10: omega = {s['error_speed']:g} rad/s.",
         f"Figs. 8-9: {len(s['speed_grid'])} speeds from {min(s['speed_grid']):g} to {max(s['speed_grid']):g} rad/s: "
         + ", ".join(f"{w:.3g}" for w in s["speed_grid"]) + ".",
-        f"Fig. 11: payload increases " + ", ".join(f"{p:g}" for p in s["payload_levels"]) + " kg at omega = "
+        "Fig. 11: payload increases " + ", ".join(f"{p:g}" for p in s["payload_levels"]) + " kg at omega = "
         + ", ".join(f"{w:g}" for w in s["payload_speed_grid"]) + " rad/s.",
         f"Metrics: overshoot = largest excursion beyond the target in % of the amplitude; settling time = first time "
         f"after which |theta - a| stays within {s['band']:.0%} of the amplitude (the paper does not state its band); "
@@ -319,8 +319,15 @@ def write_report(out: Path, summary: dict, settings) -> None:
     ]
     doc.ul(items)
 
+    # ------------------------------------------------------------------ robustness (--extended)
+    ext = summary.get("extended")
+    if ext:
+        from .extended_report import write_sections
+
+        write_sections(doc, ext, 10, summary)
+
     # ------------------------------------------------------------------ files
-    doc.h(1, "10. Files")
+    doc.h(1, "11. Files" if ext else "10. Files")
     files = [["report.html, report.md", "this report"], ["summary.json", "every number of the report (NaN as null)"],
              ["fig04.png ... fig11.png", "the figures"], ["animation.gif", "the omega = 50 rad/s animation"],
              ["runs/*.nc", "full-rate time series of the figure runs (flexarm.load_result; partial up to the "
@@ -330,6 +337,10 @@ def write_report(out: Path, summary: dict, settings) -> None:
              ["runs.csv", "every run: status, divergence time and message, metrics"],
              ["table_performance.csv", "overshoot / settling time table, ours and the paper's"],
              ["table_design.csv, table_kf.csv", "design quantities and K_f"], ["claims.csv", "claims and verdicts"]]
+    if ext:
+        from .extended_report import EXTENDED_FILES
+
+        files += EXTENDED_FILES
     doc.table(["file", "content"], files)
     doc.p("Timings [s]: " + ", ".join(f"{k.removesuffix('_s')} {v:.1f}" for k, v in summary["timings"].items()) + ".")
 

@@ -230,3 +230,26 @@ def nan_to_none(value):
     if isinstance(value, (list, tuple)):
         return [nan_to_none(v) for v in value]
     return value
+
+
+def write_csv(path, rows: list, columns=None):
+    """Write ``rows`` (dicts) to ``path`` as CSV: ``None``/NaN as empty cells, infinities as ``inf``/``-inf``,
+    lists and dicts as JSON."""
+    import csv
+    import json
+    import math
+
+    columns = columns or (list(rows[0]) if rows else [])
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=columns, extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            out = {}
+            for k in columns:
+                v = r.get(k)
+                if isinstance(v, float) and not math.isfinite(v):
+                    v = ("inf" if v > 0 else "-inf") if math.isinf(v) else ""
+                elif isinstance(v, (list, tuple, dict)):
+                    v = json.dumps(nan_to_none(v))
+                out[k] = "" if v is None else v
+            w.writerow(out)
