@@ -180,7 +180,8 @@ def write_report(out: Path, summary: dict, settings) -> None:
                     f"{r['eig_real']:+.4g} ± {r['eig_imag']:.4g}j", f"{r['eig_frequency']:.4g}",
                     "yes" if r["stable"] else "no"] for r in ls["rows"]],
                   caption="Linearised closed loops at rest (flexarm.linear_analysis.linearize_closed_loop: TDs "
-                          "bypassed, NPD replaced by its slope at zero error, true deflection rate)")
+                          "on the reference bypassed, NPD replaced by its slope at zero error, the deflection "
+                          "rate as the controller gets it: TD on the measured deflections in its linear zone)")
     if ls.get("error"):
         doc.p(f"Linear stability analysis: {ls['error']}.")
 
