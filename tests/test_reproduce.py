@@ -427,7 +427,7 @@ def _tiny_extended():
     from flexarm.reproduce.extended import ExtendedSettings
 
     return ExtendedSettings(quick=True, duration=3.0, noise_levels=(0.0, 3e-3), encoder_counts=(1024,), delays=(0, 4),
-                            torque_fractions=(0.25,), extra_modes=(1,), fine_substeps=2, draws=20, settle_time=2.5,
+                            control_periods=(10,), torque_fractions=(0.25,), extra_modes=(1,), fine_substeps=2, draws=20, settle_time=2.5,
                             figure_dpi=100, series_points=400)
 
 
@@ -469,8 +469,8 @@ def _direct(arm, row, ext):
     act = flexarm.Actuators(torque_limit=tuple(row["actuators"]["torque_limit"])) if row["actuators"] else None
     traj = flexarm.trajectories.Maneuver(final=tuple(s["final"]), speed=(s["speed"],) * 2)
     k = row.get("substeps", 1)
-    res = flexarm.simulate(arm, ctrl, traj, duration=s["duration"], dt=s["dt"] / k, control_every=k, plant=plant,
-                           sensors=sens, actuators=act)
+    res = flexarm.simulate(arm, ctrl, traj, duration=s["duration"], dt=s["dt"] / k,
+                           control_every=k * row.get("control_every", 1), plant=plant, sensors=sens, actuators=act)
     return res.metrics(band=s["band"])
 
 
@@ -541,6 +541,52 @@ def test_extended_rows_equal_direct_simulations(extended_report):
             assert _close(_none_if_nan(m[key]), mrow[f"{key}_{j + 1}"]), (key, m[key], mrow[f"{key}_{j + 1}"])
 
 
+def test_extended_control_period_rows(extended_report):
+    """The study-1 "period" rows: a stable one equals a direct flexarm.simulate(..., control_every=k) call, a
+    diverged one diverges there at the same time; the table, the CSV and the verdict carry them."""
+    out, summary = extended_report
+    ext = summary["extended"]
+    s = ext["settings"]
+    arm = _arm_of(ext)
+    assert s["control_periods"] == [1, 10]
+    rows = [r for r in ext["studies"]["sensors"]["rows"] if r["kind"] == "period"]
+    assert sorted((r["controller"], r["level"]) for r in rows) == sorted(
+        (c, k) for c in ("pd", "adrc-pd", "adrc-npd") for k in (1, 10))
+    for r in rows:
+        assert r["control_every"] == r["level"] and math.isclose(r["control_period_s"], r["level"] * s["dt"])
+        assert ext["runs"][r["run_id"]]["control_every"] == r["level"]
+        assert r["linear"] is not None and isinstance(r["linear"]["stable"], bool)
+    # k = 1 is the nominal run itself (reused, not rerun)
+    for c in ("pd", "adrc-pd", "adrc-npd"):
+        r1 = next(r for r in rows if r["controller"] == c and r["level"] == 1)
+        assert r1["run_id"] == ext["nominal"][c]["run_id"]
+    ok = next(r for r in rows if r["level"] == 10 and r["controller"] == "adrc-npd")
+    assert ok["status"] == "ok", ok["run_id"]
+    spec = ext["runs"][ok["run_id"]]
+    assert spec["sensors"] is None and spec["substeps"] == 1
+    for j, m in enumerate(_direct(arm, spec, ext)):
+        for key in ("overshoot", "settling_time", "rms_error", "residual_vibration", "peak_torque"):
+            assert _close(_none_if_nan(m[key]), ok[key][j]), (ok["run_id"], key, m[key], ok[key][j])
+    for r in rows:
+        spec = ext["runs"][r["run_id"]]
+        if r["status"] != "ok" and spec["divergence_kind"] == "simulate":
+            with pytest.raises(flexarm.SimulationDiverged) as exc:
+                _direct(arm, spec, ext)
+            assert math.isclose(exc.value.time, r["diverged_at"]), r["run_id"]
+    # the table, the CSV and the verdict
+    md = (out / "report.md").read_text()
+    assert "control period 5 ms (every 10 step(s))" in md
+    with (out / "ext_sensors.csv").open() as fh:
+        csv_rows = [r for r in csv.DictReader(fh) if r["kind"] == "period"]
+    assert len(csv_rows) == len(rows) and all(float(r["control_period_s"]) > 0 for r in csv_rows)
+    verdict = " ".join(ext["studies"]["sensors"]["verdict"])
+    assert "Control period (" in verdict and "Linearised sampled loop at rest" in verdict
+    for c, label in (("pd", "PD"), ("adrc-pd", "ADRC-PD"), ("adrc-npd", "ADRC-NPD")):
+        r10 = next(r for r in rows if r["controller"] == c and r["level"] == 10)
+        if r10["status"] != "ok":
+            assert f"{label} " in verdict and f"diverges at 5 ms (t = {r10['diverged_at']:.3g} s)" in verdict
+
+
 def test_extended_monte_carlo_counts(extended_report):
     out, summary = extended_report
     ext = summary["extended"]
@@ -594,6 +640,11 @@ def test_extended_settings_and_cli():
         ExtendedSettings(torque_fractions=(1.5,))
     with pytest.raises(ValueError):
         ExtendedSettings(ei_range=(1.2, 0.8))
+    assert full.control_periods[0] == 1 and len(full.control_periods) >= 3 and len(quick.control_periods) == 2
+    assert ExtendedSettings(control_periods=(4, 2, 2.0)).control_periods == (1, 2, 4)
+    for bad in ((2.5,), (0,), (-1,), ("x",), (10_000,)):
+        with pytest.raises(ValueError):
+            ExtendedSettings(control_periods=bad)
     args = build_parser().parse_args(["--extended", "--quick", "--draws", "30", "--extended-case", "geared_two_link"])
     assert args.extended and args.draws == 30 and args.extended_case == "geared_two_link"
     args = build_parser().parse_args([])

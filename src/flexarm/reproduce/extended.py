@@ -4,7 +4,8 @@ Four studies on one arm (:class:`ExtendedSettings`, :func:`run_extended`), each 
 figure and a verdict computed from the numbers:
 
 1. **sensors** — white noise on the joint angles (and, proportionally, on the measured modal coordinates),
-   encoder quantisation, measurement delay;
+   encoder quantisation, measurement delay, and a control period longer than the RK4 step (the controller run
+   every k steps with zero-order hold, ``flexarm.simulate(..., control_every=k)``);
 2. **torque** — torque saturation at fractions of each controller's own unlimited peak torque, with the ESO
    fed the applied virtual control (``eso_input="applied"``, flexarm's default) and the commanded one
    (``"commanded"``, the naive implementation that winds up);
@@ -61,7 +62,7 @@ FALLBACK_NAME = "stiff-geared-test-arm"
 ADRC = ("adrc-pd", "adrc-npd")
 #: figure file -> title
 EXTENDED_FIGURES = {
-    "ext_sensors": "Robustness 1: sensor noise, encoder quantisation and measurement delay",
+    "ext_sensors": "Robustness 1: sensor noise, encoder quantisation, measurement delay and control period",
     "ext_torque": "Robustness 2: torque limits and ESO wind-up",
     "ext_modes": "Robustness 3: unmodelled modes (spillover)",
     "ext_montecarlo": "Robustness 4: Monte Carlo over EI, rho and payload",
@@ -137,7 +138,8 @@ class ExtendedSettings:
     case : str or None
         The arm (:func:`resolve_extended_case`); None: the default.
     duration, dt : float
-        Simulated time per run and RK4 step = control period (s).
+        Simulated time per run and RK4 step (s); dt is also the control period of every run but the
+        ``control_periods`` rows.
     final : tuple of float
         Target angles a (rad), the maneuver of section 4.1 at ``speed`` rad/s on both joints.
     band : float
@@ -151,7 +153,11 @@ class ExtendedSettings:
     encoder_counts : tuple of int
         Encoder resolutions of the quantisation rows (counts per revolution, no noise).
     delays : tuple of int
-        Measurement delays (control samples).
+        Measurement delays (control samples, of ``dt`` each: these runs use the nominal control period).
+    control_periods : tuple of int
+        Control periods in RK4 steps of ``dt`` (``control_every`` of flexarm.simulate: the controller, its ESO
+        discretised exactly at ``k * dt`` and its TDs run every k steps, the torque held in between; ideal
+        sensors); 1 (the nominal run) is always included.
     noise_seed : int
         Seed of the sensor noise (the same sequence, scaled, at every level).
     torque_fractions : tuple of float
@@ -196,6 +202,7 @@ class ExtendedSettings:
     deflection_noise_ratio: float = 0.01
     encoder_counts: tuple = (4096, 1024)
     delays: tuple = (0, 1, 2, 3, 4, 6, 8)
+    control_periods: tuple = (1, 2, 4, 10)
     noise_seed: int = 1
     torque_fractions: tuple = (0.5, 0.25, 0.1)
     extra_modes: tuple = (1, 2)
@@ -233,6 +240,18 @@ class ExtendedSettings:
         if delays[0] < 0:
             raise ValueError(f"delays = {self.delays!r} must be >= 0")
         object.__setattr__(self, "delays", delays)
+        try:
+            raw = [float(k) for k in self.control_periods]
+        except (TypeError, ValueError):
+            raw = [math.nan]
+        if any(not (math.isfinite(k) and k.is_integer() and k >= 1) for k in raw):
+            raise ValueError(f"control_periods = {self.control_periods!r} must be whole numbers >= 1 of RK4 steps dt "
+                             f"(control_every of flexarm.simulate)")
+        periods = tuple(sorted({int(k) for k in raw} | {1}))
+        if periods[-1] * self.dt * 10 > self.duration * (1 + 1e-12):
+            raise ValueError(f"control_periods = {self.control_periods!r}: the longest control period "
+                             f"({periods[-1] * self.dt:g} s) must be at most duration / 10")
+        object.__setattr__(self, "control_periods", periods)
         fr = tuple(sorted({float(f) for f in self.torque_fractions if float(f) != 1.0}, reverse=True))
         if any(not 0 < f < 1 for f in fr):
             raise ValueError(f"torque_fractions = {self.torque_fractions!r} must be in (0, 1)")
@@ -270,12 +289,13 @@ class ExtendedSettings:
 
 
 def default_extended_settings(quick: bool = False, draws: int | None = None, case=None) -> ExtendedSettings:
-    """Full set: 7 noise levels (0 to 3e-2 rad), 2 encoders, 7 delays (0 to 8 samples), 3 torque limits, plant
-    +1 and +2 modes, 500 draws.  Quick: 3 noise levels, 1 encoder, delays 0 and 4, 2 torque limits, plant +1 mode,
-    40 draws."""
+    """Full set: 7 noise levels (0 to 3e-2 rad), 2 encoders, 7 delays (0 to 8 samples), control periods 0.5, 1,
+    2 and 5 ms, 3 torque limits, plant +1 and +2 modes, 500 draws.  Quick: 3 noise levels, 1 encoder, delays 0
+    and 4, control periods 0.5 and 5 ms, 2 torque limits, plant +1 mode, 40 draws."""
     if quick:
         s = ExtendedSettings(quick=True, noise_levels=(0.0, 3e-3, 3e-2), encoder_counts=(1024,), delays=(0, 4),
-                             torque_fractions=(0.5, 0.1), extra_modes=(1,), draws=40, figure_dpi=100,
+                             control_periods=(1, 10), torque_fractions=(0.5, 0.1), extra_modes=(1,), draws=40,
+                             figure_dpi=100,
                              series_points=800)
     else:
         s = ExtendedSettings()
@@ -306,6 +326,7 @@ class ExtRun:
     payload: float = 0.0
     draw: int | None = None
     substeps: int = 1          # RK4 steps per control period (dt = settings.dt / substeps)
+    control_every: int = 1     # control period in steps of settings.dt (the RK4 step stays settings.dt / substeps)
     on: str = "study"          # "study" (the studies' arm) or "liu2018"
     keep_series: bool = False
     modal: bool = True
@@ -331,6 +352,8 @@ class ExtRun:
                 parts.append(f"enc{self.encoder_counts}")
             if self.delay:
                 parts.append(f"delay{self.delay}")
+            if self.control_every != 1:
+                parts.append(f"ctrl-every{self.control_every}")
             if self.torque_limit is not None:
                 parts.append("tau" + ",".join(f"{v:.4g}" for v in self.torque_limit))
             if self.plant_modes is not None:
@@ -359,7 +382,8 @@ class ExtRun:
                 "sensors": None if s is None else s.to_dict(),
                 "actuators": None if a is None else {"torque_limit": list(a.torque_limit)},
                 "plant": {"modes": self.plant_modes, "ei_scale": self.ei_scale, "rho_scale": self.rho_scale,
-                          "payload": self.payload}, "draw": self.draw, "substeps": self.substeps}
+                          "payload": self.payload}, "draw": self.draw, "substeps": self.substeps,
+                "control_every": self.control_every}
 
 
 def build_plant(arm: FlexibleArm, ei_scale=1.0, rho_scale=1.0, payload=0.0, modes=None) -> FlexibleArm:
@@ -400,7 +424,8 @@ def run_case(run: ExtRun, arm: FlexibleArm, controller, settings: ExtendedSettin
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message="All-NaN slice encountered", category=RuntimeWarning)
             res = simulate(arm, controller, traj, duration=settings.duration, dt=settings.dt / run.substeps,
-                           control_every=run.substeps, plant=plant, sensors=run.sensors(), actuators=run.actuators())
+                           control_every=run.substeps * run.control_every, plant=plant, sensors=run.sensors(),
+                           actuators=run.actuators())
         status, t_div, message, kind = "ok", None, None, None
     except SimulationDiverged as exc:
         res, status, t_div, message, kind = exc.partial, "diverged", float(exc.time), str(exc), "simulate"
@@ -557,7 +582,8 @@ def _loses(rows_by_ctrl: dict, key: str) -> list[str]:
 
 
 # ------------------------------------------------------------------------------------------ studies
-def _sensor_study(s, outcomes, runs):
+def _sensor_study(s, outcomes, runs, period_linear=None):
+    period_linear = period_linear or {}
     rows = []
     for c in CONTROLLERS:
         for lv in s.noise_levels:
@@ -569,6 +595,10 @@ def _sensor_study(s, outcomes, runs):
         for d in s.delays:
             o = outcomes[runs["delay", c, d].key]
             rows.append(_study_row(o, kind="delay", level=d, delay=d, delay_s=d * s.dt))
+        for k in s.control_periods:
+            o = outcomes[runs["period", c, k].key]
+            rows.append(_study_row(o, kind="period", level=k, control_every=k, control_period_s=k * s.dt,
+                                   linear=period_linear.get(c, {}).get(k)))
     verdict = []
     noise = {c: [r for r in rows if r["controller"] == c and r["kind"] == "noise"] for c in CONTROLLERS}
     top = s.noise_levels[-1]
@@ -645,7 +675,135 @@ def _sensor_study(s, outcomes, runs):
             part += f" (every delay tested, up to {dr[-1]['level']})"
         dl.append(part)
     verdict.append("Measurement delay: " + "; ".join(dl) + ".")
-    return {"rows": rows, "verdict": verdict}
+    verdict += _period_verdict(s, rows, period_linear)
+    return {"rows": rows, "verdict": verdict,
+            "linear_scan": {c: [{"control_every": k, "control_period_s": k * s.dt, **(v or {})}
+                                for k, v in sorted(period_linear.get(c, {}).items())] for c in period_linear}}
+
+
+def _ms(k, dt):
+    return f"{k * dt * 1e3:g} ms"
+
+
+def _period_verdict(s, rows, linear) -> list[str]:
+    """Sentences of the control-period rows: who keeps settling, who degrades against its own nominal run
+    (by more than :data:`WORSE_TOLERANCE`, and 0.1 percentage point of overshoot), the linearised loops, and where
+    ADRC loses to PD."""
+    if len(s.control_periods) < 2:
+        return []
+    per = {c: sorted([r for r in rows if r["controller"] == c and r["kind"] == "period"], key=lambda r: r["level"])
+           for c in CONTROLLERS}
+    out = []
+    parts = []
+    for c in CONTROLLERS:
+        pr = per[c]
+        settled = [r["level"] for r in pr if r["status"] == "ok" and math.isfinite(r["settling_time_worst"])]
+        uns = [r["level"] for r in pr if r["status"] == "ok" and math.isinf(r["settling_time_worst"])]
+        bad = [r for r in pr if r["status"] != "ok"]
+
+        def ms_list(ks):
+            return ", ".join(f"{k * s.dt * 1e3:g}" for k in ks) + " ms"
+
+        bits = []
+        if settled:
+            bits.append("settles at every period tested" if len(settled) == len(pr) else f"settles at {ms_list(settled)}")
+        if uns:
+            bits.append(f"stable but not settled within the record at {ms_list(uns)}")
+        if bad:
+            bits.append(f"diverges at {ms_list([r['level'] for r in bad])} (t = "
+                        + ", ".join(f"{r['diverged_at']:.3g}" for r in bad) + " s)")
+        parts.append(f"{LBL[c]} " + ", ".join(bits))
+    out.append(f"Control period (controller and ESO every k RK4 steps of {s.dt * 1e3:g} ms, zero-order hold, ideal "
+               f"sensors; periods " + ", ".join(_ms(k, s.dt) for k in s.control_periods) + "): "
+               + "; ".join(parts) + ".")
+    keys = (("rms_error", "RMS error"), ("overshoot", "overshoot"), ("settling_time", "settling time"),
+            ("residual_vibration", "residual vibration"))
+    change, degrade, steady = [], [], []
+    for c in CONTROLLERS:
+        base = per[c][0]
+        ok = [r for r in per[c][1:] if r["status"] == "ok"]
+        worse = []
+        for r in per[c][1:]:
+            if r["status"] != "ok":
+                worse.append(f"diverges at {_ms(r['level'], s.dt)}")
+                continue
+            for key, text in keys:
+                a, b = base[f"{key}_worst"], r[f"{key}_worst"]
+                if (math.isinf(b) and not math.isinf(a)) or (
+                        math.isfinite(a) and math.isfinite(b) and b > a * (1 + WORSE_TOLERANCE) + (
+                            0.1 if key == "overshoot" else 0.0)):
+                    worse.append(f"{text} {_fmt(a)} -> {_fmt(b)} at {_ms(r['level'], s.dt)}")
+        (degrade if worse else steady).append((c, worse))
+        if ok:
+            r = ok[-1]
+            bits = []
+            for key, text in (("rms_error", "RMS error"), ("residual_vibration", "residual vibration"),
+                              ("peak_torque", "peak torque")):
+                a, b = base[f"{key}_worst"], r[f"{key}_worst"]
+                if math.isfinite(a) and math.isfinite(b) and a > 0:
+                    bits.append(f"{text} {100 * (b / a - 1):+.2g} %")
+            bits.append(f"overshoot {_fmt(base['overshoot_worst'])} -> {_fmt(r['overshoot_worst'])} %")
+            bits.append(f"settling time {_fmt(base['settling_time_worst'])} -> {_fmt(r['settling_time_worst'])} s")
+            change.append(f"{LBL[c]} at {_ms(r['level'], s.dt)}: " + ", ".join(bits))
+    if change:
+        out.append(f"From {_ms(1, s.dt)} to the longest control period at which each loop stays stable (worst joint): "
+                   + "; ".join(change) + ".")
+    txt = []
+    if steady:
+        txt.append(", ".join(LBL[c] for c, _ in steady) + (" do" if len(steady) > 1 else " does")
+                   + f" not degrade against {'their' if len(steady) > 1 else 'its'} own {_ms(1, s.dt)} run by more than {WORSE_TOLERANCE:.0%} on RMS error, overshoot, settling time or "
+                   "residual vibration at any period tested")
+    for c, worse in degrade:
+        txt.append(f"{LBL[c]} degrades: " + ", ".join(worse))
+    out.append("; ".join(txt) + ".")
+    if linear:
+        ks = sorted(next(iter(linear.values())))
+        lp = []
+        for c in CONTROLLERS:
+            lc = linear.get(c, {})
+            unstable = [k for k in ks if lc.get(k) and not lc[k]["stable"]]
+            if not unstable:
+                lp.append(f"{LBL[c]} stable at every k")
+                continue
+            k0 = unstable[0]
+            stable_below = [k for k in ks if k < k0 and lc.get(k) and lc[k]["stable"]]
+            worst_k = max(k for k in ks if lc.get(k))
+            L0, Lw = lc[k0], lc[worst_k]
+            tail = unstable == [k for k in ks if k >= k0]
+            lp.append(f"{LBL[c]} " + (f"stable up to k = {max(stable_below)} ({_ms(max(stable_below), s.dt)}), "
+                                       if stable_below else "") +
+                      (f"unstable from k = {k0}" if tail else "unstable at k = " + ", ".join(map(str, unstable)))
+                      + f" ({_ms(k0, s.dt)}: {L0['spectral_abscissa']:+.3g} 1/s at "
+                      f"{L0['frequency']:.4g} rad/s" + (f"; {_ms(worst_k, s.dt)}: {Lw['spectral_abscissa']:+.3g} 1/s "
+                                                        f"at {Lw['frequency']:.4g} rad/s" if worst_k != k0 else "")
+                      + ")")
+        disagree = []
+        for c in CONTROLLERS:
+            for r in per[c]:
+                L = linear.get(c, {}).get(r["level"])
+                if L is None:
+                    continue
+                if L["stable"] and r["status"] != "ok":
+                    disagree.append(f"{LBL[c]} at {_ms(r['level'], s.dt)} diverges although the linearised loop is "
+                                    "stable (a large-motion effect)")
+                elif not L["stable"] and r["status"] == "ok":
+                    disagree.append(f"{LBL[c]} at {_ms(r['level'], s.dt)} stays bounded for the {s.duration:g} s record "
+                                    f"although the linearised loop is unstable (growth e^"
+                                    f"{L['spectral_abscissa'] * s.duration:.3g} over the record from a tiny amplitude)")
+        out.append(f"Linearised sampled loop at rest (the worse of theta = 0 and theta = a), control period k x "
+                   f"{s.dt * 1e3:g} ms for k = {ks[0]} to {ks[-1]}: " + "; ".join(lp) + "; "
+                   + ("the simulations agree at every period tested" if not disagree else "; ".join(disagree))
+                   + ".")
+    lose = []
+    for k in s.control_periods[1:]:
+        sel = {c: next(r for r in per[c] if r["level"] == k) for c in CONTROLLERS}
+        ll = [f"{t}: " + "; ".join(v) for key, t in keys if (v := _loses(sel, key))]
+        if ll:
+            lose.append(f"at {_ms(k, s.dt)} — " + " | ".join(ll))
+    out.append(("Where ADRC loses to PD with a longer control period: " + "; ".join(lose) + ".") if lose else
+               "With a longer control period no ADRC controller is worse than PD on RMS error, overshoot, settling "
+               "time or residual vibration at any period tested.")
+    return out
 
 
 def _torque_study(s, outcomes, runs, nominal_peak):
@@ -908,6 +1066,41 @@ def _mc_study(s, draws, outcomes, runs, payload_range):
 
 
 # ------------------------------------------------------------------------------------------ linear analysis
+#: the control-period scan of the linear analysis covers every k up to this (and the tested periods beyond)
+PERIOD_SCAN_MAX = 20
+
+
+def _period_linear(controllers, arm, settings) -> dict:
+    """``{controller: {k: {...}}}``: least stable eigenvalue of the linearised sampled loop at rest (the worse of
+    theta = 0 and theta = a) with the control period ``k * dt``, for every k from 1 to the longest control period
+    (at most :data:`PERIOD_SCAN_MAX`) and the tested periods; ``{}`` without control-period rows."""
+    s = settings
+    if len(s.control_periods) < 2:
+        return {}
+    try:
+        from ..linear_analysis import linearize_closed_loop
+    except Exception:  # pragma: no cover
+        return {}
+    ks = sorted(set(range(1, min(max(s.control_periods), PERIOD_SCAN_MAX) + 1)) | set(s.control_periods))
+    out = {}
+    for c in CONTROLLERS:
+        out[c] = {}
+        for k in ks:
+            try:
+                best = None
+                for label, theta in (("theta = 0", (0.0,) * arm.n_joints), ("theta = a", tuple(s.final))):
+                    lin = linearize_closed_loop(controllers[c], theta, sampled=True, dt=s.dt, control_every=k)
+                    if best is None or lin.spectral_abscissa > best[1].spectral_abscissa:
+                        best = (label, lin)
+                label, lin = best
+                out[c][k] = {"spectral_abscissa": float(lin.spectral_abscissa), "stable": bool(lin.is_stable),
+                             "frequency": float(lin.table()[0]["frequency"]), "configuration": label}
+            except Exception as exc:  # pragma: no cover - report, do not fail
+                out[c][k] = None
+                warnings.warn(f"linearisation of {c} with control_every = {k} failed: {exc}")
+    return out
+
+
 def _linear_rows(controllers, arm, plants: dict, dt, final) -> dict:
     """``{(controller, extra): {...}}``: least stable eigenvalue of the sampled loop at rest, the worse of
     theta = 0 and theta = a, with the plant mode nearest to its frequency."""
@@ -961,6 +1154,11 @@ def _case_facts(arm, name, controllers, settings) -> dict:
 
 
 # ------------------------------------------------------------------------------------------ the whole thing
+def _columns(rows) -> list:
+    """Every key of ``rows`` in first-seen order (rows of different kinds have different columns)."""
+    return list(dict.fromkeys(k for r in rows for k in r))
+
+
 def _flat(rows, keys):
     out = []
     for r in rows:
@@ -994,6 +1192,8 @@ def plan_runs(settings: ExtendedSettings, arm, nominal_peak=None, payload_range=
             runs["encoder", c, counts] = ExtRun(c, encoder_counts=counts)
         for d in s.delays:
             runs["delay", c, d] = ExtRun(c, delay=d)
+        for k in s.control_periods:
+            runs["period", c, k] = ExtRun(c, control_every=k)
         for ei in (("applied", "commanded") if c in ADRC else ("applied",)):
             for f in (1.0,) + s.torque_fractions:
                 lim = None if f == 1.0 else tuple(float(f * p) for p in nominal_peak[c])
@@ -1104,10 +1304,11 @@ def run_extended(out_dir, settings: ExtendedSettings | None = None, workers: int
               for c in CONTROLLERS for e in (0,) + s.extra_modes}
     linear = _linear_rows(ctrl, arm, plants, s.dt, s.final)
     facts = _case_facts(arm, name, ctrl, s)
+    period_linear = _period_linear(ctrl, arm, s)
     timings["linear_s"] = time.perf_counter() - t0
 
     studies = {
-        "sensors": _sensor_study(s, outcomes, all_runs),
+        "sensors": _sensor_study(s, outcomes, all_runs, period_linear),
         "torque": _torque_study(s, outcomes, all_runs, nominal_peak),
         "modes": _modes_study(s, arm, outcomes, all_runs, linear),
         "montecarlo": _mc_study(s, draws, outcomes, all_runs, payload_range),
@@ -1121,7 +1322,8 @@ def run_extended(out_dir, settings: ExtendedSettings | None = None, workers: int
     # data files
     t0 = time.perf_counter()
     mk = ("overshoot", "settling_time", "rms_error", "residual_vibration", "peak_torque", "peak_deflection")
-    write_csv(out / "ext_sensors.csv", _flat(studies["sensors"]["rows"], mk))
+    sensor_rows = _flat(studies["sensors"]["rows"], mk)
+    write_csv(out / "ext_sensors.csv", sensor_rows, _columns(sensor_rows))
     write_csv(out / "ext_torque.csv", _flat(studies["torque"]["rows"], mk + ("saturation_fraction",
                                                                              "peak_disturbance_estimate")))
     write_csv(out / "ext_modes.csv", _flat(studies["modes"]["rows"], mk))
@@ -1176,7 +1378,7 @@ def run_extended(out_dir, settings: ExtendedSettings | None = None, workers: int
         "liu2018_record": liu_rows,
         # every run but the Monte Carlo ones (ext_montecarlo.csv): its parameters, enough to redo it
         "runs": {o["id"]: {k: o[k] for k in ("controller", "eso_input", "on", "sensors", "actuators", "plant",
-                                             "substeps", "status", "diverged_at", "divergence_kind", "message",
+                                             "substeps", "control_every", "status", "diverged_at", "divergence_kind", "message",
                                              "n_samples", "wall_time_s")}
                  for o in outcomes.values() if o.get("draw") is None},
         "figures": {f: {"file": f"{f}.png", "title": t} for f, t in EXTENDED_FIGURES.items()},

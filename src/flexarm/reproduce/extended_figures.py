@@ -49,7 +49,7 @@ def _markers(ax, x, diverged, unsettled, color, slot):
                 color=color, markersize=7, transform=trans, clip_on=False)
 
 
-def _legend_notes(ax, any_div, any_unsettled, extra=(), loc="best"):
+def _legend_notes(ax, any_div, any_unsettled, extra=(), loc="best", **legend_kw):
     from matplotlib.lines import Line2D
 
     handles, labels = ax.get_legend_handles_labels()
@@ -62,7 +62,7 @@ def _legend_notes(ax, any_div, any_unsettled, extra=(), loc="best"):
     if any_unsettled:
         handles.append(Line2D([], [], color="gray", marker="^", linestyle="none"))
         labels.append("not settled in the record")
-    ax.legend(handles, labels, loc=loc, fontsize="x-small")
+    ax.legend(handles, labels, loc=loc, fontsize="x-small", **legend_kw)
 
 
 def _metric_panel(ax, rows, key, xpos, xlabels, group_of):
@@ -97,7 +97,8 @@ def _metric_panel(ax, rows, key, xpos, xlabels, group_of):
 
 
 def sensors_figure(study, settings, path) -> str:
-    """(a)-(e) the metrics vs angle-noise level (and the encoder rows, unjoined), (f) RMS error vs delay."""
+    """(a)-(e) the metrics vs angle-noise level (and the encoder rows, unjoined), (f) RMS error vs delay; with
+    control-period rows a third row: (g) settling time, (h) RMS error, (i) residual vibration vs control period."""
     plt = _plt()
     rows = [r for r in study["rows"] if r["kind"] in ("noise", "encoder")]
     levels = list(settings.noise_levels)
@@ -111,7 +112,10 @@ def sensors_figure(study, settings, path) -> str:
     def group(r):
         return 0 if r["kind"] == "noise" else 1
 
-    fig, grid = plt.subplots(2, 3, figsize=FIGSIZE, layout="constrained")
+    periods = list(getattr(settings, "control_periods", (1,)))
+    prows = [r for r in study["rows"] if r["kind"] == "period"]
+    n_rows = 3 if len(periods) > 1 and prows else 2
+    fig, grid = plt.subplots(n_rows, 3, figsize=(FIGSIZE[0], FIGSIZE[1] * n_rows / 2 * 0.95), layout="constrained")
     notes = [False, False]
     for ax, key, letter in zip(grid.ravel()[:5], ("overshoot", "settling_time", "rms_error", "residual_vibration",
                                                    "peak_torque"), "abcde"):
@@ -145,11 +149,48 @@ def sensors_figure(study, settings, path) -> str:
     ax.set_title("(f) delay (x: diverged, at the time shown)", fontsize="medium")
     ax.grid(True, alpha=0.3)
     _legend_notes(ax, any_div, False)
-    fig.suptitle("Robustness 1 - sensor noise, encoder quantisation and delay (joint 1 solid, joint 2 dashed; "
-                 f"deflection noise std = {settings.deflection_noise_ratio:g} m per rad of angle noise)")
+    if n_rows == 3:
+        _period_panels(grid[2], prows, periods, settings)
+    fig.suptitle("Robustness 1 - sensor noise, encoder quantisation, delay" + (" and control period" if n_rows == 3
+                                                                                else "")
+                 + "\n(joint 1 solid, joint 2 dashed; "
+                 f"deflection noise std = {settings.deflection_noise_ratio:g} m per rad of angle noise"
+                 + ("; control-period runs with ideal sensors)" if n_rows == 3 else ")"))
     fig.savefig(path, dpi=settings.figure_dpi)
     plt.close(fig)
     return path
+
+
+def _period_panels(axes, rows, periods, settings):
+    """(g) settling time, (h) RMS error, (i) residual vibration vs the control period (categorical axis; the
+    RK4 step stays ``settings.dt``); diverged runs as x, their divergence times under the tick label."""
+    ticks = {}
+    for i, k in enumerate(periods):
+        div = [r for c in CONTROLLERS for r in rows if r["controller"] == c and r["level"] == k and r["status"] != "ok"]
+        ticks[float(i)] = f"{k * settings.dt * 1e3:g}" + "".join(
+            f"\n{LBL[r['controller']]} diverged\nat {r['diverged_at']:.2g} s" for r in div)
+
+    def xpos(r):
+        return periods.index(r["level"])
+
+    notes = [False, False]
+    titles = {"settling_time": "Settling time", "rms_error": "RMS error", "residual_vibration": "Residual vibration"}
+    for ax, key, letter in zip(axes, ("settling_time", "rms_error", "residual_vibration"), "ghi"):
+        d, u = _metric_panel(ax, rows, key, xpos, ticks, lambda r: 0)
+        notes = [notes[0] or d, notes[1] or u]
+        ax.set_xlim(-0.3, len(periods) - 0.7)
+        ax.set_title(f"({letter}) {titles[key]} vs control period", fontsize="medium")
+        ax.set_xlabel(f"control period [ms] (RK4 step {settings.dt * 1e3:g} ms)", fontsize="small")
+    from matplotlib.lines import Line2D
+
+    extra = []
+    if notes[0]:
+        extra.append((Line2D([], [], color="gray", marker="x", linestyle="none", markeredgewidth=1.8),
+                      "diverged (no value)"))
+    if notes[1]:
+        extra.append((Line2D([], [], color="gray", marker="^", linestyle="none"), "not settled in the record"))
+    if extra:
+        axes[0].legend([h for h, _ in extra], [t for _, t in extra], loc="best", fontsize="x-small")
 
 
 def torque_figure(study, series, settings, path) -> str:
@@ -190,7 +231,11 @@ def torque_figure(study, series, settings, path) -> str:
         ax.grid(True, alpha=0.3)
         extra = [(Line2D([], [], color="gray", marker="^", linestyle="none"), "^: not settled in the record")] \
             if (any_uns and key == "overshoot") else []
-        _legend_notes(ax, any_div, False, extra)
+        if key == "overshoot":
+            # below the axes: inside, it hides the points of the small limits (and the ^ marks at the top)
+            _legend_notes(ax, any_div, False, extra, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=3)
+        else:
+            _legend_notes(ax, any_div, False, extra)
     f_series = settings.torque_fractions[len(settings.torque_fractions) // 2] if settings.torque_fractions else None
     axc, axd = grid[1, 0], grid[1, 1]
     if series:

@@ -52,6 +52,26 @@ METRIC_HEADERS = ["overshoot [%] j1 / j2", "settling time [s] j1 / j2", "RMS err
                   "residual vibration [m] l1 / l2", "peak torque [N m] j1 / j2"]
 
 
+def _sensor_condition(r, dt):
+    """The 'condition' cell of a study-1 row."""
+    k = r["kind"]
+    if k == "noise":
+        return f"noise {r['level']:g} rad" if r["level"] else "ideal sensors"
+    if k == "encoder":
+        return f"encoder {r['level']} counts"
+    if k == "delay":
+        return f"delay {r['level']} sample(s)"
+    return (f"control period {r['level'] * dt * 1e3:g} ms (every {r['level']} step(s))"
+            + _linear_note(r.get("linear")))
+
+
+def _linear_note(L):
+    """'; linearised loop +5.93 1/s (unstable)' for a control-period row."""
+    if not L:
+        return ""
+    return f"; linearised loop {L['spectral_abscissa']:+.3g} 1/s" + ("" if L["stable"] else " (unstable)")
+
+
 def _verdict(doc, sentences):
     doc.p("**Verdict.** " + " ".join(sentences))
 
@@ -112,7 +132,7 @@ def write_sections(doc, ext: dict, number: int, base_summary: dict | None = None
     doc.p("**Common setup.** " + (
         f"Maneuver of section 4.1, a = ({s['final'][0]:.4f}, {s['final'][1]:.4f}) rad at omega = {s['speed']:g} rad/s "
         f"(the desired motion ends at {math.pi / s['speed']:.3g} s); {s['duration']:g} s per run at dt = control "
-        f"period = {s['dt'] * 1e3:g} ms (RK4); settling band {s['band']:.0%} of the amplitude; controllers "
+        f"period = {s['dt'] * 1e3:g} ms (RK4; longer control periods only in the control-period rows of study 1); settling band {s['band']:.0%} of the amplitude; controllers "
         f"`flexarm.controllers.from_paper(name, design_arm)` with the paper's settings (section 1), designed on the "
         f"nominal arm — the plant's changes are never seen by the controller. A run diverged when flexarm.simulate "
         f"raises SimulationDiverged or a tip deflection exceeds {s['deflection_limit']:g} x its link length; its "
@@ -133,7 +153,9 @@ def write_sections(doc, ext: dict, number: int, base_summary: dict | None = None
         doc.ul(glance)
 
     # ------------------------------------------------------------------ 1
-    doc.h(2, f"{number}.1 Sensor noise, encoder quantisation and measurement delay")
+    periods = s.get("control_periods") or [1]
+    doc.h(2, f"{number}.1 Sensor noise, encoder quantisation, measurement delay" + (" and control period"
+                                                                                   if len(periods) > 1 else ""))
     levels = s["noise_levels"]
     r0 = st["sensors"]["rows"]
     nom1 = ext["nominal"]["adrc-npd"]["metrics"][0]["peak_deflection"]
@@ -147,19 +169,28 @@ def write_sections(doc, ext: dict, number: int, base_summary: dict | None = None
           + ", ".join(f"{c} counts/rev ({2 * math.pi / c:.3g} rad)" for c in s["encoder_counts"])
           + ". Measurement delay of " + ", ".join(str(d) for d in s["delays"]) + f" control samples "
           f"({s['dt'] * 1e3:g} ms each) on every measurement. flexarm.Sensors; joint rates (PD baseline) are "
-          f"delayed but not noisy.")
+          f"delayed but not noisy."
+          + (" Control period (ideal sensors): the controller runs every k RK4 steps of "
+             f"{s['dt'] * 1e3:g} ms, k = " + ", ".join(str(k) for k in periods) + " ("
+             + ", ".join(f"{k * s['dt'] * 1e3:g}" for k in periods) + " ms; `flexarm.simulate(..., "
+             "control_every=k)`), the torque held constant in between (zero-order hold); the ESO is discretised "
+             "exactly at the control period and the TDs run at it; the RK4 step stays "
+             f"{s['dt'] * 1e3:g} ms; k = 1 is the nominal run. For each controller the linearised sampled loop at "
+             "rest (flexarm.linear_analysis.linearize_closed_loop(..., sampled=True, control_every=k), the worse of "
+             "theta = 0 and theta = a) is also computed for every k up to the longest period."
+             if len(periods) > 1 else ""))
     rows = []
     for r in r0:
-        cond = {"noise": f"noise {r['level']:g} rad" if r["level"] else "ideal sensors",
-                "encoder": f"encoder {r['level']} counts", "delay": f"delay {r['level']} sample(s)"}[r["kind"]]
-        rows.append([cond, LBL[r["controller"]], _status(r), *_metric_cells(r)])
+        rows.append([_sensor_condition(r, s["dt"]), LBL[r["controller"]], _status(r), *_metric_cells(r)])
     doc.table(["condition", "controller", "run", *METRIC_HEADERS], rows,
               caption="Study 1 — sensors (data: ext_sensors.csv)")
     doc.img("ext_sensors.png", ext["figures"]["ext_sensors"]["title"],
             "Study 1 — (a)-(e) the metrics versus the angle-noise level (lines) and with encoder quantisation "
             "(unjoined points right of the dotted line); joint 1 solid circles, joint 2 dashed squares; (f) RMS error "
-            "(worst joint) versus the measurement delay, diverged runs as x with their divergence time. Data: "
-            "`ext_sensors.csv`.")
+            "(worst joint) versus the measurement delay, diverged runs as x with their divergence time"
+            + ("; (g) settling time, (h) RMS error and (i) residual vibration versus the control period (ideal "
+               "sensors), per joint, diverged runs as x with their divergence time" if len(periods) > 1 else "")
+            + ". Data: `ext_sensors.csv`.")
     _verdict(doc, st["sensors"]["verdict"])
 
     # ------------------------------------------------------------------ 2
