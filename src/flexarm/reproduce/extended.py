@@ -47,6 +47,7 @@ from ..simulation import SimulationDiverged, simulate
 from ..trajectories import Maneuver
 from .config import CONTROLLER_LABELS as LBL
 from .config import CONTROLLERS, check_duration_dt
+from .extended_report import _n as _fmt
 from .measures import METRIC_KEYS
 from .runner import deflection_runaway, truncate_result, write_csv
 
@@ -527,14 +528,6 @@ def mc_draws(settings: ExtendedSettings, payload_range) -> list[dict]:
     v = lo + u * (hi - lo)
     return [{"draw": k, "ei_scale": float(v[k, 0]), "rho_scale": float(v[k, 1]), "payload": float(v[k, 2])}
             for k in range(settings.draws)]
-
-
-def _fmt(v, digits=3):
-    if v is None or (isinstance(v, float) and math.isnan(v)):
-        return "—"
-    if isinstance(v, float) and math.isinf(v):
-        return "not settled"
-    return f"{v:.{digits}g}"
 
 
 def _ranked(values: dict, lower_better=True):
