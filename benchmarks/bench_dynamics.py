@@ -21,8 +21,8 @@ import numpy as np
 from numba import njit
 
 import flexarm
-from flexarm import _dynamics_kernels as k
-from flexarm import _dynamics_reference as ref
+from flexarm.model import _kernels as k
+from flexarm.model import _reference as ref
 
 
 def _make_loop(kernel):

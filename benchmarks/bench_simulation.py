@@ -3,7 +3,7 @@
 For each controller on liu2018 (2 links x 2 modes) and on 3x3 and 4x4 arms
 (links x modes), times a 10 s run at dt = 0.5 ms (20,000 RK4 steps, controller
 every step) once compiled, and compares with the plain-Python loop
-(:mod:`flexarm._simulation_reference`) on a short run.  The timed run holds the
+(:mod:`flexarm.simulation._reference`) on a short run.  The timed run holds the
 initial configuration (a Step to it, from rest): all 20,000 steps run and the
 per-step work is the same as during a maneuver.  The paper's maneuver is also
 run: with the paper's settings it diverges on the substitute arm liu2018 (see
@@ -26,8 +26,8 @@ from math import pi
 import numpy as np
 
 import flexarm
-from flexarm._simulation_reference import simulate_reference
-from flexarm.simulation import prepare, run_compiled
+from flexarm.simulation._reference import simulate_reference
+from flexarm.simulation.loop import prepare, run_compiled
 
 
 def chain(n, m):

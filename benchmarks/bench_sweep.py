@@ -26,8 +26,8 @@ import time
 from pathlib import Path
 
 import flexarm
-from flexarm.sweep import build_spec, run_sweep
-from flexarm.sweep.worker import blas_threads, build_case_inputs, warmup
+from flexarm.experiments.sweep import build_spec, run_sweep
+from flexarm.experiments.sweep.worker import blas_threads, build_case_inputs, warmup
 
 
 def bench_spec(cases: int, duration: float):
@@ -135,7 +135,7 @@ def main(argv=None) -> int:
                 client = dask_client = Client(dask_client)
             if dask_client is not None:
                 kw["scheduler"] = dask_client
-                from flexarm.sweep.worker import warmup as _w
+                from flexarm.experiments.sweep.worker import warmup as _w
 
                 dask_client.run(_w)  # load the kernels outside the clock, as run_sweep does
             cpu0 = time.process_time() + _cpu_children() + (_dask_cpu(dask_client) if dask_client else 0.0)

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 import flexarm
-from flexarm.analysis import analyze_arm, format_analysis
+from flexarm.analysis.summary import analyze_arm, format_analysis
 
 HERE = Path(__file__).resolve().parent if "__file__" in globals() else Path.cwd()
 arm = flexarm.load_arm(HERE / "two_link_arm.toml")

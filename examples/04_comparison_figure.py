@@ -2,7 +2,7 @@
 # # One figure: the layout of the paper's Figs. 4-7
 #
 # theta_1, theta_2 with the desired trajectory and the tip deflections of both links, one line
-# per controller (`flexarm.plotting.plot_comparison`), written to `comparison.png`.  A run that
+# per controller (`flexarm.report.plotting.plot_comparison`), written to `comparison.png`.  A run that
 # diverges is drawn up to the divergence and labelled so.
 
 # %%
@@ -14,7 +14,7 @@ import matplotlib
 matplotlib.use("Agg")
 
 import flexarm  # noqa: E402
-from flexarm.plotting import plot_comparison  # noqa: E402
+from flexarm.report.plotting import plot_comparison  # noqa: E402
 
 HERE = Path(__file__).resolve().parent if "__file__" in globals() else Path.cwd()
 arm = flexarm.load_arm(HERE / "two_link_arm.toml")

@@ -12,7 +12,7 @@ paper's settings is unstable and the runs diverge; geared_two_link is flexarm's 
 from math import pi
 
 import flexarm
-from flexarm.controllers import from_paper
+from flexarm.control.composite import from_paper
 
 PAPER = {  # (omega, controller): overshoot theta1, theta2 [%], settling theta1, theta2 [s]
     (2.0, "pd"): (8.76, 13.20, 2.99, 3.17), (2.0, "adrc-pd"): (4.75, 4.82, 2.49, 2.29),

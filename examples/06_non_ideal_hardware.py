@@ -7,7 +7,7 @@
 from math import pi
 
 import flexarm
-from flexarm.controllers import from_paper
+from flexarm.control.composite import from_paper
 
 arm = flexarm.cases.geared_two_link()
 traj = flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(2.0, 2.0))

@@ -1,4 +1,4 @@
-"""Actuator limits (flexarm.actuation): saturation and rate limits respected, ESO fed the applied torque."""
+"""Actuator limits (flexarm.simulation.actuation): saturation and rate limits respected, ESO fed the applied torque."""
 
 from math import pi
 
@@ -7,9 +7,9 @@ import pytest
 from conftest import stiff_geared_arm
 
 import flexarm
-from flexarm.actuation import Actuators
-from flexarm.controllers import from_paper
-from flexarm.trajectories import Maneuver
+from flexarm.simulation.actuation import Actuators
+from flexarm.control.composite import from_paper
+from flexarm.control.trajectories import Maneuver
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import flexarm
-from flexarm import _dynamics_reference as ref
+from flexarm.model import _reference as ref
 from conftest import random_state, three_link_arm
 
 ARMS = {

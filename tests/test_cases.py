@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 
 import flexarm
-from flexarm.cases import CASES, get_case
+from flexarm.model.cases import CASES, get_case
 from flexarm.cli import main
-from flexarm.controllers import CONTROLLER_NAMES, from_paper
-from flexarm.io import load_arm
-from flexarm.linear_analysis import linearize_closed_loop
-from flexarm.trajectories import Maneuver
+from flexarm.control.composite import CONTROLLER_NAMES, from_paper
+from flexarm.model.io import load_arm
+from flexarm.analysis.linearization import linearize_closed_loop
+from flexarm.control.trajectories import Maneuver
 
 PAYLOAD = 24.75  # kg, section 4.2 of the paper
 OMEGA0 = 20.0  # rad/s, the paper's ESO bandwidth
@@ -60,7 +60,7 @@ def test_registered_and_built_by_name(arm):
 
 
 def test_shipped_toml_equals_builtin(arm):
-    back = load_arm(files("flexarm") / "data" / "geared_two_link.toml")
+    back = load_arm(files("flexarm.model") / "data" / "geared_two_link.toml")
     assert back.links == arm.links and back.hub_inertia == arm.hub_inertia
     assert back.damping_ratio == arm.damping_ratio and back.modes == arm.modes
     assert back.mode_boundary == arm.mode_boundary and back.gravity == arm.gravity
@@ -98,7 +98,7 @@ def test_free_frequencies_resolved_by_rk4_at_the_paper_step(arm):
 
 def test_pd_derivative_gain_per_sample_is_small(arm, controllers):
     # K_D T / J_hf with J_hf = 1 / diag(N_thetatheta): 0.066, 0.077 (liu2018: about 6, above the limit 2)
-    from flexarm.timescale import inverse_mass_blocks
+    from flexarm.model.timescale import inverse_mass_blocks
 
     j_hf = 1.0 / np.diag(inverse_mass_blocks(arm, (0.0, 0.0)).N_tt)
     ratio = np.array(controllers["pd"].torque_kd) * DT / j_hf

@@ -21,7 +21,7 @@ def test_analyze_json(capsys):
 
 
 def test_analyze_text_and_toml(tmp_path, capsys):
-    from flexarm.io import save_arm
+    from flexarm.model.io import save_arm
     import flexarm
     path = tmp_path / "a.toml"
     save_arm(flexarm.cases.deluca_siciliano1991(), path)

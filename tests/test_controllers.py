@@ -7,8 +7,8 @@ import pytest
 from conftest import stiff_geared_arm
 
 import flexarm
-from flexarm.controllers import from_paper, lqr_gain, scheduled_gain
-from flexarm.timescale import fast_subsystem
+from flexarm.control.composite import from_paper, lqr_gain, scheduled_gain
+from flexarm.model.timescale import fast_subsystem
 
 
 def _designed_at(arm, ctrl, theta):

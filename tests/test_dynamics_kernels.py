@@ -8,8 +8,8 @@ import pytest
 from numba import njit
 
 import flexarm
-from flexarm import _dynamics_kernels as k
-from flexarm import _dynamics_reference as ref
+from flexarm.model import _kernels as k
+from flexarm.model import _reference as ref
 from conftest import random_state, three_link_arm
 
 # one extra kernel with generated code for more shapes, and one generic-only kernel

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import flexarm
-from flexarm.io import arm_from_dict, arm_to_toml, load_arm, save_arm
+from flexarm.model.io import arm_from_dict, arm_to_toml, load_arm, save_arm
 from conftest import three_link_arm
 
 
@@ -21,7 +21,7 @@ def test_round_trip(tmp_path):
 
 def test_shipped_case_file_equals_builtin():
     from importlib.resources import files
-    arm = load_arm(files("flexarm") / "data" / "liu2018.toml")
+    arm = load_arm(files("flexarm.model") / "data" / "liu2018.toml")
     assert arm.links == flexarm.cases.liu2018().links
 
 

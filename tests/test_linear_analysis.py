@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 import flexarm
-from flexarm.controllers import from_paper
-from flexarm.linear_analysis import linearize_closed_loop, plant_linearization
+from flexarm.control.composite import from_paper
+from flexarm.analysis.linearization import linearize_closed_loop, plant_linearization
 
 
 @pytest.fixture(scope="module")
@@ -83,7 +83,7 @@ def test_gravity_rejected():
 
 import control  # noqa: E402
 
-from flexarm.linear_analysis import JointLoopMargins, broken_loop, joint_loop_margins, loop_margins  # noqa: E402
+from flexarm.analysis.linearization import JointLoopMargins, broken_loop, joint_loop_margins, loop_margins  # noqa: E402
 
 THETA = [0.0, np.pi / 2]
 
@@ -161,7 +161,7 @@ def _closed_with_gain(L, k):
 def _loop_with_actuator_gain(monkeypatch, ctrl, joint, k, sampled):
     # independent of the loop cutting: the full linearisation with column `joint` of the plant's
     # input matrix scaled by k (the actuator's gain)
-    import flexarm.linear_analysis as la
+    import flexarm.analysis.linearization as la
 
     original = la.plant_linearization
 
@@ -233,7 +233,7 @@ def test_sampled_margins_converge_to_the_continuous_ones(stiff_arm):
 
 
 def test_unstable_closed_loop_margins_are_flagged(arm):
-    from flexarm.analysis import analyze_controller, format_controller_analysis
+    from flexarm.analysis.summary import analyze_controller, format_controller_analysis
 
     ctrl = from_paper("adrc-npd", arm, mu_resolution=19)
     m = joint_loop_margins(ctrl, THETA)
@@ -248,7 +248,7 @@ def test_unstable_closed_loop_margins_are_flagged(arm):
 
 def test_stable_report_and_cli_json(tmp_path, stiff_arm, capsys):
     from flexarm.cli import main
-    from flexarm.io import save_arm
+    from flexarm.model.io import save_arm
     import json
 
     path = tmp_path / "stiff.toml"

@@ -1,4 +1,4 @@
-"""Tests for flexarm.metrics on synthetic signals with known answers."""
+"""Tests for flexarm.simulation.metrics on synthetic signals with known answers."""
 
 import math
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from flexarm import metrics as M
+from flexarm.simulation import metrics as M
 
 
 def second_order_step(t, zeta, wn):

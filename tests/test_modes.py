@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from flexarm.modes import clamped_mass_modes, clamped_mass_roots
+from flexarm.model.modes import clamped_mass_modes, clamped_mass_roots
 
 
 def test_cantilever_roots():

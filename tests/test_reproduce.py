@@ -14,13 +14,13 @@ import numpy as np
 import pytest
 
 import flexarm
-from flexarm.reproduce import ReproductionSettings, default_settings, run_measures, slow_loop_bandwidth
-from flexarm.reproduce.claims import VERDICTS, evaluate_claims
-from flexarm.reproduce.cli import parse_overrides
-from flexarm.reproduce.figures import arm_shape
-from flexarm.reproduce.measures import METRIC_KEYS, vibration_decay_time
-from flexarm.reproduce.pipeline import experiment_specs, normalise_overrides
-from flexarm.reproduce.runner import RunOutcome, RunSpec, deflection_runaway, truncate_result
+from flexarm.experiments.reproduce import ReproductionSettings, default_settings, run_measures, slow_loop_bandwidth
+from flexarm.experiments.reproduce.claims import VERDICTS, evaluate_claims
+from flexarm.experiments.reproduce.cli import parse_overrides
+from flexarm.experiments.reproduce.figures import arm_shape
+from flexarm.experiments.reproduce.measures import METRIC_KEYS, vibration_decay_time
+from flexarm.experiments.reproduce.pipeline import experiment_specs, normalise_overrides
+from flexarm.experiments.reproduce.runner import RunOutcome, RunSpec, deflection_runaway, truncate_result
 
 FIGURES = [f"fig{k:02d}" for k in range(4, 12)]
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -32,7 +32,7 @@ CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic
 def report(tmp_path_factory):
     out = tmp_path_factory.mktemp("report")
     env = {**os.environ, "MPLBACKEND": "Agg"}
-    proc = subprocess.run([sys.executable, "-m", "flexarm.reproduce", "--out", str(out), "--quick", "--workers", "2"],
+    proc = subprocess.run([sys.executable, "-m", "flexarm.experiments.reproduce", "--out", str(out), "--quick", "--workers", "2"],
                           capture_output=True, text=True, timeout=900, env=env)
     assert proc.returncode == 0, f"reproduce failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-6000:]}"
     summary = json.loads((out / "summary.json").read_text(),
@@ -293,7 +293,7 @@ def test_vibration_decay_time():
 def test_add_parser_hooks_into_an_argparse_cli():
     import argparse
 
-    from flexarm.reproduce.cli import add_parser, run_command
+    from flexarm.experiments.reproduce.cli import add_parser, run_command
 
     parser = argparse.ArgumentParser(prog="flexarm")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -303,7 +303,7 @@ def test_add_parser_hooks_into_an_argparse_cli():
     assert args.out == "x" and args.quick and args.workers == 3 and args.set == ["eso_omega0=30"]
     args = parser.parse_args(["reproduce"])
     assert args.out == "flexarm-report" and not args.quick and args.workers is None and args.case == "liu2018"
-    proc = subprocess.run([sys.executable, "-m", "flexarm.reproduce", "--help"], capture_output=True, text=True)
+    proc = subprocess.run([sys.executable, "-m", "flexarm.experiments.reproduce", "--help"], capture_output=True, text=True)
     assert proc.returncode == 0 and "--quick" in proc.stdout and "--workers" in proc.stdout
 
 
@@ -349,7 +349,7 @@ def _fake(ctrl, speed, payload, diverged=False, os_=(5.0, 5.0), ts=(2.0, 2.0)):
 
 def test_claim_verdicts_follow_the_numbers():
     s = default_settings(True)
-    claim = [c for c in flexarm.reproduce.claims.CLAIMS if c.id == "4.2c"]
+    claim = [c for c in flexarm.experiments.reproduce.claims.CLAIMS if c.id == "4.2c"]
 
     def verdict(outcomes):
         return evaluate_claims({o.spec.key: o for o in outcomes}, s, claims=claim)[0]["verdict"]
@@ -367,7 +367,7 @@ def test_claim_verdicts_follow_the_numbers():
 
 
 def test_every_claim_evaluates_when_no_run_diverged():
-    from flexarm.reproduce.measures import EXTRA_KEYS
+    from flexarm.experiments.reproduce.measures import EXTRA_KEYS
 
     s = default_settings()
     rng = np.random.default_rng(0)
@@ -404,7 +404,7 @@ def test_custom_settings_and_overrides(tmp_path):
     tiny = ReproductionSettings(duration=0.3, speed_grid=(2.0, 50.0), payload_levels=(0.0, 24.75),
                                 payload_speed_grid=(2.0, 50.0), error_speed=10.0, animation_duration=0.2,
                                 animation_frame_step=0.1, figure_dpi=100)
-    summary = flexarm.reproduce.run_reproduction(tmp_path, workers=1, settings=tiny, progress=False,
+    summary = flexarm.experiments.reproduce.run_reproduction(tmp_path, workers=1, settings=tiny, progress=False,
                                                  controller_overrides={"eso_omega0": 30.0,
                                                                        "adrc-npd": {"eso_omega0": 25.0}})
     assert summary["controllers"]["adrc-pd"]["eso_omega0"] == [30.0, 30.0]
@@ -416,7 +416,7 @@ def test_custom_settings_and_overrides(tmp_path):
     for fig in FIGURES:
         assert (tmp_path / f"{fig}.png").is_file()
     with pytest.raises(ValueError):
-        flexarm.reproduce.run_reproduction(tmp_path, case="no-such-case", settings=tiny)
+        flexarm.experiments.reproduce.run_reproduction(tmp_path, case="no-such-case", settings=tiny)
 
 
 # --------------------------------------------------------------------------- robustness studies (--extended)
@@ -424,7 +424,7 @@ EXT_FIGURES = ["ext_sensors", "ext_torque", "ext_modes", "ext_montecarlo"]
 
 
 def _tiny_extended():
-    from flexarm.reproduce.extended import ExtendedSettings
+    from flexarm.experiments.reproduce.extended import ExtendedSettings
 
     return ExtendedSettings(quick=True, duration=3.0, noise_levels=(0.0, 3e-3), encoder_counts=(1024,), delays=(0, 4),
                             control_periods=(10,), torque_fractions=(0.25,), extra_modes=(1,), fine_substeps=2, draws=20, settle_time=2.5,
@@ -436,7 +436,7 @@ def extended_report(tmp_path_factory):
     out = tmp_path_factory.mktemp("extended")
     tiny = ReproductionSettings(duration=0.2, speed_grid=(2.0, 50.0), payload_levels=(0.0,), payload_speed_grid=(2.0,),
                                 error_speed=10.0, animation_duration=0.1, animation_frame_step=0.05, figure_dpi=100)
-    returned = flexarm.reproduce.run_reproduction(out, workers=2, settings=tiny, progress=False, extended=True,
+    returned = flexarm.experiments.reproduce.run_reproduction(out, workers=2, settings=tiny, progress=False, extended=True,
                                                   extended_settings=_tiny_extended())
     assert "extended" in returned
     summary = json.loads((out / "summary.json").read_text(),
@@ -445,7 +445,7 @@ def extended_report(tmp_path_factory):
 
 
 def _arm_of(ext):
-    from flexarm.reproduce.extended import resolve_extended_case
+    from flexarm.experiments.reproduce.extended import resolve_extended_case
 
     arm, name, _ = resolve_extended_case(ext["settings"]["case"])
     assert name == ext["case"]["name"]
@@ -620,15 +620,15 @@ def test_extended_monte_carlo_counts(extended_report):
         assert sum(1 for r in cr if r["settle_time"] not in ("", "inf") and float(r["settle_time"]) <= t) == \
             sum(settled(r, t) for r in rows)
     # the same seed gives the same draws
-    from flexarm.reproduce.extended import mc_draws
+    from flexarm.experiments.reproduce.extended import mc_draws
 
     again = mc_draws(_tiny_extended(), tuple(ext["payload_range"]))
     assert [d["payload"] for d in again] == [d["payload"] for d in draws]
 
 
 def test_extended_settings_and_cli():
-    from flexarm.reproduce.cli import build_parser
-    from flexarm.reproduce.extended import ExtendedSettings, default_extended_settings
+    from flexarm.experiments.reproduce.cli import build_parser
+    from flexarm.experiments.reproduce.extended import ExtendedSettings, default_extended_settings
 
     full, quick = default_extended_settings(), default_extended_settings(True)
     assert full.draws >= 500 and quick.draws < full.draws and full.duration == 6.0 and full.dt == 5e-4
@@ -649,15 +649,15 @@ def test_extended_settings_and_cli():
     assert args.extended and args.draws == 30 and args.extended_case == "geared_two_link"
     args = build_parser().parse_args([])
     assert not args.extended and args.draws is None and args.extended_case is None
-    from flexarm.reproduce.cli import run_command
+    from flexarm.experiments.reproduce.cli import run_command
 
     with pytest.raises(SystemExit):
         run_command(build_parser().parse_args(["--draws", "30"]))
 
 
 def test_extended_fallback_arm_is_stable():
-    from flexarm.linear_analysis import linearize_closed_loop
-    from flexarm.reproduce.extended import FALLBACK_NAME, fallback_arm, resolve_extended_case
+    from flexarm.analysis.linearization import linearize_closed_loop
+    from flexarm.experiments.reproduce.extended import FALLBACK_NAME, fallback_arm, resolve_extended_case
 
     arm, name, _ = resolve_extended_case(FALLBACK_NAME)
     assert name == FALLBACK_NAME and arm.modes == fallback_arm().modes

@@ -1,4 +1,4 @@
-"""Tests for flexarm.results and flexarm.plotting."""
+"""Tests for flexarm.simulation.results and flexarm.report.plotting."""
 
 import math
 
@@ -11,10 +11,10 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
-from flexarm import metrics as M  # noqa: E402
-from flexarm.plotting import plot_comparison, plot_result  # noqa: E402
-from flexarm.results import VARIABLES, SimulationResult, load_result  # noqa: E402
-from flexarm.trajectories import Maneuver, Sampled  # noqa: E402
+from flexarm.simulation import metrics as M  # noqa: E402
+from flexarm.report.plotting import plot_comparison, plot_result  # noqa: E402
+from flexarm.simulation.results import VARIABLES, SimulationResult, load_result  # noqa: E402
+from flexarm.control.trajectories import Maneuver, Sampled  # noqa: E402
 
 
 def make_result(T=201, n=2, m=2, k=3, controller="ADRC-NPD", seed=0, **overrides):

@@ -1,4 +1,4 @@
-"""Sensor models (flexarm.sensing): quantisation, noise statistics, exact delay, reproducibility, inputs."""
+"""Sensor models (flexarm.simulation.sensing): quantisation, noise statistics, exact delay, reproducibility, inputs."""
 
 from math import pi
 
@@ -7,9 +7,9 @@ import pytest
 from conftest import stiff_geared_arm
 
 import flexarm
-from flexarm.controllers import from_paper
-from flexarm.sensing import Sensors
-from flexarm.trajectories import Maneuver
+from flexarm.control.composite import from_paper
+from flexarm.simulation.sensing import Sensors
+from flexarm.control.trajectories import Maneuver
 
 
 @pytest.fixture(scope="module")

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 import flexarm
-from flexarm._simulation_reference import simulate_reference
-from flexarm.controllers import from_paper
-from flexarm.simulation import _build_result, measurement_matrix, prepare, run_compiled
+from flexarm.simulation._reference import simulate_reference
+from flexarm.control.composite import from_paper
+from flexarm.simulation.loop import _build_result, measurement_matrix, prepare, run_compiled
 
 
 @pytest.fixture(scope="module")
@@ -69,8 +69,8 @@ def test_compiled_loop_equals_python_loop_with_sensors_actuators_and_schedule(na
     # every realism option at once, a gain schedule, and a plant with more modes and a payload
     from conftest import stiff_geared_arm
 
-    from flexarm.actuation import Actuators
-    from flexarm.sensing import Sensors
+    from flexarm.simulation.actuation import Actuators
+    from flexarm.simulation.sensing import Sensors
 
     arm = stiff_geared_arm()
     ctrl = from_paper(name, arm, lqr_schedule=12, mu_resolution=19)

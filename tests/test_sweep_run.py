@@ -9,8 +9,8 @@ import pandas as pd
 import pytest
 
 import flexarm
-from flexarm.sweep import build_spec, load_results, load_timeseries, run_sweep
-from flexarm.sweep.__main__ import main as sweep_main
+from flexarm.experiments.sweep import build_spec, load_results, load_timeseries, run_sweep
+from flexarm.experiments.sweep.__main__ import main as sweep_main
 
 # Short cases.  The assertions do not depend on which closed loops of liu2018 converge (that is
 # physics, still being tuned): they check consistency, and failures are forced where a test needs them.
@@ -213,7 +213,7 @@ def test_runner_argument_errors(tmp_path):
 def test_worker_death_loses_chunks_but_not_the_store(tmp_path, monkeypatch):
     import os
 
-    from flexarm.sweep import worker
+    from flexarm.experiments.sweep import worker
 
     real = worker.run_case
 
@@ -234,7 +234,7 @@ def test_worker_death_loses_chunks_but_not_the_store(tmp_path, monkeypatch):
 
 
 def test_adaptive_chunk_size():
-    from flexarm.sweep.runner import _AdaptiveSize, auto_chunk_size
+    from flexarm.experiments.sweep.runner import _AdaptiveSize, auto_chunk_size
 
     s = _AdaptiveSize(initial=10, target=2.0, slots=2, total=1000)
     sizes = [s()]
@@ -258,7 +258,7 @@ def test_adaptive_chunk_size():
 @pytest.fixture(scope="module")
 def geared(tmp_path_factory):
     from conftest import stiff_geared_arm
-    from flexarm.io import save_arm
+    from flexarm.model.io import save_arm
 
     path = tmp_path_factory.mktemp("arm") / "geared.toml"
     save_arm(stiff_geared_arm(), path)
@@ -281,8 +281,8 @@ def test_torque_limit_grid_bounds_the_stored_peak_torque(geared, tmp_path):
 
 
 def test_sensor_settings_give_the_numbers_of_simulate(geared, tmp_path):
-    from flexarm.io import load_arm
-    from flexarm.sensing import Sensors
+    from flexarm.model.io import load_arm
+    from flexarm.simulation.sensing import Sensors
 
     spec = build_spec({"arm": {"file": str(geared)}, "sensors": {"delay": 1, "angle_noise": 1e-5}},
                       controller="pd,adrc-npd", speed="2", duration=0.5)

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexarm.sweep import SweepSpec, build_spec, load_spec, parse_values
+from flexarm.experiments.sweep import SweepSpec, build_spec, load_spec, parse_values
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "specs"
 
@@ -98,7 +98,7 @@ def test_load_spec_errors(tmp_path):
 
 def test_arm_file_relative_to_spec(tmp_path):
     import flexarm
-    from flexarm.io import save_arm
+    from flexarm.model.io import save_arm
 
     save_arm(flexarm.cases.liu2018(), tmp_path / "arm.toml")
     (tmp_path / "s.toml").write_text('[arm]\nfile = "arm.toml"\n[grid]\nspeed = [2.0, 3.0]\n')
@@ -371,7 +371,7 @@ def test_sensor_and_actuator_columns_and_round_trip():
 
 
 def test_noise_seeds_differ_between_draws_and_grid_points():
-    from flexarm.sweep import noise_seed
+    from flexarm.experiments.sweep import noise_seed
 
     mc = {"draws": 50, "seed": 4, "payload": {"dist": "uniform", "low": 0.0, "high": 1.0}}
     s = spec(sensors={"angle_noise": 1e-4}, grid={"controller": ["pd", "adrc-npd"], "delay": [0, 1]}, montecarlo=mc)
@@ -416,7 +416,7 @@ def test_the_documented_spec_example_loads(tmp_path):
     import pathlib
     import re
 
-    from flexarm.sweep import load_spec
+    from flexarm.experiments.sweep import load_spec
 
     doc = (pathlib.Path(__file__).parents[1] / "docs" / "sweeps.md").read_text()
     block = re.findall(r"```toml\n(.*?)```", doc, re.S)[0]

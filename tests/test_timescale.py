@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import flexarm
-from flexarm.timescale import (
+from flexarm.model.timescale import (
     boundary_layer_correction, fast_subsystem, inverse_mass_blocks, perturbation_parameter,
     quasi_static_deflection, slow_manifold, slow_subsystem,
 )

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from flexarm.trajectories import (
+from flexarm.control.trajectories import (
     Maneuver,
     Sampled,
     Step,

@@ -1,20 +1,31 @@
-"""flexarm: planar multi-flexible-link manipulators.
+"""[public API] flexarm: planar multi-flexible-link manipulators; the names of every pipeline stage.
 
 Assumed-modes dynamics, two-time-scale (singular perturbation) analysis and
 composite ADRC + LQR control, after Liu, Liu & Meng, "Active Disturbance
 Rejection Control for a Multiple-Flexible-Link Manipulator", J. Harbin Inst.
 Technol. 25(1):18-28, 2018.
+
+The package reads as its pipeline, each stage importing only from the ones
+before it: :mod:`flexarm.model` (arm, modes, dynamics, time scales, cases) ->
+:mod:`flexarm.control` (ADRC blocks, trajectories, composite controllers) ->
+:mod:`flexarm.simulation` (closed loop, sensors, actuators, results, metrics) ->
+:mod:`flexarm.analysis` (linearisation, margins) -> :mod:`flexarm.experiments`
+(sweeps, the reproduction) -> :mod:`flexarm.report` (figures, documents);
+:mod:`flexarm.cli` is the command line on top.
 """
 
-from . import cases, controllers, sweep, trajectories
-from .actuation import Actuators
-from .arm import FlexibleArm, Link
-from .io import load_arm, save_arm
-from .results import SimulationResult, load_result
-from .simulation import SimulationDiverged, simulate
-from .sensing import Sensors
-from .modes import ClampedMassModes, clamped_mass_modes, clamped_mass_roots
-from .timescale import (
+from .model import cases
+from .control import composite as controllers
+from .control import trajectories
+from .experiments import sweep
+from .simulation.actuation import Actuators
+from .model.arm import FlexibleArm, Link
+from .model.io import load_arm, save_arm
+from .simulation.results import SimulationResult, load_result
+from .simulation.loop import SimulationDiverged, simulate
+from .simulation.sensing import Sensors
+from .model.modes import ClampedMassModes, clamped_mass_modes, clamped_mass_roots
+from .model.timescale import (
     FastSubsystem,
     PerturbationParameter,
     SlowSubsystem,

@@ -1,4 +1,4 @@
-"""Input checks shared by the configuration objects.
+"""[shared by every stage] Input checks shared by the configuration objects.
 
 Every check raises :class:`ValueError` naming the field, the offending value and
 the allowed range, before any computation starts.

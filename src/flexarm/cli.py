@@ -1,4 +1,4 @@
-"""Command-line interface: ``flexarm analyze | simulate | reproduce | sweep | results``."""
+"""[cli, on top of every stage] Command-line interface: ``flexarm analyze | simulate | reproduce | sweep | results``."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ __all__ = ["main"]
 
 
 def _load_arm(spec: str | None, modes: int | None = None, payload: float | None = None):
-    from .cases import CASES, get_case
-    from .io import load_arm
+    from .model.cases import CASES, get_case
+    from .model.io import load_arm
 
     spec = spec or "liu2018"
     if spec in CASES:
@@ -33,14 +33,14 @@ def _load_arm(spec: str | None, modes: int | None = None, payload: float | None 
 
 
 def _cmd_analyze(args) -> int:
-    from .analysis import analyze_arm, format_analysis
+    from .analysis.summary import analyze_arm, format_analysis
 
     arm = _load_arm(args.case, args.modes)
     report = analyze_arm(arm, resolution=args.resolution)
     text = format_analysis(report)
     if args.controller:
-        from .analysis import analyze_controller, format_controller_analysis
-        from .controllers import from_paper
+        from .analysis.summary import analyze_controller, format_controller_analysis
+        from .control.composite import from_paper
 
         report["controller"] = analyze_controller(from_paper(args.controller, arm, mu_resolution=args.resolution))
         text += "\n" + format_controller_analysis(report["controller"])
@@ -78,7 +78,7 @@ def _per_joint_option(name: str, text):
 
 
 def _experiment_from_toml(path: str) -> dict:
-    from .io import read_toml
+    from .model.io import read_toml
 
     data = read_toml(path, "experiment file")
     unknown = set(data) - _EXPERIMENT_KEYS
@@ -90,10 +90,11 @@ def _experiment_from_toml(path: str) -> dict:
 def _cmd_simulate(args) -> int:
     from math import pi
 
-    from . import controllers, trajectories
-    from .actuation import Actuators
-    from .sensing import Sensors
-    from .simulation import SimulationDiverged, simulate
+    from .control import composite as controllers
+    from .control import trajectories
+    from .simulation.actuation import Actuators
+    from .simulation.sensing import Sensors
+    from .simulation.loop import SimulationDiverged, simulate
 
     exp = _experiment_from_toml(args.experiment) if args.experiment else {}
     get = lambda key, default: exp.get(key, default) if getattr(args, key, None) is None else getattr(args, key)  # noqa: E731
@@ -192,7 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="control period in RK4 steps (default 1)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="controller parameter override, JSON value (e.g. --set eso_omega0=10); repeatable")
-    g = p.add_argument_group("sensors (flexarm.sensing; default ideal)")
+    g = p.add_argument_group("sensors (flexarm.simulation.sensing; default ideal)")
     g.add_argument("--encoder-counts", dest="encoder_counts", type=int, default=None,
                    help="encoder counts per revolution on the joint angles (>= 4)")
     g.add_argument("--angle-noise", dest="angle_noise", type=float, default=None,
@@ -201,7 +202,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="std of white noise on the measured modal deflections (m)")
     g.add_argument("--delay", type=int, default=None, help="measurement delay in control samples")
     g.add_argument("--seed", type=int, default=None, help="seed of the sensor noise (default 0)")
-    g = p.add_argument_group("actuators (flexarm.actuation; default unlimited)")
+    g = p.add_argument_group("actuators (flexarm.simulation.actuation; default unlimited)")
     g.add_argument("--torque-limit", dest="torque_limit", default=None, metavar="TAU[,TAU...]",
                    help="torque saturation (N m), one value or one per joint")
     g.add_argument("--torque-rate-limit", dest="torque_rate_limit", default=None, metavar="R[,R...]",
@@ -210,8 +211,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=_cmd_simulate)
 
-    from .reproduce.cli import add_parser as add_reproduce
-    from .sweep.cli import add_parsers as add_sweep
+    from .experiments.reproduce.cli import add_parser as add_reproduce
+    from .experiments.sweep.cli import add_parsers as add_sweep
 
     add_reproduce(sub)
     add_sweep(sub)

@@ -1,4 +1,4 @@
-"""Slow-subsystem ADRC building blocks (Liu, Liu & Meng 2018, section 3.1).
+"""[control] Slow-subsystem ADRC building blocks (Liu, Liu & Meng 2018, section 3.1).
 
 * :mod:`~flexarm.control.tracking_differentiator` -- Han's discrete TD
   (:func:`fhan`, :class:`TrackingDifferentiator`, :class:`CascadedTD`);

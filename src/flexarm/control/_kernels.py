@@ -1,4 +1,4 @@
-"""Compiled (numba) kernels for the slow-subsystem ADRC blocks.
+"""[control] Compiled (numba) kernels for the slow-subsystem ADRC blocks.
 
 These are the per-sample building blocks that the compiled closed-loop
 simulator calls at every control sample, plus thin array loops used by the

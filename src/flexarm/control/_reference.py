@@ -1,4 +1,4 @@
-"""Plain Python / NumPy reference implementations of the ADRC kernels.
+"""[control] Plain Python / NumPy reference implementations of the ADRC kernels.
 
 Every function here re-implements the mathematics of the corresponding
 numba kernel in :mod:`flexarm.control._kernels`, written as directly from the

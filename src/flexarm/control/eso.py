@@ -1,4 +1,4 @@
-r"""Linear extended state observer (ESO) of the slow-subsystem ADRC.
+r"""[control] Linear extended state observer (ESO) of the slow-subsystem ADRC.
 
 Liu, Liu & Meng (2018), section 3.1.  Joint ``i`` of the slow subsystem,
 Eq. (11), is extended with ``m`` states (total disturbance ``f_i`` and its

@@ -1,4 +1,4 @@
-"""Feedback laws of the slow-subsystem ADRC (PD and nonlinear PD).
+"""[control] Feedback laws of the slow-subsystem ADRC (PD and nonlinear PD).
 
 Implements, for one joint ``i`` of the slow subsystem (Liu, Liu & Meng 2018,
 section 3.1):

@@ -1,4 +1,4 @@
-r"""Discrete tracking differentiator (TD) of the slow-subsystem ADRC.
+r"""[control] Discrete tracking differentiator (TD) of the slow-subsystem ADRC.
 
 Liu, Liu & Meng (2018), section 3.1: the desired joint angle
 ``theta_d`` is pre-shaped and differentiated by Han's discrete TD

@@ -1,0 +1,677 @@
+"""[analysis] Linearisation of the composite closed loop about a resting configuration.
+
+The plant (Eq. 1) is linearised about ``x = (theta0, q = 0)``, ``xd = 0``,
+``tau = 0`` (an equilibrium of a horizontal arm), the regulator holds
+``theta_d = theta0`` with the tracking differentiators bypassed (their
+outputs are then ``theta0, 0, 0``) and the NPD law is replaced by its slope at
+zero error, ``fal'(0) = delta^(alpha - 1)``.  The deflection rate is the one the
+controller uses: with ``rate_source="true"`` the true rate; with the default
+``"td"`` the TD on the measured ``q`` in its linear zone
+(``|x1 - u + h0 x2| <= r h0^2``, 0.25 m for the defaults), where
+``f_fh = -(x1 - u)/h0^2 - 2 x2/h0``: a critically damped filter of time constant
+``h0`` (continuous loop), or the TD's own difference equation (sampled loop).
+Everything else is the loop of :mod:`flexarm.controllers`:
+
+* ADRC: linear ESO per joint, ``u = -xhat_3 + kp (theta0 - xhat_1) - kd xhat_2``,
+  ``tau_s = M_thetatheta(theta0) u``;
+* PD: ``tau_s = -K_P (theta - theta0) - K_D dtheta``;
+* fast: ``tau_f = -K_f [(q - q_s)/mu^2; dq/mu]`` with the boundary-layer
+  correction ``q_s = -K^-1 M_qtheta M_thetatheta^-1 tau_s``.
+
+Two forms: the continuous-time loop (controller in continuous time, the
+paper's analysis setting) and the sampled-data loop exactly as simulated
+(zero-order hold at the control period, exact discretisation of the plant,
+the ZOH "current" ESO).
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+import scipy.optimize
+
+from .._validation import in_interval, integer_at_least, positive
+from ..control import LinearESO, eso_gains
+
+__all__ = ["ClosedLoopLinearization", "linearize_closed_loop", "plant_linearization", "JointLoopMargins",
+           "joint_loop_margins", "broken_loop", "loop_margins"]
+
+
+def plant_linearization(arm, theta0):
+    """``(A, B)`` of the plant about rest at ``theta0``: ``d/dt [x; xd] = A [x; xd] + B tau``.
+
+    ``A = [[0, I], [-M^-1 K, 0]]``, ``B = [0; M^-1 [I; 0]]`` (Coriolis and
+    damping forces are quadratic or zero at rest; damping adds ``-M^-1 D``).
+    """
+    if any(g != 0.0 for g in arm.gravity):
+        raise ValueError("gravity must be zero: the linearisation is about a resting configuration of a horizontal arm")
+    N, n = arm.n_coordinates, arm.n_joints
+    M = arm.mass_matrix(arm.configuration(theta0))
+    Minv = np.linalg.inv(M)
+    A = np.zeros((2 * N, 2 * N))
+    A[:N, N:] = np.eye(N)
+    A[N:, :N] = -Minv @ arm.stiffness_matrix()
+    A[N:, N:] = -Minv @ arm.damping_matrix()
+    B = np.zeros((2 * N, n))
+    B[N:] = Minv[:, :n]
+    return A, B, M
+
+
+@dataclass(frozen=True)
+class ClosedLoopLinearization:
+    """Closed-loop matrix and its spectrum.
+
+    Attributes
+    ----------
+    matrix : numpy.ndarray
+        ``A_cl`` (continuous) or the one-period transition matrix (sampled).
+    eigenvalues : numpy.ndarray
+        Continuous-time eigenvalues (1/s); for the sampled loop ``log(z) / T``.
+    sampled : bool
+    period : float or None
+    states : list of str
+    """
+
+    matrix: np.ndarray
+    eigenvalues: np.ndarray
+    sampled: bool
+    period: float | None
+    states: list
+
+    @property
+    def spectral_abscissa(self) -> float:
+        """Largest real part of the (equivalent continuous) eigenvalues; < 0 means stable."""
+        return float(np.max(self.eigenvalues.real))
+
+    @property
+    def is_stable(self) -> bool:
+        return self.spectral_abscissa < 0.0
+
+    def damping_ratios(self) -> np.ndarray:
+        """``-Re(lambda) / |lambda|`` of every eigenvalue."""
+        lam = self.eigenvalues
+        mag = np.abs(lam)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(mag > 0, -lam.real / mag, 1.0)
+
+    def table(self) -> list[dict]:
+        """Eigenvalues with frequency (rad/s) and damping ratio, least stable first."""
+        order = np.argsort(-self.eigenvalues.real)
+        z = self.damping_ratios()
+        return [{"real": float(self.eigenvalues[i].real), "imag": float(self.eigenvalues[i].imag),
+                 "frequency": float(abs(self.eigenvalues[i])), "damping_ratio": float(z[i])} for i in order]
+
+
+def _controller_maps(controller, plant, theta0):
+    """Matrices of the linear control law: ``tau = Gp xp + Ge xe`` and ESO input ``u = Up xp + Ue xe``."""
+    design = controller.design_arm
+    n = design.n_joints
+    Np = plant.n_coordinates
+    nqd = design.n_modes
+    from ..simulation.loop import measurement_matrix
+
+    Cq = measurement_matrix(design, plant)
+    Md = design.mass_matrix(design.configuration(theta0))
+    Mtt, Mqt = Md[:n, :n], Md[n:, :n]
+    Kd = design.stiffness_matrix()[n:, n:]
+    ne = 2 + controller.eso_extended_states if controller.uses_adrc else 0
+    nxp, nxe = 2 * Np, n * ne
+    Up = np.zeros((n, nxp))
+    Ue = np.zeros((n, nxe))
+    if controller.uses_adrc:
+        kp = np.array(controller.kp, float)
+        kd = np.array(controller.kd, float)
+        if controller.feedback == "npd":
+            kp = kp * np.array(controller.delta_p) ** (np.array(controller.alpha_p) - 1.0)
+            kd = kd * np.array(controller.delta_d) ** (np.array(controller.alpha_d) - 1.0)
+        for i in range(n):
+            o = i * ne
+            Ue[i, o] = -kp[i]
+            Ue[i, o + 1] = -kd[i]
+            Ue[i, o + 2] = -1.0
+        Gp_s = Mtt @ Up
+        Ge_s = Mtt @ Ue
+    else:
+        Gp_s = np.zeros((n, nxp))
+        Gp_s[:, :n] = -np.diag(controller.torque_kp)
+        Gp_s[:, Np:Np + n] = -np.diag(controller.torque_kd)
+        Ge_s = np.zeros((n, nxe))
+    Gp, Ge = Gp_s.copy(), Ge_s.copy()
+    if controller.fast:
+        mu = controller.mu
+        Kz = controller.K_f[:, :nqd] / mu**2
+        Kv = controller.K_f[:, nqd:] / mu
+        Sq = np.zeros((nqd, nxp))
+        Sq[:, n:Np] = Cq
+        Sv = np.zeros((nqd, nxp))
+        Sv[:, Np + n:] = Cq
+        if controller.boundary_layer_correction:
+            Qs = -np.linalg.solve(Kd, Mqt @ np.linalg.inv(Mtt))  # q_s = Qs tau_s
+            qs_p, qs_e = Qs @ Gp_s, Qs @ Ge_s
+        else:
+            qs_p, qs_e = np.zeros((nqd, nxp)), np.zeros((nqd, nxe))
+        Gp = Gp - Kz @ (Sq - qs_p) - Kv @ Sv
+        Ge = Ge + Kz @ qs_e
+        rate = (Kv, Sq, Sv)
+    else:
+        rate = None
+    return Gp, Ge, Up, Ue, ne, rate
+
+
+def _rate_td_parameters(controller, period):
+    """``(h, h0)`` of the TD on the measured deflections (its step is the control period)."""
+    h0 = controller.rate_td_h0 if controller.rate_td_h0 is not None else period
+    return period, h0
+
+
+def _closed_loop_parts(controller, theta0, plant, sampled, dt, control_every):
+    """Closed-loop matrix split at the actuators: ``A_cl = F + B_tau G_tau``.
+
+    Returns ``(A_cl, B_tau, G_tau, period, labels)`` where ``G_tau`` (``n x ns``)
+    is the linear map from the closed-loop state to the joint torques and
+    ``B_tau`` (``ns x n``) the way the torques enter the state (plant, and for
+    the sampled loop also the ESO correction with the next sample); ``period``
+    is ``None`` for the continuous loop.
+    """
+    plant = controller.design_arm if plant is None else plant
+    n = plant.n_joints
+    Np = plant.n_coordinates
+    A, B, _ = plant_linearization(plant, theta0)
+    Gp, Ge, Up, Ue, ne, rate = _controller_maps(controller, plant, theta0)
+    nxp, nxe = 2 * Np, n * ne
+    labels = [f"{c}" for c in plant.coordinate_labels()] + [f"d{c}" for c in plant.coordinate_labels()]
+    labels += [f"eso{i + 1}_{j + 1}" for i in range(n) for j in range(ne)]
+    # the TD on the measured deflections (rate_source="td"), in its linear zone
+    # (|x1 - u + h0 x2| <= r h0^2): f_fh = -(x1 - u)/h0^2 - 2 x2/h0
+    with_td = rate is not None and controller.rate_source == "td"
+    nqd = controller.design_arm.n_modes
+    nxt = 2 * nqd if with_td else 0
+    if with_td:
+        Kv, Sq, Sv = rate
+        Gp = Gp + Kv @ Sv  # the rate fed back is the TD's, not the true one
+        labels += [f"td_q{j + 1}" for j in range(nqd)] + [f"td_dq{j + 1}" for j in range(nqd)]
+    ns = nxp + nxe + nxt
+    G_tau = np.hstack([Gp, Ge] + ([np.zeros((n, nqd)), -Kv] if with_td else []))
+    B_tau = np.zeros((ns, n))
+    if not sampled:
+        B_tau[:nxp] = B
+        Acl = np.zeros((ns, ns))
+        Acl[:nxp, :] = B @ G_tau
+        Acl[:nxp, :nxp] += A
+        if with_td:
+            _, h0 = _rate_td_parameters(controller, dt * control_every)
+            o = nxp + nxe
+            Acl[o:o + nqd, o + nqd:] = np.eye(nqd)
+            Acl[o + nqd:, o:o + nqd] = -np.eye(nqd) / h0**2
+            Acl[o + nqd:, o + nqd:] = -2.0 * np.eye(nqd) / h0
+            Acl[o + nqd:, :nxp] = Sq / h0**2
+        for i in range(n if ne else 0):
+            o = nxp + i * ne
+            Ae = np.diag(np.ones(ne - 1), 1)
+            L = eso_gains(controller.eso_omega0[i], ne)
+            Acl[o:o + ne, o:o + ne] += Ae - np.outer(L, np.eye(ne)[0])
+            Acl[o:o + ne, i] += L
+            Acl[o + 1, :nxp] += Up[i]
+            Acl[o + 1, nxp:nxp + nxe] += Ue[i]
+        return Acl, B_tau, G_tau, None, labels
+    T = dt * control_every
+    E = scipy.linalg.expm(np.block([[A, B], [np.zeros((n, nxp + n))]]) * T)
+    Ad, Bd = E[:nxp, :nxp], E[:nxp, nxp:]
+    B_tau[:nxp] = Bd
+    # state s_k = [xp_k; xe_k; xt_k] with xe_k (xt_k) the ESO estimate (TD state) after the update with y_k
+    Phi = np.zeros((ns, ns))
+    Phi[:nxp, :] = Bd @ G_tau
+    Phi[:nxp, :nxp] += Ad
+    if with_td:
+        h, h0 = _rate_td_parameters(controller, T)
+        o = nxp + nxe
+        # x1' = x1 + h x2;  x2' = (1 - 2 h/h0) x2 - h/h0^2 (x1 - q_m(k+1)),  q_m(k+1) = Sq xp_{k+1}
+        Phi[o:o + nqd, o:o + nqd] = np.eye(nqd)
+        Phi[o:o + nqd, o + nqd:] = h * np.eye(nqd)
+        Phi[o + nqd:, o:o + nqd] = -h / h0**2 * np.eye(nqd)
+        Phi[o + nqd:, o + nqd:] = (1.0 - 2.0 * h / h0) * np.eye(nqd)
+        Phi[o + nqd:, :] += h / h0**2 * Sq @ Phi[:nxp, :]
+        B_tau[o + nqd:] = h / h0**2 * Sq @ Bd
+    Cth = np.zeros((n, nxp))
+    Cth[:, :n] = np.eye(n)
+    for i in range(n if ne else 0):
+        o = i * ne
+        obs = LinearESO(omega0=controller.eso_omega0[i], dt=T, extended_states=ne - 2)
+        Pe, Ge_i, Lc = obs.discrete()
+        IL = np.eye(ne) - np.outer(Lc, np.eye(ne)[0])
+        rows = slice(nxp + o, nxp + o + ne)
+        # xe_{k+1} = IL (Pe xe_k + Ge u_k) + Lc theta_i(k+1)
+        Phi[rows, nxp + o:nxp + o + ne] += IL @ Pe
+        Phi[rows, :nxp] += np.outer(IL @ Ge_i, Up[i]) + np.outer(Lc, Cth[i] @ Phi[:nxp, :nxp])
+        Phi[rows, nxp:nxp + nxe] += np.outer(IL @ Ge_i, Ue[i])
+        Phi[rows, nxp:] += np.outer(Lc, Cth[i] @ Phi[:nxp, nxp:])
+        B_tau[rows] = np.outer(Lc, Cth[i] @ Bd)  # the torque reaches the ESO through theta_i(k+1)
+    return Phi, B_tau, G_tau, T, labels
+
+
+def linearize_closed_loop(controller, theta0, plant=None, sampled=False, dt=5e-4, control_every=1) -> ClosedLoopLinearization:
+    """Linearise the composite closed loop of ``controller`` about rest at ``theta0``.
+
+    Parameters
+    ----------
+    controller : CompositeController
+    theta0 : sequence of float
+        Configuration (rad).
+    plant : FlexibleArm, optional
+        Plant (default the controller's design model).
+    sampled : bool
+        ``False``: continuous-time controller.  ``True``: the sampled-data loop
+        of :func:`flexarm.simulate` (ZOH at ``dt * control_every``).
+    """
+    M, _, _, T, labels = _closed_loop_parts(controller, theta0, plant, sampled, dt, control_every)
+    if not sampled:
+        return ClosedLoopLinearization(M, np.linalg.eigvals(M), False, None, labels)
+    z = np.linalg.eigvals(M)
+    with np.errstate(divide="ignore"):
+        lam = np.log(z.astype(complex)) / T
+    return ClosedLoopLinearization(M, lam, True, T, labels)
+
+
+# --------------------------------------------------------------------------------------------
+# Loop-at-a-time stability margins
+# --------------------------------------------------------------------------------------------
+
+def broken_loop(matrix, B_tau, G_tau, joint, period=None):
+    """Loop transfer of a closed loop broken at the actuator of one joint.
+
+    The closed loop is ``x' = A_cl x`` (continuous, ``period=None``) or
+    ``x_{k+1} = A_cl x_k`` (sampled) with ``A_cl = F + B_tau G_tau``: the joint
+    torques are ``tau = G_tau x`` and enter the state through ``B_tau``.
+    Cutting the torque of joint ``i`` (all other loops closed) and injecting
+    ``v`` in its place gives
+
+    .. math::
+
+        x' = (A_{cl} - b_i g_i) x + b_i v, \\qquad \\tau_i = g_i x,
+
+    with ``b_i`` column ``i`` of ``B_tau`` and ``g_i`` row ``i`` of ``G_tau``.
+    The loop transfer, with the convention of :func:`control.stability_margins`
+    (negative unity feedback closes the loop), is the return ratio
+
+    .. math::
+
+        L_i(s) = -g_i \\left(sI - A_{cl} + b_i g_i\\right)^{-1} b_i
+
+    (``s -> z`` for the sampled loop), so that ``1 + L_i = 0`` is the
+    characteristic equation of the intact loop and ``1 + k L_i = 0`` that of the
+    loop with the gain of actuator ``i`` scaled by ``k``.
+
+    Parameters
+    ----------
+    matrix : (ns, ns) array_like
+        ``A_cl``: closed-loop state matrix or one-period transition matrix.
+    B_tau : (ns, n) array_like
+    G_tau : (n, ns) array_like
+    joint : int
+        Index ``i`` of the broken loop, ``0 <= joint < n``.
+    period : float, optional
+        Sample period (s) for the sampled loop; ``None`` for continuous time.
+
+    Returns
+    -------
+    control.StateSpace
+        SISO ``L_i`` (``dt = period`` for the sampled loop, ``dt = 0`` otherwise).
+    """
+    A = np.asarray(matrix, float)
+    B = np.asarray(B_tau, float)
+    G = np.asarray(G_tau, float)
+    ns = A.shape[0]
+    if A.shape != (ns, ns) or B.ndim != 2 or B.shape[0] != ns or G.shape != (B.shape[1], ns):
+        raise ValueError(f"shapes must be matrix (ns, ns), B_tau (ns, n), G_tau (n, ns); got {A.shape}, {B.shape}, {G.shape}")
+    n = B.shape[1]
+    if isinstance(joint, bool) or not isinstance(joint, (int, np.integer)) or not 0 <= joint < n:
+        raise ValueError(f"joint = {joint!r} is out of range: must be an integer in [0, {n - 1}]")
+    if period is not None:
+        period = positive("period", period)
+    import control
+
+    b, g = B[:, [joint]], G[[joint], :]
+    return control.ss(A - b @ g, b, -g, np.zeros((1, 1)), period if period is not None else 0)
+
+
+def _response(L, w):
+    w = np.asarray(w, float)
+    s = np.exp(1j * w * L.dt) if L.isdtime(strict=True) else 1j * w
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # exactly at an undamped pole: inf, dropped by the caller
+        return np.atleast_1d(np.asarray(L(s), complex)).reshape(w.shape)
+
+
+def _continuous_eigenvalues(A, period):
+    lam = np.linalg.eigvals(A).astype(complex)
+    if period is None:
+        return lam
+    with np.errstate(divide="ignore"):
+        return np.log(lam) / period
+
+
+def _frequency_grid(L, w_min, w_max, points):
+    """Logarithmic grid refined around the lightly damped poles and zeros of ``L``."""
+    T = L.dt if L.isdtime(strict=True) else None
+    n = L.A.shape[0]
+    pencil = np.block([[L.A, L.B], [L.C, L.D]])
+    E = np.zeros_like(pencil)
+    E[:n, :n] = np.eye(n)
+    with np.errstate(all="ignore"):
+        zeros = scipy.linalg.eigvals(pencil, E)
+    zeros = zeros[np.isfinite(zeros)]
+    roots = np.concatenate([_continuous_eigenvalues(L.A, T), _continuous_eigenvalues(np.diag(zeros), T)])
+    grids = [np.geomspace(w_min, w_max, points)]
+    for r in roots[np.isfinite(roots)]:
+        wn = abs(r.imag)
+        if w_min < wn < w_max and abs(r.real) < 0.2 * abs(r):
+            half = max(abs(r.real), 1e-7 * wn)
+            grids.append(wn + half * np.linspace(-12.0, 12.0, 48))  # even count: never exactly at wn
+    w = np.unique(np.concatenate(grids))
+    w = w[(w >= w_min) & (w <= w_max)]
+    return w[np.concatenate([[True], np.diff(w) > 1e-12 * w[1:]])]
+
+
+def _polish_root(f, w, grid):
+    """Refine a root of ``f`` near ``w`` by Brent's method in a bracketing grid interval."""
+    j = int(np.clip(np.searchsorted(grid, w) - 1, 0, grid.size - 2))
+    for k in (j, j - 1, j + 1):
+        if 0 <= k < grid.size - 1:
+            a, b = grid[k], grid[k + 1]
+            fa, fb = f(a), f(b)
+            if np.isfinite(fa) and np.isfinite(fb) and fa * fb <= 0.0:
+                return float(scipy.optimize.brentq(f, a, b, xtol=1e-14 * b, rtol=1e-13))
+    return float(w)
+
+
+_NEGLIGIBLE_LOOP_GAIN = 1e-12
+
+
+def loop_margins(L, w_min, w_max=None, points=2000):
+    """Gain, phase and vector margins of a SISO loop transfer, with their frequencies.
+
+    The crossings are located by :func:`control.stability_margins` on an
+    interpolating :class:`control.FrequencyResponseData` of the *exact*
+    state-space frequency response of ``L`` (``C (j w I - A)^-1 B + D``, or
+    ``z = exp(j w T)``) on a logarithmic grid over ``[w_min, w_max]``, refined
+    around every lightly damped pole and zero; each crossing is then polished
+    by Brent's method on the exact response.  (The polynomial method of
+    python-control, through a transfer function, is ill-conditioned for the
+    10-30-state sampled loops of the arm: it gave ``|L(j w_gc)| = 0.85`` at
+    its "gain crossover" on a 14-state sampled loop.)  Definitions, as in python-control:
+
+    * gain margin ``gm = 1 / |L(j w_pc)|`` at a phase crossover ``w_pc``
+      (``L(j w_pc)`` real and negative); of several, the one closest to 1 in
+      ``|log gm|``.  ``gm < 1`` is a *lower* margin (the loop goes unstable when
+      the gain drops by that factor, e.g. with an integrator), ``inf`` if the
+      phase never crosses -180 deg above ``w_min`` (flips through an undamped
+      zero, where ``|L| < 1e-12``, are not crossings);
+    * ``gm_lower`` / ``gm_upper``: the crossover gains nearest to 1 from below
+      (0 if none) and from above (``inf`` if none); ``gm`` is one of them;
+    * phase margin ``pm = 180 deg + arg L(j w_gc)`` in ``[-180, 180)`` deg at a
+      gain crossover ``|L(j w_gc)| = 1``; of several, the smallest ``|pm|``
+      (a negative value means that a phase *lead* of ``|pm|`` reaches -1);
+    * vector (stability) margin ``sm = inf_w |1 + L(j w)| = 1 / ||S||_inf``
+      at ``w_ms``; for a continuous loop the limit ``|1 + D|`` at infinite
+      frequency counts (``w_ms = inf``), so that ``sm <= 1`` for a strictly
+      proper ``L``.
+
+    For the sampled loop the Nyquist frequency ``pi / T`` is included (``L``
+    is real there), ``w_max`` defaults to it and must not exceed it.
+
+    Parameters
+    ----------
+    L : control.StateSpace
+        SISO loop transfer (continuous or discrete time).
+    w_min : float
+        Lowest frequency (rad/s), > 0; crossings below it (the static gain of
+        the integrators) are not margins.
+    w_max : float, optional
+        Highest frequency (rad/s); required for a continuous ``L``.
+    points : int
+        Points of the logarithmic grid, >= 100.
+
+    Returns
+    -------
+    dict
+        ``gm, pm, sm, wpc, wgc, wms, gm_lower, gm_upper`` (frequencies in
+        rad/s; ``nan`` when there is no crossing, ``wms = inf`` for the limit at
+        infinite frequency).
+    """
+    import control
+
+    if not isinstance(L, control.StateSpace) or L.ninputs != 1 or L.noutputs != 1:
+        raise ValueError(f"L must be a SISO control.StateSpace, got {L!r}")
+    w_min = positive("w_min", w_min)
+    points = integer_at_least("points", points, 100)
+    T = L.dt if L.isdtime(strict=True) else None
+    if T is not None:
+        nyquist = np.pi / T
+        w_max = nyquist if w_max is None else in_interval("w_max", w_max, w_min, nyquist, closed_high=True)
+    elif w_max is None:
+        raise ValueError("w_max must be given for a continuous-time loop")
+    else:
+        w_max = in_interval("w_max", w_max, w_min, np.inf)
+    if T is not None and w_max == nyquist:
+        w_max_grid = nyquist * (1.0 - 1e-9)
+    else:
+        w_max_grid = w_max
+    grid = _frequency_grid(L, w_min, w_max_grid, points)
+    resp = _response(L, grid)
+    ok = np.isfinite(resp)
+    grid, resp = grid[ok], resp[ok]
+    gms, pms, sms, wpcs, wgcs, wmss = control.stability_margins(control.frd(resp, grid, smooth=True), returnall=True)
+
+    def one(w):
+        return _response(L, np.array([w]))[0]
+
+    wpc = [_polish_root(lambda w: float(np.angle(-one(w))), w, grid) for w in np.atleast_1d(wpcs)]
+    wpc = [w for w in wpc if np.isfinite(one(w)) and one(w).real < 0.0]
+    if T is not None and w_max == nyquist:
+        end = one(nyquist)
+        if np.isfinite(end) and end.real < 0.0:
+            wpc.append(nyquist)
+    wgc = [_polish_root(lambda w: float(np.log(abs(one(w)))), w, grid) for w in np.atleast_1d(wgcs)]
+    wms = []
+    for w in np.atleast_1d(wmss):
+        j = int(np.clip(np.searchsorted(grid, w), 1, grid.size - 2))
+        r = scipy.optimize.minimize_scalar(lambda x: abs(1.0 + one(x)), bounds=(grid[j - 1], grid[j + 1]), method="bounded",
+                                           options={"xatol": 1e-12 * grid[j + 1]})
+        wms.append(float(r.x) if abs(1.0 + one(r.x)) <= abs(1.0 + one(w)) else float(w))
+    # the grid's own minimum of |1 + L| guards against an interior minimum the spline missed
+    jmin = int(np.argmin(np.abs(1.0 + resp)))
+    wms.append(float(grid[jmin]))
+
+    out = {"gm": np.inf, "pm": np.inf, "sm": np.inf, "wpc": np.nan, "wgc": np.nan, "wms": np.nan,
+           "gm_lower": 0.0, "gm_upper": np.inf}
+    # a phase flip through an undamped zero (|L| = 0) is no finite-gain crossing
+    wpc = [w for w in wpc if abs(one(w)) > _NEGLIGIBLE_LOOP_GAIN]
+    if wpc:
+        g = np.array([1.0 / abs(one(w)) for w in wpc])
+        k = int(np.argmin(np.abs(np.log(g))))
+        out["gm"], out["wpc"] = float(g[k]), float(wpc[k])
+        out["gm_lower"] = float(g[g < 1.0].max()) if np.any(g < 1.0) else 0.0
+        out["gm_upper"] = float(g[g >= 1.0].min()) if np.any(g >= 1.0) else np.inf
+    if wgc:
+        p = np.array([np.remainder(np.angle(one(w), deg=True), 360.0) - 180.0 for w in wgc])
+        k = int(np.argmin(np.abs(p)))
+        out["pm"], out["wgc"] = float(p[k]), float(wgc[k])
+    d = np.array([abs(1.0 + one(w)) for w in wms])
+    k = int(np.argmin(d))
+    out["sm"], out["wms"] = float(d[k]), float(wms[k])
+    d_inf = abs(1.0 + complex(np.asarray(L.D).ravel()[0]))
+    if T is None and d_inf < out["sm"]:  # |1 + L(j w)| -> |1 + D| as w -> inf
+        out["sm"], out["wms"] = float(d_inf), np.inf
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class JointLoopMargins:
+    """Loop-at-a-time stability margins of the composite closed loop, one entry per joint.
+
+    Joint ``i``'s loop is broken at its actuator (the total torque
+    ``tau_i = tau_s,i + tau_f,i``), all other loops closed; ``loops[i]`` is the
+    return ratio ``L_i`` of :func:`broken_loop` and the margins are those of
+    :func:`loop_margins`.  Scaling actuator ``i``'s gain by ``gm[i]`` puts a
+    closed-loop eigenvalue at ``j wpc[i]`` (``exp(j wpc[i] T)`` sampled); a
+    phase lag ``pm[i]`` at ``wgc[i]`` does the same.
+
+    Attributes
+    ----------
+    theta0 : tuple of float
+        Configuration (rad).
+    sampled : bool
+    period : float or None
+        Control period (s) of the sampled loop.
+    closed_loop_stable : bool
+        Whether the intact loop is asymptotically stable.  If not, the margins
+        are computed all the same but do not measure a distance to instability.
+    spectral_abscissa : float
+        Largest real part of the (equivalent continuous) closed-loop eigenvalues (1/s).
+    gm, pm, sm : tuple of float
+        Gain margin (ratio), phase margin (deg), vector margin, per joint.
+    gm_lower, gm_upper : tuple of float
+        Nearest crossover gains below and above 1 (0 / ``inf`` if none): the
+        actuator-gain interval around the nominal one bounded by phase crossovers.
+    wpc, wgc, wms : tuple of float
+        Phase-crossover (of ``gm``), gain-crossover (of ``pm``) and
+        vector-margin frequencies (rad/s), per joint; ``nan`` if none, ``wms``
+        is ``inf`` when the margin is the limit ``|1 + L| -> 1`` at infinite frequency.
+    open_loop_unstable_poles : tuple of int
+        Poles of ``L_i`` with ``Re > 0`` (``|z| > 1``) away from the origin, for the
+        Nyquist criterion (undamped poles, on the axis within ``1e-8`` of the
+        largest pole magnitude, are not counted).
+    open_loop_integrators : tuple of int
+        Poles of ``L_i`` at the origin (``z = 1``): those closer to it than the
+        lowest analysed frequency ``w_min`` (the free joint's double integrator,
+        the ESO's disturbance integrator).
+    loops : tuple of control.StateSpace
+        ``L_i`` per joint.
+    """
+
+    theta0: tuple
+    sampled: bool
+    period: float | None
+    closed_loop_stable: bool
+    spectral_abscissa: float
+    gm: tuple
+    pm: tuple
+    sm: tuple
+    wpc: tuple
+    wgc: tuple
+    wms: tuple
+    gm_lower: tuple
+    gm_upper: tuple
+    open_loop_unstable_poles: tuple
+    open_loop_integrators: tuple
+    loops: tuple
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.gm)
+
+    def table(self) -> list[dict]:
+        """Per-joint margins as plain data (JSON-safe).
+
+        Non-finite values become ``None``: an infinite gain margin (no phase
+        crossover; ``gain_margin_upper`` none above 1), a missing crossover
+        frequency, or a vector margin attained at infinite frequency
+        (``vector_margin_rad_s``).
+        """
+        def clean(v):
+            return float(v) if np.isfinite(v) else None
+
+        return [{"joint": i + 1, "gain_margin": clean(self.gm[i]),
+                 "gain_margin_db": clean(20.0 * np.log10(self.gm[i])) if self.gm[i] > 0 else None,
+                 "phase_crossover_rad_s": clean(self.wpc[i]), "gain_margin_lower": float(self.gm_lower[i]),
+                 "gain_margin_upper": clean(self.gm_upper[i]), "phase_margin_deg": clean(self.pm[i]),
+                 "gain_crossover_rad_s": clean(self.wgc[i]), "vector_margin": clean(self.sm[i]),
+                 "vector_margin_rad_s": clean(self.wms[i]), "open_loop_unstable_poles": int(self.open_loop_unstable_poles[i]),
+                 "open_loop_integrators": int(self.open_loop_integrators[i])}
+                for i in range(self.n_joints)]
+
+
+def joint_loop_margins(controller, theta0, plant=None, sampled=False, dt=5e-4, control_every=1,
+                       points=2000) -> JointLoopMargins:
+    """Loop-at-a-time gain, phase and vector margins of each joint loop about rest at ``theta0``.
+
+    The composite closed loop of :func:`linearize_closed_loop` is split at the
+    actuators, ``A_cl = F + B_tau G_tau`` with ``tau = G_tau x`` (plant, ESO,
+    TDs bypassed, feedback, LQR with boundary-layer correction).  For each joint
+    ``i`` the loop is broken at the plant input ``tau_i`` with all other loops
+    closed, giving the return ratio (:func:`broken_loop`)
+
+    .. math::
+
+        L_i(s) = -g_i \\left(sI - A_{cl} + b_i g_i\\right)^{-1} b_i ,
+
+    the transfer from a torque injected at actuator ``i`` to minus the torque
+    the controller commands there; the controller keeps its own internal
+    signals (the ESO is fed the virtual control it computed).  Margins per
+    :func:`loop_margins` (python-control's definitions).  The sampled loop is the
+    one of :func:`flexarm.simulate`: ``L_i(z)`` is a discrete-time
+    :class:`control.StateSpace` with ``dt`` = the control period, evaluated up
+    to the Nyquist frequency.
+
+    The frequency range is ``[w_min, w_max]`` with ``w_min`` one hundredth of
+    the smallest closed-loop eigenvalue magnitude (below it the loop is its
+    integrators: the free joint's double integrator, the ADRC disturbance
+    integrator) and ``w_max`` ten times the largest pole magnitude
+    (continuous) or ``pi / T`` (sampled).
+
+    Parameters
+    ----------
+    controller : CompositeController
+    theta0 : sequence of float
+        Configuration (rad).
+    plant : FlexibleArm, optional
+        Plant (default the controller's design model).
+    sampled : bool
+        ``False``: continuous-time controller.  ``True``: sampled-data loop.
+    dt : float
+        Integration step (s), > 0; the control period is ``dt * control_every``.
+    control_every : int
+        Integration steps per control update, >= 1.
+    points : int
+        Logarithmic frequency-grid points, >= 100.
+
+    Returns
+    -------
+    JointLoopMargins
+        ``closed_loop_stable`` is ``False`` if the intact loop is unstable: the
+        margins are then still reported but are not stability margins.
+    """
+    dt = positive("dt", dt)
+    control_every = integer_at_least("control_every", control_every, 1)
+    points = integer_at_least("points", points, 100)
+    theta0 = tuple(float(t) for t in np.atleast_1d(np.asarray(theta0, float)))
+    n = controller.design_arm.n_joints if plant is None else plant.n_joints
+    if len(theta0) != n:
+        raise ValueError(f"theta0 must have {n} entries (one per joint), got {len(theta0)}")
+    Acl, B_tau, G_tau, T, _ = _closed_loop_parts(controller, theta0, plant, sampled, dt, control_every)
+    lam_cl = _continuous_eigenvalues(Acl, T)
+    abscissa = float(np.max(lam_cl.real))
+    mags = np.abs(lam_cl[np.isfinite(lam_cl)])
+    w_min = 1e-2 * max(mags[mags > 0].min(), 1e-3) if np.any(mags > 0) else 1e-4
+    loops, rows, unstable, integrators = [], [], [], []
+    for i in range(n):
+        L = broken_loop(Acl, B_tau, G_tau, i, T)
+        lam_L = _continuous_eigenvalues(L.A, T)
+        # poles within w_min of the origin are integrators (a free joint, the ESO's disturbance
+        # state); numerically a multiple root there splits by ~(eps |A|)^(1/k)
+        integrators.append(int(np.sum(np.abs(lam_L) < w_min)))
+        # undamped modes (the plant has no structural damping unless asked) sit on the axis up to rounding
+        axis_tol = 1e-8 * np.abs(lam_L[np.isfinite(lam_L)]).max()
+        unstable.append(int(np.sum((lam_L.real > axis_tol) & (np.abs(lam_L) >= w_min))))
+        w_max = 10.0 * max(mags.max(), np.abs(lam_L[np.isfinite(lam_L)]).max()) if T is None else None
+        rows.append(loop_margins(L, w_min, w_max, points))
+        loops.append(L)
+    get = lambda key: tuple(r[key] for r in rows)  # noqa: E731
+    return JointLoopMargins(theta0=theta0, sampled=bool(sampled), period=T, closed_loop_stable=abscissa < 0.0,
+                            spectral_abscissa=abscissa, gm=get("gm"), pm=get("pm"), sm=get("sm"), wpc=get("wpc"),
+                            wgc=get("wgc"), wms=get("wms"), gm_lower=get("gm_lower"), gm_upper=get("gm_upper"),
+                            open_loop_unstable_poles=tuple(unstable),
+                            open_loop_integrators=tuple(integrators), loops=tuple(loops))

@@ -1,0 +1,605 @@
+r"""[control] Joint-space reference trajectories.
+
+Every trajectory is an immutable, keyword-only dataclass that is validated
+when it is built (invalid input raises :class:`ValueError` naming the field,
+the offending value and the allowed range).  All angles are in rad, times in
+s, and every per-joint quantity is a sequence of length ``n`` (the number of
+joints).
+
+Common API (see :class:`Trajectory`):
+
+``n_joints``
+    Number of joints ``n``.
+``initial``, ``final``, ``amplitude``
+    ``(n,)`` arrays; ``amplitude = final - initial``.
+``end_time``
+    ``(n,)`` array, time at which each joint's reference reaches its final
+    value.
+``evaluate(t)``
+    ``(pos, vel, acc)``, each a ``(T, n)`` float64 array.
+
+Three trajectories are provided:
+
+:class:`Maneuver`
+    The rest-to-rest maneuver of Liu, Liu & Meng (2018), section 4.1,
+
+    .. math::
+
+        \theta_i(t) = \begin{cases}
+            \theta_{0,i} + \dfrac{a_i - \theta_{0,i}}{2}
+            \left[\sin\left(\omega_i t - \dfrac{\pi}{2}\right) + 1\right],
+            & 0 \le \omega_i t \le \pi,\\[4pt]
+            a_i, & \omega_i t > \pi,
+        \end{cases}
+
+    where :math:`a_i` is the final angle, :math:`\omega_i` the maneuver
+    speed and :math:`\theta_{0,i}` the initial angle (zero in the paper).
+:class:`Step`
+    A step from ``initial`` to ``final`` at ``time``.
+:class:`Sampled`
+    User-supplied samples interpolated with a cubic spline.
+
+Trajectories can be converted to plain JSON-compatible dictionaries with
+:meth:`Trajectory.to_dict` and rebuilt with :func:`trajectory_from_dict`
+(used when results are saved to disk).
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+import math
+from typing import Any, ClassVar
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.interpolate import CubicSpline
+
+__all__ = [
+    "Trajectory",
+    "Maneuver",
+    "Step",
+    "Sampled",
+    "trajectory_from_dict",
+]
+
+FloatArray = NDArray[np.float64]
+
+
+# --------------------------------------------------------------------------
+# validation helpers
+# --------------------------------------------------------------------------
+def _fmt(value: Any) -> str:
+    """Short, readable representation of an offending value."""
+    try:
+        arr = np.asarray(value)
+        if arr.dtype.kind in "biuf" and arr.size <= 12:
+            return repr(arr.tolist())
+    except Exception:  # pragma: no cover - repr fallback
+        pass
+    text = repr(value)
+    return text if len(text) <= 120 else text[:117] + "..."
+
+
+def _float_array(cls: str, name: str, value: Any) -> FloatArray:
+    """Convert ``value`` to a float64 array or raise a ValueError naming it."""
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(
+            f"{cls}.{name} must be a real number or a sequence of real numbers; "
+            f"got {_fmt(value)}"
+        ) from exc
+    return arr
+
+
+def _per_joint(
+    cls: str,
+    name: str,
+    value: Any,
+    n: int | None,
+    *,
+    lower: float = -math.inf,
+    lower_open: bool = True,
+    allow_scalar: bool = True,
+) -> FloatArray:
+    """Validate a per-joint vector.
+
+    Parameters
+    ----------
+    cls, name
+        Class and field name used in error messages.
+    value
+        Scalar (broadcast to ``n`` entries when ``allow_scalar``) or 1-D
+        sequence.
+    n
+        Required length, or ``None`` to accept any non-empty length.
+    lower, lower_open
+        Lower bound of the allowed range; ``lower_open`` excludes the bound.
+    allow_scalar
+        Whether a scalar may be broadcast to all joints.
+    """
+    arr = _float_array(cls, name, value)
+    if arr.ndim == 0:
+        if not allow_scalar and n is not None:
+            raise ValueError(
+                f"{cls}.{name} must be a sequence of length {n}; got {_fmt(value)}"
+            )
+        arr = np.full(1 if n is None else n, float(arr))
+    if arr.ndim != 1:
+        raise ValueError(
+            f"{cls}.{name} must be a scalar or a 1-D sequence (one entry per joint); "
+            f"got an array of shape {arr.shape}"
+        )
+    if arr.size == 0:
+        raise ValueError(f"{cls}.{name} must have at least one entry; got {_fmt(value)}")
+    if n is not None and arr.size != n:
+        raise ValueError(
+            f"{cls}.{name} must have one entry per joint (length {n}); "
+            f"got length {arr.size}: {_fmt(value)}"
+        )
+    if lower == -math.inf:
+        bad = ~np.isfinite(arr)
+        rng = "(-inf, inf) (finite)"
+    elif lower_open:
+        bad = ~(np.isfinite(arr) & (arr > lower))
+        rng = f"({lower:g}, inf) (finite)"
+    else:
+        bad = ~(np.isfinite(arr) & (arr >= lower))
+        rng = f"[{lower:g}, inf) (finite)"
+    if np.any(bad):
+        raise ValueError(
+            f"{cls}.{name} must lie in {rng}; got {_fmt(value)} "
+            f"(invalid entries at joint indices {np.flatnonzero(bad).tolist()})"
+        )
+    arr = np.ascontiguousarray(arr)
+    arr.flags.writeable = False
+    return arr
+
+
+def _endpoints(cls: str, final: Any, initial: Any) -> tuple[FloatArray, FloatArray]:
+    """Validated ``final`` (n,) and ``initial`` (n,; zeros when ``None``) of a trajectory."""
+    final = _per_joint(cls, "final", final, None)
+    if initial is None:
+        initial = np.zeros(final.size)
+        initial.flags.writeable = False
+    else:
+        initial = _per_joint(cls, "initial", initial, final.size)
+    return final, initial
+
+
+def _as_time(t: ArrayLike) -> FloatArray:
+    """Validate evaluation times: scalar or 1-D, finite."""
+    arr = np.asarray(t, dtype=np.float64)
+    if arr.ndim == 0:
+        arr = arr.reshape(1)
+    if arr.ndim != 1:
+        raise ValueError(
+            f"t must be a scalar or a 1-D array of times; got an array of shape {arr.shape}"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"t must contain only finite times; got {_fmt(t)}")
+    return arr
+
+
+# --------------------------------------------------------------------------
+# base class
+# --------------------------------------------------------------------------
+class Trajectory(abc.ABC):
+    """Common interface of joint-space reference trajectories.
+
+    Subclasses are frozen dataclasses exposing ``initial`` and ``final``
+    (``(n,)`` float arrays, rad), ``end_time`` (``(n,)``, s) and
+    :meth:`evaluate`.  Equality compares the type and all fields
+    element-wise; instances are hashable.
+    """
+
+    kind: ClassVar[str] = "trajectory"
+
+    # ``initial`` and ``final`` are dataclass fields or properties of the
+    # subclasses; they are deliberately not declared here as properties so
+    # that dataclass fields of the same name can be assigned.
+    initial: FloatArray
+    final: FloatArray
+
+    @property
+    def n_joints(self) -> int:
+        """Number of joints ``n``."""
+        return int(np.shape(self.final)[0])
+
+    @property
+    def amplitude(self) -> FloatArray:
+        """``final - initial``, shape ``(n,)``, rad."""
+        return np.asarray(self.final) - np.asarray(self.initial)
+
+    @property
+    @abc.abstractmethod
+    def end_time(self) -> FloatArray:
+        """Time (s) at which each joint's reference reaches its final value, ``(n,)``."""
+
+    @abc.abstractmethod
+    def evaluate(self, t: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Reference position, velocity and acceleration.
+
+        Parameters
+        ----------
+        t : array_like, shape (T,) or scalar
+            Times in s (a scalar is treated as ``T = 1``).
+
+        Returns
+        -------
+        pos, vel, acc : ndarray, shape (T, n)
+            Angles (rad), angular velocities (rad/s) and accelerations
+            (rad/s^2), float64.
+        """
+
+    def position(self, t: ArrayLike) -> FloatArray:
+        """Reference position only, shape ``(T, n)``, rad."""
+        return self.evaluate(t)[0]
+
+    @abc.abstractmethod
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-compatible description; inverse of :func:`trajectory_from_dict`."""
+
+    # element-wise equality / hashing for array-valued dataclass fields
+    def __eq__(self, other: object) -> bool:
+        if type(other) is not type(self):
+            return NotImplemented
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            a, b = getattr(self, f.name), getattr(other, f.name)
+            if np.shape(a) != np.shape(b) or not np.array_equal(a, b):
+                return False
+        return True
+
+    def __hash__(self) -> int:
+        parts: list[Any] = [type(self).__name__]
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            a = np.asarray(getattr(self, f.name), dtype=np.float64)
+            parts.append((a.shape, a.tobytes()))
+        return hash(tuple(parts))
+
+
+# --------------------------------------------------------------------------
+# Maneuver
+# --------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True, kw_only=True, eq=False)
+class Maneuver(Trajectory):
+    r"""Rest-to-rest sinusoidal maneuver of Liu, Liu & Meng (2018), section 4.1.
+
+    For joint ``i`` with amplitude :math:`A_i = a_i - \theta_{0,i}`:
+
+    .. math::
+
+        \theta_i &= \theta_{0,i} + \tfrac{A_i}{2}\,[1 - \cos(\omega_i t)], \\
+        \dot\theta_i &= \tfrac{A_i}{2}\,\omega_i \sin(\omega_i t), \\
+        \ddot\theta_i &= \tfrac{A_i}{2}\,\omega_i^2 \cos(\omega_i t)
+
+    for :math:`0 \le \omega_i t \le \pi` (note
+    :math:`\sin(\omega t - \pi/2) + 1 = 1 - \cos\omega t`); the reference is
+    held at :math:`\theta_{0,i}` for :math:`t < 0` and at :math:`a_i` for
+    :math:`\omega_i t > \pi`, with zero velocity and acceleration.  Position
+    and velocity are continuous; the acceleration jumps by
+    :math:`\pm A_i\omega_i^2/2` at :math:`t = 0` and :math:`t = \pi/\omega_i`
+    (the closed interval uses the sinusoidal formula).
+
+    Parameters
+    ----------
+    final : sequence of float, shape (n,)
+        Final angles :math:`a_i` (rad).  A scalar means one joint.
+    speed : float or sequence of float, shape (n,)
+        Maneuver speeds :math:`\omega_i` (rad/s), finite and > 0.  A scalar
+        is broadcast to all joints.
+    initial : sequence of float, shape (n,), optional
+        Initial angles (rad); defaults to zeros as in the paper.  A scalar is
+        broadcast.
+
+    Examples
+    --------
+    >>> import math
+    >>> m = Maneuver(final=(math.pi / 3, math.pi / 4), speed=(2.0, 2.0))
+    >>> m.end_time
+    array([1.57079633, 1.57079633])
+    """
+
+    kind: ClassVar[str] = "maneuver"
+
+    final: FloatArray
+    speed: FloatArray
+    initial: FloatArray | None = None
+
+    def __post_init__(self) -> None:
+        cls = type(self).__name__
+        final, initial = _endpoints(cls, self.final, self.initial)
+        speed = _per_joint(cls, "speed", self.speed, final.size, lower=0.0, lower_open=True)
+        object.__setattr__(self, "final", final)
+        object.__setattr__(self, "speed", speed)
+        object.__setattr__(self, "initial", initial)
+
+    @property
+    def end_time(self) -> FloatArray:
+        """``pi / speed``, shape ``(n,)``, s."""
+        return np.pi / self.speed
+
+    def evaluate(self, t: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Analytic position, velocity and acceleration; see the class docstring.
+
+        Parameters
+        ----------
+        t : array_like, shape (T,) or scalar
+            Times (s).
+
+        Returns
+        -------
+        pos, vel, acc : ndarray, shape (T, n)
+        """
+        tt = _as_time(t)[:, None]
+        w = self.speed[None, :]
+        half = 0.5 * self.amplitude[None, :]
+        phase = w * tt
+        active = (phase >= 0.0) & (phase <= np.pi)
+        after = phase > np.pi
+        pos = np.where(
+            active,
+            self.initial + half * (1.0 - np.cos(phase)),
+            np.where(after, self.final, self.initial),
+        )
+        vel = np.where(active, half * w * np.sin(phase), 0.0)
+        acc = np.where(active, half * w**2 * np.cos(phase), 0.0)
+        return (
+            np.asarray(pos, dtype=np.float64),
+            np.asarray(vel, dtype=np.float64),
+            np.asarray(acc, dtype=np.float64),
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-compatible description of this maneuver."""
+        return {
+            "type": self.kind,
+            "final": self.final.tolist(),
+            "speed": self.speed.tolist(),
+            "initial": self.initial.tolist(),
+        }
+
+
+# --------------------------------------------------------------------------
+# Step
+# --------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True, kw_only=True, eq=False)
+class Step(Trajectory):
+    r"""Step reference from ``initial`` to ``final`` at ``time``.
+
+    .. math::
+
+        \theta_i(t) = \begin{cases} \theta_{0,i}, & t < t_{s,i} \\
+        a_i, & t \ge t_{s,i}\end{cases},\qquad
+        \dot\theta_i = \ddot\theta_i = 0 .
+
+    Parameters
+    ----------
+    final : sequence of float, shape (n,)
+        Final angles (rad).  A scalar means one joint.
+    time : float or sequence of float, shape (n,), default 0.0
+        Step times :math:`t_{s,i}` (s), finite and >= 0; a scalar is
+        broadcast.
+    initial : sequence of float, shape (n,), optional
+        Initial angles (rad), default zeros.  A scalar is broadcast.
+
+    Notes
+    -----
+    The derivatives of a step are Dirac impulses; they are reported as zero
+    (the impulse is not representable on a sampled grid).
+    """
+
+    kind: ClassVar[str] = "step"
+
+    final: FloatArray
+    time: FloatArray | float = 0.0
+    initial: FloatArray | None = None
+
+    def __post_init__(self) -> None:
+        cls = type(self).__name__
+        final, initial = _endpoints(cls, self.final, self.initial)
+        time = _per_joint(cls, "time", self.time, final.size, lower=0.0, lower_open=False)
+        object.__setattr__(self, "final", final)
+        object.__setattr__(self, "time", time)
+        object.__setattr__(self, "initial", initial)
+
+    @property
+    def end_time(self) -> FloatArray:
+        """Step times, shape ``(n,)``, s."""
+        return np.array(self.time, dtype=np.float64)
+
+    def evaluate(self, t: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Piecewise-constant position; zero velocity and acceleration.
+
+        Parameters
+        ----------
+        t : array_like, shape (T,) or scalar
+            Times (s).
+
+        Returns
+        -------
+        pos, vel, acc : ndarray, shape (T, n)
+        """
+        tt = _as_time(t)[:, None]
+        pos = np.where(tt >= np.asarray(self.time)[None, :], self.final, self.initial)
+        zeros = np.zeros_like(pos, dtype=np.float64)
+        return np.asarray(pos, dtype=np.float64), zeros, zeros.copy()
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-compatible description of this step."""
+        return {
+            "type": self.kind,
+            "final": self.final.tolist(),
+            "time": np.asarray(self.time).tolist(),
+            "initial": self.initial.tolist(),
+        }
+
+
+# --------------------------------------------------------------------------
+# Sampled
+# --------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True, kw_only=True, eq=False)
+class Sampled(Trajectory):
+    r"""Reference given by samples, interpolated with a cubic spline.
+
+    Position, velocity and acceleration inside ``[t[0], t[-1]]`` are those of
+    a :class:`scipy.interpolate.CubicSpline` (``bc_type="not-a-knot"``, which
+    reproduces cubic polynomials exactly; with 2 or 3 samples the spline is
+    the interpolating line or parabola).  Outside that range the reference is
+    held at the first/last sample with zero velocity and acceleration.
+
+    Parameters
+    ----------
+    t : array_like, shape (T,)
+        Sample times (s), finite and strictly increasing, ``T >= 2``.
+    theta : array_like, shape (T, n) or (T,)
+        Sampled angles (rad), finite.  A 1-D array means one joint.
+
+    Notes
+    -----
+    ``initial`` and ``final`` are the first and last samples.  ``end_time``
+    of joint ``i`` is the time of the first sample from which all later
+    samples of that joint equal its final value exactly (``t[-1]`` if the
+    last two samples differ).  Because a cubic spline is globally coupled,
+    the interpolant may ripple slightly between equal trailing samples; use
+    a long constant tail or a dense grid if that matters.
+    """
+
+    kind: ClassVar[str] = "sampled"
+
+    t: FloatArray
+    theta: FloatArray
+
+    def __post_init__(self) -> None:
+        cls = type(self).__name__
+        t = _float_array(cls, "t", self.t)
+        if t.ndim != 1 or t.size < 2:
+            raise ValueError(
+                f"{cls}.t must be a 1-D array with at least 2 samples; "
+                f"got shape {t.shape}"
+            )
+        if not np.all(np.isfinite(t)):
+            raise ValueError(f"{cls}.t must contain only finite times; got {_fmt(self.t)}")
+        dt = np.diff(t)
+        if np.any(dt <= 0.0):
+            k = int(np.flatnonzero(dt <= 0.0)[0])
+            raise ValueError(
+                f"{cls}.t must be strictly increasing (t[k+1] - t[k] in (0, inf)); "
+                f"got t[{k}]={t[k]!r}, t[{k + 1}]={t[k + 1]!r}"
+            )
+        theta = _float_array(cls, "theta", self.theta)
+        if theta.ndim == 1:
+            theta = theta[:, None]
+        if theta.ndim != 2 or theta.shape[0] != t.size or theta.shape[1] < 1:
+            raise ValueError(
+                f"{cls}.theta must have shape (T, n) with T = len(t) = {t.size} and n >= 1; "
+                f"got shape {np.shape(self.theta)}"
+            )
+        if not np.all(np.isfinite(theta)):
+            raise ValueError(
+                f"{cls}.theta must contain only finite angles (allowed range (-inf, inf)); "
+                "got non-finite entries"
+            )
+        t = np.ascontiguousarray(t)
+        theta = np.ascontiguousarray(theta)
+        t.flags.writeable = False
+        theta.flags.writeable = False
+        object.__setattr__(self, "t", t)
+        object.__setattr__(self, "theta", theta)
+        spline = CubicSpline(t, theta, axis=0, bc_type="not-a-knot", extrapolate=False)
+        object.__setattr__(self, "_spline", spline)
+        object.__setattr__(self, "_dspline", spline.derivative(1))
+        object.__setattr__(self, "_ddspline", spline.derivative(2))
+
+    @property
+    def initial(self) -> FloatArray:  # type: ignore[override]
+        """First sample, shape ``(n,)``, rad."""
+        return np.array(self.theta[0], dtype=np.float64)
+
+    @property
+    def final(self) -> FloatArray:  # type: ignore[override]
+        """Last sample, shape ``(n,)``, rad."""
+        return np.array(self.theta[-1], dtype=np.float64)
+
+    @property
+    def end_time(self) -> FloatArray:
+        """First time from which all samples equal the final value, ``(n,)``, s."""
+        differs = self.theta != self.theta[-1][None, :]
+        out = np.empty(self.n_joints)
+        for j in range(self.n_joints):
+            idx = np.flatnonzero(differs[:, j])
+            out[j] = self.t[0] if idx.size == 0 else self.t[idx[-1] + 1]
+        return out
+
+    def evaluate(self, t: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Spline position, velocity and acceleration; held constant outside the samples.
+
+        Parameters
+        ----------
+        t : array_like, shape (T,) or scalar
+            Times (s).
+
+        Returns
+        -------
+        pos, vel, acc : ndarray, shape (T, n)
+        """
+        tt = _as_time(t)
+        n = self.n_joints
+        pos = np.empty((tt.size, n))
+        vel = np.zeros((tt.size, n))
+        acc = np.zeros((tt.size, n))
+        before = tt < self.t[0]
+        after = tt > self.t[-1]
+        inside = ~(before | after)
+        pos[before] = self.theta[0]
+        pos[after] = self.theta[-1]
+        if np.any(inside):
+            ti = tt[inside]
+            pos[inside] = self._spline(ti)  # type: ignore[attr-defined]
+            vel[inside] = self._dspline(ti)  # type: ignore[attr-defined]
+            acc[inside] = self._ddspline(ti)  # type: ignore[attr-defined]
+        return pos, vel, acc
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-compatible description (includes all samples)."""
+        return {"type": self.kind, "t": self.t.tolist(), "theta": self.theta.tolist()}
+
+
+_KINDS: dict[str, type[Trajectory]] = {
+    Maneuver.kind: Maneuver,
+    Step.kind: Step,
+    Sampled.kind: Sampled,
+}
+
+
+def trajectory_from_dict(data: dict[str, Any]) -> Trajectory:
+    """Rebuild a trajectory from :meth:`Trajectory.to_dict` output.
+
+    Parameters
+    ----------
+    data : dict
+        Mapping with a ``"type"`` key (``"maneuver"``, ``"step"`` or
+        ``"sampled"``) and the constructor fields.
+
+    Returns
+    -------
+    Trajectory
+
+    Raises
+    ------
+    ValueError
+        If ``type`` is unknown or the fields are invalid.
+    """
+    if not isinstance(data, dict) or "type" not in data:
+        raise ValueError(f"data must be a dict with a 'type' key; got {_fmt(data)}")
+    kind = data["type"]
+    if kind not in _KINDS:
+        raise ValueError(
+            f"data['type'] must be one of {sorted(_KINDS)}; got {kind!r}"
+        )
+    kwargs = {k: v for k, v in data.items() if k != "type"}
+    try:
+        return _KINDS[kind](**kwargs)
+    except TypeError as exc:
+        raise ValueError(f"invalid fields for trajectory type {kind!r}: {exc}") from exc

@@ -1,0 +1,25 @@
+"""[experiments] ``python -m flexarm.experiments.sweep sweep|results ...``: the sweep commands without the main ``flexarm`` CLI."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from .cli import add_parsers
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m flexarm.experiments.sweep", description="flexarm sweeps: sweep | results")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_parsers(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    from ...cli import run_parser
+
+    return run_parser(build_parser(), argv)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

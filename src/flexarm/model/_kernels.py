@@ -1,0 +1,754 @@
+"""[model] Compiled (numba) kernels of the assumed-modes dynamics, Eq. (1).
+
+Private module: the kernels take only arrays and scalars and write into
+preallocated outputs; :class:`flexarm.FlexibleArm` is the thin wrapper.  A plain
+NumPy implementation of the same equations, assembled differently (by
+quadrature over the links instead of condensed modal integrals), lives in
+:mod:`flexarm.model._reference`; the tests compare the two.
+
+Model data ("arm arrays"), ``n`` links, ``m_i`` modes on link ``i`` (padded to
+``mmax``), ``N = n + sum m_i`` generalised coordinates
+``x = [theta_1..theta_n, q_11..q_1m1, q_21..]``:
+
+``nmodes`` (n,) int, ``off`` (n,) int  -- index of ``q_i1`` in ``x``
+``length`` (n,)                        -- ``l_i``
+``c0, c1, c2`` (n,)                    -- ∫dm, ∫s dm, ∫s^2 dm over link i incl. its tip mass
+``jtip, jhub`` (n,)                    -- tip rotary inertia, hub inertia at joint i
+``v, sv`` (n, mmax)                    -- ∫phi dm, ∫ s phi dm
+``w`` (n, mmax, mmax)                  -- ∫phi phi^T dm (incl. tip mass)
+``tip, slope`` (n, mmax)               -- phi(l), phi'(l)
+``gravity`` (2,)                       -- gravity vector in the base frame (m/s^2)
+``damping`` (N,)                       -- viscous damping coefficients (zero on theta)
+``stiff`` (N, N)                       -- K, zero theta rows and columns
+
+Derivation (all per link ``i``, body frame rotated by ``alpha_i = a_i . x``;
+``alpha_i`` is linear in ``x`` so ``a_i`` is constant): a point at ``s`` sits at
+``p = o_i + R_i (s, w)`` and moves with ``v = J(s) xd``.  The generalised inertia
+forces are ``∫ J^T (J xdd + Jdot xd) dm`` (Kane / d'Alembert), so
+``M = ∫ J^T J dm`` (+ rotary terms) and ``H = ∫ J^T (Jdot xd) dm + D qd``.  The
+rotation angles are linear in ``x``, so rotary inertias add to ``M`` only.
+Gravity enters as a fictitious upward base acceleration ``-g``.
+
+Implementation
+--------------
+Internally the coordinates are interleaved by link, ``[theta_1, q_1.., theta_2,
+q_2.., ...]``: link ``i``'s block starts at ``T_i = sum_{k<i} (1 + m_k)``, and the
+coordinates that can enter link ``i``'s Jacobian are the prefix ``[0, T_i + m_i]``.
+It splits into ``P_i = [0, T_i]`` (up to ``theta_i``), where the body-frame origin
+Jacobian ``(px, py)`` and the angle row ``a`` live, and ``Q_i`` (``q_i``), where
+only the deflection acts.  In link ``i``'s frame the point Jacobian is
+``Jx(s) = px - w(s) a``, ``Jy(s) = py + s a + E_i^T phi(s)``, and link ``i`` adds
+
+    P x P:  px fx^T + py fy^T + a fa^T  (symmetric), with  fx = c0 px - (v.q) a,
+            fy = c0 py + c1 a,  fa = c1 py - (v.q) px + (q^T W q + c2 + jhub + jtip) a
+    P x Q:  py v^T + a (sv + jtip slope)^T
+    Q x Q:  W + jtip slope slope^T  (constant)
+
+to ``M``.  Everything is expressed in link frames, rotated from link to link by
+the relative angle ``beta_i = theta_i + w_{i-1}'(l_{i-1})``; without gravity link 1
+needs no sine or cosine.  Only the lower triangle of ``M`` is assembled, and each
+row is first written (not accumulated) by the first link whose prefix holds it,
+so nothing needs clearing.
+
+:func:`accelerations_k` solves with a square-root-free Cholesky (``L D L^T``)
+merged with the forward substitution, in the internal order, and scatters
+``xdd`` back to the public order.  For the mode counts in
+:data:`SPECIALISED_MODES` it runs straight-line code generated at import by
+:func:`_accelerations_source` (sizes as constants, every intermediate a scalar,
+structural zeros and ones folded); other arms take the generic loops.
+:func:`mass_bias_k` permutes its outputs to the public order.
+
+numba increments and decrements the reference count of every array argument
+unless its ``refprune`` pass can pair them up, which it fails to do across
+complex control flow; with ~25 array arguments those atomic operations cost
+more than the arithmetic.  The public kernels therefore rebind their array
+arguments to borrowed views (:func:`_borrow`) on entry, and the helpers are
+inlined at numba-IR level (``inline="always"``); the tests check that the
+compiled :func:`accelerations_k` holds no reference counting.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, types
+from numba.extending import intrinsic
+from numba.np.arrayobj import populate_array
+
+WORK_ROWS = 8
+
+# Shapes (modes per link) that get generated straight-line code in accelerations_k.
+# Each adds a few seconds to the (cached) first compilation.
+SPECIALISED_MODES = ((2, 2), (3, 3))
+
+# Floating-point contraction/reassociation are allowed (FMA, vectorisation); NaN and
+# infinity semantics are kept so divergence checks downstream stay valid.
+# No fastmath: contraction into FMA and reassociation depend on how LLVM inlines a kernel into
+# its caller, which made results differ in the last bits between processes that compiled the
+# loop differently (cold vs warm cache) -- visible in chaotic (diverging) runs.  Bitwise
+# reproducible results across workers and engines are worth more than the few percent.
+_OPTS = dict(cache=True, error_model="numpy")
+
+# work rows of the generic assembly (internal order, length N)
+_A, _PX, _PY, _FX, _FY, _FA, _X, _Y = range(8)
+
+
+@intrinsic
+def _borrow(typingctx, arr):
+    """``arr`` without its reference: same data, shape and strides, NULL meminfo.
+
+    numba emits no reference counting for such a view.  The kernels rebind their
+    array arguments to borrowed views first thing, so the arguments' own
+    references die in the entry block (where numba's refprune pass always pairs
+    them) whatever control flow follows.  Only valid while the caller holds
+    ``arr``, i.e. within the call.
+    """
+    if not isinstance(arr, types.Array):
+        return None
+
+    def codegen(context, builder, sig, args):
+        src = context.make_array(arr)(context, builder, args[0])
+        dst = context.make_array(arr)(context, builder)
+        populate_array(dst, data=src.data, shape=src.shape, strides=src.strides, itemsize=src.itemsize, meminfo=None)
+        return dst._getvalue()
+
+    return arr(arr), codegen
+
+
+@njit(inline="always", **_OPTS)
+def _assemble(x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, v, sv, w, tip, slope, gravity, damping, M, H, work):
+    """Lower triangle of ``M`` and ``H`` in the internal (interleaved) order."""
+    n = nmodes.shape[0]
+    # origin of link 1: fixed; its Jacobian (in the frame of the previous link) is zero
+    work[_A, 0] = 1.0
+    work[_X, 0] = 0.0
+    work[_Y, 0] = 0.0
+    # bias acceleration of link i's origin (gravity as an upward base acceleration),
+    # expressed in the frame of link i-1 (the base frame for i = 0)
+    gx = -gravity[0]
+    gy = -gravity[1]
+    nograv = gx == 0.0 and gy == 0.0
+    beta = 0.0  # rotation of link i's frame relative to link i-1's
+    dal = 0.0  # angular velocity of link i's frame
+    T = 0  # internal index of theta_i
+    for i in range(n):
+        mi = nmodes[i]
+        o = off[i]
+        beta += x[i]
+        dal += xd[i]
+        if i == 0 and nograv:
+            # link 1 has neither an origin Jacobian nor a bias: its rotation does not
+            # matter (0 * theta_1 still carries a NaN/inf angle into M)
+            cb = 1.0 + 0.0 * beta
+            sb = 0.0 * beta
+        else:
+            cb = np.cos(beta)
+            sb = np.sin(beta)
+        gxi = cb * gx + sb * gy
+        gyi = cb * gy - sb * gx
+        c0i = c0[i]
+        c1i = c1[i]
+        jt = jtip[i]
+        li = length[i]
+        dal2 = dal * dal
+        p = T + 1
+        # modal scalars; H on q_i (first touch)
+        vq = 0.0
+        vdq = 0.0
+        d = 0.0
+        dd = 0.0
+        sq = 0.0
+        sqd = 0.0
+        qwq = 0.0
+        qwdq = 0.0
+        for j in range(mi):
+            qj = x[o + j]
+            qdj = xd[o + j]
+            vj = v[i, j]
+            vq += vj * qj
+            vdq += vj * qdj
+            d += tip[i, j] * qj
+            dd += tip[i, j] * qdj
+            sq += slope[i, j] * qj
+            sqd += slope[i, j] * qdj
+            wq = 0.0
+            for k in range(mi):
+                wq += w[i, j, k] * x[o + k]
+            qwq += wq * qj
+            qwdq += wq * qdj
+            H[p + j] = gyi * vj - dal2 * wq + damping[o + j] * qdj
+        caa = qwq + c2[i] + jhub[i] + jt
+        # generalised forces of the bias acceleration on the P rows
+        bx = c0i * gxi - dal2 * c1i - 2.0 * dal * vdq
+        by = c0i * gyi - dal2 * vq
+        ba = c1i * gyi - vq * gxi + 2.0 * dal * qwdq
+        # origin Jacobian in this frame, the f vectors, and the next origin's Jacobian
+        for r in range(p):
+            X = work[_X, r]
+            Y = work[_Y, r]
+            ar = work[_A, r]
+            pxr = cb * X + sb * Y
+            pyr = cb * Y - sb * X
+            work[_PX, r] = pxr
+            work[_PY, r] = pyr
+            work[_FX, r] = c0i * pxr - vq * ar
+            work[_FY, r] = c0i * pyr + c1i * ar
+            work[_FA, r] = c1i * pyr - vq * pxr + caa * ar
+            work[_X, r] = pxr - d * ar
+            work[_Y, r] = pyr + li * ar
+        # P x P, rows before theta_i: accumulate
+        for c in range(T):
+            fxc = work[_FX, c]
+            fyc = work[_FY, c]
+            fac = work[_FA, c]
+            for r in range(c + 1):
+                M[c, r] += fxc * work[_PX, r] + fyc * work[_PY, r] + fac * work[_A, r]
+            H[c] += work[_PX, c] * bx + work[_PY, c] * by + work[_A, c] * ba
+        # row theta_i: first touch
+        fxc = work[_FX, T]
+        fyc = work[_FY, T]
+        fac = work[_FA, T]
+        for r in range(p):
+            M[T, r] = fxc * work[_PX, r] + fyc * work[_PY, r] + fac * work[_A, r]
+        H[T] = work[_PX, T] * bx + work[_PY, T] * by + work[_A, T] * ba + damping[i] * xd[i]
+        # rows q_i: first touch
+        for j in range(mi):
+            c = p + j
+            vj = v[i, j]
+            jts = jt * slope[i, j]
+            sj = sv[i, j] + jts
+            for r in range(p):
+                M[c, r] = vj * work[_PY, r] + sj * work[_A, r]
+            for k in range(j + 1):
+                M[c, p + k] = w[i, j, k] + jts * slope[i, k]
+            # next link: angle row and origin Jacobian on q_i (not read above: r < p)
+            work[_A, c] = slope[i, j]
+            work[_X, c] = 0.0
+            work[_Y, c] = tip[i, j]
+        T = p + mi
+        if T < work.shape[1]:
+            work[_A, T] = 1.0
+            work[_X, T] = 0.0
+            work[_Y, T] = 0.0
+        # bias acceleration of the next origin in this frame; next relative angle and rate
+        gx = gxi - dal2 * li - 2.0 * dal * dd
+        gy = gyi - dal2 * d
+        beta = sq
+        dal += sqd
+
+
+@njit(inline="always", **_OPTS)
+def _ldl_solve(A, b, L):
+    """Solve ``A y = b`` in place in ``b`` by ``A = L D L^T``, reading the lower triangle of ``A``.
+
+    Row by row: ``U = L D`` overwrites the strict lower triangle of ``A``, the unit
+    ``L`` goes to the strict lower triangle of ``L`` and ``1/D`` to its diagonal;
+    the forward substitution is merged in.  Returns False if a pivot is not > 0
+    (or NaN); the loops run regardless.
+    """
+    N = A.shape[0]
+    ok = True
+    for i in range(N):
+        di = A[i, i]
+        y = b[i]
+        for j in range(i):
+            u = A[i, j]
+            for k in range(j):
+                u -= L[i, k] * A[j, k]
+            A[i, j] = u
+            lij = u * L[j, j]
+            L[i, j] = lij
+            di -= lij * u
+            y -= u * b[j]
+        ok = ok & (di > 0.0)
+        inv = 1.0 / di
+        L[i, i] = inv
+        b[i] = y * inv
+    for i in range(N - 1, -1, -1):
+        yi = b[i]
+        for k in range(i):
+            b[k] -= L[i, k] * yi
+    return ok
+
+
+@njit(inline="always", **_OPTS)
+def _accelerations_generic(
+    x, xd, tau, nmodes, off, length, c0, c1, c2, jtip, jhub, v, sv, w, tip, slope, gravity, damping, stiff, M, H, rhs, L, work, xdd
+):
+    """:func:`accelerations_k` for any mode counts (loops)."""
+    _assemble(x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, v, sv, w, tip, slope, gravity, damping, M, H, work)
+    n = nmodes.shape[0]
+    N = x.shape[0]
+    # right-hand side in the internal order (K has zero theta rows and columns)
+    T = 0
+    for i in range(n):
+        rhs[T] = tau[i] - H[T]
+        o = off[i]
+        for j in range(nmodes[i]):
+            s = H[T + 1 + j]
+            for c in range(n, N):
+                s += stiff[o + j, c] * x[c]
+            rhs[T + 1 + j] = -s
+        T += 1 + nmodes[i]
+    ok = _ldl_solve(M, rhs, L)
+    T = 0
+    for i in range(n):
+        xdd[i] = rhs[T]
+        o = off[i]
+        for j in range(nmodes[i]):
+            xdd[o + j] = rhs[T + 1 + j]
+        T += 1 + nmodes[i]
+    return ok
+
+
+@njit(**_OPTS)
+def mass_bias_k(x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, v, sv, w, tip, slope, gravity, damping, M, H, work):
+    """Mass matrix ``M(theta, q)`` and bias forces ``H(theta, dtheta, q, dq)`` of Eq. (1).
+
+    Writes ``M`` (N, N) and ``H`` (N,); ``work`` is (WORK_ROWS, N) scratch.
+    ``H`` holds Coriolis, centrifugal, gravity and viscous modal damping forces:
+    everything in Eq. (1) except ``K q`` and ``tau``.
+    """
+    x, xd, nmodes, off, length = _borrow(x), _borrow(xd), _borrow(nmodes), _borrow(off), _borrow(length)
+    c0, c1, c2, jtip, jhub = _borrow(c0), _borrow(c1), _borrow(c2), _borrow(jtip), _borrow(jhub)
+    v, sv, w, tip, slope = _borrow(v), _borrow(sv), _borrow(w), _borrow(tip), _borrow(slope)
+    gravity, damping, M, H, work = _borrow(gravity), _borrow(damping), _borrow(M), _borrow(H), _borrow(work)
+    _assemble(x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, v, sv, w, tip, slope, gravity, damping, M, H, work)
+    n = nmodes.shape[0]
+    N = x.shape[0]
+    # public index of every internal index (as float), work row 0
+    T = 0
+    for i in range(n):
+        work[0, T] = i
+        for j in range(nmodes[i]):
+            work[0, T + 1 + j] = off[i] + j
+        T += 1 + nmodes[i]
+    # symmetrise (internal order); row 3 marks rows already moved
+    for c in range(N):
+        for r in range(c):
+            M[r, c] = M[c, r]
+        work[3, c] = 0.0
+    # move row t to row pub(t) along the cycles of the permutation (rows 1, 2: buffers)
+    for s in range(N):
+        if work[3, s] == 0.0:
+            for k in range(N):
+                work[1, k] = M[s, k]
+            work[2, 0] = H[s]
+            t = s
+            while True:
+                work[3, t] = 1.0
+                dst = int(work[0, t])
+                if dst == s:
+                    break
+                for k in range(N):
+                    tmp = M[dst, k]
+                    M[dst, k] = work[1, k]
+                    work[1, k] = tmp
+                tmp = H[dst]
+                H[dst] = work[2, 0]
+                work[2, 0] = tmp
+                t = dst
+            for k in range(N):
+                M[s, k] = work[1, k]
+            H[s] = work[2, 0]
+    # then the columns
+    for r in range(N):
+        for k in range(N):
+            work[1, k] = M[r, k]
+        for k in range(N):
+            M[r, int(work[0, k])] = work[1, k]
+
+
+@njit(inline="always", **_OPTS)
+def _cholesky_solve(A, b, L, out):
+    """:func:`cholesky_solve_k`: row-wise factorisation merged with the forward substitution."""
+    N = A.shape[0]
+    ok = True
+    for i in range(N):
+        di = A[i, i]
+        y = b[i]
+        for j in range(i):
+            t = A[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            t *= L[j, j]
+            L[i, j] = t
+            di -= t * t
+            y -= t * out[j]
+        ok = ok & (di > 0.0)
+        inv = 1.0 / np.sqrt(di)
+        L[i, i] = inv
+        out[i] = y * inv
+    for i in range(N - 1, -1, -1):
+        yi = out[i] * L[i, i]
+        out[i] = yi
+        for k in range(i):
+            out[k] -= L[i, k] * yi
+    return ok
+
+
+@njit(**_OPTS)
+def cholesky_solve_k(A, b, L, out):
+    """Solve ``A out = b`` for symmetric positive-definite ``A`` (Cholesky, ``L`` scratch).
+
+    Only the lower triangle of ``A`` is read.  The strict lower triangle of ``L``
+    receives the factor and its diagonal the reciprocals of the factor's diagonal.
+    Returns False (``out`` undefined) if ``A`` is not positive definite (or holds
+    NaN).  ``out`` may be ``b``.
+    """
+    return _cholesky_solve(_borrow(A), _borrow(b), _borrow(L), _borrow(out))
+
+
+# --------------------------------------------------------------------------- generated code
+_ARGS = (
+    "x, xd, tau, nmodes, off, length, c0, c1, c2, jtip, jhub, v, sv, w, tip, slope, gravity, damping, stiff, "
+    "M, H, rhs, L, work, xdd"
+)
+
+_ACCELERATIONS_DOC = '''"""Generalised accelerations from Eq. (1): ``M xdd = [tau; 0] - H - K x``.
+
+    ``tau`` (n,) joint torques; writes ``xdd`` (N,).  Returns False if ``M`` is
+    not positive definite (a diverged state, also any non-finite ``x``).
+    ``M``, ``H``, ``rhs``, ``L`` and ``work`` are scratch, distinct from ``xdd``;
+    their contents on return are unspecified (the generic loops leave them in the
+    internal order, the generated code does not touch them).
+    """'''
+
+
+def _mul(a, b):
+    """Product of two symbolic values (None = 0, "1.0" = 1)."""
+    if a is None or b is None:
+        return None
+    if a == "1.0":
+        return b
+    if b == "1.0":
+        return a
+    return f"{a} * {b}"
+
+
+def _sum(*terms):
+    """Sum of symbolic terms (products or names); ("-", t) subtracts; None terms are 0."""
+    out = None
+    for t in terms:
+        neg = isinstance(t, tuple)
+        e = t[1] if neg else t
+        if e is None:
+            continue
+        if out is None:
+            out = f"-{e}" if neg else e
+        else:
+            out += f" - {e}" if neg else f" + {e}"
+    return out
+
+
+def _specialised_lines(modes, rigid=False):
+    """Straight-line body of accelerations_k for these mode counts (the algorithm of
+    :func:`_assemble`, the right-hand side and :func:`_ldl_solve`, unrolled).
+
+    Every intermediate is a local scalar; values known to be 0 or 1 (the origin
+    Jacobian of link 1, the angle row, ...) are folded away.  Sets ``ok`` and
+    writes ``xdd``.
+
+    ``rigid=True``: the body of :func:`slow_mass_bias_k` instead, ``M(theta, 0)`` and
+    ``H(theta, dtheta, 0, 0)`` (undeformed links, the slow quantities of Eqs. 5-8)
+    with every modal coordinate and rate folded to zero, written in the public order.
+    """
+    n = len(modes)
+    off = [n + sum(modes[:i]) for i in range(n)]
+    N = n + sum(modes)
+    out = []
+
+    def let(name, expr):
+        if expr is None or expr.isidentifier():
+            return expr  # zero, or an alias of another local
+        out.append(f"{name} = {expr}")
+        return name
+
+    pub = []  # internal index -> public index
+    for i in range(n):
+        pub.append(i)
+        pub.extend(off[i] + j for j in range(modes[i]))
+    Mv = {}  # (c, r), c >= r, internal order -> local name
+    Hv = {}
+    qname = {}  # public index of a q -> local name
+
+    def add(table, key, name, expr):
+        if expr is None:
+            return
+        if key in table:
+            out.append(f"{name} += {expr}")
+        else:
+            out.append(f"{name} = {expr}")
+            table[key] = name
+
+    a = {0: "1.0"}  # angle row
+    X = {0: None}  # origin Jacobian of the current link, previous link's frame
+    Y = {0: None}
+    out.append("gx = -gravity[0]")
+    out.append("gy = -gravity[1]")
+    T = 0
+    sq_prev = sqd_prev = None
+    gnext = None  # (x, y) of the next link's origin bias acceleration, set at the end of each link
+    for i in range(n):
+        m = modes[i]
+        o = off[i]
+        p = T + 1
+        out.append(f"# link {i + 1}")
+        be = let(f"be{i}", _sum(f"x[{i}]", sq_prev))
+        dal = let(f"dal{i}", _sum(f"dal{i - 1}" if i else None, f"xd[{i}]", sqd_prev))
+        cb, sb = f"cb{i}", f"sb{i}"
+        if i == 0:
+            out.append("if gx == 0.0 and gy == 0.0:")
+            out.append(f"    {cb} = 1.0 + 0.0 * {be}")
+            out.append(f"    {sb} = 0.0 * {be}")
+            out.append("else:")
+            out.append(f"    {cb} = np.cos({be})")
+            out.append(f"    {sb} = np.sin({be})")
+            gxp, gyp = "gx", "gy"
+        else:
+            let(cb, f"np.cos({be})")
+            let(sb, f"np.sin({be})")
+            gxp, gyp = gnext
+        gxi = let(f"g{i}x", f"{cb} * {gxp} + {sb} * {gyp}")
+        gyi = let(f"g{i}y", f"{cb} * {gyp} - {sb} * {gxp}")
+        dal2 = let(f"dal2_{i}", f"{dal} * {dal}")
+        c0i = let(f"c0_{i}", f"c0[{i}]")
+        c1i = let(f"c1_{i}", f"c1[{i}]")
+        jt = let(f"jt{i}", f"jtip[{i}]")
+        li = let(f"l{i}", f"length[{i}]")
+        q = [None if rigid else let(f"q{i}_{j}", f"x[{o + j}]") for j in range(m)]
+        qd = [None if rigid else let(f"qd{i}_{j}", f"xd[{o + j}]") for j in range(m)]
+        for j in range(m):
+            qname[o + j] = q[j]
+        vv = [let(f"v{i}_{j}", f"v[{i}, {j}]") for j in range(m)]
+        sl = [let(f"sl{i}_{j}", f"slope[{i}, {j}]") for j in range(m)]
+        tp = [let(f"tp{i}_{j}", f"tip[{i}, {j}]") for j in range(m)]
+        vq = let(f"vq{i}", _sum(*[_mul(vv[j], q[j]) for j in range(m)]))
+        vdq = let(f"vdq{i}", _sum(*[_mul(vv[j], qd[j]) for j in range(m)]))
+        d = let(f"d{i}", _sum(*[_mul(tp[j], q[j]) for j in range(m)]))
+        dd = let(f"dd{i}", _sum(*[_mul(tp[j], qd[j]) for j in range(m)]))
+        sq = let(f"sq{i}", _sum(*[_mul(sl[j], q[j]) for j in range(m)]))
+        sqd = let(f"sqd{i}", _sum(*[_mul(sl[j], qd[j]) for j in range(m)]))
+        wq = [let(f"wq{i}_{j}", _sum(*[_mul(f"w[{i}, {j}, {k}]", q[k]) for k in range(m)])) for j in range(m)]
+        qwq = let(f"qwq{i}", _sum(*[_mul(wq[j], q[j]) for j in range(m)]))
+        qwdq = let(f"qwdq{i}", _sum(*[_mul(wq[j], qd[j]) for j in range(m)]))
+        for j in range(m):
+            add(Hv, p + j, f"h{p + j}", _sum(_mul(gyi, vv[j]), ("-", _mul(dal2, wq[j])), _mul(f"damping[{o + j}]", qd[j])))
+        caa = let(f"caa{i}", _sum(qwq, f"c2[{i}]", f"jhub[{i}]", jt))
+        bx = let(f"bx{i}", _sum(_mul(c0i, gxi), ("-", _mul(dal2, c1i)), ("-", _mul("2.0", _mul(dal, vdq)))))
+        by = let(f"by{i}", _sum(_mul(c0i, gyi), ("-", _mul(dal2, vq))))
+        ba = let(f"ba{i}", _sum(_mul(c1i, gyi), ("-", _mul(vq, gxi)), _mul("2.0", _mul(dal, qwdq))))
+        px, py, fx, fy, fa = {}, {}, {}, {}, {}
+        Xn, Yn = {}, {}
+        for r in range(p):
+            px[r] = let(f"px{i}_{r}", _sum(_mul(cb, X[r]), _mul(sb, Y[r])))
+            py[r] = let(f"py{i}_{r}", _sum(_mul(cb, Y[r]), ("-", _mul(sb, X[r]))))
+            fx[r] = let(f"fx{i}_{r}", _sum(_mul(c0i, px[r]), ("-", _mul(vq, a[r]))))
+            fy[r] = let(f"fy{i}_{r}", _sum(_mul(c0i, py[r]), _mul(c1i, a[r])))
+            fa[r] = let(f"fa{i}_{r}", _sum(_mul(c1i, py[r]), ("-", _mul(vq, px[r])), _mul(caa, a[r])))
+            Xn[r] = let(f"X{i}_{r}", _sum(px[r], ("-", _mul(d, a[r]))))
+            Yn[r] = let(f"Y{i}_{r}", _sum(py[r], _mul(li, a[r])))
+        for c in range(p):
+            for r in range(c + 1):
+                add(Mv, (c, r), f"m{c}_{r}", _sum(_mul(fx[c], px[r]), _mul(fy[c], py[r]), _mul(fa[c], a[r])))
+            damp = f"damping[{i}] * xd[{i}]" if c == T else None
+            add(Hv, c, f"h{c}", _sum(_mul(px[c], bx), _mul(py[c], by), _mul(a[c], ba), damp))
+        for j in range(m):
+            c = p + j
+            s = let(f"s{i}_{j}", f"sv[{i}, {j}] + {jt} * {sl[j]}")
+            for r in range(p):
+                add(Mv, (c, r), f"m{c}_{r}", _sum(_mul(vv[j], py[r]), _mul(s, a[r])))
+            for k in range(j + 1):
+                add(Mv, (c, p + k), f"m{c}_{p + k}", f"w[{i}, {j}, {k}] + {jt} * {sl[j]} * {sl[k]}")
+        for r in range(p):
+            X[r] = Xn[r]
+            Y[r] = Yn[r]
+        for j in range(m):
+            a[p + j] = sl[j]
+            X[p + j] = None
+            Y[p + j] = tp[j]
+        T = p + m
+        a[T] = "1.0"
+        X[T] = None
+        Y[T] = None
+        gnext = (let(f"gn{i}x", _sum(gxi, ("-", _mul(dal2, li)), ("-", _mul("2.0", _mul(dal, dd))))),
+                 let(f"gn{i}y", _sum(gyi, ("-", _mul(dal2, d)))))
+        sq_prev, sqd_prev = sq, sqd
+    if rigid:
+        out.append("# M(theta, 0) and H(theta, dtheta, 0, 0) in the public order")
+        for c in range(N):
+            for r in range(c + 1):
+                e = Mv.get((c, r)) or "0.0"
+                out.append(f"M[{pub[c]}, {pub[r]}] = {e}")
+                if r != c:
+                    out.append(f"M[{pub[r]}, {pub[c]}] = {e}")
+            out.append(f"H[{pub[c]}] = {Hv.get(c) or '0.0'}")
+        return out
+    out.append("# right-hand side tau - H - K x, internal order")
+    rhs = {}
+    for t in range(N):
+        P = pub[t]
+        if P < n:
+            rhs[t] = let(f"b{t}", _sum(f"tau[{P}]", ("-", Hv.get(t))))
+        else:
+            kx = _sum(*[f"stiff[{P}, {c}] * {qname[c]}" for c in range(n, N)])
+            rhs[t] = let(f"b{t}", f"-({_sum(Hv.get(t), kx)})")
+    out.append("# L D L^T with the forward substitution: u = L D (lower), di = 1/D, z = D^-1 L^-1 b")
+    Lv, Uv, z = {}, {}, {}
+    oks = ["(cb0 == cb0)"]  # a NaN/inf theta_1 must fail even where it cannot reach M (no gravity)
+    for i in range(N):
+        for j in range(i):
+            u = let(f"u{i}_{j}", _sum(Mv.get((i, j)), *[("-", _mul(Lv.get((i, k)), Uv.get((j, k)))) for k in range(j)]))
+            Uv[(i, j)] = u
+            Lv[(i, j)] = let(f"l{i}_{j}", _mul(u, f"di{j}"))
+        dg = let(f"dg{i}", _sum(Mv.get((i, i)), *[("-", _mul(Lv.get((i, j)), Uv.get((i, j)))) for j in range(i)]))
+        oks.append(f"({dg} > 0.0)")
+        let(f"di{i}", f"1.0 / {dg}")
+        y = let(f"y{i}", _sum(rhs[i], *[("-", _mul(Uv.get((i, j)), z[j])) for j in range(i)]))
+        z[i] = let(f"z{i}", f"{y} * di{i}")
+    out.append("# back substitution L^T s = z, scattered to the public order")
+    xs = {}
+    for i in range(N - 1, -1, -1):
+        xs[i] = let(f"s{i}", _sum(z[i], *[("-", _mul(Lv.get((k, i)), xs[k])) for k in range(i + 1, N)]))
+    for t in range(N):
+        out.append(f"xdd[{pub[t]}] = {xs[t]}")
+    out.append("ok = " + " & ".join(oks))
+    return out
+
+
+def _accelerations_source(shapes=SPECIALISED_MODES, name="accelerations_k") -> str:
+    """Source of :func:`accelerations_k` (as function ``name``): a branch of generated
+    code per shape in ``shapes`` (tuples of mode counts), the generic loops otherwise."""
+    src = ["@njit(**_OPTS)", f"def {name}({_ARGS}):", "    " + _ACCELERATIONS_DOC]
+    names = _ARGS.split(", ")
+    src += [f"    {name} = _borrow({name})" for name in names]
+    src.append("    n = nmodes.shape[0]")
+    kw = "if"
+    for modes in shapes:
+        n = len(modes)
+        cond = [f"n == {n}"]
+        cond += [f"nmodes[{i}] == {m}" for i, m in enumerate(modes)]
+        cond += [f"off[{i}] == {n + sum(modes[:i])}" for i in range(n)]
+        cond.append(f"x.shape[0] == {n + sum(modes)}")
+        src.append(f"    {kw} " + " and ".join(cond) + ":")
+        src += ["        " + line for line in _specialised_lines(tuple(modes))]
+        kw = "elif"
+    call = f"_accelerations_generic({_ARGS})"
+    src += ["    else:", f"        ok = {call}"] if shapes else [f"    ok = {call}"]
+    src += ["    return ok", ""]
+    return "\n".join(src)
+
+
+def _accelerations_kernel(shapes=SPECIALISED_MODES, cache=True):
+    """A new ``accelerations_k`` dispatcher specialised for ``shapes`` (see :func:`_accelerations_source`).
+
+    The generated code is attributed to this file, past its last line, so that
+    numba's on-disk cache (keyed on the source file's stamp and on the bytecode)
+    works; ``cache=False`` gives an uncached dispatcher whose compiled code can be
+    inspected.  Only the module's own kernel is named ``accelerations_k``: numba's
+    symbol names derive from the qualified name and a per-process counter, so two
+    cached kernels of one name could collide when loaded into one process.
+    """
+    shapes = tuple(tuple(int(m) for m in modes) for modes in shapes)
+    if cache and shapes == SPECIALISED_MODES:
+        name = "accelerations_k"
+    else:
+        tag = "_".join("x".join(map(str, modes)) for modes in shapes) or "generic"
+        name = f"_accelerations_k_{tag}" + ("" if cache else "_uncached")
+    ns = dict(globals(), _OPTS=dict(_OPTS, cache=cache))
+    exec(compile("\n" * 100_000 + _accelerations_source(shapes, name), __file__, "exec"), ns)
+    return ns[name]
+
+
+accelerations_k = _accelerations_kernel(SPECIALISED_MODES, cache=True)
+
+_SLOW_ARGS = "x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, v, sv, w, tip, slope, gravity, damping, M, H, work"
+
+
+def _slow_mass_bias_source(shapes=SPECIALISED_MODES) -> str:
+    """Source of :func:`slow_mass_bias_k`: generated code per shape, :func:`mass_bias_k` otherwise."""
+    src = ["@njit(**_OPTS)", f"def slow_mass_bias_k({_SLOW_ARGS}):",
+           '    """``M(theta, 0)`` and ``H(theta, dtheta, 0, 0)``: the undeformed arm (slow quantities, Eqs. 5-8).',
+           "",
+           "    ``x``, ``xd`` (N,) must hold the angles and joint rates with zero modal",
+           "    coordinates and rates (only their first n entries are read by the generated",
+           "    code); writes ``M`` (N, N) and ``H`` (N,) in the public order, as",
+           "    :func:`mass_bias_k` does at that state.  The controller evaluates this on its",
+           "    design model every control period (decoupling law, slow manifold).",
+           '    """']
+    src += [f"    {name} = _borrow({name})" for name in _SLOW_ARGS.split(", ")]
+    src.append("    n = nmodes.shape[0]")
+    kw = "if"
+    for modes in shapes:
+        n = len(modes)
+        cond = [f"n == {n}"] + [f"nmodes[{i}] == {m}" for i, m in enumerate(modes)]
+        cond += [f"off[{i}] == {n + sum(modes[:i])}" for i in range(n)] + [f"x.shape[0] == {n + sum(modes)}"]
+        src.append(f"    {kw} " + " and ".join(cond) + ":")
+        src += ["        " + line for line in _specialised_lines(tuple(modes), rigid=True)]
+        kw = "elif"
+    src += ["    else:", f"        mass_bias_k({_SLOW_ARGS})", ""]
+    return "\n".join(src)
+
+
+def _slow_mass_bias_kernel():
+    ns = dict(globals())
+    # attributed past the end of this file (after accelerations_k's lines) for numba's on-disk cache
+    exec(compile("\n" * 200_000 + _slow_mass_bias_source(), __file__, "exec"), ns)
+    return ns["slow_mass_bias_k"]
+
+
+slow_mass_bias_k = _slow_mass_bias_kernel()
+
+
+@njit(cache=True)
+def tip_positions_k(x, nmodes, off, length, tip, slope, out):
+    """World positions of the tip of every link (n, 2) at configuration ``x``.
+
+    ``o_{i+1} = o_i + R(alpha_i) [l_i, w_i(l_i)]`` with ``alpha_i`` the link-frame angle.
+    """
+    n = nmodes.shape[0]
+    ox = 0.0
+    oy = 0.0
+    alpha = 0.0
+    for i in range(n):
+        alpha += x[i]
+        d = 0.0
+        ds = 0.0
+        for j in range(nmodes[i]):
+            d += tip[i, j] * x[off[i] + j]
+            ds += slope[i, j] * x[off[i] + j]
+        ca = np.cos(alpha)
+        sa = np.sin(alpha)
+        ox += ca * length[i] - sa * d
+        oy += sa * length[i] + ca * d
+        out[i, 0] = ox
+        out[i, 1] = oy
+        alpha += ds
+
+
+@njit(cache=True)
+def potential_gravity_k(x, nmodes, off, length, c0, c1, v, tip, slope, gravity):
+    """Gravitational potential energy ``-g . sum_i ∫ p dm`` of the whole arm."""
+    n = nmodes.shape[0]
+    ox = 0.0
+    oy = 0.0
+    alpha = 0.0
+    vg = 0.0
+    for i in range(n):
+        alpha += x[i]
+        d = 0.0
+        ds = 0.0
+        vq = 0.0
+        for j in range(nmodes[i]):
+            qj = x[off[i] + j]
+            d += tip[i, j] * qj
+            ds += slope[i, j] * qj
+            vq += v[i, j] * qj
+        ca = np.cos(alpha)
+        sa = np.sin(alpha)
+        cmx = c0[i] * ox + ca * c1[i] - sa * vq
+        cmy = c0[i] * oy + sa * c1[i] + ca * vq
+        vg -= gravity[0] * cmx + gravity[1] * cmy
+        ox += ca * length[i] - sa * d
+        oy += sa * length[i] + ca * d
+        alpha += ds
+    return vg

@@ -1,0 +1,134 @@
+"""[model] Plain NumPy reference of the assumed-modes dynamics, Eq. (1).
+
+The same equations as :mod:`flexarm.model._kernels`, assembled another way:
+instead of condensed modal integrals, every link is sampled at Gauss points
+and the mass matrix and bias forces are integrated from the point Jacobians,
+
+    M = sum_i [ ∫ rho_i J_i(s)^T J_i(s) ds + m_i J_i(l_i)^T J_i(l_i)
+                + J_i b_i b_i^T + Jh_i a_i a_i^T ],
+    H = sum_i [ ∫ rho_i J_i(s)^T a_i^b(s) ds + m_i J_i(l_i)^T a_i^b(l_i) ] + D qd,
+
+with ``a^b = Jdot xd`` the acceleration of the point when ``xdd = 0`` and
+``a_i``, ``b_i`` the rows with ``alpha_i = a_i . x`` (base frame of link i) and
+``alpha_i + w_i'(l_i) = b_i . x`` (tip cross-section).  Used by the tests and
+as readable documentation of the model; not for speed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["mass_bias", "accelerations", "energy", "tip_positions"]
+
+
+def _rot(alpha: float) -> np.ndarray:
+    c, s = np.cos(alpha), np.sin(alpha)
+    return np.array([[c, -s], [s, c]])
+
+
+_S = np.array([[0.0, -1.0], [1.0, 0.0]])  # rotation by +90 degrees
+
+
+def _walk(arm, x, xd):
+    """Yield per link: rows a, E, origin position/Jacobian/bias acceleration, rotation, shapes."""
+    n = arm.n_joints
+    N = arm.n_coordinates
+    arr = arm.arrays
+    a = np.zeros(N)
+    origin = np.zeros(2)
+    jo = np.zeros((2, N))
+    acc_o = -np.asarray(arm.gravity, dtype=float)
+    for i in range(n):
+        a = a.copy()
+        a[i] += 1.0
+        o, m = arr.off[i], arr.nmodes[i]
+        E = np.zeros((m, N))
+        E[np.arange(m), o + np.arange(m)] = 1.0
+        alpha, dal = a @ x, a @ xd
+        R = _rot(alpha)
+        modes = arm.mode_shapes[i]
+        yield i, a, E, origin, jo, acc_o, R, dal, modes
+        link = arm.links[i]
+        phi_l = modes.shape(np.array([link.length]))[:, 0]
+        slope_l = modes.shape(np.array([link.length]), 1)[:, 0]
+        q, dq = E @ x, E @ xd
+        r = np.array([link.length, phi_l @ q])
+        dr = np.array([0.0, phi_l @ dq])
+        jtip = jo + R @ (np.outer(_S @ r, a) + np.outer([0.0, 1.0], phi_l @ E))
+        acc_o = acc_o + R @ (-dal**2 * r + 2.0 * dal * (_S @ dr))
+        origin = origin + R @ r
+        jo = jtip
+        a = a + slope_l @ E
+
+
+def _point_terms(R, jo, acc_o, a, E, dal, phi, s, q, dq):
+    """Jacobians (k, 2, N) and bias accelerations (k, 2) of points at ``s`` on a link."""
+    w = phi.T @ q
+    dw = phi.T @ dq
+    r = np.stack([s, w], axis=1)
+    dr = np.stack([np.zeros_like(s), dw], axis=1)
+    Sr = r @ _S.T
+    local = Sr[:, :, None] * a[None, None, :] + np.array([0.0, 1.0])[None, :, None] * (phi.T @ E)[:, None, :]
+    J = jo[None] + np.einsum("ab,kbn->kan", R, local)
+    bias = acc_o[None] + (-dal**2 * r + 2.0 * dal * (dr @ _S.T)) @ R.T
+    return J, bias
+
+
+def mass_bias(arm, x, xd):
+    """``(M, H)`` of Eq. (1) by quadrature of point Jacobians (see module docstring)."""
+    x = np.asarray(x, dtype=float)
+    xd = np.asarray(xd, dtype=float)
+    N = arm.n_coordinates
+    M = np.zeros((N, N))
+    H = np.zeros(N)
+    for i, a, E, origin, jo, acc_o, R, dal, modes in _walk(arm, x, xd):
+        link = arm.links[i]
+        q, dq = E @ x, E @ xd
+        s, wq = modes.quadrature()
+        J, bias = _point_terms(R, jo, acc_o, a, E, dal, modes.shape(s), s, q, dq)
+        M += link.density * np.einsum("k,kan,kam->nm", wq, J, J)
+        H += link.density * np.einsum("k,kan,ka->n", wq, J, bias)
+        sl = np.array([link.length])
+        Jt, bt = _point_terms(R, jo, acc_o, a, E, dal, modes.shape(sl), sl, q, dq)
+        M += link.tip_mass * Jt[0].T @ Jt[0]
+        H += link.tip_mass * Jt[0].T @ bt[0]
+        b = a + modes.shape(sl, 1)[:, 0] @ E
+        M += link.tip_inertia * np.outer(b, b) + arm.hub_inertia[i] * np.outer(a, a)
+    H += arm.damping_matrix() @ xd
+    return M, H
+
+
+def accelerations(arm, x, xd, tau):
+    """``xdd`` solving ``M xdd = [tau; 0] - H - K x`` with :func:`numpy.linalg.solve`."""
+    M, H = mass_bias(arm, x, xd)
+    rhs = -H - arm.stiffness_matrix() @ np.asarray(x, dtype=float)
+    rhs[: arm.n_joints] += np.asarray(tau, dtype=float)
+    return np.linalg.solve(M, rhs)
+
+
+def tip_positions(arm, x):
+    """Tip position of every link, (n, 2)."""
+    x = np.asarray(x, dtype=float)
+    out = []
+    for i, a, E, origin, jo, acc_o, R, dal, modes in _walk(arm, x, np.zeros_like(x)):
+        link = arm.links[i]
+        d = modes.shape(np.array([link.length]))[:, 0] @ (E @ x)
+        out.append(origin + R @ np.array([link.length, d]))
+    return np.array(out)
+
+
+def energy(arm, x, xd):
+    """``T + V``: kinetic, elastic and gravitational energy by quadrature."""
+    x = np.asarray(x, dtype=float)
+    xd = np.asarray(xd, dtype=float)
+    M, _ = mass_bias(arm, x, np.zeros_like(xd))
+    g = np.asarray(arm.gravity, dtype=float)
+    vg = 0.0
+    for i, a, E, origin, jo, acc_o, R, dal, modes in _walk(arm, x, xd):
+        link = arm.links[i]
+        q = E @ x
+        s, wq = modes.quadrature()
+        pts = origin[None] + np.stack([s, modes.shape(s).T @ q], axis=1) @ R.T
+        tip = origin + R @ np.array([link.length, modes.shape(np.array([link.length]))[:, 0] @ q])
+        vg -= link.density * (wq @ pts) @ g + link.tip_mass * tip @ g
+    return 0.5 * xd @ M @ xd + 0.5 * x @ arm.stiffness_matrix() @ x + vg

@@ -1,0 +1,416 @@
+"""[model] The planar n-flexible-link arm: parameters and the assumed-modes dynamics, Eq. (1).
+
+Reference: Y. Liu, H. Liu, Y. Meng, "Active Disturbance Rejection Control for a
+Multiple-Flexible-Link Manipulator", J. Harbin Inst. Technol. 25(1):18-28, 2018,
+section 2.1; A. De Luca, B. Siciliano, "Closed-form dynamic model of planar
+multilink lightweight robots", IEEE Trans. SMC 21(4):826-839, 1991.
+
+Kinematics
+----------
+Link ``i`` is an inextensible Euler-Bernoulli beam clamped to its hub at joint
+``i``.  Its frame is rotated by ``alpha_i = theta_1 + ... + theta_i + sum_{k<i}
+w_k'(l_k)``; a point at distance ``s`` along the link sits at
+``o_i + R(alpha_i) [s, w_i(s)]`` with ``w_i(s) = sum_j phi_ij(s) q_ij`` and
+link ``i+1`` starts at the tip of link ``i``.  Lumped mass ``m_i`` (joint
+``i+1`` or, for the last link, the payload) and rotary inertia ``J_i`` sit at the
+tip of link ``i``; an optional hub inertia turns with link ``i``'s base frame.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from functools import cached_property
+
+import numpy as np
+import scipy.linalg
+
+from . import _kernels as _k
+from .._validation import choice, in_interval, integer_at_least, nonnegative, per_joint, positive
+from .modes import ClampedMassModes, clamped_mass_modes
+
+__all__ = ["Link", "FlexibleArm", "ArmArrays"]
+
+MODE_BOUNDARIES = ("payload", "carried")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Link:
+    """One flexible link, SI units.
+
+    Parameters
+    ----------
+    length : float
+        ``l_i`` (m), > 0.
+    density : float
+        Linear density ``rho_i`` (kg/m), > 0.
+    rigidity : float
+        Bending rigidity ``EI_i`` (N m^2), > 0.
+    tip_mass : float
+        Lumped mass ``m_i`` at the tip (joint ``i+1``, or the payload for the last link), kg, >= 0.
+    tip_inertia : float
+        Rotary inertia of that mass about the tip (kg m^2), >= 0.
+    """
+
+    length: float
+    density: float
+    rigidity: float
+    tip_mass: float = 0.0
+    tip_inertia: float = 0.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "length", positive("length", self.length))
+        object.__setattr__(self, "density", positive("density", self.density))
+        object.__setattr__(self, "rigidity", positive("rigidity", self.rigidity))
+        object.__setattr__(self, "tip_mass", nonnegative("tip_mass", self.tip_mass))
+        object.__setattr__(self, "tip_inertia", nonnegative("tip_inertia", self.tip_inertia))
+
+    @property
+    def mass(self) -> float:
+        """Mass of the beam alone, ``rho l`` (kg)."""
+        return self.density * self.length
+
+
+@dataclass(frozen=True)
+class ArmArrays:
+    """Arrays consumed by the compiled kernels (see :mod:`flexarm.model._kernels`)."""
+
+    nmodes: np.ndarray
+    off: np.ndarray
+    length: np.ndarray
+    c0: np.ndarray
+    c1: np.ndarray
+    c2: np.ndarray
+    jtip: np.ndarray
+    jhub: np.ndarray
+    v: np.ndarray
+    sv: np.ndarray
+    w: np.ndarray
+    tip: np.ndarray
+    slope: np.ndarray
+    gravity: np.ndarray
+    damping: np.ndarray
+    stiff: np.ndarray
+
+    def dynamics_args(self) -> tuple:
+        """Arguments of :func:`mass_bias_k` after ``x, xd`` and before the outputs."""
+        return (
+            self.nmodes, self.off, self.length, self.c0, self.c1, self.c2, self.jtip, self.jhub,
+            self.v, self.sv, self.w, self.tip, self.slope, self.gravity, self.damping,
+        )
+
+
+class FlexibleArm:
+    """Planar arm of ``n`` flexible links modelled with clamped-mass assumed modes.
+
+    Parameters
+    ----------
+    links : sequence of Link
+        The links from the base outwards.
+    modes : int or sequence of int
+        Assumed modes per link (>= 1); a sequence gives one count per link.
+    damping_ratio : float
+        Viscous modal damping ratio ``zeta`` in [0, 1): ``D = diag(2 zeta omega_ij m_ij)``
+        with the clamped-mass mode's frequency and modal mass.
+    mode_boundary : {"payload", "carried"}
+        Boundary condition of the mode shapes.  ``"payload"`` (the paper's): link
+        ``i``'s tip carries ``m_i`` and ``J_i`` only.  ``"carried"`` (De Luca &
+        Siciliano 1991): link ``i``'s tip carries everything outboard of it
+        (masses, hub inertias and rotary inertia about the tip in the straight
+        configuration).
+    hub_inertia : sequence of float, optional
+        Hub inertia at each joint (kg m^2, >= 0), turning with link ``i``'s base frame.
+    gravity : sequence of 2 floats, optional
+        Gravity vector in the base frame (m/s^2) for an arm in a vertical plane.
+        Default: horizontal plane, no gravity (the paper's case).
+
+    Notes
+    -----
+    Generalised coordinates ``x = [theta_1..theta_n, q_11..q_1m, q_21.., ...]``.
+    Modes are normalised to ``phi_ij(l_i) = 1``: ``q_ij`` is metres of tip
+    deflection and the tip deflection of link ``i`` is ``sum_j q_ij``.
+    """
+
+    def __init__(
+        self,
+        links: Sequence[Link],
+        modes: int | Sequence[int] = 2,
+        damping_ratio: float = 0.0,
+        mode_boundary: str = "payload",
+        hub_inertia: Sequence[float] | None = None,
+        gravity: Sequence[float] | None = None,
+    ):
+        links = tuple(links)
+        if len(links) < 1:
+            raise ValueError("links must hold at least one Link, got 0")
+        for i, link in enumerate(links):
+            if not isinstance(link, Link):
+                raise ValueError(f"links[{i}] must be a flexarm.Link, got {type(link).__name__}")
+        n = len(links)
+        counts = per_joint("modes", modes, n, lambda name, v: integer_at_least(name, v, 1))
+        self.links = links
+        self.modes = counts
+        self.damping_ratio = in_interval("damping_ratio", damping_ratio, 0.0, 1.0)
+        self.mode_boundary = choice("mode_boundary", mode_boundary, MODE_BOUNDARIES)
+        self.hub_inertia = (0.0,) * n if hub_inertia is None else per_joint("hub_inertia", hub_inertia, n, nonnegative)
+        if gravity is None:
+            grav = (0.0, 0.0)
+        else:
+            grav = tuple(gravity)
+            if len(grav) != 2:
+                raise ValueError(f"gravity must have 2 entries (x, y in the base frame), got {len(grav)}")
+            for i, g in enumerate(grav):
+                gv = float(g)
+                if not np.isfinite(gv):
+                    raise ValueError(f"gravity[{i}] = {g!r} is out of range: must be finite")
+            grav = tuple(float(g) for g in grav)
+        self.gravity = grav
+
+    # ------------------------------------------------------------------ basics
+    def __repr__(self) -> str:
+        return (
+            f"FlexibleArm(links={list(self.links)!r}, modes={list(self.modes)!r}, damping_ratio={self.damping_ratio!r}, "
+            f"mode_boundary={self.mode_boundary!r}, hub_inertia={list(self.hub_inertia)!r}, gravity={list(self.gravity)!r})"
+        )
+
+    @property
+    def n_joints(self) -> int:
+        """Number of links/joints ``n``."""
+        return len(self.links)
+
+    @property
+    def n_modes(self) -> int:
+        """Total number of modal coordinates ``sum_i m_i``."""
+        return int(sum(self.modes))
+
+    @property
+    def n_coordinates(self) -> int:
+        """``N = n + sum_i m_i``."""
+        return self.n_joints + self.n_modes
+
+    def coordinate_labels(self) -> list[str]:
+        """Names of the generalised coordinates: ``theta1..thetan, q11, q12, ...``."""
+        labels = [f"theta{i + 1}" for i in range(self.n_joints)]
+        for i, m in enumerate(self.modes):
+            labels += [f"q{i + 1}{j + 1}" if m < 10 else f"q{i + 1}_{j + 1}" for j in range(m)]
+        return labels
+
+    def replace(self, **changes) -> "FlexibleArm":
+        """A copy with some constructor arguments changed (``links``, ``modes``, ...)."""
+        kwargs = dict(
+            links=self.links, modes=self.modes, damping_ratio=self.damping_ratio,
+            mode_boundary=self.mode_boundary, hub_inertia=self.hub_inertia, gravity=self.gravity,
+        )
+        kwargs.update(changes)
+        return FlexibleArm(**kwargs)
+
+    def with_payload_increase(self, increase: float) -> "FlexibleArm":
+        """Add ``increase`` kg to every lumped tip mass (section 4.2: ``m_i = m_i0 + dM_p``)."""
+        inc = nonnegative("payload_increase", increase)
+        return self.replace(links=[replace(link, tip_mass=link.tip_mass + inc) for link in self.links])
+
+    def to_dict(self) -> dict:
+        """Plain-data description (the TOML layout of :func:`flexarm.model.io.load_arm`)."""
+        return {
+            "arm": {
+                "modes": list(self.modes), "damping_ratio": self.damping_ratio, "mode_boundary": self.mode_boundary,
+                "hub_inertia": list(self.hub_inertia), "gravity": list(self.gravity),
+            },
+            "link": [
+                {"length": k.length, "density": k.density, "rigidity": k.rigidity, "tip_mass": k.tip_mass,
+                 "tip_inertia": k.tip_inertia}
+                for k in self.links
+            ],
+        }
+
+    # ------------------------------------------------------------------ modes
+    def boundary_conditions(self) -> list[tuple[float, float]]:
+        """Tip mass and rotary inertia used as boundary condition of each link's modes."""
+        out = []
+        n = self.n_joints
+        for i, link in enumerate(self.links):
+            mass, inertia = link.tip_mass, link.tip_inertia
+            if self.mode_boundary == "carried":
+                dist = 0.0  # distance from link i's tip to the root of link k (straight arm)
+                for k in range(i + 1, n):
+                    lk = self.links[k]
+                    mass += lk.mass + lk.tip_mass
+                    inertia += self.hub_inertia[k] + lk.tip_inertia
+                    inertia += lk.density * ((dist + lk.length) ** 3 - dist**3) / 3.0
+                    inertia += lk.tip_mass * (dist + lk.length) ** 2
+                    dist += lk.length
+            out.append((mass, inertia))
+        return out
+
+    @cached_property
+    def mode_shapes(self) -> tuple[ClampedMassModes, ...]:
+        """Clamped-mass mode shapes of every link (:class:`flexarm.model.modes.ClampedMassModes`)."""
+        return tuple(
+            clamped_mass_modes(m, link.length, link.density, link.rigidity, bm, bj)
+            for m, link, (bm, bj) in zip(self.modes, self.links, self.boundary_conditions())
+        )
+
+    def mode_frequencies(self) -> list[np.ndarray]:
+        """Clamped-mass mode frequencies of each link (rad/s), one array per link."""
+        return [modes.frequencies.copy() for modes in self.mode_shapes]
+
+    # ------------------------------------------------------------------ arrays
+    @cached_property
+    def arrays(self) -> ArmArrays:
+        """Condensed modal integrals and parameters for the compiled kernels."""
+        n = self.n_joints
+        mmax = max(self.modes)
+        N = self.n_coordinates
+        nmodes = np.array(self.modes, dtype=np.int64)
+        off = n + np.concatenate([[0], np.cumsum(nmodes)[:-1]]).astype(np.int64)
+        length = np.array([k.length for k in self.links])
+        rho = np.array([k.density for k in self.links])
+        mt = np.array([k.tip_mass for k in self.links])
+        c0 = rho * length + mt
+        c1 = rho * length**2 / 2 + mt * length
+        c2 = rho * length**3 / 3 + mt * length**2
+        v = np.zeros((n, mmax))
+        sv = np.zeros((n, mmax))
+        w = np.zeros((n, mmax, mmax))
+        tip = np.zeros((n, mmax))
+        slope = np.zeros((n, mmax))
+        damping = np.zeros(N)
+        stiff = np.zeros((N, N))
+        for i, (modes, link) in enumerate(zip(self.mode_shapes, self.links)):
+            m = modes.count
+            g = modes.integrals()
+            v[i, :m] = link.density * g["int_phi"] + link.tip_mass * g["tip"]
+            sv[i, :m] = link.density * g["int_s_phi"] + link.tip_mass * link.length * g["tip"]
+            w[i, :m, :m] = link.density * g["int_phi_phi"] + link.tip_mass * np.outer(g["tip"], g["tip"])
+            tip[i, :m] = g["tip"]
+            slope[i, :m] = g["tip_slope"]
+            o = off[i]
+            stiff[o:o + m, o:o + m] = link.rigidity * g["int_dd_dd"]
+            damping[o:o + m] = 2.0 * self.damping_ratio * modes.frequencies * modes.modal_masses()
+        return ArmArrays(
+            nmodes=nmodes, off=off, length=length, c0=c0, c1=c1, c2=c2,
+            jtip=np.array([k.tip_inertia for k in self.links]), jhub=np.array(self.hub_inertia, dtype=float),
+            v=v, sv=sv, w=w, tip=tip, slope=slope, gravity=np.array(self.gravity, dtype=float),
+            damping=damping, stiff=stiff,
+        )
+
+    # ------------------------------------------------------------------ dynamics
+    def _state(self, x, name="x") -> np.ndarray:
+        x = np.ascontiguousarray(x, dtype=float)
+        if x.shape != (self.n_coordinates,):
+            raise ValueError(f"{name} must have shape ({self.n_coordinates},) = [theta (n), q (sum m)], got {x.shape}")
+        return x
+
+    def _mass_bias(self, x, xd):
+        N = self.n_coordinates
+        M = np.empty((N, N))
+        H = np.empty(N)
+        work = np.empty((_k.WORK_ROWS, N))
+        _k.mass_bias_k(x, xd, *self.arrays.dynamics_args(), M, H, work)
+        return M, H
+
+    def mass_matrix(self, x) -> np.ndarray:
+        """Mass matrix ``M(theta, q)`` of Eq. (1), (N, N), symmetric positive definite."""
+        x = self._state(x)
+        return self._mass_bias(x, np.zeros_like(x))[0]
+
+    def bias_forces(self, x, xd) -> np.ndarray:
+        """``H(theta, dtheta, q, dq)`` of Eq. (1), (N,): Coriolis, centrifugal, gravity and viscous damping.
+
+        Everything in Eq. (1) except ``K q`` and ``tau``.
+        """
+        return self._mass_bias(self._state(x), self._state(xd, "xd"))[1]
+
+    def stiffness_matrix(self) -> np.ndarray:
+        """Stiffness ``K`` of Eq. (1) on the full coordinates (N, N), zero theta rows and columns."""
+        return self.arrays.stiff.copy()
+
+    def damping_matrix(self) -> np.ndarray:
+        """Viscous modal damping ``D = diag(2 zeta omega_ij m_ij)`` on the full coordinates (N, N)."""
+        return np.diag(self.arrays.damping)
+
+    def accelerations(self, x, xd, tau) -> np.ndarray:
+        """``xdd`` from ``M xdd + H + K x = [tau; 0]`` (Eq. 1), (N,)."""
+        x = self._state(x)
+        xd = self._state(xd, "xd")
+        tau = np.ascontiguousarray(tau, dtype=float)
+        if tau.shape != (self.n_joints,):
+            raise ValueError(f"tau must have shape ({self.n_joints},), got {tau.shape}")
+        N = self.n_coordinates
+        out = np.empty(N)
+        ok = _k.accelerations_k(
+            x, xd, tau, *self.arrays.dynamics_args(), self.arrays.stiff,
+            np.empty((N, N)), np.empty(N), np.empty(N), np.empty((N, N)), np.empty((_k.WORK_ROWS, N)), out,
+        )
+        if not ok:
+            raise FloatingPointError("mass matrix is not positive definite at this state")
+        return out
+
+    def kinetic_energy(self, x, xd) -> float:
+        """``T = xd^T M xd / 2`` (J)."""
+        xd = self._state(xd, "xd")
+        return 0.5 * float(xd @ self.mass_matrix(x) @ xd)
+
+    def potential_energy(self, x) -> float:
+        """Elastic plus gravitational potential ``V = q^T K q / 2 - g . sum ∫ p dm`` (J)."""
+        x = self._state(x)
+        a = self.arrays
+        vg = _k.potential_gravity_k(x, a.nmodes, a.off, a.length, a.c0, a.c1, a.v, a.tip, a.slope, a.gravity)
+        return 0.5 * float(x @ a.stiff @ x) + vg
+
+    def energy(self, x, xd) -> float:
+        """Total mechanical energy ``T + V`` (J)."""
+        return self.kinetic_energy(x, xd) + self.potential_energy(x)
+
+    def tip_positions(self, x) -> np.ndarray:
+        """Position of the tip of every link in the base frame, (n, 2), m."""
+        x = self._state(x)
+        a = self.arrays
+        out = np.empty((self.n_joints, 2))
+        _k.tip_positions_k(x, a.nmodes, a.off, a.length, a.tip, a.slope, out)
+        return out
+
+    def end_effector(self, x) -> np.ndarray:
+        """End-effector (payload) position, (2,), m."""
+        return self.tip_positions(x)[-1]
+
+    def tip_deflections(self, x) -> np.ndarray:
+        """Tip deflection ``w_i(l_i) = sum_j q_ij`` of every link, (n,), m."""
+        x = self._state(x)
+        a = self.arrays
+        return np.array([a.tip[i, : a.nmodes[i]] @ x[a.off[i]: a.off[i] + a.nmodes[i]] for i in range(self.n_joints)])
+
+    def deflection(self, link: int, x, s) -> np.ndarray:
+        """Deflection ``w_i(s)`` of link ``link`` (0-based) at positions ``s`` (m)."""
+        x = self._state(x)
+        a = self.arrays
+        o, m = a.off[link], a.nmodes[link]
+        return x[o:o + m] @ self.mode_shapes[link].shape(s)
+
+    def configuration(self, theta) -> np.ndarray:
+        """Full coordinate vector for joint angles ``theta`` and zero deflection."""
+        theta = np.asarray(theta, dtype=float)
+        if theta.shape != (self.n_joints,):
+            raise ValueError(f"theta must have shape ({self.n_joints},), got {theta.shape}")
+        x = np.zeros(self.n_coordinates)
+        x[: self.n_joints] = theta
+        return x
+
+    # ------------------------------------------------------------------ linear analysis
+    def natural_frequencies(self, theta, joints: str = "free") -> np.ndarray:
+        """Natural frequencies of the flexible motion at joint angles ``theta`` (rad/s, sorted).
+
+        ``joints="free"``: ``sqrt(eig(N_qq K))`` with ``N = M^-1`` at ``q = 0``
+        (section 2.2; zero joint torque, the joints move).  ``joints="locked"``:
+        ``sqrt(eig(M_qq^-1 K))`` (joints clamped).  Solved as the symmetric
+        generalised problem ``K z = omega^2 S z`` with ``S = N_qq^-1 = M_qq -
+        M_qtheta M_thetatheta^-1 M_thetaq`` (free) or ``S = M_qq`` (locked).
+        """
+        choice("joints", joints, ("free", "locked"))
+        M = self.mass_matrix(self.configuration(theta))
+        n = self.n_joints
+        Mtt, Mtq, Mqq = M[:n, :n], M[:n, n:], M[n:, n:]
+        S = Mqq - Mtq.T @ np.linalg.solve(Mtt, Mtq) if joints == "free" else Mqq
+        K = self.arrays.stiff[n:, n:]
+        lam = scipy.linalg.eigh(K, S, eigvals_only=True)
+        return np.sqrt(np.clip(np.sort(lam), 0.0, None))

@@ -1,0 +1,98 @@
+"""[model] Reading and writing arm descriptions as TOML.
+
+Layout::
+
+    [arm]                       # optional table
+    modes = 2                   # int or one per link
+    damping_ratio = 0.0
+    mode_boundary = "payload"   # or "carried"
+    hub_inertia = [0.0, 0.0]    # kg m^2, one per joint
+    gravity = [0.0, -9.81]      # m/s^2, omit for a horizontal arm
+
+    [[link]]                    # one table per link, base outwards
+    length = 2.0                # m
+    density = 10.0              # kg/m
+    rigidity = 5184.0           # N m^2
+    tip_mass = 10.0             # kg
+    tip_inertia = 0.0           # kg m^2
+
+Unknown keys are rejected with a message naming them.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+from .arm import FlexibleArm, Link
+
+__all__ = ["load_arm", "arm_from_dict", "arm_to_toml", "save_arm", "read_toml"]
+
+_ARM_KEYS = {"modes", "damping_ratio", "mode_boundary", "hub_inertia", "gravity"}
+_LINK_KEYS = {"length", "density", "rigidity", "tip_mass", "tip_inertia"}
+
+
+def arm_from_dict(data: dict) -> FlexibleArm:
+    """Build a :class:`FlexibleArm` from the TOML layout (see module docstring)."""
+    unknown = set(data) - {"arm", "link"}
+    if unknown:
+        raise ValueError(f"unknown top-level key(s) {sorted(unknown)}: allowed are 'arm' and 'link'")
+    arm_table = dict(data.get("arm", {}))
+    unknown = set(arm_table) - _ARM_KEYS
+    if unknown:
+        raise ValueError(f"unknown key(s) {sorted(unknown)} in [arm]: allowed are {sorted(_ARM_KEYS)}")
+    links = data.get("link")
+    if not isinstance(links, list) or not links:
+        raise ValueError("link: at least one [[link]] table is required")
+    built = []
+    for i, table in enumerate(links):
+        unknown = set(table) - _LINK_KEYS
+        if unknown:
+            raise ValueError(f"unknown key(s) {sorted(unknown)} in link {i + 1}: allowed are {sorted(_LINK_KEYS)}")
+        missing = {"length", "density", "rigidity"} - set(table)
+        if missing:
+            raise ValueError(f"link {i + 1}: missing required key(s) {sorted(missing)}")
+        try:
+            built.append(Link(**table))
+        except ValueError as exc:
+            raise ValueError(f"link {i + 1}: {exc}") from None
+    return FlexibleArm(links=built, **arm_table)
+
+
+def read_toml(path, what: str = "file") -> dict:
+    """Parse a TOML file; a missing file or invalid TOML is a ``ValueError`` naming ``what`` and the path."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{what} = {str(path)!r} is not allowed: must be an existing .toml file")
+    with path.open("rb") as fh:
+        try:
+            return tomllib.load(fh)
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{path}: not valid TOML: {exc}") from None
+
+
+def load_arm(path) -> FlexibleArm:
+    """Load an arm from a TOML file."""
+    return arm_from_dict(read_toml(path, "arm file"))
+
+
+def _fmt(value) -> str:
+    if isinstance(value, str):
+        return f'"{value}"'
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_fmt(v) for v in value) + "]"
+    return repr(value)
+
+
+def arm_to_toml(arm: FlexibleArm) -> str:
+    """TOML text of an arm, readable by :func:`load_arm`."""
+    d = arm.to_dict()
+    lines = ["[arm]"] + [f"{k} = {_fmt(v)}" for k, v in d["arm"].items()]
+    for link in d["link"]:
+        lines += ["", "[[link]]"] + [f"{k} = {_fmt(v)}" for k, v in link.items()]
+    return "\n".join(lines) + "\n"
+
+
+def save_arm(arm: FlexibleArm, path) -> None:
+    """Write an arm to a TOML file."""
+    Path(path).write_text(arm_to_toml(arm))

@@ -1,0 +1,246 @@
+"""[model] Clamped-mass mode shapes of an Euler-Bernoulli beam.
+
+Each link of the arm is discretised by the assumed-modes method (section 2.1 of
+Liu, Liu & Meng 2018, and their Refs. [1, 3, 4]) with the eigenfunctions of a
+beam clamped at the joint and carrying, at its tip, a point mass ``M`` and a
+rotary inertia ``J`` (the *clamped-mass* modes of De Luca & Siciliano 1991).
+
+Beam equation and boundary conditions (``s`` along the link, ``w(s, t)`` the
+transverse deflection)::
+
+    EI w'''' + rho w_tt = 0,
+    w(0) = w'(0) = 0,
+    EI w''(l) = -J w_tt'(l),        EI w'''(l) = M w_tt(l).
+
+With ``w = phi(s) exp(i omega t)`` and ``beta^4 = omega^2 rho / EI`` this gives
+``phi'' (l) = J beta^4/rho phi'(l)`` and ``phi'''(l) = -M beta^4/rho phi(l)``.
+
+Numerics
+--------
+The shape is written in the well-conditioned basis
+``{exp(x (xi - 1)), exp(-x xi), cos(x xi), sin(x xi)}`` with ``xi = s/l`` and
+``x = beta l``, so no ``cosh - sinh`` cancellation happens even for high modes.
+The frequency equation is the determinant of the 4 x 4 boundary matrix in this
+basis (rows scaled to be O(1)); its roots are bracketed by a scan and refined
+with :func:`scipy.optimize.brentq`, so any number of modes is available without
+tables.  Shapes are normalised so that ``phi(l) = 1``: the modal coordinate
+``q_ij`` is then the tip deflection (m) contributed by mode ``j``.
+Modal integrals are computed by composite Gauss-Legendre quadrature.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import brentq
+
+__all__ = ["ClampedMassModes", "clamped_mass_roots", "clamped_mass_modes"]
+
+_SCAN_STEP = 0.02
+_QUAD_PANELS = 8
+_QUAD_POINTS = 24
+
+
+def _boundary_matrix(x: float, mass_ratio: float, inertia_ratio: float) -> np.ndarray:
+    """Scaled boundary-condition matrix of the clamped-mass beam at ``x = beta l``.
+
+    ``mass_ratio = M / (rho l)`` and ``inertia_ratio = J / (rho l^3)``.
+    Rows: ``phi(0)``, ``phi'(0)/beta``, ``phi''(l)/beta^2 - j x^3 phi'(l)/beta``
+    and ``phi'''(l)/beta^3 + mu x phi(l)``, the last two divided by
+    ``1 + j x^3`` and ``1 + mu x`` so that every entry is O(1).
+    """
+    ex = np.exp(-x)
+    c, s = np.cos(x), np.sin(x)
+    jx3 = inertia_ratio * x**3
+    mx = mass_ratio * x
+    r3 = np.array([1.0 - jx3, ex * (1.0 + jx3), -c + jx3 * s, -s - jx3 * c]) / (1.0 + jx3)
+    r4 = np.array([1.0 + mx, ex * (-1.0 + mx), s + mx * c, -c + mx * s]) / (1.0 + mx)
+    return np.array([[ex, 1.0, 1.0, 0.0], [ex, -1.0, 0.0, 1.0], r3, r4])
+
+
+def _frequency_function(x: float, mass_ratio: float, inertia_ratio: float) -> float:
+    return float(np.linalg.det(_boundary_matrix(x, mass_ratio, inertia_ratio)))
+
+
+def clamped_mass_roots(count: int, mass_ratio: float = 0.0, inertia_ratio: float = 0.0) -> np.ndarray:
+    """First ``count`` roots ``beta_j l`` of the clamped-mass frequency equation.
+
+    Parameters
+    ----------
+    count : int
+        Number of roots (modes), >= 1.
+    mass_ratio : float
+        Tip mass over beam mass, ``M / (rho l)`` (>= 0).
+    inertia_ratio : float
+        Tip rotary inertia over ``rho l^3`` (>= 0).
+
+    Returns
+    -------
+    numpy.ndarray
+        Increasing roots ``x_j = beta_j l``; ``omega_j = x_j^2 sqrt(EI / (rho l^4))``.
+
+    Notes
+    -----
+    For ``M = J = 0`` this is the cantilever equation ``1 + cos x cosh x = 0``
+    (roots 1.87510, 4.69409, 7.85476, ...).  Roots are bracketed by a sign scan
+    with step 0.02 (consecutive roots are more than ``pi/2`` apart for this
+    Sturm-Liouville problem) and refined with Brent's method to 1e-14.
+    """
+    if int(count) != count or count < 1:
+        raise ValueError(f"count must be an integer >= 1, got {count!r}")
+    if not (np.isfinite(mass_ratio) and mass_ratio >= 0):
+        raise ValueError(f"mass_ratio must be finite and >= 0, got {mass_ratio!r}")
+    if not (np.isfinite(inertia_ratio) and inertia_ratio >= 0):
+        raise ValueError(f"inertia_ratio must be finite and >= 0, got {inertia_ratio!r}")
+    roots: list[float] = []
+    a = 1e-3
+    fa = _frequency_function(a, mass_ratio, inertia_ratio)
+    while len(roots) < count:
+        b = a + _SCAN_STEP
+        fb = _frequency_function(b, mass_ratio, inertia_ratio)
+        if fa == 0.0:
+            roots.append(a)
+        elif fa * fb < 0.0:
+            roots.append(brentq(_frequency_function, a, b, args=(mass_ratio, inertia_ratio), xtol=1e-14, rtol=1e-15))
+        a, fa = b, fb
+        if a > 10.0 * (count + 2) * np.pi:  # pragma: no cover - cannot happen for a physical beam
+            raise RuntimeError("clamped-mass frequency equation: roots not found")
+    return np.array(roots)
+
+
+def _basis(x: float, xi: np.ndarray, order: int) -> np.ndarray:
+    """Basis functions and their ``order``-th xi-derivatives divided by x**order: (4, len(xi))."""
+    e1 = np.exp(x * (xi - 1.0))
+    e2 = np.exp(-x * xi) * (-1.0) ** order
+    k = order % 4
+    cx, sx = np.cos(x * xi), np.sin(x * xi)
+    cos_d = [cx, -sx, -cx, sx][k]
+    sin_d = [sx, cx, -sx, -cx][k]
+    return np.array([e1, e2, cos_d, sin_d])
+
+
+@dataclass(frozen=True)
+class ClampedMassModes:
+    """Clamped-mass mode shapes of one link, normalised to ``phi_j(l) = 1``.
+
+    Attributes
+    ----------
+    length, density, rigidity : float
+        ``l`` (m), ``rho`` (kg/m) and ``EI`` (N m^2) of the link.
+    boundary_mass, boundary_inertia : float
+        Tip mass ``M`` (kg) and rotary inertia ``J`` (kg m^2) used as boundary
+        condition of the eigenproblem.
+    roots : numpy.ndarray
+        ``beta_j l`` for each mode.
+    coefficients : numpy.ndarray
+        ``(m, 4)`` coefficients of each shape in the basis
+        ``exp(x(xi-1)), exp(-x xi), cos(x xi), sin(x xi)``.
+    """
+
+    length: float
+    density: float
+    rigidity: float
+    boundary_mass: float
+    boundary_inertia: float
+    roots: np.ndarray
+    coefficients: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return len(self.roots)
+
+    @property
+    def frequencies(self) -> np.ndarray:
+        """Natural frequencies ``omega_j = (beta_j l)^2 sqrt(EI / (rho l^4))`` in rad/s."""
+        return self.roots**2 * np.sqrt(self.rigidity / (self.density * self.length**4))
+
+    def shape(self, s: np.ndarray, derivative: int = 0) -> np.ndarray:
+        """``d^k phi_j / ds^k`` at positions ``s`` (m): array ``(m, len(s))``."""
+        s = np.atleast_1d(np.asarray(s, dtype=float))
+        xi = s / self.length
+        out = np.empty((self.count, s.size))
+        for j, (x, c) in enumerate(zip(self.roots, self.coefficients)):
+            out[j] = c @ _basis(x, xi, derivative) * (x / self.length) ** derivative
+        return out
+
+    def quadrature(self) -> tuple[np.ndarray, np.ndarray]:
+        """Composite Gauss-Legendre nodes and weights on ``[0, l]``."""
+        return _quadrature(self.length)
+
+    def integrals(self) -> dict[str, np.ndarray]:
+        """Modal integrals over the beam alone (no tip mass), by Gauss quadrature.
+
+        Returns a dict with ``int_phi`` = ∫phi ds, ``int_s_phi`` = ∫ s phi ds,
+        ``int_phi_phi`` = ∫ phi phi^T ds, ``int_dd_dd`` = ∫ phi'' phi''^T ds,
+        ``tip`` = phi(l), ``tip_slope`` = phi'(l).
+        """
+        s, w = self.quadrature()
+        phi = self.shape(s)
+        dd = self.shape(s, 2)
+        return {
+            "int_phi": phi @ w,
+            "int_s_phi": phi @ (w * s),
+            "int_phi_phi": (phi * w) @ phi.T,
+            "int_dd_dd": (dd * w) @ dd.T,
+            "tip": self.shape(np.array([self.length]))[:, 0],
+            "tip_slope": self.shape(np.array([self.length]), 1)[:, 0],
+        }
+
+    def modal_masses(self) -> np.ndarray:
+        """Modal masses of the boundary-value problem the modes solve (kg).
+
+        ``m_j = rho ∫ phi_j^2 ds + M phi_j(l)^2 + J phi_j'(l)^2``; with it the
+        modal stiffness is ``omega_j^2 m_j = EI ∫ (phi_j'')^2 ds``.
+        """
+        g = self.integrals()
+        return (
+            self.density * np.diag(g["int_phi_phi"])
+            + self.boundary_mass * g["tip"] ** 2
+            + self.boundary_inertia * g["tip_slope"] ** 2
+        )
+
+
+def _quadrature(length: float) -> tuple[np.ndarray, np.ndarray]:
+    xg, wg = np.polynomial.legendre.leggauss(_QUAD_POINTS)
+    h = length / _QUAD_PANELS
+    starts = np.arange(_QUAD_PANELS) * h
+    s = (starts[:, None] + 0.5 * h * (xg[None, :] + 1.0)).ravel()
+    w = np.tile(0.5 * h * wg, _QUAD_PANELS)
+    return s, w
+
+
+def clamped_mass_modes(
+    count: int, length: float, density: float, rigidity: float, boundary_mass: float = 0.0, boundary_inertia: float = 0.0
+) -> ClampedMassModes:
+    """Compute ``count`` clamped-mass modes of a link, normalised to unit tip deflection.
+
+    Parameters
+    ----------
+    count : int
+        Number of modes.
+    length, density, rigidity : float
+        ``l`` (m), ``rho`` (kg/m), ``EI`` (N m^2).
+    boundary_mass, boundary_inertia : float
+        Tip mass and rotary inertia of the boundary condition.
+    """
+    mass_ratio = boundary_mass / (density * length)
+    inertia_ratio = boundary_inertia / (density * length**3)
+    roots = clamped_mass_roots(count, mass_ratio, inertia_ratio)
+    coeffs = np.empty((count, 4))
+    for j, x in enumerate(roots):
+        _, _, vt = np.linalg.svd(_boundary_matrix(x, mass_ratio, inertia_ratio))
+        c = vt[-1]
+        tip = c @ _basis(x, np.array([1.0]), 0)[:, 0]
+        if abs(tip) < 1e-12:  # pragma: no cover - only for an infinite tip mass
+            raise ValueError("mode shape has a node at the tip; cannot normalise phi(l) = 1")
+        coeffs[j] = c / tip
+    return ClampedMassModes(
+        length=float(length),
+        density=float(density),
+        rigidity=float(rigidity),
+        boundary_mass=float(boundary_mass),
+        boundary_inertia=float(boundary_inertia),
+        roots=roots,
+        coefficients=coeffs,
+    )

@@ -1,8 +1,0 @@
-"""``python -m flexarm.reproduce [--out DIR] [--quick] [--workers N]``."""
-
-import sys
-
-from .cli import main
-
-if __name__ == "__main__":
-    sys.exit(main())
