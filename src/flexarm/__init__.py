@@ -38,7 +38,7 @@ from .model.timescale import (
     slow_subsystem,
 )
 
-__version__ = "0.1.0"
+from ._version import __version__
 
 __all__ = [
     "Link",

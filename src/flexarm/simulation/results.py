@@ -477,7 +477,7 @@ class SimulationResult:
         """
         import xarray as xr
 
-        from flexarm import __version__
+        from flexarm._version import __version__
 
         k = self.n_eso_states
         data_vars = {}

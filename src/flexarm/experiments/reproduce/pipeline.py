@@ -11,7 +11,7 @@ import time
 from collections.abc import Mapping
 from pathlib import Path
 
-from ... import __version__
+from ..._version import __version__
 from ...model.arm import FlexibleArm
 from ...control.composite import from_paper
 from . import figures as F

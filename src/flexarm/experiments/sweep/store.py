@@ -119,7 +119,7 @@ class ResultStore:
         if spec.output["timeseries"]:
             (self.root / SERIES_DIR).mkdir(exist_ok=True)
         self._clean_tmp()
-        from ... import __version__
+        from ..._version import __version__
 
         record = {"identity": identity, "spec": spec.to_dict(), "n_cases": spec.n_cases,
                   "columns": self.column_types, "flexarm_version": __version__}
