@@ -27,12 +27,12 @@ from flexarm import _dynamics_reference as ref
 
 def _make_loop(kernel):
     @njit
-    def loop(reps, x, xd, tau, nmodes, off, length, c0, c1, c2, jtip, jhub, v, sv, w, tip, slope, gravity, damping,
+    def loop(reps, x, xd, tau, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v, sv, w, tip, slope, gravity, damping,
              stiff, M, H, rhs, L, work, xdd):
         acc = 0.0
         for r in range(reps):
             x[0] += 1e-9  # defeat hoisting
-            kernel(x, xd, tau, nmodes, off, length, c0, c1, c2, jtip, jhub, v, sv, w, tip, slope, gravity, damping,
+            kernel(x, xd, tau, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v, sv, w, tip, slope, gravity, damping,
                    stiff, M, H, rhs, L, work, xdd)
             acc += xdd[0]
         return acc

@@ -34,7 +34,12 @@ Joint modelling
 
 Lumped quantities: ``m_i`` on the translations of the tip node of link i,
 ``J_i`` on the tip rotation DOF of link i, ``Jh_i`` on the root rotation DOF of
-link i.  The system is linearised about the resting, undeformed configuration
+link i.  Geared drives (optional): the rotor of joint i (inertia ``Jm_i``,
+gear ratio ``N_i``) sits on the carrier, the tip rotation DOF of link i-1 (the
+ground for joint 1), and turns at ``omega_carrier + N_i (omega_root,i -
+omega_carrier)``: it adds ``Jm_i r r^T`` to M with ``r`` the row of that rate
+in the absolute nodal rotations (when welded, root and carrier are one DOF and
+the rotor turns with it).  The system is linearised about the resting, undeformed configuration
 (no prestress, no gravity), which for a frame model is just the linear FE
 model in the rotated geometry.
 
@@ -142,6 +147,8 @@ def fe_matrices(
     elements_per_link=40,
     axial_factor=None,
     return_strain=False,
+    rotor_inertias=None,
+    gear_ratios=None,
 ):
     """Assemble the reduced (boundary conditions applied) global K and M.
 
@@ -157,6 +164,8 @@ def fe_matrices(
     Jt = _as_array(tip_inertias, n, "tip_inertias")
     Jh = _as_array(hub_inertias, n, "hub_inertias")
     th = _as_array(theta, n, "theta")
+    Jm = _as_array(rotor_inertias, n, "rotor_inertias")
+    Ng = np.ones(n) if gear_ratios is None else _as_array(gear_ratios, n, "gear_ratios")
     if joints not in ("free", "locked"):
         raise ValueError("joints must be 'free' or 'locked'")
     ne = int(elements_per_link)
@@ -223,6 +232,12 @@ def fe_matrices(
         M[r_tip, r_tip] += Jt[i]
         r_root = dofs(i, 0)[2]
         M[r_root, r_root] += Jh[i]
+        # rotor of joint i: rate = omega_carrier + N (omega_root - omega_carrier)
+        rate = np.zeros(ndof)
+        rate[r_root] += Ng[i]
+        if i > 0:
+            rate[dofs(i - 1, ne)[2]] += 1.0 - Ng[i]
+        M += Jm[i] * np.outer(rate, rate)
 
     fixed = [0, 1]  # joint 1 translations
     if locked:
@@ -285,6 +300,8 @@ def fe_frequencies(
     axial_factor=None,
     n_modes=None,
     refine=True,
+    rotor_inertias=None,
+    gear_ratios=None,
 ):
     """Sorted nonzero natural frequencies (rad/s) of the FE model.
 
@@ -306,6 +323,8 @@ def fe_frequencies(
         axial_factor,
         refine=refine,
         count=None if n_modes is None else n_modes + (n if joints == "free" else 0),
+        rotor_inertias=rotor_inertias,
+        gear_ratios=gear_ratios,
     )
     if joints == "free":
         rigid, lam = lam[:n], lam[n:]

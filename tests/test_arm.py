@@ -13,6 +13,10 @@ ARMS = {
     "deluca": lambda: flexarm.cases.deluca_siciliano1991(modes=3),
     "three_link_gravity_damped": lambda: three_link_arm(gravity=[0.0, -9.81], damping_ratio=0.02),
     "three_link_carried": lambda: three_link_arm(boundary="carried"),
+    "three_link_rotors": lambda: three_link_arm(gravity=[0.0, -9.81], damping_ratio=0.02).replace(
+        rotor_inertia=[2e-5, 1e-5, 5e-6], gear_ratio=[50.0, -30.0, 20.0]),
+    "three_link_rotors_carried": lambda: three_link_arm(boundary="carried").replace(
+        rotor_inertia=[2e-5, 1e-5, 5e-6], gear_ratio=[50.0, -30.0, 20.0]),
 }
 
 
@@ -67,7 +71,7 @@ def test_rigid_limit_two_link_formula():
         np.testing.assert_allclose(M[:2, :2], [[M11, M12], [M12, M22]], rtol=1e-13)
 
 
-@pytest.mark.parametrize("name", ["liu2018", "three_link_gravity_damped"])
+@pytest.mark.parametrize("name", ["liu2018", "three_link_gravity_damped", "three_link_rotors"])
 def test_mass_matrix_symmetric_positive_definite(name):
     arm = ARMS[name]()
     rng = np.random.default_rng(3)
@@ -104,7 +108,7 @@ def test_coriolis_from_christoffel_symbols_and_skew_symmetry():
     assert abs(xd @ (0.5 * Mdot @ xd - H)) < 1e-7 * np.abs(Mdot).max() * (xd @ xd)
 
 
-@pytest.mark.parametrize("name", ["liu2018", "three_link_gravity_damped"])
+@pytest.mark.parametrize("name", ["liu2018", "three_link_gravity_damped", "three_link_rotors"])
 def test_energy_conservation(name):
     arm = ARMS[name]().replace(damping_ratio=0.0)
     N, n = arm.n_coordinates, arm.n_joints
@@ -215,6 +219,13 @@ def test_invalid_link(kwargs, field):
         (dict(mode_boundary="free"), "mode_boundary"),
         (dict(hub_inertia=[0.1]), "hub_inertia"),
         (dict(hub_inertia=[0.1, -1.0]), r"hub_inertia\[1\]"),
+        (dict(rotor_inertia=[0.1]), "rotor_inertia"),
+        (dict(rotor_inertia=[1e-3, -1e-3]), r"rotor_inertia\[1\]"),
+        (dict(rotor_inertia=np.nan), "rotor_inertia.*finite"),
+        (dict(gear_ratio=[100.0, 0.0]), r"gear_ratio\[1\].*nonzero"),
+        (dict(gear_ratio=[np.inf, 1.0]), r"gear_ratio\[0\].*finite"),
+        (dict(gear_ratio=[1.0, 2.0, 3.0]), "gear_ratio"),
+        (dict(gear_ratio="a"), "gear_ratio"),
         (dict(gravity=[0.0]), "gravity"),
         (dict(gravity=[0.0, np.inf]), r"gravity\[1\]"),
     ],
@@ -236,3 +247,112 @@ def test_invalid_arm_links_and_states(liu):
         liu.accelerations(np.zeros(6), np.zeros(6), np.zeros(3))
     with pytest.raises(ValueError, match="joints"):
         liu.natural_frequencies([0, 0], joints="clamped")
+
+
+# ---------------------------------------------------------------- geared joint drives (rotor_inertia, gear_ratio)
+def _random_geared_arm(rng, boundary="payload"):
+    n = int(rng.integers(1, 4))
+    links = [flexarm.Link(length=rng.uniform(0.5, 1.5), density=rng.uniform(1.0, 3.0), rigidity=rng.uniform(10, 60),
+                          tip_mass=rng.uniform(0.1, 1.0), tip_inertia=rng.uniform(0.0, 0.02)) for _ in range(n)]
+    return flexarm.FlexibleArm(links, modes=list(rng.integers(1, 4, size=n)), hub_inertia=rng.uniform(0, 0.05, n),
+                               rotor_inertia=rng.uniform(1e-5, 1e-4, n), gear_ratio=rng.uniform(-80, 80, n),
+                               mode_boundary=boundary)
+
+
+def _link_angles(arm, x):
+    """alpha_i (base-frame angle of every link) from the geometry alone: the chord from link i's origin to
+    its tip is turned by atan2(w_i(l_i), l_i) from the link frame (tip_positions and tip_deflections only)."""
+    tips = arm.tip_positions(x)
+    origins = np.vstack([np.zeros(2), tips[:-1]])
+    chord = tips - origins
+    lengths = np.array([k.length for k in arm.links])
+    return np.arctan2(chord[:, 1], chord[:, 0]) - np.arctan2(arm.tip_deflections(x), lengths)
+
+
+def test_rotor_mass_matrix_against_kinetic_energy_of_the_rotor_angle():
+    # independent derivation: the rotor of joint i turns with its carrier (alpha_i - theta_i, alpha_i from the
+    # geometry) plus N_i theta_i; T_rotor = 1/2 J_m psi'^2 with psi linear in x, so M holds J_m grad psi grad psi^T.
+    # Compared with the same arm at N = 1 (a hub turning with alpha_i, J_m grad alpha grad alpha^T; the next
+    # test checks that against hub_inertia), which has the same mode shapes under either boundary convention
+    rng = np.random.default_rng(21)
+    for trial in range(6):
+        arm = _random_geared_arm(rng, boundary=("payload", "carried")[trial % 2])
+        unit = arm.replace(gear_ratio=None)
+        n, N = arm.n_joints, arm.n_coordinates
+        x, _ = random_state(arm, rng, qscale=0.02)
+        h = 1e-6
+        d_alpha = np.array([(_link_angles(arm, x + h * e) - _link_angles(arm, x - h * e)) / (2 * h) for e in np.eye(N)]).T
+        d_psi = d_alpha + (np.array(arm.gear_ratio) - 1.0)[:, None] * np.eye(N)[:n]
+        expect = unit.mass_matrix(x) + sum(j * (np.outer(g, g) - np.outer(a, a))
+                                           for j, g, a in zip(arm.rotor_inertia, d_psi, d_alpha))
+        M = arm.mass_matrix(x)
+        np.testing.assert_allclose(M, expect, rtol=0, atol=1e-8 * np.abs(M).max())
+        assert np.abs(M - unit.mass_matrix(x)).max() > 1e-3 * np.abs(M).max()  # the gearing does matter
+        # and nothing in the bias forces: the rotor angles are linear in x
+        xd = rng.normal(size=N)
+        bare = arm.replace(rotor_inertia=None, gear_ratio=None, mode_boundary="payload")
+        np.testing.assert_allclose(arm.replace(mode_boundary="payload").bias_forces(x, xd), bare.bias_forces(x, xd),
+                                   rtol=0, atol=1e-12 * np.abs(bare.bias_forces(x, xd)).max())
+
+
+@pytest.mark.parametrize("boundary", ["payload", "carried"])
+def test_rotor_with_unit_ratio_is_a_hub_clamped_to_the_link_root(boundary):
+    rng = np.random.default_rng(22)
+    base = three_link_arm(gravity=[0.0, -9.81], damping_ratio=0.02, boundary=boundary)
+    jm = np.array([0.3, 0.2, 0.1])
+    rotor = base.replace(rotor_inertia=jm, gear_ratio=[1.0, 1.0, 1.0])
+    hub = base.replace(hub_inertia=np.add(base.hub_inertia, jm))
+    assert rotor.boundary_conditions() == pytest.approx(hub.boundary_conditions(), rel=1e-15)
+    for _ in range(3):
+        x, xd = random_state(base, rng)
+        np.testing.assert_allclose(rotor.mass_matrix(x), hub.mass_matrix(x), rtol=0, atol=1e-14 * np.abs(hub.mass_matrix(x)).max())
+        np.testing.assert_allclose(rotor.bias_forces(x, xd), hub.bias_forces(x, xd), rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(rotor.natural_frequencies([0.2, 0.5, -0.4]), hub.natural_frequencies([0.2, 0.5, -0.4]),
+                               rtol=1e-12)
+
+
+def test_rotor_high_gear_ratio_limit():
+    # J_m N^2 = G held fixed: M changes by G in the joint's own diagonal entry; the rest is the gyroscopic
+    # coupling with the carrier, J_m N (e_i c_i^T + c_i e_i^T) = G/N (...), and J_m c_i c_i^T = G/N^2 (...),
+    # so the change tends to G e_i e_i^T like 1/N, N x remainder -> max_i G_i max|c_i| (c_i: carrier row)
+    base = three_link_arm()
+    G = np.array([0.4, 0.2, 0.1])
+    n = base.n_joints
+    x, _ = random_state(base, np.random.default_rng(23), qscale=0.02)
+    M0 = base.mass_matrix(x)
+    slope = np.abs(base.arrays.slope)
+    carrier_max = [0.0] + [max(1.0, slope[:i].max()) for i in range(1, n)]  # joint 1's carrier is the ground
+    limit = max(g * c for g, c in zip(G, carrier_max))
+    for N in (100.0, 1000.0, 10000.0):
+        arm = base.replace(rotor_inertia=G / N**2, gear_ratio=[N, -N, N])
+        dM = arm.mass_matrix(x) - M0
+        # theta_i's entry: its own rotor's J_m N^2, plus J_m of every outboard rotor (whose carrier turns with theta_i)
+        outboard = np.array([np.sum(G[i + 1:]) / N**2 for i in range(n)])
+        np.testing.assert_allclose(np.diag(dM)[:n], G + outboard, rtol=1e-11)
+        rest = dM.copy()
+        rest[np.arange(n), np.arange(n)] -= G
+        assert np.abs(rest).max() * N == pytest.approx(limit, rel=20.0 / N)
+
+
+def test_carried_boundary_counts_outboard_rotors_with_their_own_inertia():
+    # "carried": link i's modes see the outboard arm with its joints locked, so a rotor turns with its carrier
+    base = three_link_arm(boundary="carried")
+    jm = [1e-3, 2e-3, 3e-3]
+    geared = base.replace(rotor_inertia=jm, gear_ratio=[100.0, 50.0, -20.0])
+    hubbed = base.replace(hub_inertia=np.add(base.hub_inertia, jm))
+    assert geared.boundary_conditions() == pytest.approx(hubbed.boundary_conditions(), rel=1e-15)
+    bc, bc0 = geared.boundary_conditions(), base.boundary_conditions()
+    assert bc[0][1] - bc0[0][1] == pytest.approx(jm[1] + jm[2], rel=1e-9)  # joint 1's rotor is not carried
+    assert bc[2] == bc0[2]
+    # "payload" ignores everything outboard
+    assert base.replace(mode_boundary="payload", rotor_inertia=jm).boundary_conditions() == \
+        base.replace(mode_boundary="payload").boundary_conditions()
+
+
+def test_reflected_inertia_and_round_trip_of_the_drive_fields():
+    arm = flexarm.cases.liu2018().replace(rotor_inertia=[1e-3, 2e-4], gear_ratio=[100.0, -160.0])
+    assert arm.reflected_inertia() == pytest.approx((10.0, 5.12))
+    d = arm.to_dict()["arm"]
+    assert d["rotor_inertia"] == [1e-3, 2e-4] and d["gear_ratio"] == [100.0, -160.0]
+    assert "gear_ratio=[100.0, -160.0]" in repr(arm)
+    assert flexarm.cases.liu2018().gear_ratio == (1.0, 1.0) and flexarm.cases.liu2018().rotor_inertia == (0.0, 0.0)

@@ -18,8 +18,14 @@ SPECIALISED_ARMS = {
     "liu2018": lambda: flexarm.cases.liu2018(),
     "liu2018_gravity_damped_hubs": lambda: flexarm.cases.liu2018(damping_ratio=0.03).replace(
         gravity=[1.5, -9.81], hub_inertia=[0.2, 0.1]),
+    "liu2018_geared_gravity": lambda: flexarm.cases.liu2018(damping_ratio=0.01).replace(
+        gravity=[0.5, -9.81], hub_inertia=[0.2, 0.1], rotor_inertia=[1e-3, 2e-4], gear_ratio=[100.0, -160.0]),
     "deluca_3_modes": lambda: flexarm.cases.deluca_siciliano1991(modes=3),
+    "deluca_3_modes_geared": lambda: flexarm.cases.deluca_siciliano1991(modes=3).replace(
+        rotor_inertia=[1e-5, 2e-6], gear_ratio=[50.0, 80.0]),
     "three_link": lambda: three_link_arm(gravity=[0.0, -9.81], damping_ratio=0.02),
+    "three_link_geared": lambda: three_link_arm(gravity=[0.3, -9.81], damping_ratio=0.02, boundary="carried").replace(
+        rotor_inertia=[2e-5, 1e-5, 5e-6], gear_ratio=[50.0, -30.0, 20.0]),
     "one_link": lambda: flexarm.FlexibleArm(
         [flexarm.Link(length=0.8, density=1.5, rigidity=20.0, tip_mass=0.4, tip_inertia=0.003)],
         modes=2, gravity=[0.3, -9.81], hub_inertia=[0.05]),
@@ -114,7 +120,7 @@ def test_non_finite_configuration_fails(name, bad, extra_kernel, generic_kernel)
 
 
 @pytest.mark.parametrize("name", ["liu2018", "three_link"])
-@pytest.mark.parametrize("field, value", [("jhub", -1e3), ("w", np.nan), ("c2", -1e4)])
+@pytest.mark.parametrize("field, value", [("jhub", -1e3), ("jrot", -1e3), ("w", np.nan), ("c2", -1e4)])
 def test_not_positive_definite_fails(name, field, value, extra_kernel, generic_kernel):
     arm = SPECIALISED_ARMS[name]()
     a = arm.arrays

@@ -323,3 +323,70 @@ def test_liu2018_locked_payload_slow_convergence_explained():
     arm = flexarm.FlexibleArm(links=links, modes=5, mode_boundary="payload")
     rel = elastic_frequencies(arm, theta, "locked")[0] / w_fe_j[0] - 1
     assert 0.0 <= rel < 5e-4
+
+
+# --------------------------------------------------------------------------- #
+# geared joint drives (rotor_inertia, gear_ratio)
+# --------------------------------------------------------------------------- #
+@pytest.mark.parametrize("rotor, gear", [(0.0, 1.0), (1e-3, 10.0), (1e-3, 30.0), (1e-3, 100.0)])
+def test_single_link_with_rotor_is_a_hinged_beam_with_hub_inertia(rotor, gear):
+    """One link, rotor on the ground: the hinge carries J_m N^2 (exact determinant); J_m = 0 is pinned."""
+    import flexarm
+
+    m, J = 0.7 * RHO1 * L1, 0.05 * RHO1 * L1**3
+    arm = flexarm.FlexibleArm([flexarm.Link(length=L1, density=RHO1, rigidity=EI1, tip_mass=m, tip_inertia=J)],
+                              modes=8, rotor_inertia=[rotor], gear_ratio=[gear])
+    jh = rotor * gear**2 / (RHO1 * L1**3)
+    exact = _omega(_exact_single_beam("hinge", mu=0.7, j=0.05, jh=jh, count=3), L1, RHO1, EI1)
+    rel = arm.natural_frequencies([0.3], "free")[:3] / exact - 1
+    # Ritz: from above; measured 1e-5 (pinned, 3rd frequency) down to 1e-10 (J_m N^2 = 10)
+    assert np.all(rel > -1e-12) and np.all(rel < 2e-5), rel
+    # joints locked: the clamped-mass modes are exact
+    clamped = _omega(_exact_single_beam("clamped", mu=0.7, j=0.05, count=3), L1, RHO1, EI1)
+    np.testing.assert_allclose(arm.natural_frequencies([0.3], "locked")[:3], clamped, rtol=1e-11)
+
+
+def test_single_link_with_rotor_tends_to_the_clamped_hub_as_the_ratio_grows():
+    import flexarm
+
+    m = 0.7 * RHO1 * L1
+    clamped = _omega(_exact_single_beam("clamped", mu=0.7, count=2), L1, RHO1, EI1)
+    pinned = _omega(_exact_single_beam("hinge", mu=0.7, count=2), L1, RHO1, EI1)
+    rel = []
+    for gear in (1e3, 1e4, 1e5):
+        arm = flexarm.FlexibleArm([flexarm.Link(length=L1, density=RHO1, rigidity=EI1, tip_mass=m)], modes=5,
+                                  rotor_inertia=[1e-3], gear_ratio=[gear])
+        w = arm.natural_frequencies([0.0], "free")[:2]
+        assert np.all(w > clamped * (1 - 1e-12)) and np.all(w < pinned)  # hub inertia lowers the hinged beam to clamped
+        rel.append(w / clamped - 1)
+    rel = np.array(rel)
+    # the hub's share of the kinetic energy falls like 1/(J_m N^2): 100-fold per decade of N
+    np.testing.assert_allclose(rel[0] / rel[1], 100.0, rtol=5e-3)
+    np.testing.assert_allclose(rel[1] / rel[2], 100.0, rtol=5e-4)
+    assert rel[2].max() < 1e-6
+
+
+GEARED = dict(LIU2018, rotor_inertias=(1e-3, 2e-3), gear_ratios=(60.0, -40.0))
+
+
+@pytest.mark.parametrize("theta", [(0.0, 0.0), (0.0, 1.2)])
+@pytest.mark.parametrize("joints", ["free", "locked"])
+def test_assumed_modes_with_rotors_vs_fe(theta, joints):
+    """Two links, rotor of joint 2 on link 1's tip: the FE model carries the rotor in its own (absolute nodal
+    rotation) coordinates.  Measured at m = 5, "carried": <= 7e-5 relative on the first four frequencies; the
+    rotors move them by up to a factor 2 (free joints)."""
+    import flexarm
+
+    w_fe, err = fe_frequencies_with_error(**GEARED, theta=theta, joints=joints, elements_per_link=FE_ELEMENTS,
+                                          n_modes=10)
+    w_bare = fe_frequencies(**LIU2018, theta=theta, joints=joints, elements_per_link=FE_ELEMENTS, n_modes=4)
+    for boundary in ("payload", "carried"):
+        for m in (2, 5):
+            arm = flexarm.cases.liu2018(modes=m, mode_boundary=boundary).replace(
+                rotor_inertia=GEARED["rotor_inertias"], gear_ratio=GEARED["gear_ratios"])
+            w = elastic_frequencies(arm, theta, joints)
+            assert np.all(w >= w_fe[: w.size] - err[: w.size])  # Rayleigh-Ritz upper bound
+    rel = w[:4] / w_fe[:4] - 1  # carried, m = 5
+    assert np.all(rel < 2e-4), rel
+    if joints == "free":
+        assert np.max(np.abs(w_bare / w_fe[:4] - 1)) > 0.4

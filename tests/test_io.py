@@ -9,12 +9,14 @@ from conftest import three_link_arm
 
 
 def test_round_trip(tmp_path):
-    arm = three_link_arm(gravity=[0.0, -9.81], damping_ratio=0.01, boundary="carried")
+    arm = three_link_arm(gravity=[0.0, -9.81], damping_ratio=0.01, boundary="carried").replace(
+        rotor_inertia=[1e-4, 2e-5, 0.0], gear_ratio=[100.0, -50.0, 1.0])
     path = tmp_path / "arm.toml"
     save_arm(arm, path)
     back = load_arm(path)
     assert back.links == arm.links and back.modes == arm.modes and back.gravity == arm.gravity
     assert back.hub_inertia == arm.hub_inertia and back.mode_boundary == "carried"
+    assert back.rotor_inertia == arm.rotor_inertia and back.gear_ratio == arm.gear_ratio
     x = np.linspace(-0.3, 0.4, arm.n_coordinates)
     np.testing.assert_array_equal(back.mass_matrix(x), arm.mass_matrix(x))
 
@@ -34,6 +36,8 @@ def test_shipped_case_file_equals_builtin():
         ("[[link]]\nlength = -1\ndensity = 1\nrigidity = 1\n", "length"),
         ("[arm]\nmodes = 2\n", "link"),
         ("[[link]]\nlength = 1\ndensity = 1\nrigidity = 1\n[arm]\ndamping_ratio = 2\n", "damping_ratio"),
+        ("[arm]\ngear_ratio = [0.0]\n[[link]]\nlength = 1\ndensity = 1\nrigidity = 1\n", "gear_ratio"),
+        ("[arm]\nrotor_inertia = [-1.0]\n[[link]]\nlength = 1\ndensity = 1\nrigidity = 1\n", "rotor_inertia"),
         ("[[link\n", "TOML"),
     ],
 )

@@ -14,6 +14,7 @@ Model data ("arm arrays"), ``n`` links, ``m_i`` modes on link ``i`` (padded to
 ``length`` (n,)                        -- ``l_i``
 ``c0, c1, c2`` (n,)                    -- ∫dm, ∫s dm, ∫s^2 dm over link i incl. its tip mass
 ``jtip, jhub`` (n,)                    -- tip rotary inertia, hub inertia at joint i
+``jrot, gear`` (n,)                    -- rotor inertia J_m and gear ratio N of joint i's drive
 ``v, sv`` (n, mmax)                    -- ∫phi dm, ∫ s phi dm
 ``w`` (n, mmax, mmax)                  -- ∫phi phi^T dm (incl. tip mass)
 ``tip, slope`` (n, mmax)               -- phi(l), phi'(l)
@@ -29,6 +30,18 @@ forces are ``∫ J^T (J xdd + Jdot xd) dm`` (Kane / d'Alembert), so
 rotation angles are linear in ``x``, so rotary inertias add to ``M`` only.
 Gravity enters as a fictitious upward base acceleration ``-g``.
 
+Geared drives: the rotor of joint ``i`` sits on the carrier (link ``i-1``'s tip
+cross-section, whose angle is ``alpha_i - theta_i``; the ground for ``i = 1``) and
+turns by ``N_i`` times the joint angle relative to it, so its angle is ``r_i . x``
+with the constant row ``r_i = a_i + (N_i - 1) e_i`` (``e_i`` the unit row of
+``theta_i``) and it adds ``J_m,i r_i r_i^T`` to ``M`` and nothing to ``H``:
+
+    J_m a_i a_i^T  +  J_m (N_i - 1) (e_i a_i^T + a_i e_i^T)  +  J_m (N_i - 1)^2 e_i e_i^T,
+
+i.e. ``J_m`` joins the hub inertia in the ``a a^T`` term, row/column ``theta_i``
+gets ``J_m (N_i - 1) a_i`` (``a_i`` has a 1 at ``theta_i``), and the diagonal
+entry a further ``J_m (N_i - 1) N_i``; in total ``J_m N_i^2`` on the diagonal.
+
 Implementation
 --------------
 Internally the coordinates are interleaved by link, ``[theta_1, q_1.., theta_2,
@@ -40,7 +53,8 @@ only the deflection acts.  In link ``i``'s frame the point Jacobian is
 ``Jx(s) = px - w(s) a``, ``Jy(s) = py + s a + E_i^T phi(s)``, and link ``i`` adds
 
     P x P:  px fx^T + py fy^T + a fa^T  (symmetric), with  fx = c0 px - (v.q) a,
-            fy = c0 py + c1 a,  fa = c1 py - (v.q) px + (q^T W q + c2 + jhub + jtip) a
+            fy = c0 py + c1 a,  fa = c1 py - (v.q) px + (q^T W q + c2 + jhub + jrot + jtip) a
+    row theta_i of P x P (the rotor):  + g a^T,  g = jrot (gear - 1),  and  + g gear  on the diagonal
     P x Q:  py v^T + a (sv + jtip slope)^T
     Q x Q:  W + jtip slope slope^T  (constant)
 
@@ -115,7 +129,7 @@ def _borrow(typingctx, arr):
 
 
 @njit(inline="always", **_OPTS)
-def _assemble(x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, v, sv, w, tip, slope, gravity, damping, M, H, work):
+def _assemble(x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v, sv, w, tip, slope, gravity, damping, M, H, work):
     """Lower triangle of ``M`` and ``H`` in the internal (interleaved) order."""
     n = nmodes.shape[0]
     # origin of link 1: fixed; its Jacobian (in the frame of the previous link) is zero
@@ -176,7 +190,8 @@ def _assemble(x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, v, sv, w, tip,
             qwq += wq * qj
             qwdq += wq * qdj
             H[p + j] = gyi * vj - dal2 * wq + damping[o + j] * qdj
-        caa = qwq + c2[i] + jhub[i] + jt
+        caa = qwq + c2[i] + jhub[i] + jrot[i] + jt
+        grot = jrot[i] * (gear[i] - 1.0)  # rotor's extra coupling of theta_i (see module docstring)
         # generalised forces of the bias acceleration on the P rows
         bx = c0i * gxi - dal2 * c1i - 2.0 * dal * vdq
         by = c0i * gyi - dal2 * vq
@@ -206,9 +221,10 @@ def _assemble(x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, v, sv, w, tip,
         # row theta_i: first touch
         fxc = work[_FX, T]
         fyc = work[_FY, T]
-        fac = work[_FA, T]
+        fac = work[_FA, T] + grot
         for r in range(p):
             M[T, r] = fxc * work[_PX, r] + fyc * work[_PY, r] + fac * work[_A, r]
+        M[T, T] += grot * gear[i]
         H[T] = work[_PX, T] * bx + work[_PY, T] * by + work[_A, T] * ba + damping[i] * xd[i]
         # rows q_i: first touch
         for j in range(mi):
@@ -272,10 +288,10 @@ def _ldl_solve(A, b, L):
 
 @njit(inline="always", **_OPTS)
 def _accelerations_generic(
-    x, xd, tau, nmodes, off, length, c0, c1, c2, jtip, jhub, v, sv, w, tip, slope, gravity, damping, stiff, M, H, rhs, L, work, xdd
+    x, xd, tau, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v, sv, w, tip, slope, gravity, damping, stiff, M, H, rhs, L, work, xdd
 ):
     """:func:`accelerations_k` for any mode counts (loops)."""
-    _assemble(x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, v, sv, w, tip, slope, gravity, damping, M, H, work)
+    _assemble(x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v, sv, w, tip, slope, gravity, damping, M, H, work)
     n = nmodes.shape[0]
     N = x.shape[0]
     # right-hand side in the internal order (K has zero theta rows and columns)
@@ -301,7 +317,7 @@ def _accelerations_generic(
 
 
 @njit(**_OPTS)
-def mass_bias_k(x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, v, sv, w, tip, slope, gravity, damping, M, H, work):
+def mass_bias_k(x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v, sv, w, tip, slope, gravity, damping, M, H, work):
     """Mass matrix ``M(theta, q)`` and bias forces ``H(theta, dtheta, q, dq)`` of Eq. (1).
 
     Writes ``M`` (N, N) and ``H`` (N,); ``work`` is (WORK_ROWS, N) scratch.
@@ -310,9 +326,10 @@ def mass_bias_k(x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, v, sv, w, ti
     """
     x, xd, nmodes, off, length = _borrow(x), _borrow(xd), _borrow(nmodes), _borrow(off), _borrow(length)
     c0, c1, c2, jtip, jhub = _borrow(c0), _borrow(c1), _borrow(c2), _borrow(jtip), _borrow(jhub)
+    jrot, gear = _borrow(jrot), _borrow(gear)
     v, sv, w, tip, slope = _borrow(v), _borrow(sv), _borrow(w), _borrow(tip), _borrow(slope)
     gravity, damping, M, H, work = _borrow(gravity), _borrow(damping), _borrow(M), _borrow(H), _borrow(work)
-    _assemble(x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, v, sv, w, tip, slope, gravity, damping, M, H, work)
+    _assemble(x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v, sv, w, tip, slope, gravity, damping, M, H, work)
     n = nmodes.shape[0]
     N = x.shape[0]
     # public index of every internal index (as float), work row 0
@@ -400,7 +417,7 @@ def cholesky_solve_k(A, b, L, out):
 
 # --------------------------------------------------------------------------- generated code
 _ARGS = (
-    "x, xd, tau, nmodes, off, length, c0, c1, c2, jtip, jhub, v, sv, w, tip, slope, gravity, damping, stiff, "
+    "x, xd, tau, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v, sv, w, tip, slope, gravity, damping, stiff, "
     "M, H, rhs, L, work, xdd"
 )
 
@@ -533,7 +550,8 @@ def _specialised_lines(modes, rigid=False):
         qwdq = let(f"qwdq{i}", _sum(*[_mul(wq[j], qd[j]) for j in range(m)]))
         for j in range(m):
             add(Hv, p + j, f"h{p + j}", _sum(_mul(gyi, vv[j]), ("-", _mul(dal2, wq[j])), _mul(f"damping[{o + j}]", qd[j])))
-        caa = let(f"caa{i}", _sum(qwq, f"c2[{i}]", f"jhub[{i}]", jt))
+        caa = let(f"caa{i}", _sum(qwq, f"c2[{i}]", f"jhub[{i}]", f"jrot[{i}]", jt))
+        grot = let(f"grot{i}", f"jrot[{i}] * (gear[{i}] - 1.0)")
         bx = let(f"bx{i}", _sum(_mul(c0i, gxi), ("-", _mul(dal2, c1i)), ("-", _mul("2.0", _mul(dal, vdq)))))
         by = let(f"by{i}", _sum(_mul(c0i, gyi), ("-", _mul(dal2, vq))))
         ba = let(f"ba{i}", _sum(_mul(c1i, gyi), ("-", _mul(vq, gxi)), _mul("2.0", _mul(dal, qwdq))))
@@ -547,11 +565,14 @@ def _specialised_lines(modes, rigid=False):
             fa[r] = let(f"fa{i}_{r}", _sum(_mul(c1i, py[r]), ("-", _mul(vq, px[r])), _mul(caa, a[r])))
             Xn[r] = let(f"X{i}_{r}", _sum(px[r], ("-", _mul(d, a[r]))))
             Yn[r] = let(f"Y{i}_{r}", _sum(py[r], _mul(li, a[r])))
+        faT = let(f"faT{i}", _sum(fa[T], grot))
         for c in range(p):
+            fac = faT if c == T else fa[c]
             for r in range(c + 1):
-                add(Mv, (c, r), f"m{c}_{r}", _sum(_mul(fx[c], px[r]), _mul(fy[c], py[r]), _mul(fa[c], a[r])))
+                add(Mv, (c, r), f"m{c}_{r}", _sum(_mul(fx[c], px[r]), _mul(fy[c], py[r]), _mul(fac, a[r])))
             damp = f"damping[{i}] * xd[{i}]" if c == T else None
             add(Hv, c, f"h{c}", _sum(_mul(px[c], bx), _mul(py[c], by), _mul(a[c], ba), damp))
+        add(Mv, (T, T), f"m{T}_{T}", _mul(grot, f"gear[{i}]"))
         for j in range(m):
             c = p + j
             s = let(f"s{i}_{j}", f"sv[{i}, {j}] + {jt} * {sl[j]}")
@@ -661,7 +682,7 @@ def _accelerations_kernel(shapes=SPECIALISED_MODES, cache=True):
 
 accelerations_k = _accelerations_kernel(SPECIALISED_MODES, cache=True)
 
-_SLOW_ARGS = "x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, v, sv, w, tip, slope, gravity, damping, M, H, work"
+_SLOW_ARGS = "x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v, sv, w, tip, slope, gravity, damping, M, H, work"
 
 
 def _slow_mass_bias_source(shapes=SPECIALISED_MODES) -> str:

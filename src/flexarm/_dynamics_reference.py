@@ -5,13 +5,17 @@ instead of condensed modal integrals, every link is sampled at Gauss points
 and the mass matrix and bias forces are integrated from the point Jacobians,
 
     M = sum_i [ ∫ rho_i J_i(s)^T J_i(s) ds + m_i J_i(l_i)^T J_i(l_i)
-                + J_i b_i b_i^T + Jh_i a_i a_i^T ],
+                + J_i b_i b_i^T + Jh_i a_i a_i^T + Jm_i r_i r_i^T ],
     H = sum_i [ ∫ rho_i J_i(s)^T a_i^b(s) ds + m_i J_i(l_i)^T a_i^b(l_i) ] + D qd,
 
 with ``a^b = Jdot xd`` the acceleration of the point when ``xdd = 0`` and
 ``a_i``, ``b_i`` the rows with ``alpha_i = a_i . x`` (base frame of link i) and
-``alpha_i + w_i'(l_i) = b_i . x`` (tip cross-section).  Used by the tests and
-as readable documentation of the model; not for speed.
+``alpha_i + w_i'(l_i) = b_i . x`` (tip cross-section).  The rotor of joint
+``i`` (inertia ``Jm_i``, gear ratio ``N_i``) turns with its carrier, the tip
+cross-section of link ``i-1`` (row ``b_{i-1}``, zero for the ground), plus
+``N_i`` times the joint angle: ``r_i = b_{i-1} + N_i e_i`` with ``e_i`` the unit
+row of ``theta_i``.  Used by the tests and as readable documentation of the
+model; not for speed.
 """
 
 from __future__ import annotations
@@ -81,6 +85,7 @@ def mass_bias(arm, x, xd):
     N = arm.n_coordinates
     M = np.zeros((N, N))
     H = np.zeros(N)
+    carrier = np.zeros(N)  # angle row of joint i's carrier: b_{i-1}, the ground for joint 1
     for i, a, E, origin, jo, acc_o, R, dal, modes in _walk(arm, x, xd):
         link = arm.links[i]
         q, dq = E @ x, E @ xd
@@ -94,6 +99,10 @@ def mass_bias(arm, x, xd):
         H += link.tip_mass * Jt[0].T @ bt[0]
         b = a + modes.shape(sl, 1)[:, 0] @ E
         M += link.tip_inertia * np.outer(b, b) + arm.hub_inertia[i] * np.outer(a, a)
+        rotor = carrier.copy()
+        rotor[i] += arm.gear_ratio[i]
+        M += arm.rotor_inertia[i] * np.outer(rotor, rotor)
+        carrier = b
     H += arm.damping_matrix() @ xd
     return M, H
 

@@ -11,7 +11,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["positive", "nonnegative", "in_interval", "integer_at_least", "choice", "per_joint"]
+__all__ = ["positive", "nonnegative", "finite_nonzero", "in_interval", "integer_at_least", "choice", "per_joint"]
 
 
 def _as_float(name: str, value) -> float:
@@ -36,6 +36,14 @@ def nonnegative(name: str, value) -> float:
     v = _as_float(name, value)
     if not (math.isfinite(v) and v >= 0.0):
         raise ValueError(f"{name} = {value!r} is out of range: must be finite and >= 0")
+    return v
+
+
+def finite_nonzero(name: str, value) -> float:
+    """``value`` as float; must be finite and != 0."""
+    v = _as_float(name, value)
+    if not (math.isfinite(v) and v != 0.0):
+        raise ValueError(f"{name} = {value!r} is out of range: must be finite and nonzero")
     return v
 
 

@@ -14,6 +14,21 @@ w_k'(l_k)``; a point at distance ``s`` along the link sits at
 link ``i+1`` starts at the tip of link ``i``.  Lumped mass ``m_i`` (joint
 ``i+1`` or, for the last link, the payload) and rotary inertia ``J_i`` sit at the
 tip of link ``i``; an optional hub inertia turns with link ``i``'s base frame.
+
+Geared joint drives
+-------------------
+Joint ``i`` may carry a motor rotor of inertia ``J_m,i`` (``rotor_inertia``)
+behind a gearbox of ratio ``N_i`` (``gear_ratio``), mounted on the carrier of
+the joint: the tip cross-section of link ``i-1`` (the ground for joint 1),
+whose angle is ``alpha_i - theta_i``.  The rotor turns at the carrier's rate
+plus ``N_i`` times the joint rate, so its angle ``alpha_i + (N_i - 1) theta_i
+= r_i . x`` is linear in ``x`` and it adds ``J_m,i r_i r_i^T`` to ``M`` and
+nothing to the bias forces (kinetic energy ``1/2 J_m (omega_carrier + N
+dtheta_i)^2``, cross terms with the carrier -- the gyroscopic coupling --
+kept).  For ``N_i = 1`` the rotor is a hub of inertia ``J_m,i`` clamped to link
+``i``'s root; for ``N_i >> 1`` it adds ``J_m N^2`` to the joint's diagonal entry
+and ``O(J_m N)`` elsewhere.  The rotor's mass belongs to the lumped mass at the
+tip of link ``i-1``.  See ``docs/model.md``.
 """
 
 from __future__ import annotations
@@ -26,7 +41,7 @@ import numpy as np
 import scipy.linalg
 
 from . import _dynamics_kernels as _k
-from ._validation import choice, in_interval, integer_at_least, nonnegative, per_joint, positive
+from ._validation import choice, finite_nonzero, in_interval, integer_at_least, nonnegative, per_joint, positive
 from .modes import ClampedMassModes, clamped_mass_modes
 
 __all__ = ["Link", "FlexibleArm", "ArmArrays"]
@@ -83,6 +98,8 @@ class ArmArrays:
     c2: np.ndarray
     jtip: np.ndarray
     jhub: np.ndarray
+    jrot: np.ndarray
+    gear: np.ndarray
     v: np.ndarray
     sv: np.ndarray
     w: np.ndarray
@@ -96,7 +113,7 @@ class ArmArrays:
         """Arguments of :func:`mass_bias_k` after ``x, xd`` and before the outputs."""
         return (
             self.nmodes, self.off, self.length, self.c0, self.c1, self.c2, self.jtip, self.jhub,
-            self.v, self.sv, self.w, self.tip, self.slope, self.gravity, self.damping,
+            self.jrot, self.gear, self.v, self.sv, self.w, self.tip, self.slope, self.gravity, self.damping,
         )
 
 
@@ -119,7 +136,18 @@ class FlexibleArm:
         (masses, hub inertias and rotary inertia about the tip in the straight
         configuration).
     hub_inertia : sequence of float, optional
-        Hub inertia at each joint (kg m^2, >= 0), turning with link ``i``'s base frame.
+        Hub inertia at each joint (kg m^2, >= 0): a rigid body clamped to link
+        ``i``'s root, turning with link ``i``'s base frame.
+    rotor_inertia : sequence of float, optional
+        Motor rotor inertia ``J_m`` at each joint (kg m^2, >= 0, default 0),
+        about the motor shaft, the rotor mounted on the joint's carrier (link
+        ``i-1``'s tip, the ground for joint 1) and driving the joint through
+        the gearbox of ``gear_ratio``.
+    gear_ratio : sequence of float, optional
+        Gear ratio ``N`` at each joint (finite, nonzero; default 1): motor
+        rate relative to the carrier divided by the joint rate.  A negative
+        ratio is a reversing gearbox; only the sign of the carrier coupling
+        changes.  ``J_m N^2`` is the rotor inertia reflected to the joint.
     gravity : sequence of 2 floats, optional
         Gravity vector in the base frame (m/s^2) for an arm in a vertical plane.
         Default: horizontal plane, no gravity (the paper's case).
@@ -139,6 +167,8 @@ class FlexibleArm:
         mode_boundary: str = "payload",
         hub_inertia: Sequence[float] | None = None,
         gravity: Sequence[float] | None = None,
+        rotor_inertia: Sequence[float] | None = None,
+        gear_ratio: Sequence[float] | None = None,
     ):
         links = tuple(links)
         if len(links) < 1:
@@ -153,6 +183,10 @@ class FlexibleArm:
         self.damping_ratio = in_interval("damping_ratio", damping_ratio, 0.0, 1.0)
         self.mode_boundary = choice("mode_boundary", mode_boundary, MODE_BOUNDARIES)
         self.hub_inertia = (0.0,) * n if hub_inertia is None else per_joint("hub_inertia", hub_inertia, n, nonnegative)
+        self.rotor_inertia = (
+            (0.0,) * n if rotor_inertia is None else per_joint("rotor_inertia", rotor_inertia, n, nonnegative)
+        )
+        self.gear_ratio = (1.0,) * n if gear_ratio is None else per_joint("gear_ratio", gear_ratio, n, finite_nonzero)
         if gravity is None:
             grav = (0.0, 0.0)
         else:
@@ -170,7 +204,8 @@ class FlexibleArm:
     def __repr__(self) -> str:
         return (
             f"FlexibleArm(links={list(self.links)!r}, modes={list(self.modes)!r}, damping_ratio={self.damping_ratio!r}, "
-            f"mode_boundary={self.mode_boundary!r}, hub_inertia={list(self.hub_inertia)!r}, gravity={list(self.gravity)!r})"
+            f"mode_boundary={self.mode_boundary!r}, hub_inertia={list(self.hub_inertia)!r}, gravity={list(self.gravity)!r}, "
+            f"rotor_inertia={list(self.rotor_inertia)!r}, gear_ratio={list(self.gear_ratio)!r})"
         )
 
     @property
@@ -200,6 +235,7 @@ class FlexibleArm:
         kwargs = dict(
             links=self.links, modes=self.modes, damping_ratio=self.damping_ratio,
             mode_boundary=self.mode_boundary, hub_inertia=self.hub_inertia, gravity=self.gravity,
+            rotor_inertia=self.rotor_inertia, gear_ratio=self.gear_ratio,
         )
         kwargs.update(changes)
         return FlexibleArm(**kwargs)
@@ -215,6 +251,7 @@ class FlexibleArm:
             "arm": {
                 "modes": list(self.modes), "damping_ratio": self.damping_ratio, "mode_boundary": self.mode_boundary,
                 "hub_inertia": list(self.hub_inertia), "gravity": list(self.gravity),
+                "rotor_inertia": list(self.rotor_inertia), "gear_ratio": list(self.gear_ratio),
             },
             "link": [
                 {"length": k.length, "density": k.density, "rigidity": k.rigidity, "tip_mass": k.tip_mass,
@@ -224,8 +261,18 @@ class FlexibleArm:
         }
 
     # ------------------------------------------------------------------ modes
+    def reflected_inertia(self) -> tuple[float, ...]:
+        """Rotor inertia reflected to each joint, ``J_m N^2`` (kg m^2)."""
+        return tuple(j * g * g for j, g in zip(self.rotor_inertia, self.gear_ratio))
+
     def boundary_conditions(self) -> list[tuple[float, float]]:
-        """Tip mass and rotary inertia used as boundary condition of each link's modes."""
+        """Tip mass and rotary inertia used as boundary condition of each link's modes.
+
+        With ``mode_boundary="carried"`` the outboard arm is a rigid body in the
+        straight configuration with its joints locked: a locked joint's rotor
+        then turns with its carrier, so it counts with ``J_m`` (not ``J_m N^2``),
+        like a hub inertia.
+        """
         out = []
         n = self.n_joints
         for i, link in enumerate(self.links):
@@ -235,7 +282,7 @@ class FlexibleArm:
                 for k in range(i + 1, n):
                     lk = self.links[k]
                     mass += lk.mass + lk.tip_mass
-                    inertia += self.hub_inertia[k] + lk.tip_inertia
+                    inertia += self.hub_inertia[k] + self.rotor_inertia[k] + lk.tip_inertia
                     inertia += lk.density * ((dist + lk.length) ** 3 - dist**3) / 3.0
                     inertia += lk.tip_mass * (dist + lk.length) ** 2
                     dist += lk.length
@@ -290,7 +337,7 @@ class FlexibleArm:
         return ArmArrays(
             nmodes=nmodes, off=off, length=length, c0=c0, c1=c1, c2=c2,
             jtip=np.array([k.tip_inertia for k in self.links]), jhub=np.array(self.hub_inertia, dtype=float),
-            v=v, sv=sv, w=w, tip=tip, slope=slope, gravity=np.array(self.gravity, dtype=float),
+            jrot=np.array(self.rotor_inertia, dtype=float), gear=np.array(self.gear_ratio, dtype=float), v=v, sv=sv, w=w, tip=tip, slope=slope, gravity=np.array(self.gravity, dtype=float),
             damping=damping, stiff=stiff,
         )
 

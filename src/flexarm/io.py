@@ -6,7 +6,9 @@ Layout::
     modes = 2                   # int or one per link
     damping_ratio = 0.0
     mode_boundary = "payload"   # or "carried"
-    hub_inertia = [0.0, 0.0]    # kg m^2, one per joint
+    hub_inertia = [0.0, 0.0]    # kg m^2, one per joint: rigid body clamped to the link root
+    rotor_inertia = [0.0, 0.0]  # kg m^2, motor rotor J_m of each joint's drive (on the carrier)
+    gear_ratio = [1.0, 1.0]     # N of each joint's gearbox (J_m N^2 reflected to the joint)
     gravity = [0.0, -9.81]      # m/s^2, omit for a horizontal arm
 
     [[link]]                    # one table per link, base outwards
@@ -28,7 +30,7 @@ from .arm import FlexibleArm, Link
 
 __all__ = ["load_arm", "arm_from_dict", "arm_to_toml", "save_arm", "read_toml"]
 
-_ARM_KEYS = {"modes", "damping_ratio", "mode_boundary", "hub_inertia", "gravity"}
+_ARM_KEYS = {"modes", "damping_ratio", "mode_boundary", "hub_inertia", "gravity", "rotor_inertia", "gear_ratio"}
 _LINK_KEYS = {"length", "density", "rigidity", "tip_mass", "tip_inertia"}
 
 
