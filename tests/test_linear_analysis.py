@@ -289,11 +289,19 @@ def test_margin_inputs_are_validated(stiff_arm):
 
 @pytest.mark.parametrize("rate_source", ["true", "td"])
 def test_spillover_instability_predicted_with_and_without_the_deflection_td(rate_source):
-    # geared_two_link designed with 2 modes per link, plant with 4: fed the true deflection rate the ADRC loop
+    # an arm with large hubs clamped to the link roots (flexarm's earlier geared_two_link, whose drives were
+    # modelled as hubs), designed with 2 modes per link, plant with 4: fed the true deflection rate the ADRC loop
     # destabilises an unmodelled mode near 2600 rad/s; the default TD on the measured deflections filters it.
-    # The sampled linearisation (TD in its linear zone) must predict both, and the growth rate.
-    arm = flexarm.cases.geared_two_link()
-    plant = flexarm.cases.geared_two_link(modes=4)
+    # The sampled linearisation (TD in its linear zone) must predict both, and the growth rate.  (The present
+    # geared_two_link, drives modelled as rotors, is stable with either rate source: docs/case_studies.md.)
+    def hub_arm(modes):
+        L = flexarm.Link
+        return flexarm.FlexibleArm([L(length=2.0, density=10.0, rigidity=4.22e5, tip_mass=10.0),
+                                    L(length=1.6, density=8.0, rigidity=6.35e4, tip_mass=5.0)],
+                                   modes=modes, damping_ratio=0.01, hub_inertia=[10.0, 25.6])
+
+    arm = hub_arm(2)
+    plant = hub_arm(4)
     ctrl = from_paper("adrc-npd", arm, rate_source=rate_source, mu_resolution=19)
     theta0 = np.array([0.0, np.pi / 4])
     lin = linearize_closed_loop(ctrl, theta0, plant=plant, sampled=True, dt=5e-4)
