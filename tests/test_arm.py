@@ -356,3 +356,6 @@ def test_reflected_inertia_and_round_trip_of_the_drive_fields():
     assert d["rotor_inertia"] == [1e-3, 2e-4] and d["gear_ratio"] == [100.0, -160.0]
     assert "gear_ratio=[100.0, -160.0]" in repr(arm)
     assert flexarm.cases.liu2018().gear_ratio == (1.0, 1.0) and flexarm.cases.liu2018().rotor_inertia == (0.0, 0.0)
+    # arms without drives keep their former description (sweep stores are keyed on it)
+    assert "gear_ratio" not in flexarm.cases.liu2018().to_dict()["arm"]
+    assert "rotor_inertia" in flexarm.cases.liu2018().replace(gear_ratio=[1.0, 2.0]).to_dict()["arm"]

@@ -246,13 +246,20 @@ class FlexibleArm:
         return self.replace(links=[replace(link, tip_mass=link.tip_mass + inc) for link in self.links])
 
     def to_dict(self) -> dict:
-        """Plain-data description (the TOML layout of :func:`flexarm.io.load_arm`)."""
+        """Plain-data description (the TOML layout of :func:`flexarm.io.load_arm`).
+
+        ``rotor_inertia`` and ``gear_ratio`` are written only for an arm with geared drives (any
+        rotor inertia > 0 or ratio != 1), so that arms without them keep the description (and the
+        sweep-store identities derived from it) they had before drives existed.
+        """
+        arm = {
+            "modes": list(self.modes), "damping_ratio": self.damping_ratio, "mode_boundary": self.mode_boundary,
+            "hub_inertia": list(self.hub_inertia), "gravity": list(self.gravity),
+        }
+        if any(j != 0.0 for j in self.rotor_inertia) or any(g != 1.0 for g in self.gear_ratio):
+            arm.update(rotor_inertia=list(self.rotor_inertia), gear_ratio=list(self.gear_ratio))
         return {
-            "arm": {
-                "modes": list(self.modes), "damping_ratio": self.damping_ratio, "mode_boundary": self.mode_boundary,
-                "hub_inertia": list(self.hub_inertia), "gravity": list(self.gravity),
-                "rotor_inertia": list(self.rotor_inertia), "gear_ratio": list(self.gear_ratio),
-            },
+            "arm": arm,
             "link": [
                 {"length": k.length, "density": k.density, "rigidity": k.rigidity, "tip_mass": k.tip_mass,
                  "tip_inertia": k.tip_inertia}
