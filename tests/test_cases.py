@@ -133,6 +133,11 @@ def test_cli_finds_the_case(capsys, arm):
     report = json.loads(capsys.readouterr().out)
     mu = flexarm.perturbation_parameter(arm, resolution=25).mu
     assert report["perturbation_parameter"]["mu_s"] == pytest.approx(mu, rel=1e-9)
+    assert report["parameters"]["arm"]["gear_ratio"] == [160.0, 160.0]
+    assert main(["analyze", "geared_two_link", "--resolution", "13"]) == 0
+    assert "reflected J_m N^2 [51.2, 25.6] kg m^2" in capsys.readouterr().out
+    assert main(["analyze", "liu2018", "--resolution", "13"]) == 0
+    assert "joint drives" not in capsys.readouterr().out
 
 
 # ---------------------------------------------------------------- criterion: linear stability over theta_2

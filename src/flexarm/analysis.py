@@ -67,6 +67,10 @@ def format_analysis(report: dict) -> str:
     for i, link in enumerate(p["link"]):
         out.append(f"  {i + 1:>4}  {link['length']:>9.4g}  {link['density']:>13.4g}  {link['rigidity']:>9.5g}  "
                    f"{link['tip_mass']:>12.4g}  {link['tip_inertia']:>19.4g}  {p['arm']['hub_inertia'][i]:>19.4g}")
+    if "rotor_inertia" in p["arm"]:  # geared joint drives (written only for arms that have them)
+        jm, ratio = p["arm"]["rotor_inertia"], p["arm"]["gear_ratio"]
+        out.append(f"  joint drives: rotor inertia J_m [{_nums(jm, '{:.4g}')}] kg m^2, gear ratio N "
+                   f"[{_nums(ratio, '{:.4g}')}], reflected J_m N^2 [{_nums([j * g * g for j, g in zip(jm, ratio)], '{:.4g}')}] kg m^2")
     out.append("Clamped-mass mode frequencies")
     for m in report["mode_frequencies"]:
         out.append(f"  link {m['link']}: {_nums(m['rad_s'])} rad/s  ({_nums(m['hz'], '{:.3f}')} Hz)")

@@ -133,8 +133,8 @@ class FlexibleArm:
         Boundary condition of the mode shapes.  ``"payload"`` (the paper's): link
         ``i``'s tip carries ``m_i`` and ``J_i`` only.  ``"carried"`` (De Luca &
         Siciliano 1991): link ``i``'s tip carries everything outboard of it
-        (masses, hub inertias and rotary inertia about the tip in the straight
-        configuration).
+        (masses, hub and rotor inertias, and rotary inertia about the tip in the
+        straight configuration, the outboard joints locked).
     hub_inertia : sequence of float, optional
         Hub inertia at each joint (kg m^2, >= 0): a rigid body clamped to link
         ``i``'s root, turning with link ``i``'s base frame.
