@@ -27,11 +27,11 @@ import scipy.linalg
 
 from . import _dynamics_kernels as _k
 from ._validation import choice, in_interval, integer_at_least, nonnegative, per_joint, positive
-from .modes import ClampedMassModes, clamped_mass_modes
+from .modes import ClampedMassModes, RitzModes, clamped_mass_modes, servo_modes
 
 __all__ = ["Link", "FlexibleArm", "ArmArrays"]
 
-MODE_BOUNDARIES = ("payload", "carried")
+MODE_BOUNDARIES = ("payload", "carried", "servo")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -112,12 +112,16 @@ class FlexibleArm:
     damping_ratio : float
         Viscous modal damping ratio ``zeta`` in [0, 1): ``D = diag(2 zeta omega_ij m_ij)``
         with the clamped-mass mode's frequency and modal mass.
-    mode_boundary : {"payload", "carried"}
+    mode_boundary : {"payload", "carried", "servo"}
         Boundary condition of the mode shapes.  ``"payload"`` (the paper's): link
         ``i``'s tip carries ``m_i`` and ``J_i`` only.  ``"carried"`` (De Luca &
         Siciliano 1991): link ``i``'s tip carries everything outboard of it
         (masses, hub inertias and rotary inertia about the tip in the straight
-        configuration).
+        configuration).  ``"servo"``: for control design with servoed joints,
+        the first ``m - 1`` payload shapes and the static deflection under a tip
+        moment, orthogonalised on the payload problem, on every link but the last
+        (:func:`flexarm.modes.servo_modes`); with ``m >= 3`` it converges for
+        free- and locked-joint frequencies alike (``docs/validation_exudyn.md``).
     hub_inertia : sequence of float, optional
         Hub inertia at each joint (kg m^2, >= 0), turning with link ``i``'s base frame.
     gravity : sequence of 2 floats, optional
@@ -224,13 +228,21 @@ class FlexibleArm:
         }
 
     # ------------------------------------------------------------------ modes
-    def boundary_conditions(self) -> list[tuple[float, float]]:
-        """Tip mass and rotary inertia used as boundary condition of each link's modes."""
+    def boundary_conditions(self, kind: str | None = None) -> list[tuple[float, float]]:
+        """Tip mass and rotary inertia used as boundary condition of each link's modes.
+
+        ``kind`` ("payload" or "carried") overrides the arm's ``mode_boundary``;
+        for ``"servo"`` the modes are orthogonalised on the payload problem, whose
+        loads are returned.
+        """
+        kind = self.mode_boundary if kind is None else choice("kind", kind, MODE_BOUNDARIES)
+        if kind == "servo":
+            kind = "payload"
         out = []
         n = self.n_joints
         for i, link in enumerate(self.links):
             mass, inertia = link.tip_mass, link.tip_inertia
-            if self.mode_boundary == "carried":
+            if kind == "carried":
                 dist = 0.0  # distance from link i's tip to the root of link k (straight arm)
                 for k in range(i + 1, n):
                     lk = self.links[k]
@@ -243,8 +255,14 @@ class FlexibleArm:
         return out
 
     @cached_property
-    def mode_shapes(self) -> tuple[ClampedMassModes, ...]:
-        """Clamped-mass mode shapes of every link (:class:`flexarm.modes.ClampedMassModes`)."""
+    def mode_shapes(self) -> tuple[ClampedMassModes | RitzModes, ...]:
+        """Mode shapes of every link (:class:`flexarm.modes.ClampedMassModes`; ``RitzModes`` for "servo")."""
+        if self.mode_boundary == "servo":
+            n = self.n_joints
+            return tuple(
+                servo_modes(m, link.length, link.density, link.rigidity, bm, bj, tip_moment=i < n - 1)
+                for i, (m, link, (bm, bj)) in enumerate(zip(self.modes, self.links, self.boundary_conditions()))
+            )
         return tuple(
             clamped_mass_modes(m, link.length, link.density, link.rigidity, bm, bj)
             for m, link, (bm, bj) in zip(self.modes, self.links, self.boundary_conditions())

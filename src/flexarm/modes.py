@@ -33,9 +33,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import eigh
 from scipy.optimize import brentq
 
-__all__ = ["ClampedMassModes", "clamped_mass_roots", "clamped_mass_modes"]
+__all__ = ["ClampedMassModes", "RitzModes", "TipMomentShape", "clamped_mass_roots", "clamped_mass_modes", "servo_modes"]
 
 _SCAN_STEP = 0.02
 _QUAD_PANELS = 8
@@ -120,8 +121,48 @@ def _basis(x: float, xi: np.ndarray, order: int) -> np.ndarray:
     return np.array([e1, e2, cos_d, sin_d])
 
 
+class _ModeSet:
+    """Quadrature, modal integrals and modal masses shared by every mode set (needs ``shape``)."""
+
+    def quadrature(self) -> tuple[np.ndarray, np.ndarray]:
+        """Composite Gauss-Legendre nodes and weights on ``[0, l]``."""
+        return _quadrature(self.length)
+
+    def integrals(self) -> dict[str, np.ndarray]:
+        """Modal integrals over the beam alone (no tip mass), by Gauss quadrature.
+
+        Returns a dict with ``int_phi`` = ∫phi ds, ``int_s_phi`` = ∫ s phi ds,
+        ``int_phi_phi`` = ∫ phi phi^T ds, ``int_dd_dd`` = ∫ phi'' phi''^T ds,
+        ``tip`` = phi(l), ``tip_slope`` = phi'(l).
+        """
+        s, w = self.quadrature()
+        phi = self.shape(s)
+        dd = self.shape(s, 2)
+        return {
+            "int_phi": phi @ w,
+            "int_s_phi": phi @ (w * s),
+            "int_phi_phi": (phi * w) @ phi.T,
+            "int_dd_dd": (dd * w) @ dd.T,
+            "tip": self.shape(np.array([self.length]))[:, 0],
+            "tip_slope": self.shape(np.array([self.length]), 1)[:, 0],
+        }
+
+    def modal_masses(self) -> np.ndarray:
+        """Modal masses of the boundary-value problem the modes solve (kg).
+
+        ``m_j = rho ∫ phi_j^2 ds + M phi_j(l)^2 + J phi_j'(l)^2``; with it the
+        modal stiffness is ``omega_j^2 m_j = EI ∫ (phi_j'')^2 ds``.
+        """
+        g = self.integrals()
+        return (
+            self.density * np.diag(g["int_phi_phi"])
+            + self.boundary_mass * g["tip"] ** 2
+            + self.boundary_inertia * g["tip_slope"] ** 2
+        )
+
+
 @dataclass(frozen=True)
-class ClampedMassModes:
+class ClampedMassModes(_ModeSet):
     """Clamped-mass mode shapes of one link, normalised to ``phi_j(l) = 1``.
 
     Attributes
@@ -163,42 +204,6 @@ class ClampedMassModes:
         for j, (x, c) in enumerate(zip(self.roots, self.coefficients)):
             out[j] = c @ _basis(x, xi, derivative) * (x / self.length) ** derivative
         return out
-
-    def quadrature(self) -> tuple[np.ndarray, np.ndarray]:
-        """Composite Gauss-Legendre nodes and weights on ``[0, l]``."""
-        return _quadrature(self.length)
-
-    def integrals(self) -> dict[str, np.ndarray]:
-        """Modal integrals over the beam alone (no tip mass), by Gauss quadrature.
-
-        Returns a dict with ``int_phi`` = ∫phi ds, ``int_s_phi`` = ∫ s phi ds,
-        ``int_phi_phi`` = ∫ phi phi^T ds, ``int_dd_dd`` = ∫ phi'' phi''^T ds,
-        ``tip`` = phi(l), ``tip_slope`` = phi'(l).
-        """
-        s, w = self.quadrature()
-        phi = self.shape(s)
-        dd = self.shape(s, 2)
-        return {
-            "int_phi": phi @ w,
-            "int_s_phi": phi @ (w * s),
-            "int_phi_phi": (phi * w) @ phi.T,
-            "int_dd_dd": (dd * w) @ dd.T,
-            "tip": self.shape(np.array([self.length]))[:, 0],
-            "tip_slope": self.shape(np.array([self.length]), 1)[:, 0],
-        }
-
-    def modal_masses(self) -> np.ndarray:
-        """Modal masses of the boundary-value problem the modes solve (kg).
-
-        ``m_j = rho ∫ phi_j^2 ds + M phi_j(l)^2 + J phi_j'(l)^2``; with it the
-        modal stiffness is ``omega_j^2 m_j = EI ∫ (phi_j'')^2 ds``.
-        """
-        g = self.integrals()
-        return (
-            self.density * np.diag(g["int_phi_phi"])
-            + self.boundary_mass * g["tip"] ** 2
-            + self.boundary_inertia * g["tip_slope"] ** 2
-        )
 
 
 def _quadrature(length: float) -> tuple[np.ndarray, np.ndarray]:
@@ -243,4 +248,123 @@ def clamped_mass_modes(
         boundary_inertia=float(boundary_inertia),
         roots=roots,
         coefficients=coeffs,
+    )
+
+
+@dataclass(frozen=True)
+class RitzModes(_ModeSet):
+    """Mode shapes that are Ritz vectors of one boundary problem in the span of other shapes.
+
+    ``phi_j = sum_k T_jk psi_k`` with ``psi`` the shapes of ``bases`` (stacked);
+    ``T`` makes the ``phi_j`` orthogonal in the stiffness ``EI ∫ phi'' phi''`` and
+    in the mass ``rho ∫ phi phi + M phi(l) phi(l) + J phi'(l) phi'(l)`` of the
+    clamped beam with tip mass ``M = boundary_mass`` and inertia ``J =
+    boundary_inertia``, and normalises them to ``phi_j(l) = 1``.  The interface
+    (``count``, ``frequencies``, ``shape``, ``integrals``, ``modal_masses``) is
+    that of :class:`ClampedMassModes`.
+
+    Attributes
+    ----------
+    length, density, rigidity, boundary_mass, boundary_inertia : float
+        As :class:`ClampedMassModes`.
+    bases : tuple of ClampedMassModes
+        The shapes spanning the subspace.
+    transform : numpy.ndarray
+        ``(m, sum of the bases' counts)`` matrix ``T``.
+    ritz_frequencies : numpy.ndarray
+        Ritz values ``omega_j`` (rad/s) of the boundary problem in that span.
+    """
+
+    length: float
+    density: float
+    rigidity: float
+    boundary_mass: float
+    boundary_inertia: float
+    bases: tuple
+    transform: np.ndarray
+    ritz_frequencies: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return self.transform.shape[0]
+
+    @property
+    def frequencies(self) -> np.ndarray:
+        """Ritz frequencies ``omega_j`` (rad/s) of the boundary problem in the span (upper bounds of its own)."""
+        return self.ritz_frequencies.copy()
+
+    def shape(self, s: np.ndarray, derivative: int = 0) -> np.ndarray:
+        """``d^k phi_j / ds^k`` at positions ``s`` (m): array ``(m, len(s))``."""
+        return self.transform @ np.vstack([b.shape(s, derivative) for b in self.bases])
+
+
+@dataclass(frozen=True)
+class TipMomentShape:
+    """Static deflection of a clamped beam under a bending moment at its tip, ``psi(s) = (s / l)^2``.
+
+    Constant curvature ``2 / l^2``, normalised to ``psi(l) = 1`` (one shape, ``count = 1``).
+    """
+
+    length: float
+
+    @property
+    def count(self) -> int:
+        return 1
+
+    def shape(self, s: np.ndarray, derivative: int = 0) -> np.ndarray:
+        """``d^k psi / ds^k`` at positions ``s`` (m): array ``(1, len(s))``."""
+        s = np.atleast_1d(np.asarray(s, dtype=float))
+        l2 = self.length**2
+        values = [s**2 / l2, 2.0 * s / l2, np.full_like(s, 2.0 / l2)]
+        return (values[derivative] if derivative < 3 else np.zeros_like(s))[None, :]
+
+
+def servo_modes(
+    count: int, length: float, density: float, rigidity: float, boundary_mass: float = 0.0,
+    boundary_inertia: float = 0.0, tip_moment: bool = True,
+) -> ClampedMassModes | RitzModes:
+    """Mode shapes for links whose outboard joint is servoed: clamped-mass shapes plus a tip-moment shape.
+
+    The span of the first ``count - 1`` clamped-mass modes with tip load
+    ``(M, J) = (boundary_mass, boundary_inertia)`` and of the static deflection
+    under a tip moment (:class:`TipMomentShape`), orthogonalised as Ritz vectors
+    of that clamped-mass problem (:class:`RitzModes`).  Clamped-mass shapes with
+    ``J = 0`` all have ``phi''(l) = 0``: no combination carries the bending moment
+    that a locked (servoed) outboard joint puts on the link's tip, so the
+    locked-joint frequencies converge only like ``1/m`` (``docs/validation_fe.md``);
+    the tip-moment shape adds exactly that deformation (a residual-flexibility
+    or attachment shape, as in component mode synthesis) while the clamped-mass
+    shapes keep representing the free joint (``docs/validation_exudyn.md``).
+
+    Parameters
+    ----------
+    count : int
+        Number of shapes, >= 1; with ``count == 1`` or ``tip_moment=False`` (a
+        link with nothing outboard) the clamped-mass shapes are returned.
+    length, density, rigidity : float
+        ``l`` (m), ``rho`` (kg/m), ``EI`` (N m^2).
+    boundary_mass, boundary_inertia : float
+        Tip mass (kg) and rotary inertia (kg m^2) of the clamped-mass problem.
+    tip_moment : bool
+        Add the tip-moment shape.
+    """
+    if int(count) != count or count < 1:
+        raise ValueError(f"count must be an integer >= 1, got {count!r}")
+    if count == 1 or not tip_moment:
+        return clamped_mass_modes(count, length, density, rigidity, boundary_mass, boundary_inertia)
+    pm, pj = float(boundary_mass), float(boundary_inertia)
+    bases = (clamped_mass_modes(int(count) - 1, length, density, rigidity, pm, pj), TipMomentShape(float(length)))
+    s, w = _quadrature(length)
+    psi = np.vstack([b.shape(s) for b in bases])
+    dd = np.vstack([b.shape(s, 2) for b in bases])
+    end = np.array([float(length)])
+    tip = np.concatenate([b.shape(end)[:, 0] for b in bases])
+    slope = np.concatenate([b.shape(end, 1)[:, 0] for b in bases])
+    K = rigidity * (dd * w) @ dd.T
+    M = density * (psi * w) @ psi.T + pm * np.outer(tip, tip) + pj * np.outer(slope, slope)
+    lam, vec = eigh(K, M)
+    T = vec.T / (vec.T @ tip)[:, None]
+    return RitzModes(
+        length=float(length), density=float(density), rigidity=float(rigidity), boundary_mass=pm,
+        boundary_inertia=pj, bases=bases, transform=T, ritz_frequencies=np.sqrt(np.clip(lam, 0.0, None)),
     )
