@@ -66,7 +66,7 @@ except ImportError:  # pragma: no cover - exercised only without the extra
     exu = None
     ii = None
 
-__all__ = ["ArmSpec", "ExudynArm", "available", "torque_pulse"]
+__all__ = ["ArmSpec", "ExudynArm", "ModalFit", "available", "closed_loop", "flexarm_open_loop", "torque_pulse"]
 
 
 def available() -> bool:
@@ -324,6 +324,13 @@ class ExudynArm:
         a = self._idx(self.hub_nodes[i])
         return q[a:a + 2], q[a + 2]
 
+    def _cable_columns(self, i):
+        key = ("cable", i)
+        if key not in self._index:
+            idx = np.array([self._idx(nd) for nd in self.cable_nodes[i]])
+            self._index[key] = idx[:, None] + np.arange(4)[None, :]
+        return self._index[key]
+
     def link_points(self, i, q, v, s):
         """Position and velocity of material points at arc lengths ``s`` of link ``i``, in its root frame.
 
@@ -344,16 +351,10 @@ class ExudynArm:
         vo, om = v[ao:ao + 2], v[ao + 2]
         c, sn = math.cos(alpha), math.sin(alpha)
         R = np.array([[c, -sn], [sn, c]])
-        nodes = self.cable_nodes[i]
-        idx = np.array([self._idx(nd) for nd in nodes])
-        pos = np.empty((s.size, 2))
-        vel = np.empty((s.size, 2))
-        for j in range(s.size):
-            a0, a1 = idx[k[j]], idx[k[j] + 1]
-            r = N1[j] * q[a0:a0 + 2] + N2[j] * q[a0 + 2:a0 + 4] + N3[j] * q[a1:a1 + 2] + N4[j] * q[a1 + 2:a1 + 4]
-            rd = N1[j] * v[a0:a0 + 2] + N2[j] * v[a0 + 2:a0 + 4] + N3[j] * v[a1:a1 + 2] + N4[j] * v[a1 + 2:a1 + 4]
-            pos[j] = r
-            vel[j] = rd
+        cols = self._cable_columns(i)
+        P, V = q[cols], v[cols]  # (ne + 1, 4): x, y, x', y' of every node
+        pos = N1[:, None] * P[k, :2] + N2[:, None] * P[k, 2:] + N3[:, None] * P[k + 1, :2] + N4[:, None] * P[k + 1, 2:]
+        vel = N1[:, None] * V[k, :2] + N2[:, None] * V[k, 2:] + N3[:, None] * V[k + 1, :2] + N4[:, None] * V[k + 1, 2:]
         d = pos - o
         local = d @ R  # R^T d
         # velocity in the rotating root frame: R^T (v - vo) - omega x local
@@ -427,6 +428,13 @@ class ExudynArm:
             rows["tau"].append(self._torque.copy())
 
         def pre_step(mbs, t):
+            try:
+                return _pre_step(t)
+            except Exception as exc:  # EXUDYN would only report "terminated": keep the cause
+                counter["error"] = exc
+                return False
+
+        def _pre_step(t):
             k = counter["k"]
             q = v = None
             if controller is not None and k % control_every == 0:
@@ -448,21 +456,127 @@ class ExudynArm:
         ti = ss.timeIntegration
         ti.numberOfSteps = n_steps
         ti.endTime = n_steps * step
-        ti.verboseMode = 0
+        ti.verboseMode = getattr(self, "verbose", 0)
         ti.generalizedAlpha.spectralRadius = spectral_radius
         # the Newton residual has a round-off floor of ~4e-15 EA (N) from the penalty axial forces
-        ti.newton.relativeTolerance = 1e-10
+        ti.newton.relativeTolerance = 1e-8
+        ti.newton.maxIterations = 50
         ti.newton.absoluteTolerance = 1e-13 * self.axial_factor * max(
             e / l**2 for e, l in zip(self.spec.rigidity, self.spec.length))
-        ti.newton.useModifiedNewton = False
+        ti.newton.useModifiedNewton = True  # same result to 1e-8, three times faster
         ti.adaptiveStep = False
         ss.solution.file.write = False
         ss.displayComputationTime = False
         ss.displayStatistics = False
-        ok = self.mbs.SolveDynamic(ss, solverType=exu.DynamicSolverType.GeneralizedAlpha)
+        try:
+            ok = self.mbs.SolveDynamic(ss, solverType=exu.DynamicSolverType.GeneralizedAlpha)
+        except Exception as exc:
+            if "error" in counter:
+                raise counter["error"] from exc
+            raise
+        if "error" in counter:
+            raise counter["error"]
         if not ok:
             raise RuntimeError("EXUDYN dynamic solver did not converge")
         if counter["k"] % record_every == 0:
             q, v = self.state()
             record(n_steps * step, q, v)
         return {k: np.array(val) for k, val in rows.items()}
+
+
+# ---------------------------------------------------------------------- closed loop
+class ModalFit:
+    """The design model's modal coordinates and rates fitted to the ANCF deflection.
+
+    Least squares along each link, ``q_d = (∫ Phi Phi^T ds)^-1 ∫ Phi w ds``, with
+    ``w(s)`` the transverse coordinate, in the root frame, of the cable's material
+    point at arc length ``s`` (the fit :func:`flexarm.simulation.measurement_matrix`
+    makes between two assumed-modes models), on the design shapes' quadrature.
+    """
+
+    def __init__(self, design):
+        self.rows = []
+        for shapes in design.mode_shapes:
+            s, w = shapes.quadrature()
+            phi = shapes.shape(s)
+            self.rows.append((s, np.linalg.solve((phi * w) @ phi.T, phi * w)))
+
+    def __call__(self, model: ExudynArm, q, v):
+        """``(q_d, dq_d)`` of the design model for EXUDYN coordinates ``q, v``."""
+        qd, dqd = [], []
+        for i, (s, P) in enumerate(self.rows):
+            local, local_v = model.link_points(i, q, v, s)
+            qd.append(P @ local[:, 1])
+            dqd.append(P @ local_v[:, 1])
+        return np.concatenate(qd), np.concatenate(dqd)
+
+
+def closed_loop(design, controller, trajectory, duration, spec: ArmSpec, elements=8, substeps=1, dt=5e-4,
+                axial_factor=1e7, spectral_radius=0.98, record_every=1):
+    """A flexarm controller (plain-Python :class:`flexarm._simulation_reference.ReferenceController`) on the EXUDYN arm.
+
+    The controller runs every ``dt`` (0.5 ms, the paper's period) at EXUDYN's
+    pre-step instants and sees the joint angles and rates and the design model's
+    modal coordinates fitted to the cable (:func:`modal_fit`); its torque is
+    held over the ``substeps`` EXUDYN steps of the period.  The arm starts at
+    rest, undeformed, at the trajectory's initial angles.
+
+    Returns the dict of :meth:`ExudynArm.simulate` (recorded every
+    ``record_every`` control periods).
+    """
+    from flexarm._simulation_reference import ReferenceController
+    from flexarm.simulation import prepare
+
+    setup = prepare(design, controller, trajectory, duration, dt=dt)
+    ctrl = ReferenceController(setup)
+    theta0 = np.asarray(setup.arg("x"), dtype=float)[: design.n_joints]
+    model = ExudynArm(spec, theta0, elements=elements, joints="free", axial_factor=axial_factor)
+
+    fit = ModalFit(design)
+
+    def law(m, q, v):
+        th, dth = m.joint_angles(q, v)
+        qd, dqd = fit(m, q, v)
+        return ctrl.step(th, dth, qd, dqd)
+
+    return model.simulate(duration, dt / substeps, controller=law, control_every=substeps,
+                          record_every=substeps * record_every, spectral_radius=spectral_radius)
+
+
+def flexarm_open_loop(arm, torque, duration, step, record_every=1, theta0=None):
+    """flexarm's response to an open-loop torque profile: classical RK4 on ``FlexibleArm.accelerations``.
+
+    The torque is evaluated at the RK4 stages' times.  Returns a dict with ``t``,
+    ``theta``, ``dtheta``, ``tip_deflection`` and ``tip`` like :meth:`ExudynArm.simulate`.
+    """
+    n_steps = int(round(duration / step))
+    n = arm.n_joints
+    x = arm.configuration(np.zeros(n) if theta0 is None else theta0)
+    xd = np.zeros_like(x)
+    rows = {k: [] for k in ("t", "theta", "dtheta", "tip_deflection", "tip")}
+
+    def record(t):
+        rows["t"].append(t)
+        rows["theta"].append(x[:n].copy())
+        rows["dtheta"].append(xd[:n].copy())
+        rows["tip_deflection"].append(arm.tip_deflections(x))
+        rows["tip"].append(arm.tip_positions(x))
+
+    h = step
+    for k in range(n_steps):
+        if k % record_every == 0:
+            record(k * h)
+        t = k * h
+        tm = torque(t + 0.5 * h)
+        a1 = arm.accelerations(x, xd, torque(t))
+        v2 = xd + 0.5 * h * a1
+        a2 = arm.accelerations(x + 0.5 * h * xd, v2, tm)
+        v3 = xd + 0.5 * h * a2
+        a3 = arm.accelerations(x + 0.5 * h * v2, v3, tm)
+        v4 = xd + h * a3
+        a4 = arm.accelerations(x + h * v3, v4, torque(t + h))
+        x = x + h / 6.0 * (xd + 2.0 * v2 + 2.0 * v3 + v4)
+        xd = xd + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+    if n_steps % record_every == 0:
+        record(n_steps * h)
+    return {k: np.array(v) for k, v in rows.items()}

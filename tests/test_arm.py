@@ -13,6 +13,7 @@ ARMS = {
     "deluca": lambda: flexarm.cases.deluca_siciliano1991(modes=3),
     "three_link_gravity_damped": lambda: three_link_arm(gravity=[0.0, -9.81], damping_ratio=0.02),
     "three_link_carried": lambda: three_link_arm(boundary="carried"),
+    "three_link_servo": lambda: three_link_arm(boundary="servo", damping_ratio=0.02),
 }
 
 
@@ -175,6 +176,24 @@ def test_payload_boundary_is_default_and_differs_from_carried():
     assert a.mode_frequencies()[0][0] > 1.5 * flexarm.cases.deluca_siciliano1991().mode_frequencies()[0][0]
     assert a.mode_frequencies()[0][1] > 10 * flexarm.cases.deluca_siciliano1991().mode_frequencies()[0][1]
     np.testing.assert_allclose(a.mode_frequencies()[1], flexarm.cases.deluca_siciliano1991().mode_frequencies()[1])
+
+
+def test_servo_boundary_shapes_per_link():
+    """"servo": payload shapes plus a tip-moment shape on every link but the last; the same payload loads."""
+    from flexarm.modes import ClampedMassModes, RitzModes
+
+    arm = three_link_arm(boundary="servo")
+    payload = three_link_arm(boundary="payload")
+    assert arm.boundary_conditions() == payload.boundary_conditions()
+    kinds = [type(m) for m in arm.mode_shapes]
+    assert kinds == [RitzModes, RitzModes, ClampedMassModes]  # modes (2, 3, 1); the last link has nothing outboard
+    for mine, theirs, m in zip(arm.mode_shapes, payload.mode_shapes, arm.modes):
+        np.testing.assert_allclose(mine.frequencies[: m - 1], theirs.frequencies[: m - 1], rtol=1e-9)
+    K = arm.stiffness_matrix()
+    np.testing.assert_allclose(K - np.diag(np.diag(K)), 0.0, atol=1e-10 * K.max())
+    back = flexarm.FlexibleArm(**{k: v for k, v in arm.to_dict()["arm"].items()},
+                               links=[flexarm.Link(**d) for d in arm.to_dict()["link"]])
+    assert back.mode_boundary == "servo"
 
 
 def test_payload_increase():

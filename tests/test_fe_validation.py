@@ -323,3 +323,27 @@ def test_liu2018_locked_payload_slow_convergence_explained():
     arm = flexarm.FlexibleArm(links=links, modes=5, mode_boundary="payload")
     rel = elastic_frequencies(arm, theta, "locked")[0] / w_fe_j[0] - 1
     assert 0.0 <= rel < 5e-4
+
+
+@pytest.mark.parametrize("name,theta", [(name, theta) for name in ARMS for theta in CONFIGS[name]])
+def test_servo_basis_converges_for_free_and_locked_joints(name, theta):
+    """mode_boundary="servo" (payload shapes + tip-moment shape): Ritz bound, nested, fast for both joint states.
+
+    The payload shapes of liu2018 converge like 1/m with locked joints (test above);
+    the tip-moment shape lets the basis carry the moment a welded joint puts on
+    the link's tip, so at m = 5 both joint states agree with FE within 2e-5 on the
+    first two frequencies (measured <= 1.1e-5; payload locked: 4e-3 / 2.5e-2).
+    """
+    for joints in ("free", "locked"):
+        w_fe, fe_err = _fe(name, theta, joints)
+        am = [elastic_frequencies(flexarm_arm(name, m, "servo"), theta, joints) for m in range(2, MAX_MODES + 1)]
+        for w in am:
+            assert np.all(w >= w_fe[: w.size] - fe_err[: w.size])  # Ritz upper bound
+        for w_lo, w_hi in zip(am[:-1], am[1:]):  # payload 1..m-1 + tip shape is inside payload 1..m + tip shape
+            assert np.all(w_hi[: w_lo.size] <= w_lo * (1 + 1e-10))
+        rel = (am[-1][:2] - w_fe[:2]) / w_fe[:2]
+        assert np.all(rel <= 2e-5), (joints, rel)
+    if name == "liu2018":
+        payload = _am(name, theta, "locked", "payload")[-1]
+        w_fe, _ = _fe(name, theta, "locked")
+        assert payload[0] / w_fe[0] - 1 > 100 * (am[-1][0] / w_fe[0] - 1)

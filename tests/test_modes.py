@@ -76,3 +76,39 @@ def test_invalid_inputs():
         clamped_mass_roots(2, mass_ratio=-1)
     with pytest.raises(ValueError, match="inertia_ratio"):
         clamped_mass_roots(2, inertia_ratio=np.inf)
+
+
+def test_servo_modes_are_orthogonal_ritz_vectors_with_a_tip_moment():
+    from flexarm.modes import RitzModes, servo_modes
+
+    l, rho, EI, M, J = 2.0, 10.0, 5184.0, 10.0, 0.0
+    modes = servo_modes(4, l, rho, EI, M, J)
+    payload = clamped_mass_modes(3, l, rho, EI, M, J)
+    assert isinstance(modes, RitzModes) and modes.count == 4
+    g = modes.integrals()
+    K = EI * g["int_dd_dd"]
+    Mm = rho * g["int_phi_phi"] + M * np.outer(g["tip"], g["tip"]) + J * np.outer(g["tip_slope"], g["tip_slope"])
+    np.testing.assert_allclose(K - np.diag(np.diag(K)), 0.0, atol=1e-9 * K.max())
+    np.testing.assert_allclose(Mm - np.diag(np.diag(Mm)), 0.0, atol=1e-9 * Mm.max())
+    np.testing.assert_allclose(g["tip"], 1.0, rtol=1e-12)
+    np.testing.assert_allclose(np.diag(K) / np.diag(Mm), modes.frequencies**2, rtol=1e-10)
+    np.testing.assert_allclose(modes.modal_masses(), np.diag(Mm), rtol=1e-12)
+    # exact eigenfunctions stay Ritz vectors: the first three are the payload modes
+    np.testing.assert_allclose(modes.frequencies[:3], payload.frequencies, rtol=1e-9)
+    s = np.linspace(0, l, 9)
+    np.testing.assert_allclose(modes.shape(s)[:3], payload.shape(s), atol=1e-8)
+    # payload shapes (J = 0) carry no tip moment; the added shape does
+    assert np.all(np.abs(payload.shape(np.array([l]), 2)) < 1e-8 * np.abs(payload.shape(np.array([0.0]), 2)))
+    assert abs(modes.shape(np.array([l]), 2)[3, 0]) > 0.1 * abs(modes.shape(np.array([0.0]), 2)[3, 0])
+    # the Ritz value of the extra shape bounds the 4th eigenvalue from above
+    assert modes.frequencies[3] >= clamped_mass_modes(4, l, rho, EI, M, J).frequencies[3]
+
+
+def test_servo_modes_fall_back_to_clamped_mass_modes():
+    from flexarm.modes import ClampedMassModes, servo_modes
+
+    one = servo_modes(1, 1.0, 1.0, 1.0, 0.5, 0.0)
+    last = servo_modes(3, 1.0, 1.0, 1.0, 0.5, 0.0, tip_moment=False)
+    assert isinstance(one, ClampedMassModes) and isinstance(last, ClampedMassModes) and last.count == 3
+    with pytest.raises(ValueError, match="count"):
+        servo_modes(0, 1.0, 1.0, 1.0)

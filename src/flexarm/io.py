@@ -5,7 +5,7 @@ Layout::
     [arm]                       # optional table
     modes = 2                   # int or one per link
     damping_ratio = 0.0
-    mode_boundary = "payload"   # or "carried"
+    mode_boundary = "payload"   # or "carried", "servo"
     hub_inertia = [0.0, 0.0]    # kg m^2, one per joint
     gravity = [0.0, -9.81]      # m/s^2, omit for a horizontal arm
 
