@@ -66,7 +66,15 @@ except ImportError:  # pragma: no cover - exercised only without the extra
     exu = None
     ii = None
 
-__all__ = ["ArmSpec", "ExudynArm", "ModalFit", "available", "closed_loop", "flexarm_open_loop", "torque_pulse"]
+__all__ = ["ArmSpec", "ExudynArm", "ModalFit", "SolverStopped", "available", "closed_loop", "flexarm_open_loop", "torque_pulse"]
+
+
+class SolverStopped(RuntimeError):
+    """EXUDYN's implicit solver gave up (e.g. a diverging closed loop); ``.time`` is the last recorded instant."""
+
+    def __init__(self, message, time):
+        super().__init__(message)
+        self.time = time
 
 
 def available() -> bool:
@@ -466,14 +474,13 @@ class ExudynArm:
         ti.newton.useModifiedNewton = True  # same result to 1e-8, three times faster
         ti.adaptiveStep = False
         ss.solution.file.write = False
-        ss.displayComputationTime = False
-        ss.displayStatistics = False
         try:
             ok = self.mbs.SolveDynamic(ss, solverType=exu.DynamicSolverType.GeneralizedAlpha)
         except Exception as exc:
             if "error" in counter:
                 raise counter["error"] from exc
-            raise
+            last = rows["t"][-1] if rows["t"] else 0.0
+            raise SolverStopped(f"EXUDYN's solver stopped (Newton failed) after t = {last:.4f} s", last) from exc
         if "error" in counter:
             raise counter["error"]
         if not ok:

@@ -96,7 +96,7 @@ def geared_two_link(payload_increase: float = 0.0, modes=2, damping_ratio: float
         of what is measured on bolted metal arm structures).  With 0 the
         loops stay linearly stable, but the least-damped flexible mode is then
         only just stable (real part -0.05 1/s), see ``docs/case_studies.md``.
-    mode_boundary : {"payload", "carried"}
+    mode_boundary : {"payload", "carried", "servo"}
         Boundary condition of the mode shapes (default the paper's "payload").
 
     Returns

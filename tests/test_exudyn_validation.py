@@ -1,0 +1,258 @@
+"""flexarm against EXUDYN's ANCF cable model of the same arms (docs/validation_exudyn.md).
+
+The EXUDYN model (``tests/exudyn_reference.py``) is built from the arms'
+physical parameters only.  These tests use coarse EXUDYN meshes and steps (the
+converged tables come from ``scripts/validation_exudyn.py``); every tolerance
+below is the measured difference plus EXUDYN's own discretisation error at that
+resolution, both given in the docstrings.  EXUDYN is the optional extra
+``flexarm[validation]``: without it the tests skip, except under CI, where they fail.
+"""
+
+import os
+from math import pi
+
+import numpy as np
+import pytest
+
+import flexarm
+import exudyn_reference as er
+
+pytestmark = pytest.mark.exudyn
+
+
+@pytest.fixture(autouse=True)
+def _need_exudyn():
+    if not er.available():
+        msg = "EXUDYN is missing: pip install 'flexarm[validation]' (.ci/run installs it)"
+        if os.environ.get("CI"):
+            pytest.fail(msg)
+        pytest.skip(msg)
+
+
+def _spec(arm, **changes):
+    spec = er.ArmSpec.from_flexarm(arm)
+    return er.ArmSpec(**{**spec.__dict__, **changes})
+
+
+def _one_link(mass_ratio=0.0, hub=0.0):
+    return er.ArmSpec(length=(1.5,), density=(4.0,), rigidity=(200.0,), tip_mass=(6.0 * mass_ratio,),
+                      tip_inertia=(0.0,), hub_inertia=(hub,))
+
+
+def _omega(beta_l, spec):
+    return beta_l**2 * np.sqrt(spec.rigidity[0] / (spec.density[0] * spec.length[0] ** 4))
+
+
+# ------------------------------------------------------------------ the EXUDYN model itself
+def test_ancf_model_reproduces_single_beam_closed_forms():
+    """Cantilever with tip mass ratio 1 (beta l = 1.24792, 4.03114) and pinned-free beam (3.92660)."""
+    spec = _one_link(mass_ratio=1.0)
+    w = er.ExudynArm(spec, (0.3,), elements=16, joints="locked").frequencies(2)
+    np.testing.assert_allclose(w, _omega(np.array([1.24792, 4.03114]), spec), rtol=2e-5)
+    spec = _one_link()
+    w = er.ExudynArm(spec, (0.0,), elements=16, joints="free").frequencies(1)
+    np.testing.assert_allclose(w, _omega(3.92660231, spec), rtol=1e-5)  # measured 2.5e-6 (16 elements)
+
+
+def test_cable_interpolation_and_outputs_match_exudyn():
+    """Material points from the nodal coordinates = EXUDYN's own body output; theta and tip deflection by geometry."""
+    import exudyn as exu
+
+    arm = flexarm.cases.liu2018()
+    model = er.ExudynArm(er.ArmSpec.from_flexarm(arm), (0.3, 1.2), elements=8, dtheta=(0.5, -1.0))
+    model.simulate(0.02, 1e-4, torque=er.torque_pulse([300.0, 100.0], 0.1))
+    q, v = model.state()
+    o, alpha = model.link_frame(0, q)
+    c, s_ = np.cos(alpha), np.sin(alpha)
+    R = np.array([[c, -s_], [s_, c]])
+    s = np.linspace(0.0, 2.0, 7)
+    local, _ = model.link_points(0, q, v, s)
+    h = 2.0 / 8
+    for sj, p in zip(s, local):
+        e = min(int(sj / h), 7)
+        out = model.mbs.GetObjectOutputBody(model.cables[0][e], exu.OutputVariableType.Position,
+                                            localPosition=[sj - e * h, 0.0, 0.0])
+        np.testing.assert_allclose(R @ p + o, out[:2], atol=1e-12)
+    theta, dtheta = model.joint_angles(q, v)
+    tips = model.tip_positions(q)
+    # theta_2 = root tangent of link 2 - tip tangent of link 1 (from the cable's end slopes)
+    i0 = model.mbs.GetNodeODE2Index(model.cable_nodes[0][-1])
+    i1 = model.mbs.GetNodeODE2Index(model.cable_nodes[1][0])
+    a1 = np.arctan2(q[i0 + 3], q[i0 + 2])
+    a2 = np.arctan2(q[i1 + 3], q[i1 + 2])
+    assert abs(theta[1] - (a2 - a1)) < 1e-9
+    d = model.tip_deflections(q)
+    assert abs(d[0] - (-s_ * (tips[0, 0] - o[0]) + c * (tips[0, 1] - o[1]))) < 1e-14
+    assert abs(d[0]) > 1e-4  # the run deflected the link
+
+
+# ------------------------------------------------------------------ frequencies
+@pytest.mark.parametrize("case", ["liu2018", "geared_two_link"])
+def test_natural_frequencies_against_exudyn(case):
+    """Free joints: payload shapes agree; locked: payload shapes converge slowly, "servo" shapes fast.
+
+    EXUDYN 16 elements/link (its mesh error on these frequencies <= 3e-6, see the
+    doc), theta = (0, 1.2).  Measured (w_flexarm / w_EXUDYN - 1), first two: free
+    payload m=4 <= 1.2e-5, m=2 <= 8.5e-4; locked servo m=4 <= 1.1e-5; locked payload
+    m=4 on liu2018 4.7e-3 and 3.9e-2.
+    """
+    make = getattr(flexarm.cases, case)
+    spec = er.ArmSpec.from_flexarm(make())
+    theta = (0.0, 1.2)
+    ref = {j: er.ExudynArm(spec, theta, elements=16, joints=j).frequencies(2) for j in ("free", "locked")}
+
+    def rel(m, boundary, joints):
+        return make(modes=m, mode_boundary=boundary).natural_frequencies(theta, joints)[:2] / ref[joints] - 1
+
+    assert np.all(np.abs(rel(4, "payload", "free")) < 5e-5)
+    assert np.all(np.abs(rel(2, "payload", "free")) < 2e-3)
+    assert np.all(np.abs(rel(4, "servo", "locked")) < 5e-5)
+    assert np.all(np.abs(rel(4, "servo", "free")) < 2e-4)
+    # Ritz: an assumed-modes model is stiffer than the continuum (EXUDYN's own error 3e-6 allowed)
+    for boundary in ("payload", "servo"):
+        for joints in ("free", "locked"):
+            assert np.all(rel(2, boundary, joints) > -1e-5)
+    if case == "liu2018":
+        slow = rel(4, "payload", "locked")
+        assert np.all(slow > 3e-3) and np.all(slow > 100 * np.abs(rel(4, "servo", "locked")))
+
+
+# ------------------------------------------------------------------ rotors
+def test_geared_rotor_kinematics_and_equivalent_inertias():
+    """A rotor on the carrier turning at omega_carrier + N dtheta.
+
+    On joint 1 (carrier = ground) it is a hub inertia J_m N^2; on a locked joint 2
+    it turns with the weld, i.e. adds J_m; and in motion its rotation relative to
+    the carrier is N theta_2.
+    """
+    arm = flexarm.cases.geared_two_link()
+    Jm, N = 1.0e-3, 100.0
+    theta = (0.0, 1.2)
+    hubs = er.ArmSpec.from_flexarm(arm)
+    rotor1 = _spec(arm, hub_inertia=(0.0, 25.6), rotor_inertia=(Jm, 0.0), gear_ratio=(N, 1.0))
+    np.testing.assert_allclose(er.ExudynArm(rotor1, theta, elements=4).frequencies(4),
+                               er.ExudynArm(_spec(arm, hub_inertia=(Jm * N**2, 25.6)), theta, elements=4).frequencies(4),
+                               rtol=1e-6)  # round-off of the constraint projection: 3e-8
+    rotor2 = _spec(arm, rotor_inertia=(0.0, 0.2), gear_ratio=(1.0, 160.0))
+    np.testing.assert_allclose(er.ExudynArm(rotor2, theta, elements=4, joints="locked").frequencies(4),
+                               er.ExudynArm(_spec(arm, hub_inertia=(10.0, 25.8)), theta, elements=4,
+                                            joints="locked").frequencies(4), rtol=1e-6)
+    # a free geared elbow differs from a hub of J_m N^2 (the rotor also turns with the carrier)
+    rotor2f = er.ExudynArm(_spec(arm, hub_inertia=(10.0, 0.0), rotor_inertia=(0.0, 1e-3), gear_ratio=(1.0, 160.0)),
+                           theta, elements=4).frequencies(2)
+    hub2f = er.ExudynArm(_spec(arm, hub_inertia=(10.0, 25.6)), theta, elements=4).frequencies(2)
+    assert np.all(np.abs(rotor2f / hub2f - 1) > 1e-4)
+    # kinematics in motion
+    model = er.ExudynArm(_spec(arm, rotor_inertia=(0.0, 1e-3), gear_ratio=(1.0, 160.0)), theta, elements=4)
+    model.simulate(0.1, 5e-4, torque=er.torque_pulse([2000.0, 500.0], 0.1))
+    q, v = model.state()
+    th, dth = model.joint_angles(q, v)
+    r = model.mbs.GetNodeODE2Index(model.rotor_nodes[1]) + 2
+    c = model.mbs.GetNodeODE2Index(model.carrier_nodes[1]) + 2
+    assert abs(dth[1]) > 0.1
+    assert abs((q[r] - q[c]) - 160.0 * (th[1] - theta[1])) < 1e-8 * 160.0
+    assert abs((v[r] - v[c]) - 160.0 * dth[1]) < 1e-6 * 160.0 * abs(dth[1])
+
+
+# ------------------------------------------------------------------ open loop
+def _rel(a, ref):
+    th = np.abs(a["theta"] - ref["theta"]).max(axis=0) / np.abs(ref["theta"] - ref["theta"][0]).max(axis=0)
+    d = np.abs(a["tip_deflection"] - ref["tip_deflection"]).max(axis=0) / np.abs(ref["tip_deflection"]).max(axis=0)
+    return th, d
+
+
+def test_small_amplitude_open_loop_agrees_on_the_geared_arm():
+    """Linear regime (d / l ~ 3e-6): joint angles to 3e-4, tip deflections to 2e-3, relative.
+
+    EXUDYN 8 elements, step 1e-4 s; against EXUDYN 16 elements / 5e-5 s the same
+    run changes by <= 5e-5 (theta) and 3e-4 (d); flexarm servo m=4 then differs by
+    4e-6 / 5e-5 (theta) and 1.6e-4 / 6e-5 (d) (docs/validation_exudyn.md).
+    """
+    mk = lambda m: flexarm.cases.geared_two_link(modes=m, damping_ratio=0.0, mode_boundary="servo")  # noqa: E731
+    tau = er.torque_pulse([2.0, 0.5], 0.5)
+    ref = er.ExudynArm(er.ArmSpec.from_flexarm(mk(2)), (0.0, 1.2), elements=8).simulate(0.6, 1e-4, torque=tau,
+                                                                                      record_every=10)
+    th, d = _rel(er.flexarm_open_loop(mk(4), tau, 0.6, 5e-5, record_every=20, theta0=(0.0, 1.2)), ref)
+    assert np.all(th < 3e-4), th
+    assert np.all(d < 2e-3), d
+
+
+def test_joint_torque_loads_the_inner_link_tip_with_a_moment():
+    """liu2018 (no joint-2 inertia): the elbow torque bends link 1 by a tip moment the payload shapes cannot carry.
+
+    theta_2 differs from EXUDYN by 3.9e-2 (payload, m=4) against 9e-3 (servo,
+    m=4) in the linear regime; EXUDYN's own change from 8 to 16 elements is 2e-3.
+    """
+    mk = lambda m, b: flexarm.cases.liu2018(modes=m, mode_boundary=b)  # noqa: E731
+    tau = er.torque_pulse([0.2, 0.05], 0.5)
+    ref = er.ExudynArm(er.ArmSpec.from_flexarm(mk(2, "payload")), (0.0, 1.2), elements=8).simulate(
+        0.6, 1e-4, torque=tau, record_every=10)
+    th_p, _ = _rel(er.flexarm_open_loop(mk(4, "payload"), tau, 0.6, 5e-5, record_every=20, theta0=(0.0, 1.2)), ref)
+    th_s, _ = _rel(er.flexarm_open_loop(mk(4, "servo"), tau, 0.6, 5e-5, record_every=20, theta0=(0.0, 1.2)), ref)
+    assert th_p[1] > 2e-2 and th_s[1] < 0.5 * th_p[1], (th_p, th_s)
+
+
+def test_large_amplitude_residual_does_not_shrink_with_modes():
+    """Large motion (theta ~ 1.6-2 rad, d / l ~ 1 %): a tip-deflection residual of ~1 % that more modes do not cure.
+
+    The assumed-modes model has no foreshortening (the chord of a bent link keeps
+    its length), EXUDYN's geometrically exact cable has.  A regression pin of a
+    known limitation (issue 15, section 2): once foreshortening is modelled this
+    residual should drop to the small-amplitude level, and this test be turned
+    into a convergence check.  Measured: d_1, d_2 1.04e-2, 8.8e-3 for m = 4, 6, 8
+    (EXUDYN's own change 16 -> 8 elements 9e-5); theta 1e-4 (small amplitude 4e-6).
+    """
+    mk = lambda m: flexarm.cases.geared_two_link(modes=m, damping_ratio=0.0, mode_boundary="servo")  # noqa: E731
+    tau = er.torque_pulse([6000.0, 1500.0], 0.5)
+    ref = er.ExudynArm(er.ArmSpec.from_flexarm(mk(2)), (0.0, 1.2), elements=8).simulate(1.0, 1e-4, torque=tau,
+                                                                                      record_every=10)
+    assert np.abs(ref["theta"] - ref["theta"][0]).max() > 1.5
+    res = [_rel(er.flexarm_open_loop(mk(m), tau, 1.0, 5e-5, record_every=20, theta0=(0.0, 1.2)), ref)[1]
+           for m in (3, 5)]
+    assert np.all(res[0] > 5e-3) and np.all(res[1] > 5e-3), res
+    np.testing.assert_allclose(res[1], res[0], rtol=0.1)
+
+
+# ------------------------------------------------------------------ closed loop
+def test_closed_loop_adrc_npd_on_the_default_arm():
+    """The same sampled-data controller on flexarm's plant and on EXUDYN's agrees to ~1e-4 in the joint angles.
+
+    geared_two_link, ADRC-NPD with the paper's settings, 0.5 ms, plant undamped;
+    EXUDYN 8 elements, step 0.5 ms (4 elements: change 5e-8 rad).  Measured over
+    1 s: max |dtheta| 6.5e-5, 1.1e-4 rad (relative 1e-4, 2e-4); max |d d| 1.2e-5 m (4e-3).
+    """
+    design = flexarm.cases.geared_two_link()
+    plant = flexarm.cases.geared_two_link(damping_ratio=0.0)
+    ctrl = flexarm.controllers.from_paper("adrc-npd", design)
+    traj = flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(2.0, 2.0))
+    ex = er.closed_loop(design, ctrl, traj, 0.6, er.ArmSpec.from_flexarm(plant), elements=8)
+    fa = flexarm.simulate(design, ctrl, traj, duration=0.6, dt=5e-4, plant=plant)
+    th = np.asarray(fa.theta)
+    assert np.abs(th).max(axis=0).min() > 0.1  # the arm moved
+    assert np.abs(ex["theta"] - th).max() < 5e-4
+    d = np.asarray(fa.tip_deflection)
+    assert np.all(np.abs(ex["tip_deflection"] - d).max(axis=0) < 2e-2 * np.abs(d).max(axis=0))
+
+
+def test_pd_with_joint_rate_feedback_is_unstable_on_the_continuum():
+    """The paper's PD (true joint rates, 0.5 ms) is stable on 2 modes but not on the converged arm.
+
+    The elbow torque reacts on link 1's tip, which has no rotary inertia: the
+    high-frequency inertia 1/N_theta2theta2 seen by the elbow falls with the mode
+    count (1.6, 0.19, 0.056 kg m^2 for m = 2, 4, 6) towards 0, so the derivative
+    gain per sample K_D T / J grows without bound.  EXUDYN's cable (the continuum)
+    diverges within 0.2 s; flexarm's 6-mode plant too (docs/validation_exudyn.md).
+    """
+    design = flexarm.cases.geared_two_link()
+    inertia = []
+    for m in (2, 4, 6):
+        arm = flexarm.cases.geared_two_link(modes=m)
+        inertia.append(1.0 / np.linalg.inv(arm.mass_matrix(arm.configuration([0.0, 0.0])))[1, 1])
+    assert inertia[0] > 5 * inertia[1] > 5 * 2 * inertia[2]
+    ctrl = flexarm.controllers.from_paper("pd", design)
+    traj = flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(2.0, 2.0))
+    res = flexarm.simulate(design, ctrl, traj, duration=0.3, dt=5e-4, plant=design.replace(damping_ratio=0.0))
+    assert np.all(np.isfinite(np.asarray(res.theta)))
+    with pytest.raises(er.SolverStopped) as info:
+        er.closed_loop(design, ctrl, traj, 0.3, er.ArmSpec.from_flexarm(design), elements=8)
+    assert info.value.time < 0.2
