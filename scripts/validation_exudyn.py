@@ -157,8 +157,8 @@ def open_loop_section(quick=False):
 
 
 # --------------------------------------------------------------------------- closed loop
-def _flexarm_closed(design, ctrl, traj, duration, modes):
-    plant = flexarm.cases.geared_two_link(modes=modes, damping_ratio=0.0)
+def _flexarm_closed(design, ctrl, traj, duration, modes, damping_ratio=0.0):
+    plant = flexarm.cases.geared_two_link(modes=modes, damping_ratio=damping_ratio)
     every = {2: 1, 4: 4, 6: 8}[modes]
     try:
         res = flexarm.simulate(design, ctrl, traj, duration=duration, dt=5e-4 / every, control_every=every,
@@ -168,14 +168,19 @@ def _flexarm_closed(design, ctrl, traj, duration, modes):
     return {"theta": np.asarray(res.theta), "tip_deflection": np.asarray(res.tip_deflection)}, None
 
 
+CLOSED_LOOP_DURATION = 1.6  # the maneuver (pi / 2 s at 2 rad/s) and its settling
+
+
 def closed_loop_section(quick=False):
     from math import pi
 
-    duration = 1.0 if quick else 3.0
+    duration = 0.5 if quick else CLOSED_LOOP_DURATION
     design = flexarm.cases.geared_two_link()
     traj = flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(2.0, 2.0))
     spec = ArmSpec.from_flexarm(flexarm.cases.geared_two_link(damping_ratio=0.0))
-    runs = [(8, 1), (16, 1), (8, 2)] if not quick else [(4, 1), (8, 1)]
+    # (elements, EXUDYN steps per 0.5 ms control period); the first is the reference
+    runs = [(16, 8), (8, 8), (16, 2)] if not quick else [(8, 1), (4, 1)]
+    ref_key = f"EXUDYN {runs[0][0]} el., step {0.5 / runs[0][1]:g} ms"
     out = ["### Closed loop", "",
            "The paper's three controllers with the paper's settings (`flexarm.controllers.from_paper(name, arm)`), "
            "designed on the default arm `geared_two_link()` (2 modes, \"payload\", 1 % damping), control period "
@@ -184,8 +189,8 @@ def closed_loop_section(quick=False):
            "EXUDYN, where the controller is flexarm's plain-Python loop "
            "(`flexarm._simulation_reference.ReferenceController`) called from the pre-step user function, fed the "
            "joint angles and rates and the design modes fitted to the cable's deflection.  Entries: max |dtheta_i| "
-           "(rad) and max |d d_i| (m) against EXUDYN with 16 elements per link and step 0.5 ms, relative in "
-           "brackets (to max |theta_i|, max |d_i|).", "",
+           f"(rad) and max |d d_i| (m) against {ref_key}, relative in brackets (to max |theta_i|, max |d_i|); "
+           "the other EXUDYN rows are its own convergence.", "",
            "| controller | run | theta_1 | theta_2 | d_1 | d_2 |", "|---|---|---:|---:|---:|---:|"]
     for name in ("pd", "adrc-pd", "adrc-npd"):
         ctrl = flexarm.controllers.from_paper(name, design)
@@ -193,28 +198,28 @@ def closed_loop_section(quick=False):
         for elements, sub in runs:
             key = f"EXUDYN {elements} el., step {0.5 / sub:g} ms"
             try:
-                ex[key] = closed_loop(design, ctrl, traj, duration, spec, elements=elements, substeps=sub)
-            except Exception as exc:  # the solver stops when the loop diverges
+                ex[key] = closed_loop(design, ctrl, traj, duration, spec, elements=elements, substeps=sub,
+                                      record_every=1)
+            except SolverStopped as exc:  # the solver stops when the loop diverges
                 ex[key] = exc
-        ref_key = f"EXUDYN {runs[1][0]} el., step 0.5 ms"
-        ref = ex[ref_key]
-        rows = [(k, v) for k, v in ex.items() if k != ref_key]
+        ref = ex.pop(ref_key)
+        rows = list(ex.items())
         for m in (2, 4, 6):
             res, t_div = _flexarm_closed(design, ctrl, traj, duration, m)
             rows.append((f"flexarm {m} modes", res if res is not None else f"diverged at t = {t_div:.3f} s"))
         if isinstance(ref, Exception):
             out.append(f"| {name} | {ref_key} | {_stopped(ref)} | | | |")
             for key, val in rows:
-                if isinstance(val, dict):
-                    out.append(f"| {name} | {key} | ran to the end | | | |")
-                else:
-                    out.append(f"| {name} | {key} | {val if isinstance(val, str) else _stopped(val)} | | | |")
+                text = "ran to the end" if isinstance(val, dict) else val if isinstance(val, str) else _stopped(val)
+                out.append(f"| {name} | {key} | {text} | | | |")
             continue
         n = ref["theta"].shape[0]
         for key, val in rows:
             if isinstance(val, (Exception, str)):
                 out.append(f"| {name} | {key} | {val if isinstance(val, str) else _stopped(val)} | | | |")
                 continue
+            step = max(1, round((val["theta"].shape[0] - 1) / (n - 1)))  # EXUDYN rows are per EXUDYN step
+            val = {k: v[::step] for k, v in val.items()}
             k = min(n, val["theta"].shape[0])
             cells = []
             for field in ("theta", "tip_deflection"):
@@ -223,7 +228,47 @@ def closed_loop_section(quick=False):
                 cells += [f"{a:.1e} ({a / b:.0e})" for a, b in zip(d, s)]
             out.append(f"| {name} | {key} | " + " | ".join(cells) + " |")
     out.append("")
+    if not quick:
+        out += long_run_table(design, traj, spec)
     return "\n".join(out)
+
+
+LONG_RUN = 3.0
+
+
+def _late_deflection(rows):
+    d = np.abs(rows["tip_deflection"][:, 0])
+    k = d.size * 2 // 3  # the last third of the run
+    return f"stable: max |d_1| after {LONG_RUN * 2 / 3:g} s = {d[k:].max():.1e} m"
+
+
+def long_run_table(design, traj, spec):
+    """The undamped arm over 3 s: a spillover instability that only a step resolving the ~2600 rad/s mode shows."""
+    out = [f"**Long run, {LONG_RUN:g} s, undamped plant** (and flexarm with the arm's 1 % modal damping).", "",
+           "| controller | EXUDYN 8 el., 0.0625 ms | EXUDYN 8 el., 0.5 ms | flexarm 2 modes | flexarm 4 modes | "
+           "flexarm 6 modes | flexarm 6 modes, 1 % damping |", "|---|---|---|---|---|---|---|"]
+    for name in ("adrc-pd", "adrc-npd"):
+        ctrl = flexarm.controllers.from_paper(name, design)
+        cells = []
+        for sub in (8, 1):
+            try:
+                cells.append(_late_deflection(closed_loop(design, ctrl, traj, LONG_RUN, spec, elements=8,
+                                                          substeps=sub)))
+            except SolverStopped as exc:
+                cells.append(_stopped(exc))
+        for m, z in ((2, 0.0), (4, 0.0), (6, 0.0), (6, 0.01)):
+            res, t_div = _flexarm_closed(design, ctrl, traj, LONG_RUN, m, damping_ratio=z)
+            if res is None:
+                cells.append(f"diverged at t = {t_div:.3f} s")
+                continue
+            d = np.abs(res["tip_deflection"][:, 0])
+            k = d.size * 2 // 3
+            grown = d[k:].max() > 10 * d[: d.size // 3].max()
+            cells.append(f"{'unstable' if grown else 'stable'}: max |d_1| after {LONG_RUN * 2 / 3:g} s = "
+                         f"{d[k:].max():.1e} m")
+        out.append(f"| {name} | " + " | ".join(cells) + " |")
+    out.append("")
+    return out
 
 
 def _stopped(exc):

@@ -128,7 +128,6 @@ def test_geared_rotor_kinematics_and_equivalent_inertias():
     arm = flexarm.cases.geared_two_link()
     Jm, N = 1.0e-3, 100.0
     theta = (0.0, 1.2)
-    hubs = er.ArmSpec.from_flexarm(arm)
     rotor1 = _spec(arm, hub_inertia=(0.0, 25.6), rotor_inertia=(Jm, 0.0), gear_ratio=(N, 1.0))
     np.testing.assert_allclose(er.ExudynArm(rotor1, theta, elements=4).frequencies(4),
                                er.ExudynArm(_spec(arm, hub_inertia=(Jm * N**2, 25.6)), theta, elements=4).frequencies(4),
@@ -180,8 +179,10 @@ def test_small_amplitude_open_loop_agrees_on_the_geared_arm():
 def test_joint_torque_loads_the_inner_link_tip_with_a_moment():
     """liu2018 (no joint-2 inertia): the elbow torque bends link 1 by a tip moment the payload shapes cannot carry.
 
-    theta_2 differs from EXUDYN by 3.9e-2 (payload, m=4) against 9e-3 (servo,
-    m=4) in the linear regime; EXUDYN's own change from 8 to 16 elements is 2e-3.
+    In the linear regime theta_2 differs from EXUDYN (32 elements, 2.5e-5 s) by
+    3.6e-2 with 4 payload shapes and 9.3e-3 with 4 servo shapes (2.2e-2 and 2.1e-3
+    with 6); EXUDYN's own changes there are 6e-4 (mesh) and 4e-4 (step), and
+    about 2e-3 at the 8 elements / 1e-4 s used here.
     """
     mk = lambda m, b: flexarm.cases.liu2018(modes=m, mode_boundary=b)  # noqa: E731
     tau = er.torque_pulse([0.2, 0.05], 0.5)
@@ -199,8 +200,9 @@ def test_large_amplitude_residual_does_not_shrink_with_modes():
     its length), EXUDYN's geometrically exact cable has.  A regression pin of a
     known limitation (issue 15, section 2): once foreshortening is modelled this
     residual should drop to the small-amplitude level, and this test be turned
-    into a convergence check.  Measured: d_1, d_2 1.04e-2, 8.8e-3 for m = 4, 6, 8
-    (EXUDYN's own change 16 -> 8 elements 9e-5); theta 1e-4 (small amplitude 4e-6).
+    into a convergence check.  Measured against EXUDYN with 16 elements, 5e-5 s:
+    d_1, d_2 1.0e-2, 8.8e-3 for m = 4 and 6 in either basis (EXUDYN's own mesh
+    and step changes <= 4.7e-4); theta 9.8e-5 (small amplitude 4e-6).
     """
     mk = lambda m: flexarm.cases.geared_two_link(modes=m, damping_ratio=0.0, mode_boundary="servo")  # noqa: E731
     tau = er.torque_pulse([6000.0, 1500.0], 0.5)
@@ -218,8 +220,11 @@ def test_closed_loop_adrc_npd_on_the_default_arm():
     """The same sampled-data controller on flexarm's plant and on EXUDYN's agrees to ~1e-4 in the joint angles.
 
     geared_two_link, ADRC-NPD with the paper's settings, 0.5 ms, plant undamped;
-    EXUDYN 8 elements, step 0.5 ms (4 elements: change 5e-8 rad).  Measured over
-    1 s: max |dtheta| 6.5e-5, 1.1e-4 rad (relative 1e-4, 2e-4); max |d d| 1.2e-5 m (4e-3).
+    EXUDYN 8 elements, step 0.5 ms.  Measured over the 1.6 s maneuver against
+    EXUDYN with 16 elements and 62.5 us: max |dtheta| 3.2e-5, 1.2e-4 rad (3e-5,
+    1e-4 relative), tip deflections 3e-3 relative.  The window is short because
+    the undamped loop is unstable through its ~2630 rad/s mode after ~2 s
+    (docs/validation_exudyn.md, "Closed loop").
     """
     design = flexarm.cases.geared_two_link()
     plant = flexarm.cases.geared_two_link(damping_ratio=0.0)
