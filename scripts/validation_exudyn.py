@@ -118,7 +118,7 @@ def open_loop_section(quick=False):
     out = ["### Open-loop responses", "",
            f"Torque pulse `tau(t) = s A sin(2 pi t / {PULSE:g} s)` on `[0, {PULSE:g}] s` (one period), response to "
            f"t = {DURATION:g} s from rest at theta = ({THETA0[0]:g}, {THETA0[1]:g}) rad, undamped.  flexarm: RK4, "
-           "step 2.5e-5 s (halving it changes nothing at the printed digits).  EXUDYN: generalized-alpha "
+           "step 2.5e-5 s (from 1e-4 s to 5e-5 s the entries change by <= 1 % of themselves).  EXUDYN: generalized-alpha "
            "(rho_inf = 0.98), index-3 constraints.  Entries: `max|x_flexarm - x_EXUDYN| / max|x_EXUDYN - x(0)|`, "
            "sampled every 1 ms, for theta_1, theta_2 and the tip deflections d_1, d_2; \"EXUDYN conv.\" rows are "
            "EXUDYN with half the elements (mesh) or twice the step (step) against its reference.", ""]

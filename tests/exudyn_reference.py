@@ -471,7 +471,7 @@ class ExudynArm:
         ti.newton.maxIterations = 50
         ti.newton.absoluteTolerance = 1e-13 * self.axial_factor * max(
             e / l**2 for e, l in zip(self.spec.rigidity, self.spec.length))
-        ti.newton.useModifiedNewton = True  # same result to 1e-8, three times faster
+        ti.newton.useModifiedNewton = True  # the same result as full Newton to 1e-8 (checked on liu2018)
         ti.adaptiveStep = False
         ss.solution.file.write = False
         try:
