@@ -194,7 +194,7 @@ def geared_two_link(payload_increase: float = 0.0, modes=2, damping_ratio: float
     damping_ratio : float
         Modal damping ratio of the links (default 0.01: 1 %, the low end of what
         is measured on bolted metal arm structures).
-    mode_boundary : {"payload", "carried"}
+    mode_boundary : {"payload", "carried", "servo"}
         Boundary condition of the mode shapes (default the paper's "payload").
 
     Returns

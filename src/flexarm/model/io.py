@@ -5,7 +5,7 @@ Layout::
     [arm]                       # optional table
     modes = 2                   # int or one per link
     damping_ratio = 0.0
-    mode_boundary = "payload"   # or "carried"
+    mode_boundary = "payload"   # or "carried", "servo"
     hub_inertia = [0.0, 0.0]    # kg m^2, one per joint: rigid body clamped to the link root
     rotor_inertia = [0.0, 0.0]  # kg m^2, motor rotor J_m of each joint's drive (on the carrier)
     gear_ratio = [1.0, 1.0]     # N of each joint's gearbox (J_m N^2 reflected to the joint)
