@@ -136,8 +136,8 @@ def controller_step_k(
     rate_kind = ipar[5]
     Tc = fpar[0]
     mu = fpar[1]
-    xs = _borrow(cwork[0])
-    vs = _borrow(cwork[1])
+    xs = _borrow(cwork[0, :Nd])  # cwork rows are max(Nd, ne) long: the design model's Nd only
+    vs = _borrow(cwork[1, :Nd])
     u = _borrow(cwork[2])
     rate_est = _borrow(cwork[3])
     esow = _borrow(cwork[4])

@@ -1,0 +1,111 @@
+"""Run flexarm's compiled kernels over a grid of shapes; meant to run with ``NUMBA_BOUNDSCHECK=1``.
+
+Used by ``tests/test_boundscheck.py`` in a subprocess with bounds checking on and a
+fresh ``NUMBA_CACHE_DIR`` (so the bounds-checked machine code never lands in the
+normal cache).  With bounds checking, an out-of-range index in a compiled kernel
+raises ``IndexError`` instead of reading or writing past an array (which may hang,
+crash or silently corrupt results).
+
+Grid: n = 1..4 links x m = 1..5 modes per link (the same count on every link), every
+controller ("pd", "adrc-pd", "adrc-npd"), ESO orders 1..3 (extended states; the PD
+baseline has no ESO), a few control steps each; plus the paths the grid does not
+reach (unequal mode counts, a plant with more modes than the design model, sensor
+delay and noise, torque limits, a control period of 2 steps, the Euler ESO, the
+true-rate source, an LQR schedule) and the public :class:`flexarm.FlexibleArm`
+methods backed by compiled kernels.  It only uses public entry points
+(``flexarm.simulate``, ``flexarm.controllers.from_paper``, ``FlexibleArm`` methods),
+so it exercises whatever loop the simulator has.
+
+Prints one JSON line ``{"runs": ..., "arm_calls": ..., "boundscheck": ...}`` on
+success; any exception propagates (non-zero exit status, traceback on stderr).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import numpy as np
+
+
+def _arm(n: int, modes):
+    import flexarm
+
+    links = [flexarm.Link(length=1.0 - 0.15 * i, density=2.0 - 0.3 * i, rigidity=2.0e4 / (i + 1),
+                          tip_mass=1.0 / (i + 1), tip_inertia=1e-3) for i in range(n)]
+    return flexarm.FlexibleArm(links, modes=modes, hub_inertia=[1.0 / (i + 1) for i in range(n)], damping_ratio=0.01)
+
+
+def _controller(name, arm, **extra):
+    from flexarm.controllers import from_paper
+
+    n = arm.n_joints
+    # mu and the LQR configuration given: the grid tests the loop, not the mu search over configurations
+    return from_paper(name, arm, mu=0.01, lqr_theta=[0.0] * n, **extra)
+
+
+def _run(arm, ctrl, steps=4, **kwargs):
+    import flexarm
+
+    n = arm.n_joints
+    traj = flexarm.trajectories.Maneuver(final=[0.3] * n, speed=[50.0] * n)
+    dt = 5e-4
+    try:
+        res = flexarm.simulate(arm, ctrl, traj, duration=steps * dt, dt=dt, **kwargs)
+    except flexarm.SimulationDiverged:  # a diverged run still ran the kernels; shapes are what is tested
+        return 1
+    if not np.all(np.isfinite(res.theta)):
+        raise AssertionError("non-finite angles in a finished run")
+    return 1
+
+
+def _arm_methods(arm) -> int:
+    rng = np.random.default_rng(arm.n_coordinates)
+    N, n = arm.n_coordinates, arm.n_joints
+    x = rng.normal(size=N) * 0.1
+    xd = rng.normal(size=N) * 0.1
+    M = arm.mass_matrix(x)
+    if M.shape != (N, N):
+        raise AssertionError("mass matrix shape")
+    arm.bias_forces(x, xd)
+    arm.accelerations(x, xd, np.zeros(n))
+    arm.energy(x, xd)
+    arm.tip_positions(x)
+    arm.tip_deflections(x)
+    return 6
+
+
+def main() -> int:
+    from numba.core import config
+
+    runs = calls = 0
+    for n in range(1, 5):
+        for m in range(1, 6):
+            arm = _arm(n, m)
+            calls += _arm_methods(arm)
+            runs += _run(arm, _controller("pd", arm))
+            for ext in (1, 2, 3):
+                for name in ("adrc-pd", "adrc-npd"):
+                    runs += _run(arm, _controller(name, arm, eso_extended_states=ext))
+    # paths the shape grid does not reach
+    import flexarm
+
+    uneven = _arm(3, [1, 3, 2])
+    calls += _arm_methods(uneven)
+    ctrl = _controller("adrc-npd", uneven, eso_extended_states=3)
+    runs += _run(uneven, ctrl, plant=_arm(3, [2, 4, 3]), control_every=2, steps=6,
+                 sensors=flexarm.Sensors(encoder_counts=1024, angle_noise=1e-4, deflection_noise=1e-5, delay=2, seed=1),
+                 actuators=flexarm.Actuators(torque_limit=5.0, torque_rate_limit=1e3))
+    one = _arm(1, 1)
+    runs += _run(one, _controller("adrc-pd", one, eso_extended_states=3, eso_discretization="euler",
+                                  rate_source="true", eso_input="commanded"),
+                 actuators=flexarm.Actuators(torque_limit=1.0))
+    runs += _run(one, _controller("pd", one), plant=_arm(1, 5), sensors=flexarm.Sensors(delay=3))
+    two = _arm(2, 1)
+    runs += _run(two, _controller("adrc-npd", two, lqr_schedule=4), plant=_arm(2, 3))
+    print(json.dumps({"runs": runs, "arm_calls": calls, "boundscheck": bool(config.BOUNDSCHECK)}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,37 @@
+"""The compiled kernels with numba's bounds checking on, over a grid of arm shapes and controllers.
+
+An index past an array in a compiled kernel is undefined behaviour: it read past the
+design model's arrays and hung the loop for a 1-link, 1-mode arm (a scratch row of
+length ``max(N_d, n_eso)`` passed as a length-``N_d`` state).  With
+``NUMBA_BOUNDSCHECK=1`` every such access raises ``IndexError``; this test runs
+``tests/boundscheck_grid.py`` (n = 1..4 links x m = 1..5 modes x every controller x ESO
+order 1..3, plus plant/sensor/actuator variants and the arm's own kernels) in one
+subprocess with bounds checking and a fresh numba cache directory, so the checked
+machine code never reaches the normal cache.  Compilation dominates its cost
+(~50 s of CPU).
+"""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).with_name("boundscheck_grid.py")
+
+
+def test_kernels_in_bounds_over_the_shape_grid(tmp_path):
+    env = dict(os.environ, NUMBA_BOUNDSCHECK="1", NUMBA_CACHE_DIR=str(tmp_path / "numba-cache"))
+    try:
+        proc = subprocess.run([sys.executable, str(SCRIPT)], env=env, capture_output=True, text=True, timeout=900)
+    except subprocess.TimeoutExpired:  # a hang in a kernel is a failure too
+        pytest.fail("the bounds-checked shape grid did not finish within 900 s (a kernel hangs?)")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    report = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert report["boundscheck"] is True  # the subprocess really ran with bounds checking
+    # 20 shapes x (pd + 2 ADRC x 3 ESO orders) + 4 variants; 6 arm kernels on 21 arms
+    assert report["runs"] == 20 * 7 + 4 and report["arm_calls"] == 21 * 6
+    # the checked code was written to the fresh cache, not next to the sources
+    assert any((tmp_path / "numba-cache").rglob("*.nbi"))
