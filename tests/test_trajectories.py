@@ -127,7 +127,7 @@ def test_maneuver_invalid_inputs_name_the_field(kwargs, field):
 
 
 def test_speed_error_message_gives_value_and_range():
-    with pytest.raises(ValueError, match=r"\(0, inf\).*-3"):
+    with pytest.raises(ValueError, match=r"\[1e-06, 10000\] rad/s.*-3"):
         Maneuver(final=(1.0,), speed=-3.0)
 
 

@@ -1,33 +1,89 @@
-"""Input checks shared by the configuration objects.
+"""Input checks shared by the configuration objects (model -> control -> simulation: every stage's inputs).
 
 Every check raises :class:`ValueError` naming the field, the offending value and
-the allowed range, before any computation starts.
+the allowed range, before any computation starts.  The checks are strict:
+
+* a number is an ``int``, ``float`` or NumPy integer/floating scalar (or a 0-d
+  array of one); ``bool``, strings (also numeric ones such as ``"5"``), ``None``
+  and complex numbers are refused;
+* NaN and infinities are refused wherever a finite value is meant;
+* a boolean is ``True``/``False`` (or a NumPy bool), never a string or a number;
+* physical quantities with a physical range are checked against it
+  (:func:`physical`); the ranges of the model's fields are in :data:`RANGES`,
+  chosen from physics (stated in the message and in ``docs/model.md``).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+import numbers
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["positive", "nonnegative", "in_interval", "integer_at_least", "choice", "per_joint"]
+__all__ = [
+    "real", "positive", "nonnegative", "in_interval", "integer_at_least", "integer_in", "choice", "per_joint",
+    "boolean", "physical", "is_number", "RANGES",
+]
+
+#: Physical ranges ``(low, high, unit, what)`` of the model's fields (SI units).
+#: Wide enough for any real arm -- from a millimetre MEMS cantilever to a 1 km space
+#: tether -- and narrow enough that every derived quantity (modal integrals
+#: ``rho l^3``, frequencies ``sqrt(EI / (rho l^4))``) stays far inside float64.
+RANGES = {
+    "length": (1e-3, 1e3, "m", "a link length from 1 mm to 1 km"),
+    "density": (1e-6, 1e5, "kg/m", "a linear density from a thin fibre to a massive beam"),
+    "rigidity": (1e-6, 1e12, "N m^2", "a bending rigidity EI from a 0.1 mm wire to a bridge girder"),
+    "tip_mass": (0.0, 1e6, "kg", "a lumped mass of at most 1000 t"),
+    "tip_inertia": (0.0, 1e6, "kg m^2", "a rotary inertia of at most 1e6 kg m^2"),
+    "hub_inertia": (0.0, 1e6, "kg m^2", "a rotary inertia of at most 1e6 kg m^2"),
+    "gravity": (-1e3, 1e3, "m/s^2", "at most 100 g per component"),
+    "payload_increase": (0.0, 1e6, "kg", "a payload of at most 1000 t"),
+    "angle_noise": (0.0, math.pi, "rad", "a noise standard deviation of at most half a revolution"),
+    "deflection_noise": (0.0, 10.0, "m", "a noise standard deviation of at most 10 m"),
+    "torque_limit": (1e-6, 1e9, "N m", "from a micro-motor to beyond the largest joint drives"),
+    "torque_rate_limit": (1e-6, 1e12, "N m/s", "from a micro-motor to beyond the fastest drives"),
+}
+
+
+def _describe(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def is_number(value) -> bool:
+    """True for a real number: ``int``, ``float``, NumPy integer/floating scalar, 0-d numeric array; not ``bool``."""
+    if isinstance(value, (bool, np.bool_)):
+        return False
+    if isinstance(value, np.ndarray):
+        return value.ndim == 0 and value.dtype.kind in "iuf"
+    return isinstance(value, numbers.Real) and not isinstance(value, (str, bytes))
 
 
 def _as_float(name: str, value) -> float:
-    if isinstance(value, bool):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
+    if not is_number(value):
+        kind = type(value).__name__
+        hint = " (a string is not a number)" if isinstance(value, str) else ""
+        raise ValueError(f"{name} must be a real number, got {_describe(value)} of type {kind}{hint}")
     try:
         return float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number, got {value!r}") from None
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"{name} must be a real number representable as a float, got {_describe(value)}") from None
+
+
+def real(name: str, value) -> float:
+    """``value`` as float; must be a finite real number."""
+    v = _as_float(name, value)
+    if not math.isfinite(v):
+        raise ValueError(f"{name} = {_describe(value)} is out of range: must be finite")
+    return v
 
 
 def positive(name: str, value) -> float:
     """``value`` as float; must be finite and > 0."""
     v = _as_float(name, value)
     if not (math.isfinite(v) and v > 0.0):
-        raise ValueError(f"{name} = {value!r} is out of range: must be finite and > 0")
+        raise ValueError(f"{name} = {_describe(value)} is out of range: must be finite and > 0")
     return v
 
 
@@ -35,7 +91,7 @@ def nonnegative(name: str, value) -> float:
     """``value`` as float; must be finite and >= 0."""
     v = _as_float(name, value)
     if not (math.isfinite(v) and v >= 0.0):
-        raise ValueError(f"{name} = {value!r} is out of range: must be finite and >= 0")
+        raise ValueError(f"{name} = {_describe(value)} is out of range: must be finite and >= 0")
     return v
 
 
@@ -45,33 +101,92 @@ def in_interval(name: str, value, low: float, high: float, *, closed_high: bool 
     ok = math.isfinite(v) and low <= v and (v <= high if closed_high else v < high)
     if not ok:
         bracket = "]" if closed_high else ")"
-        raise ValueError(f"{name} = {value!r} is out of range: must be in [{low}, {high}{bracket}")
+        raise ValueError(f"{name} = {_describe(value)} is out of range: must be in [{low}, {high}{bracket}")
     return v
+
+
+def physical(name: str, value, field: str | None = None, *, low_open: bool | None = None) -> float:
+    """``value`` as float within the physical range ``RANGES[field]`` (``field`` defaults to ``name``).
+
+    The lower end is open when it is 0 for a quantity that must be > 0, i.e. when
+    ``low_open`` is true (default: closed; the ranges' lower ends are > 0 or 0 for
+    quantities that may vanish).
+    """
+    low, high, unit, what = RANGES[field or name]
+    v = _as_float(name, value)
+    ok = math.isfinite(v) and (v > low if low_open else v >= low) and v <= high
+    if not ok:
+        lb = "(" if low_open else "["
+        raise ValueError(f"{name} = {_describe(value)} is out of range: must be in {lb}{low:g}, {high:g}] {unit} "
+                         f"({what})")
+    return v
+
+
+def _as_int(name: str, value, allowed: str) -> int:
+    if isinstance(value, (bool, np.bool_)) or isinstance(value, (str, bytes)):
+        raise ValueError(f"{name} must be {allowed}, got {_describe(value)} of type {type(value).__name__}")
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value[()]
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)) and math.isfinite(value) and float(value).is_integer():
+        return int(value)
+    raise ValueError(f"{name} must be {allowed}, got {_describe(value)}")
 
 
 def integer_at_least(name: str, value, minimum: int) -> int:
-    """``value`` as int; must be an integer >= ``minimum``."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        if not (isinstance(value, float) and value.is_integer()):
-            raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    v = int(value)
+    """``value`` as int; must be an integer >= ``minimum`` (an integral float such as ``3.0`` is accepted)."""
+    v = _as_int(name, value, f"an integer >= {minimum}")
     if v < minimum:
-        raise ValueError(f"{name} = {value!r} is out of range: must be an integer >= {minimum}")
+        raise ValueError(f"{name} = {_describe(value)} is out of range: must be an integer >= {minimum}")
     return v
 
 
+def integer_in(name: str, value, minimum: int, maximum: int, why: str = "") -> int:
+    """``value`` as int in ``[minimum, maximum]``; ``why`` explains the upper end in the message."""
+    v = _as_int(name, value, f"an integer in [{minimum}, {maximum}]")
+    if not minimum <= v <= maximum:
+        reason = f" ({why})" if why else ""
+        raise ValueError(f"{name} = {_describe(value)} is out of range: must be an integer in "
+                         f"[{minimum}, {maximum}]{reason}")
+    return v
+
+
+def boolean(name: str, value) -> bool:
+    """``value`` as bool; only ``True``/``False`` (or a NumPy bool) -- not ``"false"``, ``0`` or ``None``."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    raise ValueError(f"{name} must be True or False, got {_describe(value)} of type {type(value).__name__}")
+
+
 def choice(name: str, value, allowed: Sequence[str]) -> str:
-    """``value`` must be one of ``allowed``."""
-    if value not in allowed:
-        raise ValueError(f"{name} = {value!r} is not allowed: must be one of {', '.join(map(repr, allowed))}")
+    """``value`` must be one of ``allowed`` (strings)."""
+    if not isinstance(value, str) or value not in allowed:
+        raise ValueError(f"{name} = {_describe(value)} is not allowed: must be one of {', '.join(map(repr, allowed))}")
     return value
 
 
-def per_joint(name: str, value, n: int, check) -> tuple[float, ...]:
-    """Broadcast a scalar or validate a length-``n`` sequence, applying ``check`` to each item."""
-    if np.isscalar(value):
+def per_joint(name: str, value, n: int, check) -> tuple:
+    """Broadcast a scalar or validate a length-``n`` sequence, applying ``check`` to each item.
+
+    A scalar is a number (also a 0-d array) or a string (so that ``check`` names it);
+    a sequence is a list, tuple or 1-D array.  Anything else (``None``, a dict, a set,
+    a nested list) is refused with a message naming ``name``.
+    """
+    if isinstance(value, (str, bytes)) or is_number(value) or isinstance(value, (bool, np.bool_)):
         return tuple(check(name, value) for _ in range(n))
-    items = list(value)
+    if isinstance(value, np.ndarray):
+        if value.ndim != 1:
+            raise ValueError(f"{name} must be a number or a sequence of {n} numbers (one per joint), "
+                             f"got an array of shape {value.shape}")
+        items = list(value)
+    elif isinstance(value, (list, tuple)):
+        items = list(value)
+    elif value is None or isinstance(value, (Mapping, set, frozenset)) or not isinstance(value, Sequence):
+        raise ValueError(f"{name} must be a number or a sequence of {n} numbers (one per joint), "
+                         f"got {_describe(value)} of type {type(value).__name__}")
+    else:
+        items = list(value)
     if len(items) != n:
         raise ValueError(f"{name} must have {n} entries (one per joint), got {len(items)}")
     return tuple(check(f"{name}[{i}]", v) for i, v in enumerate(items))

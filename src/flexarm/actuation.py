@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validation import positive
+from ._validation import is_number, physical
 
 __all__ = ["Actuators"]
 
@@ -31,9 +31,12 @@ __all__ = ["Actuators"]
 def _limit(name, value):
     if value is None:
         return None
-    if np.isscalar(value):
-        return positive(name, value)
-    return tuple(positive(f"{name}[{i}]", v) for i, v in enumerate(value))
+    if is_number(value) or isinstance(value, (str, bytes, bool, np.bool_)):
+        return physical(name, value)
+    if not isinstance(value, (list, tuple, np.ndarray)) or np.ndim(value) != 1 or len(value) == 0:
+        raise ValueError(f"{name} must be None, a number or a non-empty sequence of numbers (one per joint), "
+                         f"got {value!r}")
+    return tuple(physical(f"{name}[{i}]", v, name) for i, v in enumerate(value))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -43,9 +46,9 @@ class Actuators:
     Parameters
     ----------
     torque_limit : float, sequence of float or None
-        Saturation ``|tau_i| <= tau_max,i`` (N m), > 0; a scalar applies to every joint.
+        Saturation ``|tau_i| <= tau_max,i`` (N m), in [1e-6, 1e9]; a scalar applies to every joint.
     torque_rate_limit : float, sequence of float or None
-        ``|d tau_i / dt| <= r_i`` (N m/s), > 0, enforced between control samples.
+        ``|d tau_i / dt| <= r_i`` (N m/s), in [1e-6, 1e12], enforced between control samples.
     """
 
     torque_limit: float | tuple | None = None

@@ -26,8 +26,8 @@ import numpy as np
 import scipy.linalg
 
 from . import _dynamics_kernels as _k
-from ._validation import choice, in_interval, integer_at_least, nonnegative, per_joint, positive
-from .modes import ClampedMassModes, clamped_mass_modes
+from ._validation import is_number, choice, in_interval, integer_in, per_joint, physical
+from .modes import MAX_MODES, MAX_RATIO, ClampedMassModes, clamped_mass_modes
 
 __all__ = ["Link", "FlexibleArm", "ArmArrays"]
 
@@ -41,15 +41,21 @@ class Link:
     Parameters
     ----------
     length : float
-        ``l_i`` (m), > 0.
+        ``l_i`` (m), in [1e-3, 1e3].
     density : float
-        Linear density ``rho_i`` (kg/m), > 0.
+        Linear density ``rho_i`` (kg/m), in [1e-6, 1e5].
     rigidity : float
-        Bending rigidity ``EI_i`` (N m^2), > 0.
+        Bending rigidity ``EI_i`` (N m^2), in [1e-6, 1e12].
     tip_mass : float
-        Lumped mass ``m_i`` at the tip (joint ``i+1``, or the payload for the last link), kg, >= 0.
+        Lumped mass ``m_i`` at the tip (joint ``i+1``, or the payload for the last link), kg, in [0, 1e6].
     tip_inertia : float
-        Rotary inertia of that mass about the tip (kg m^2), >= 0.
+        Rotary inertia of that mass about the tip (kg m^2), in [0, 1e6].
+
+    Notes
+    -----
+    The ranges (:data:`flexarm._validation.RANGES`) cover any real arm and keep every
+    derived quantity inside float64; a value outside them is refused with a ``ValueError``
+    naming the field and the range.
     """
 
     length: float
@@ -59,16 +65,36 @@ class Link:
     tip_inertia: float = 0.0
 
     def __post_init__(self):
-        object.__setattr__(self, "length", positive("length", self.length))
-        object.__setattr__(self, "density", positive("density", self.density))
-        object.__setattr__(self, "rigidity", positive("rigidity", self.rigidity))
-        object.__setattr__(self, "tip_mass", nonnegative("tip_mass", self.tip_mass))
-        object.__setattr__(self, "tip_inertia", nonnegative("tip_inertia", self.tip_inertia))
+        for name in ("length", "density", "rigidity", "tip_mass", "tip_inertia"):
+            object.__setattr__(self, name, physical(name, getattr(self, name)))
 
     @property
     def mass(self) -> float:
         """Mass of the beam alone, ``rho l`` (kg)."""
         return self.density * self.length
+
+
+def _finite_array(name: str, value) -> np.ndarray:
+    """``value`` as a float array of real numbers (no strings, bools, NaN or infinities)."""
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError):  # ragged nesting
+        raise ValueError(f"{name} must be an array of real numbers, got {value!r}") from None
+    if arr.dtype.kind == "O" and all(is_number(v) for v in arr.ravel()):
+        arr = arr.astype(float)
+    if arr.dtype.kind not in "iuf":
+        raise ValueError(f"{name} must be an array of real numbers, got dtype {arr.dtype} ({value!r})")
+    arr = np.ascontiguousarray(arr, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} = {value!r} is out of range: every entry must be finite")
+    return arr
+
+
+def _finite_vector(name: str, value, size: int, what: str) -> np.ndarray:
+    arr = _finite_array(name, value)
+    if arr.shape != (size,):
+        raise ValueError(f"{name} must have shape ({size},) = {what}, got {arr.shape}")
+    return arr
 
 
 @dataclass(frozen=True)
@@ -106,9 +132,12 @@ class FlexibleArm:
     Parameters
     ----------
     links : sequence of Link
-        The links from the base outwards.
+        The links from the base outwards (at least one).
     modes : int or sequence of int
-        Assumed modes per link (>= 1); a sequence gives one count per link.
+        Assumed modes per link (1 to 50, :data:`flexarm.modes.MAX_MODES`); a sequence gives one count
+        per link.  Each link's boundary load (tip mass and inertia, with ``"carried"`` everything
+        outboard) must be at most 1e6 times its own mass ``rho l`` and inertia ``rho l^3``
+        (:data:`flexarm.modes.MAX_RATIO`).
     damping_ratio : float
         Viscous modal damping ratio ``zeta`` in [0, 1): ``D = diag(2 zeta omega_ij m_ij)``
         with the clamped-mass mode's frequency and modal mass.
@@ -119,9 +148,9 @@ class FlexibleArm:
         (masses, hub inertias and rotary inertia about the tip in the straight
         configuration).
     hub_inertia : sequence of float, optional
-        Hub inertia at each joint (kg m^2, >= 0), turning with link ``i``'s base frame.
+        Hub inertia at each joint (kg m^2, in [0, 1e6]), turning with link ``i``'s base frame.
     gravity : sequence of 2 floats, optional
-        Gravity vector in the base frame (m/s^2) for an arm in a vertical plane.
+        Gravity vector in the base frame (m/s^2, each component in [-1e3, 1e3]) for an arm in a vertical plane.
         Default: horizontal plane, no gravity (the paper's case).
 
     Notes
@@ -140,6 +169,10 @@ class FlexibleArm:
         hub_inertia: Sequence[float] | None = None,
         gravity: Sequence[float] | None = None,
     ):
+        if isinstance(links, Link):
+            links = [links]
+        if isinstance(links, (str, bytes)) or not hasattr(links, "__iter__"):
+            raise ValueError(f"links must be a sequence of flexarm.Link, got {type(links).__name__}")
         links = tuple(links)
         if len(links) < 1:
             raise ValueError("links must hold at least one Link, got 0")
@@ -147,24 +180,39 @@ class FlexibleArm:
             if not isinstance(link, Link):
                 raise ValueError(f"links[{i}] must be a flexarm.Link, got {type(link).__name__}")
         n = len(links)
-        counts = per_joint("modes", modes, n, lambda name, v: integer_at_least(name, v, 1))
+        counts = per_joint("modes", modes, n,
+                           lambda name, v: integer_in(name, v, 1, MAX_MODES, "modes per link flexarm.modes resolves"))
         self.links = links
         self.modes = counts
         self.damping_ratio = in_interval("damping_ratio", damping_ratio, 0.0, 1.0)
         self.mode_boundary = choice("mode_boundary", mode_boundary, MODE_BOUNDARIES)
-        self.hub_inertia = (0.0,) * n if hub_inertia is None else per_joint("hub_inertia", hub_inertia, n, nonnegative)
+        self.hub_inertia = (0.0,) * n if hub_inertia is None else per_joint(
+            "hub_inertia", hub_inertia, n, lambda name, v: physical(name, v, "hub_inertia"))
         if gravity is None:
             grav = (0.0, 0.0)
         else:
+            if isinstance(gravity, (str, bytes)) or not isinstance(gravity, (Sequence, np.ndarray)):
+                raise ValueError(f"gravity must be a sequence of 2 numbers (x, y in the base frame, m/s^2), got "
+                                 f"{gravity!r}")
             grav = tuple(gravity)
             if len(grav) != 2:
                 raise ValueError(f"gravity must have 2 entries (x, y in the base frame), got {len(grav)}")
-            for i, g in enumerate(grav):
-                gv = float(g)
-                if not np.isfinite(gv):
-                    raise ValueError(f"gravity[{i}] = {g!r} is out of range: must be finite")
-            grav = tuple(float(g) for g in grav)
+            grav = tuple(physical(f"gravity[{i}]", g, "gravity") for i, g in enumerate(grav))
         self.gravity = grav
+        self._check_boundary_loads()
+
+    def _check_boundary_loads(self) -> None:
+        """Each link's boundary load within what the clamped-mass modes support (before any work)."""
+        for i, (link, (mass, inertia)) in enumerate(zip(self.links, self.boundary_conditions())):
+            own_m, own_j = link.density * link.length, link.density * link.length**3
+            for what, load, own, unit in (("mass", mass, own_m, "kg"), ("inertia", inertia, own_j, "kg m^2")):
+                if load > MAX_RATIO * own:
+                    field = f"links[{i}].tip_{what}"
+                    carried = " (with everything outboard: mode_boundary='carried')" if self.mode_boundary == "carried" else ""
+                    raise ValueError(
+                        f"{field}: tip {what} {load:.4g} {unit}{carried} is {load / own:.3g} times the link's own "
+                        f"{'rho l' if what == 'mass' else 'rho l^3'} = {own:.4g} {unit}: must be at most {MAX_RATIO:g} "
+                        "times (clamped-mass modes, flexarm.modes 'Supported range')")
 
     # ------------------------------------------------------------------ basics
     def __repr__(self) -> str:
@@ -206,7 +254,7 @@ class FlexibleArm:
 
     def with_payload_increase(self, increase: float) -> "FlexibleArm":
         """Add ``increase`` kg to every lumped tip mass (section 4.2: ``m_i = m_i0 + dM_p``)."""
-        inc = nonnegative("payload_increase", increase)
+        inc = physical("payload_increase", increase)
         return self.replace(links=[replace(link, tip_mass=link.tip_mass + inc) for link in self.links])
 
     def to_dict(self) -> dict:
@@ -296,10 +344,7 @@ class FlexibleArm:
 
     # ------------------------------------------------------------------ dynamics
     def _state(self, x, name="x") -> np.ndarray:
-        x = np.ascontiguousarray(x, dtype=float)
-        if x.shape != (self.n_coordinates,):
-            raise ValueError(f"{name} must have shape ({self.n_coordinates},) = [theta (n), q (sum m)], got {x.shape}")
-        return x
+        return _finite_vector(name, x, self.n_coordinates, "[theta (n), q (sum m)]")
 
     def _mass_bias(self, x, xd):
         N = self.n_coordinates
@@ -333,9 +378,7 @@ class FlexibleArm:
         """``xdd`` from ``M xdd + H + K x = [tau; 0]`` (Eq. 1), (N,)."""
         x = self._state(x)
         xd = self._state(xd, "xd")
-        tau = np.ascontiguousarray(tau, dtype=float)
-        if tau.shape != (self.n_joints,):
-            raise ValueError(f"tau must have shape ({self.n_joints},), got {tau.shape}")
+        tau = _finite_vector("tau", tau, self.n_joints, "one torque per joint")
         N = self.n_coordinates
         out = np.empty(N)
         ok = _k.accelerations_k(
@@ -383,15 +426,16 @@ class FlexibleArm:
     def deflection(self, link: int, x, s) -> np.ndarray:
         """Deflection ``w_i(s)`` of link ``link`` (0-based) at positions ``s`` (m)."""
         x = self._state(x)
+        if isinstance(link, (bool, np.bool_)) or not isinstance(link, (int, np.integer)) or not 0 <= link < self.n_joints:
+            raise ValueError(f"link = {link!r} is not allowed: must be an integer in [0, {self.n_joints - 1}] (0-based)")
+        s_arr = _finite_array("s", s)
         a = self.arrays
         o, m = a.off[link], a.nmodes[link]
-        return x[o:o + m] @ self.mode_shapes[link].shape(s)
+        return x[o:o + m] @ self.mode_shapes[link].shape(s_arr)
 
     def configuration(self, theta) -> np.ndarray:
         """Full coordinate vector for joint angles ``theta`` and zero deflection."""
-        theta = np.asarray(theta, dtype=float)
-        if theta.shape != (self.n_joints,):
-            raise ValueError(f"theta must have shape ({self.n_joints},), got {theta.shape}")
+        theta = _finite_vector("theta", theta, self.n_joints, "one angle per joint")
         x = np.zeros(self.n_coordinates)
         x[: self.n_joints] = theta
         return x

@@ -1,15 +1,93 @@
-"""Command-line interface: ``flexarm analyze | simulate | reproduce | sweep | results``."""
+"""Command-line interface (the report end of the pipeline): ``flexarm analyze | simulate | reproduce | sweep | results``.
+
+Exit status (:data:`EXIT_CODES`, also in ``docs/cli.md``): 0 success; 1 the work ran but
+failed (``simulate``: the run diverged; ``sweep``: chunks lost to worker failures); 2
+invalid input -- a bad option or value, a malformed or unreadable input file, an output
+path that cannot be written (checked before any work); 3 an I/O error during the work
+(e.g. disk full), with the file named; 4 the sweep store is locked by another running
+sweep; 130 / 143 interrupted by SIGINT (Ctrl-C) / SIGTERM.  Every error is one line on
+stderr, ``flexarm COMMAND: error: ...``, never a traceback.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+import tempfile
+import warnings
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["main"]
+__all__ = ["main", "run_parser", "ArgumentParser", "EXIT_CODES", "check_output_file", "check_output_dir"]
+
+#: Exit status of every ``flexarm`` command.
+EXIT_CODES = {
+    "ok": 0, "failed": 1, "invalid input": 2, "i/o error": 3, "store locked": 4, "SIGINT": 130, "SIGTERM": 143,
+}
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """``argparse`` parser whose usage errors are one line on stderr (exit status 2)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _one_line(text) -> str:
+    return " ".join(str(text).split())
+
+
+def _write_probe(folder: Path) -> str | None:
+    """``None`` if a file can be created in ``folder``, else the reason."""
+    try:
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".flexarm-write-test-"):
+            pass
+    except OSError as exc:
+        return exc.strerror or str(exc)
+    return None
+
+
+def check_output_file(option: str, path, suffixes=None) -> Path:
+    """Check, before any work, that ``path`` can be written; ``ValueError`` naming ``option`` otherwise."""
+    p = Path(path)
+    if suffixes and p.suffix.lower() not in suffixes:
+        raise ValueError(f"{option} = {str(path)!r} is not allowed: must end in {' or '.join(suffixes)}")
+    if p.is_dir():
+        raise ValueError(f"{option} = {str(path)!r} is not allowed: it is a directory, must be a file name")
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise ValueError(f"{option} = {str(path)!r} is not allowed: the folder {str(parent)!r} does not exist")
+    reason = _write_probe(parent)
+    if reason is None and p.exists() and not os.access(p, os.W_OK):
+        reason = "the file is not writable"
+    if reason:
+        raise ValueError(f"{option} = {str(path)!r} is not allowed: cannot write there ({reason})")
+    return p
+
+
+def check_output_dir(option: str, path) -> Path:
+    """Check, before any work, that the directory ``path`` exists or can be created and written."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise ValueError(f"{option} = {str(path)!r} is not allowed: must be a directory (it is a file)")
+    anc = p
+    while not anc.exists() and anc != anc.parent:
+        anc = anc.parent
+    if not anc.is_dir():
+        raise ValueError(f"{option} = {str(path)!r} is not allowed: {str(anc)!r} is a file, not a folder")
+    reason = _write_probe(anc)
+    if reason:
+        raise ValueError(f"{option} = {str(path)!r} is not allowed: cannot write in {str(anc)!r} ({reason})")
+    return p
+
+
+def _os_error_message(exc: OSError) -> str:
+    if exc.strerror and getattr(exc, "filename", None):
+        return f"{exc.strerror}: {exc.filename}"
+    return _one_line(exc.strerror or exc)
 
 
 def _load_arm(spec: str | None, modes: int | None = None, payload: float | None = None):
@@ -17,6 +95,9 @@ def _load_arm(spec: str | None, modes: int | None = None, payload: float | None 
     from .io import load_arm
 
     spec = spec or "liu2018"
+    if not isinstance(spec, str):
+        raise ValueError(f"CASE = {spec!r} is not allowed: must be a built-in case name ({', '.join(CASES)}) or the "
+                         "path of an ARM.toml file")
     if spec in CASES:
         arm = get_case(spec)
     elif Path(spec).suffix == ".toml":
@@ -77,6 +158,37 @@ def _per_joint_option(name: str, text):
     return parts[0] if len(parts) == 1 else tuple(parts)
 
 
+def _experiment_value(key: str, value):
+    """Check one top-level value of an experiment file (the file's key names the field)."""
+    from ._validation import integer_at_least, physical, positive, real
+
+    label = f"{key} (experiment file)"
+    if key in ("case", "arm", "controller", "output"):
+        if not isinstance(value, str):
+            raise ValueError(f"{label} = {value!r} is not allowed: must be a string")
+        if key == "controller":
+            from .controllers import CONTROLLER_NAMES
+            from ._validation import choice
+
+            choice(label, value, CONTROLLER_NAMES)
+    elif key in ("speed", "final"):
+        items = value if isinstance(value, list) else [value]
+        if key == "final" and not isinstance(value, list):
+            raise ValueError(f"{label} = {value!r} is not allowed: must be a list of angles (rad), one per joint")
+        for i, v in enumerate(items):
+            (positive if key == "speed" else real)(f"{label}[{i}]" if isinstance(value, list) else label, v)
+    elif key == "payload":
+        physical(label, value, "payload_increase")
+    elif key in ("duration", "dt"):
+        positive(label, value)
+    elif key in ("control_every", "plant_modes"):
+        integer_at_least(label, value, 1)
+    elif key in ("controller_parameters", "sensors", "actuators"):
+        if not isinstance(value, dict):
+            raise ValueError(f"[{key}] in the experiment file must be a table, got {value!r}")
+    return value
+
+
 def _experiment_from_toml(path: str) -> dict:
     from .io import read_toml
 
@@ -84,7 +196,28 @@ def _experiment_from_toml(path: str) -> dict:
     unknown = set(data) - _EXPERIMENT_KEYS
     if unknown:
         raise ValueError(f"unknown key(s) {sorted(unknown)} in {path}: allowed are {sorted(_EXPERIMENT_KEYS)}")
+    for key, value in data.items():
+        try:
+            _experiment_value(key, value)
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from None
     return data
+
+
+def _set_overrides(items) -> dict:
+    """``--set NAME=VALUE`` items as a dict; VALUE is JSON (``5``, ``[4, 4]``, ``"td"``, ``true``)."""
+    out = {}
+    for item in items or []:
+        if "=" not in item or not item.split("=", 1)[0].strip():
+            raise ValueError(f"--set {item!r} must look like NAME=VALUE, e.g. --set eso_omega0=10")
+        key, value = item.split("=", 1)
+        key = key.strip()
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"--set {key}: VALUE {value!r} is not valid JSON ({exc.msg}); write numbers as 10 or "
+                             f"[4, 4], strings in double quotes ('\"td\"'), booleans as true / false") from None
+    return out
 
 
 def _cmd_simulate(args) -> int:
@@ -97,20 +230,22 @@ def _cmd_simulate(args) -> int:
 
     exp = _experiment_from_toml(args.experiment) if args.experiment else {}
     get = lambda key, default: exp.get(key, default) if getattr(args, key, None) is None else getattr(args, key)  # noqa: E731
+    output = get("output", None)
+    if output:
+        check_output_file("--output", output, (".nc", ".csv"))
     arm_spec = args.arm or exp.get("arm") or args.case or exp.get("case") or "liu2018"
     arm = _load_arm(arm_spec)
-    payload = float(get("payload", 0.0))
+    payload = get("payload", 0.0)
+    from ._validation import physical
+
+    payload = physical("--payload", payload, "payload_increase")
     plant_modes = get("plant_modes", None)
     plant = arm.with_payload_increase(payload) if payload else arm
     if plant_modes is not None:
-        plant = plant.replace(modes=int(plant_modes))
+        plant = plant.replace(modes=plant_modes)
     name = get("controller", "adrc-npd")
     overrides = dict(exp.get("controller_parameters", {}))
-    for item in args.set or []:
-        if "=" not in item:
-            raise ValueError(f"--set {item!r} must look like NAME=VALUE")
-        key, value = item.split("=", 1)
-        overrides[key] = json.loads(value)
+    overrides.update(_set_overrides(args.set))
     ctrl = controllers.from_paper(name, arm, **overrides)
     sens = _table(exp, "sensors", _SENSOR_KEYS)
     for key in _SENSOR_KEYS:
@@ -127,18 +262,17 @@ def _cmd_simulate(args) -> int:
     final = get("final", None)
     if final is None:
         final = [pi / 3, pi / 4] if n == 2 else [pi / 4] * n
-    traj = trajectories.Maneuver(final=final, speed=speed if not np.isscalar(speed) else [speed] * n)
-    duration = float(get("duration", 6.0))
-    dt = float(get("dt", 5e-4))
+    traj = trajectories.Maneuver(final=final, speed=speed if isinstance(speed, list) else [speed] * n)
+    duration = get("duration", 6.0)
+    dt = get("dt", 5e-4)
     status = "ok"
     error = None
     try:
-        res = simulate(arm, ctrl, traj, duration=duration, dt=dt, plant=plant, control_every=int(get("control_every", 1)),
+        res = simulate(arm, ctrl, traj, duration=duration, dt=dt, plant=plant, control_every=get("control_every", 1),
                        sensors=sensors, actuators=actuators)
     except SimulationDiverged as exc:
         res, status, error = exc.partial, "diverged", str(exc)
     metrics = res.metrics()
-    output = get("output", None)
     if output:
         res.save(output)
     if args.json:
@@ -160,7 +294,9 @@ def _cmd_simulate(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="flexarm", description=__doc__)
+    parser = ArgumentParser(prog="flexarm", description=__doc__.split("\n\n")[0],
+                            epilog="Exit status: 0 ok, 1 run diverged / chunks lost, 2 invalid input, 3 I/O error, "
+                                   "4 sweep store locked, 130 Ctrl-C, 143 SIGTERM (docs/cli.md).")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("analyze", help="modes, natural frequencies, perturbation parameter mu, fast subsystem")
     p.add_argument("case", nargs="?", default="liu2018", help="built-in case name or ARM.toml (default liu2018)")
@@ -219,13 +355,42 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run_parser(parser: argparse.ArgumentParser, argv=None, name: str | None = None) -> int:
-    """Parse ``argv`` and run the chosen command; a ``ValueError`` becomes a one-line error and exit status 2."""
-    args = parser.parse_args(argv)
+    """Parse ``argv`` and run the chosen command; returns the exit status (:data:`EXIT_CODES`).
+
+    Usage errors, ``ValueError`` / ``TypeError`` (invalid input) give status 2, an ``OSError``
+    during the work status 3, a locked sweep store status 4 and Ctrl-C status 130: each a
+    single line on stderr, without a traceback.  Warnings are printed as one line each.
+    """
+    from .sweep.store import StoreLocked
+
+    prog = "flexarm" if name is None else f"flexarm {name}"
+
+    def say(kind, text):
+        print(f"{prog}: {kind}: {_one_line(text)}", file=sys.stderr, flush=True)
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        say("warning", message)
+
     try:
-        return args.func(args)
-    except ValueError as exc:
-        print(f"flexarm {name or args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        args = parser.parse_args(argv)
+        prog = f"flexarm {name or args.command}"
+        with warnings.catch_warnings():
+            warnings.showwarning = show
+            return args.func(args)
+    except SystemExit as exc:  # argparse: --help (0) or a usage error (2, already printed)
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+    except KeyboardInterrupt:
+        say("error", "interrupted")
+        return EXIT_CODES["SIGINT"]
+    except StoreLocked as exc:
+        say("error", exc)
+        return EXIT_CODES["store locked"]
+    except (ValueError, TypeError) as exc:
+        say("error", exc)
+        return EXIT_CODES["invalid input"]
+    except OSError as exc:
+        say("error", _os_error_message(exc))
+        return EXIT_CODES["i/o error"]
 
 
 def main(argv=None) -> int:

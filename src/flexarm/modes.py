@@ -26,6 +26,18 @@ with :func:`scipy.optimize.brentq`, so any number of modes is available without
 tables.  Shapes are normalised so that ``phi(l) = 1``: the modal coordinate
 ``q_ij`` is then the tip deflection (m) contributed by mode ``j``.
 Modal integrals are computed by composite Gauss-Legendre quadrature.
+
+Supported range
+---------------
+At most :data:`MAX_MODES` = 50 modes per link (the 192-point quadrature keeps the
+modal integrals orthogonal to ~1e-10 up to 60 modes) and tip-mass and tip-inertia
+ratios ``M / (rho l)``, ``J / (rho l^3)`` of at most :data:`MAX_RATIO` = 1e6.  For
+large ratios the lowest roots approach 0 as ``x_1^4 -> 3 rho l / M`` (the tip mass
+on the cantilever's static stiffness ``3 EI / l^3``); at the limit the two lowest
+roots of the worst case (both ratios 1e6) are 0.0298 and 0.0625, still above the
+scan's start (1e-3) and farther apart than its step (0.02), so no root is missed.
+Larger ratios are refused (a payload a million times the beam's mass is a rigid
+pendulum, not a flexible link).
 """
 
 from __future__ import annotations
@@ -35,7 +47,14 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-__all__ = ["ClampedMassModes", "clamped_mass_roots", "clamped_mass_modes"]
+from ._validation import integer_in, nonnegative, physical
+
+__all__ = ["ClampedMassModes", "clamped_mass_roots", "clamped_mass_modes", "MAX_MODES", "MAX_RATIO"]
+
+#: Most modes per link (see "Supported range" above).
+MAX_MODES = 50
+#: Largest tip-mass ratio ``M / (rho l)`` and tip-inertia ratio ``J / (rho l^3)``.
+MAX_RATIO = 1e6
 
 _SCAN_STEP = 0.02
 _QUAD_PANELS = 8
@@ -87,12 +106,9 @@ def clamped_mass_roots(count: int, mass_ratio: float = 0.0, inertia_ratio: float
     with step 0.02 (consecutive roots are more than ``pi/2`` apart for this
     Sturm-Liouville problem) and refined with Brent's method to 1e-14.
     """
-    if int(count) != count or count < 1:
-        raise ValueError(f"count must be an integer >= 1, got {count!r}")
-    if not (np.isfinite(mass_ratio) and mass_ratio >= 0):
-        raise ValueError(f"mass_ratio must be finite and >= 0, got {mass_ratio!r}")
-    if not (np.isfinite(inertia_ratio) and inertia_ratio >= 0):
-        raise ValueError(f"inertia_ratio must be finite and >= 0, got {inertia_ratio!r}")
+    count = integer_in("count", count, 1, MAX_MODES, "modes per link the modal quadrature resolves")
+    mass_ratio = _ratio("mass_ratio", mass_ratio)
+    inertia_ratio = _ratio("inertia_ratio", inertia_ratio)
     roots: list[float] = []
     a = 1e-3
     fa = _frequency_function(a, mass_ratio, inertia_ratio)
@@ -107,6 +123,14 @@ def clamped_mass_roots(count: int, mass_ratio: float = 0.0, inertia_ratio: float
         if a > 10.0 * (count + 2) * np.pi:  # pragma: no cover - cannot happen for a physical beam
             raise RuntimeError("clamped-mass frequency equation: roots not found")
     return np.array(roots)
+
+
+def _ratio(name: str, value) -> float:
+    v = nonnegative(name, value)
+    if v > MAX_RATIO:
+        raise ValueError(f"{name} = {value!r} is out of range: must be in [0, {MAX_RATIO:g}] (a tip load over "
+                         f"{MAX_RATIO:g} times the beam's is a rigid pendulum; flexarm.modes, 'Supported range')")
+    return v
 
 
 def _basis(x: float, xi: np.ndarray, order: int) -> np.ndarray:
@@ -223,9 +247,24 @@ def clamped_mass_modes(
         ``l`` (m), ``rho`` (kg/m), ``EI`` (N m^2).
     boundary_mass, boundary_inertia : float
         Tip mass and rotary inertia of the boundary condition.
+
+    Raises
+    ------
+    ValueError
+        A parameter outside its physical range (:data:`flexarm._validation.RANGES`)
+        or tip ratios above :data:`MAX_RATIO`.
     """
+    length = physical("length", length)
+    density = physical("density", density)
+    rigidity = physical("rigidity", rigidity)
+    boundary_mass = nonnegative("boundary_mass", boundary_mass)
+    boundary_inertia = nonnegative("boundary_inertia", boundary_inertia)
     mass_ratio = boundary_mass / (density * length)
     inertia_ratio = boundary_inertia / (density * length**3)
+    if mass_ratio > MAX_RATIO or inertia_ratio > MAX_RATIO:
+        raise ValueError(
+            f"boundary_mass / (density * length) = {mass_ratio:.3g} and boundary_inertia / (density * length^3) = "
+            f"{inertia_ratio:.3g}: each must be at most {MAX_RATIO:g} (flexarm.modes, 'Supported range')")
     roots = clamped_mass_roots(count, mass_ratio, inertia_ratio)
     coeffs = np.empty((count, 4))
     for j, x in enumerate(roots):

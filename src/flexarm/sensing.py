@@ -31,9 +31,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validation import integer_at_least, nonnegative
+from ._validation import integer_in, physical
 
-__all__ = ["Sensors"]
+__all__ = ["Sensors", "MAX_DELAY"]
+
+#: Longest measurement delay (control samples); the run must also be longer than it.
+MAX_DELAY = 10**6
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -44,16 +47,17 @@ class Sensors:
     ----------
     encoder_counts : int or None
         Encoder counts per revolution on every joint angle (``None``: no
-        quantisation); at least 4.
+        quantisation); 4 to 2^32.
     angle_noise : float
-        Standard deviation of additive white noise on the joint angles (rad), >= 0.
+        Standard deviation of additive white noise on the joint angles (rad), in [0, pi].
     deflection_noise : float
         Standard deviation of additive white noise on the measured modal
-        coordinates (m), >= 0.
+        coordinates (m), in [0, 10].
     delay : int
-        Measurement delay in control samples, >= 0.
+        Measurement delay in control samples, 0 to 10^6 (and shorter than the run:
+        :func:`flexarm.simulation.check_run_settings`).
     seed : int
-        Seed of the noise generator, >= 0.
+        Seed of the noise generator, 0 to 2^63 - 1.
     """
 
     encoder_counts: int | None = None
@@ -64,11 +68,12 @@ class Sensors:
 
     def __post_init__(self):
         if self.encoder_counts is not None:
-            object.__setattr__(self, "encoder_counts", integer_at_least("encoder_counts", self.encoder_counts, 4))
-        object.__setattr__(self, "angle_noise", nonnegative("angle_noise", self.angle_noise))
-        object.__setattr__(self, "deflection_noise", nonnegative("deflection_noise", self.deflection_noise))
-        object.__setattr__(self, "delay", integer_at_least("delay", self.delay, 0))
-        object.__setattr__(self, "seed", integer_at_least("seed", self.seed, 0))
+            object.__setattr__(self, "encoder_counts", integer_in("encoder_counts", self.encoder_counts, 4, 2**32,
+                                                                  "a 32-bit encoder at most"))
+        object.__setattr__(self, "angle_noise", physical("angle_noise", self.angle_noise))
+        object.__setattr__(self, "deflection_noise", physical("deflection_noise", self.deflection_noise))
+        object.__setattr__(self, "delay", integer_in("delay", self.delay, 0, MAX_DELAY, "samples held in memory"))
+        object.__setattr__(self, "seed", integer_in("seed", self.seed, 0, 2**63 - 1, "a 63-bit seed"))
 
     @property
     def ideal(self) -> bool:

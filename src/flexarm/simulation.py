@@ -25,7 +25,11 @@ from .control import LinearESO
 from .results import SimulationResult
 from .trajectories import Trajectory
 
-__all__ = ["simulate", "SimulationDiverged", "measurement_matrix", "LoopSetup", "LOOP_ARGUMENTS", "prepare", "run_compiled"]
+__all__ = ["simulate", "SimulationDiverged", "measurement_matrix", "LoopSetup", "LOOP_ARGUMENTS", "prepare", "run_compiled",
+           "check_run_settings", "run_memory_bytes", "MEMORY_BUDGET"]
+
+#: Default memory budget of one run's arrays (bytes): 2 GiB.  ``simulate(..., memory_budget=...)`` overrides it.
+MEMORY_BUDGET = 2 * 1024**3
 
 
 class SimulationDiverged(FloatingPointError):
@@ -100,12 +104,72 @@ class LoopSetup:
         return self.args[LOOP_ARGUMENTS.index(name)]
 
 
+def _format_bytes(b: float) -> str:
+    for unit, size in (("TiB", 1024**4), ("GiB", 1024**3), ("MiB", 1024**2), ("KiB", 1024)):
+        if b >= size:
+            return f"{b / size:.3g} {unit}"
+    return f"{int(b)} B"
+
+
+def run_memory_bytes(n_steps: int, control_every: int, save_every: int, n_joints: int, n_plant: int, n_design_modes: int,
+                     n_eso: int, noise: bool = False) -> tuple[int, int]:
+    """Bytes of a run's arrays: ``(saved outputs, per-control-instant inputs)``.
+
+    Saved, per kept sample (``n_steps // save_every + 1`` of them): time, plant state and
+    rates (``2 N_p``), TD outputs (``3 n``), ESO states (``n n_eso``), four torques and the
+    measured angles (``5 n``), measured modal coordinates, and the tip positions and
+    deflections the result derives (``3 n``).  Per control instant (``n_steps //
+    control_every + 1``): the reference (``3 n``) and, with noise, its samples (``n + m_d``).
+    """
+    per_saved = 1 + 2 * n_plant + 3 * n_joints + n_joints * n_eso + 5 * n_joints + n_design_modes + 3 * n_joints
+    per_ctrl = 3 * n_joints + (n_joints + n_design_modes if noise else 0)
+    return 8 * (n_steps // save_every + 1) * per_saved, 8 * (n_steps // control_every + 1) * per_ctrl
+
+
+def check_run_settings(duration: float, dt: float, n_steps: int, control_every: int, save_every: int, delay: int,
+                       bytes_needed: tuple[int, int], memory_budget=None) -> int:
+    """Refuse settings that make a run meaningless or too big, before any array is built; returns the budget.
+
+    ``save_every`` and ``control_every`` must not exceed the run's ``n_steps`` (a run
+    that saves or controls nothing after the start), a measurement delay of ``delay``
+    control samples must be shorter than the run, and the run's arrays
+    (:func:`run_memory_bytes`) must fit ``memory_budget`` bytes (default
+    :data:`MEMORY_BUDGET`, 2 GiB): a longer run needs ``save_every`` (decimation) or a
+    larger budget.  Every refusal is a ``ValueError`` naming the settings.
+    """
+    from ._validation import is_number
+
+    if memory_budget is None:
+        budget = MEMORY_BUDGET
+    elif not is_number(memory_budget) or not (float(memory_budget) > 0 and np.isfinite(float(memory_budget))):
+        raise ValueError(f"memory_budget = {memory_budget!r} is out of range: must be a finite number of bytes > 0")
+    else:
+        budget = float(memory_budget)
+    if control_every > n_steps:
+        raise ValueError(f"control_every = {control_every} is out of range: must be at most the run's {n_steps} steps "
+                         f"(duration = {duration!r} s / dt = {dt!r} s), or the controller never runs after t = 0")
+    if save_every > n_steps:
+        raise ValueError(f"save_every = {save_every} is out of range: must be at most the run's {n_steps} steps "
+                         f"(duration = {duration!r} s / dt = {dt!r} s), or nothing after t = 0 is kept")
+    if delay * control_every >= n_steps:
+        raise ValueError(f"delay = {delay} control samples ({delay * control_every * dt:.6g} s) is out of range: must be "
+                         f"shorter than the run (duration = {duration!r} s), or no measurement reaches the controller")
+    saved, inputs = bytes_needed
+    if saved + inputs > budget:
+        raise ValueError(
+            f"duration = {duration!r} s at dt = {dt!r} s with save_every = {save_every} needs "
+            f"{_format_bytes(saved + inputs)} of arrays (saved outputs {_format_bytes(saved)}, reference and noise at "
+            f"the control instants {_format_bytes(inputs)}), over the memory budget of {_format_bytes(budget)}: "
+            "raise save_every (keep every k-th step), shorten duration, or pass a larger memory_budget (bytes)")
+    return int(budget)
+
+
 def _design_tuple(arm):
     return tuple(arm.arrays.dynamics_args())
 
 
 def prepare(arm, controller, trajectory, duration, dt=5e-4, plant=None, control_every=1, save_every=1, x0=None, xd0=None,
-            divergence_limit=None, sensors=None, actuators=None) -> LoopSetup:
+            divergence_limit=None, sensors=None, actuators=None, memory_budget=None) -> LoopSetup:
     """Validate inputs and build the arrays of a closed-loop run (no simulation)."""
     from .controllers import CompositeController
 
@@ -137,6 +201,9 @@ def prepare(arm, controller, trajectory, duration, dt=5e-4, plant=None, control_
         raise ValueError(f"duration = {duration!r} must be a positive whole number of steps dt = {dt!r}")
     Tc = control_every * dt
     Np = plant.n_coordinates
+    check_run_settings(duration, dt, n_steps, control_every, save_every, sensors.delay, run_memory_bytes(
+        n_steps, control_every, save_every, n, Np, design.n_modes, 2 + controller.eso_extended_states,
+        noise=sensors.angle_noise > 0 or sensors.deflection_noise > 0), memory_budget)
     if x0 is None:
         x = plant.configuration(trajectory.initial)
     else:
@@ -278,7 +345,7 @@ def run_compiled(setup: LoopSetup):
 
 
 def simulate(arm, controller, trajectory, duration, dt=5e-4, plant=None, control_every=1, save_every=1, x0=None, xd0=None,
-             divergence_limit=None, sensors=None, actuators=None) -> SimulationResult:
+             divergence_limit=None, sensors=None, actuators=None, memory_budget=None) -> SimulationResult:
     """Simulate the closed loop of ``controller`` on an arm following ``trajectory``.
 
     Parameters
@@ -311,6 +378,9 @@ def simulate(arm, controller, trajectory, duration, dt=5e-4, plant=None, control
         Encoder quantisation, measurement noise (seeded) and delay; default ideal sensors.
     actuators : flexarm.actuation.Actuators, optional
         Torque saturation and rate limits; default unlimited torque.
+    memory_budget : float, optional
+        Bytes the run's arrays may take (default :data:`MEMORY_BUDGET`, 2 GiB); a run
+        that needs more is refused before it starts (:func:`check_run_settings`).
 
     Returns
     -------
@@ -325,7 +395,7 @@ def simulate(arm, controller, trajectory, duration, dt=5e-4, plant=None, control
         and the coordinates, ``.partial`` holds the results up to then.
     """
     setup = prepare(arm, controller, trajectory, duration, dt, plant, control_every, save_every, x0, xd0, divergence_limit,
-                    sensors, actuators)
+                    sensors, actuators, memory_budget)
     status, step, x, xd = run_compiled(setup)
     if status != 0:
         # rows saved before the step that failed: instants 0 .. step - 1

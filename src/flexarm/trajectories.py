@@ -81,16 +81,33 @@ def _fmt(value: Any) -> str:
     return text if len(text) <= 120 else text[:117] + "..."
 
 
+#: Physical ranges of the trajectory fields: angles within simulate's divergence bound on
+#: angles (1000 rad); speeds from a 36-day maneuver (1e-6 rad/s) to 1e4 rad/s; times up
+#: to 1e9 s (32 years).
+ANGLE_LIMIT = 1.0e3
+SPEED_RANGE = (1.0e-6, 1.0e4)
+TIME_LIMIT = 1.0e9
+
+
 def _float_array(cls: str, name: str, value: Any) -> FloatArray:
-    """Convert ``value`` to a float64 array or raise a ValueError naming it."""
+    """Convert ``value`` to a float64 array of real numbers or raise a ValueError naming it.
+
+    Strings (also numeric ones), booleans, ``None`` and other objects are refused.
+    """
+    label = f"{cls}.{name}" if cls else name
+    allowed = f"{label} must be a real number or a sequence of real numbers"
     try:
-        arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(
-            f"{cls}.{name} must be a real number or a sequence of real numbers; "
-            f"got {_fmt(value)}"
-        ) from exc
-    return arr
+        arr = np.asarray(value)
+    except (TypeError, ValueError) as exc:  # ragged nesting
+        raise ValueError(f"{allowed}; got {_fmt(value)}") from exc
+    if arr.dtype.kind == "O":
+        items = arr.ravel().tolist()
+        if not all(isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) for v in items):
+            raise ValueError(f"{allowed}; got {_fmt(value)}")
+    elif arr.dtype.kind not in "iuf":
+        kind = {"b": "booleans", "U": "strings", "S": "bytes"}.get(arr.dtype.kind, f"dtype {arr.dtype}")
+        raise ValueError(f"{allowed}; got {kind}: {_fmt(value)}")
+    return np.array(arr, dtype=np.float64)
 
 
 def _per_joint(
@@ -99,8 +116,10 @@ def _per_joint(
     value: Any,
     n: int | None,
     *,
-    lower: float = -math.inf,
-    lower_open: bool = True,
+    lower: float = -ANGLE_LIMIT,
+    lower_open: bool = False,
+    upper: float = ANGLE_LIMIT,
+    unit: str = "rad",
     allow_scalar: bool = True,
 ) -> FloatArray:
     """Validate a per-joint vector.
@@ -114,8 +133,11 @@ def _per_joint(
         sequence.
     n
         Required length, or ``None`` to accept any non-empty length.
-    lower, lower_open
-        Lower bound of the allowed range; ``lower_open`` excludes the bound.
+    lower, lower_open, upper
+        Allowed range ``[lower, upper]`` (``(lower, upper]`` when ``lower_open``);
+        default the angles' ``[-1000, 1000]`` rad.
+    unit
+        Unit shown in the message.
     allow_scalar
         Whether a scalar may be broadcast to all joints.
     """
@@ -138,15 +160,9 @@ def _per_joint(
             f"{cls}.{name} must have one entry per joint (length {n}); "
             f"got length {arr.size}: {_fmt(value)}"
         )
-    if lower == -math.inf:
-        bad = ~np.isfinite(arr)
-        rng = "(-inf, inf) (finite)"
-    elif lower_open:
-        bad = ~(np.isfinite(arr) & (arr > lower))
-        rng = f"({lower:g}, inf) (finite)"
-    else:
-        bad = ~(np.isfinite(arr) & (arr >= lower))
-        rng = f"[{lower:g}, inf) (finite)"
+    low_ok = (arr > lower) if lower_open else (arr >= lower)
+    bad = ~(np.isfinite(arr) & low_ok & (arr <= upper))
+    rng = f"{'(' if lower_open else '['}{lower:g}, {upper:g}] {unit} (finite)"
     if np.any(bad):
         raise ValueError(
             f"{cls}.{name} must lie in {rng}; got {_fmt(value)} "
@@ -170,7 +186,7 @@ def _endpoints(cls: str, final: Any, initial: Any) -> tuple[FloatArray, FloatArr
 
 def _as_time(t: ArrayLike) -> FloatArray:
     """Validate evaluation times: scalar or 1-D, finite."""
-    arr = np.asarray(t, dtype=np.float64)
+    arr = _float_array("", "t", t)
     if arr.ndim == 0:
         arr = arr.reshape(1)
     if arr.ndim != 1:
@@ -285,13 +301,13 @@ class Maneuver(Trajectory):
     Parameters
     ----------
     final : sequence of float, shape (n,)
-        Final angles :math:`a_i` (rad).  A scalar means one joint.
+        Final angles :math:`a_i` (rad), in [-1000, 1000].  A scalar means one joint.
     speed : float or sequence of float, shape (n,)
-        Maneuver speeds :math:`\omega_i` (rad/s), finite and > 0.  A scalar
+        Maneuver speeds :math:`\omega_i` (rad/s), in [1e-6, 1e4].  A scalar
         is broadcast to all joints.
     initial : sequence of float, shape (n,), optional
-        Initial angles (rad); defaults to zeros as in the paper.  A scalar is
-        broadcast.
+        Initial angles (rad, in [-1000, 1000]); defaults to zeros as in the paper.
+        A scalar is broadcast.
 
     Examples
     --------
@@ -310,7 +326,8 @@ class Maneuver(Trajectory):
     def __post_init__(self) -> None:
         cls = type(self).__name__
         final, initial = _endpoints(cls, self.final, self.initial)
-        speed = _per_joint(cls, "speed", self.speed, final.size, lower=0.0, lower_open=True)
+        speed = _per_joint(cls, "speed", self.speed, final.size, lower=SPEED_RANGE[0], upper=SPEED_RANGE[1],
+                           unit="rad/s")
         object.__setattr__(self, "final", final)
         object.__setattr__(self, "speed", speed)
         object.__setattr__(self, "initial", initial)
@@ -377,12 +394,12 @@ class Step(Trajectory):
     Parameters
     ----------
     final : sequence of float, shape (n,)
-        Final angles (rad).  A scalar means one joint.
+        Final angles (rad, in [-1000, 1000]).  A scalar means one joint.
     time : float or sequence of float, shape (n,), default 0.0
-        Step times :math:`t_{s,i}` (s), finite and >= 0; a scalar is
+        Step times :math:`t_{s,i}` (s), in [0, 1e9]; a scalar is
         broadcast.
     initial : sequence of float, shape (n,), optional
-        Initial angles (rad), default zeros.  A scalar is broadcast.
+        Initial angles (rad, in [-1000, 1000]), default zeros.  A scalar is broadcast.
 
     Notes
     -----
@@ -399,7 +416,7 @@ class Step(Trajectory):
     def __post_init__(self) -> None:
         cls = type(self).__name__
         final, initial = _endpoints(cls, self.final, self.initial)
-        time = _per_joint(cls, "time", self.time, final.size, lower=0.0, lower_open=False)
+        time = _per_joint(cls, "time", self.time, final.size, lower=0.0, upper=TIME_LIMIT, unit="s")
         object.__setattr__(self, "final", final)
         object.__setattr__(self, "time", time)
         object.__setattr__(self, "initial", initial)
@@ -452,9 +469,9 @@ class Sampled(Trajectory):
     Parameters
     ----------
     t : array_like, shape (T,)
-        Sample times (s), finite and strictly increasing, ``T >= 2``.
+        Sample times (s), in [-1e9, 1e9] and strictly increasing, ``T >= 2``.
     theta : array_like, shape (T, n) or (T,)
-        Sampled angles (rad), finite.  A 1-D array means one joint.
+        Sampled angles (rad), in [-1000, 1000].  A 1-D array means one joint.
 
     Notes
     -----
@@ -479,8 +496,8 @@ class Sampled(Trajectory):
                 f"{cls}.t must be a 1-D array with at least 2 samples; "
                 f"got shape {t.shape}"
             )
-        if not np.all(np.isfinite(t)):
-            raise ValueError(f"{cls}.t must contain only finite times; got {_fmt(self.t)}")
+        if not np.all(np.isfinite(t) & (np.abs(t) <= TIME_LIMIT)):
+            raise ValueError(f"{cls}.t must contain only finite times in [-1e9, 1e9] s; got {_fmt(self.t)}")
         dt = np.diff(t)
         if np.any(dt <= 0.0):
             k = int(np.flatnonzero(dt <= 0.0)[0])
@@ -496,10 +513,10 @@ class Sampled(Trajectory):
                 f"{cls}.theta must have shape (T, n) with T = len(t) = {t.size} and n >= 1; "
                 f"got shape {np.shape(self.theta)}"
             )
-        if not np.all(np.isfinite(theta)):
+        if not np.all(np.isfinite(theta) & (np.abs(theta) <= ANGLE_LIMIT)):
             raise ValueError(
-                f"{cls}.theta must contain only finite angles (allowed range (-inf, inf)); "
-                "got non-finite entries"
+                f"{cls}.theta must contain only finite angles in [-1000, 1000] rad; "
+                "got entries outside"
             )
         t = np.ascontiguousarray(t)
         theta = np.ascontiguousarray(theta)

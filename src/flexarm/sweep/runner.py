@@ -30,6 +30,7 @@ towards the end so no worker is left with a long last chunk.
 
 from __future__ import annotations
 
+import errno
 import math
 import os
 import signal
@@ -42,7 +43,7 @@ from itertools import islice
 from .spec import ENGINES, SweepSpec
 from .store import ResultStore
 
-__all__ = ["run_sweep", "SweepSummary", "SweepInterrupted", "auto_chunk_size", "default_workers"]
+__all__ = ["run_sweep", "SweepSummary", "SweepInterrupted", "auto_chunk_size", "default_workers", "measure_case_seconds"]
 
 #: Target worker time of one chunk (s), per engine.
 CHUNK_SECONDS = {"serial": 1.0, "processes": 1.0, "threads": 1.0, "dask": 2.0}
@@ -161,12 +162,56 @@ class SweepInterrupted(KeyboardInterrupt):
         self.summary = summary
 
 
-def auto_chunk_size(spec: SweepSpec, to_run: int, slots: int, engine: str) -> int:
-    """Cases per chunk: ~``CHUNK_SECONDS`` of work, and at least 4 chunks per worker slot."""
+def _max_steps(spec: SweepSpec) -> float:
     durations = spec.grid.get("duration", (spec.simulation["duration"],))
     dts = spec.grid.get("dt", (spec.simulation["dt"],))
-    steps = max(durations) / min(dts)
-    est = CASE_FIXED_S + CASE_STEP_S * steps
+    return max(durations) / min(dts)
+
+
+def measure_case_seconds(spec: SweepSpec, probe_steps: int = 400) -> float | None:
+    """Seconds one case of ``spec`` takes in this process, measured (``None`` if it cannot be built).
+
+    Runs the spec's first case for ``probe_steps`` steps twice (the first run loads the
+    compiled kernels) and scales the second run's time per step to the longest case of
+    the spec, plus :data:`CASE_FIXED_S` for building its controller and metrics.  This
+    follows the model's size (links, modes) and the machine's speed and load, which a
+    fixed per-step constant does not; a case that diverges early is cheaper, so the
+    estimate errs towards small first chunks.
+    """
+    from ..simulation import SimulationDiverged, simulate
+    from .worker import build_case_inputs, case_realism
+
+    core = spec.core()
+    params = {k: v[0] for k, v in spec.grid.items()}
+    params.update({k: d.nominal for k, d in spec.distributions.items()})
+    try:
+        arm, ctrl, traj, plant, sim = build_case_inputs(core, params)
+        sensors, actuators, _ = case_realism(core, params)
+        steps = max(1, min(probe_steps, int(round(sim["duration"] / sim["dt"]))))
+        elapsed = None
+        for _ in range(2):
+            t0 = time.perf_counter()
+            try:
+                res = simulate(arm, ctrl, traj, duration=steps * sim["dt"], dt=sim["dt"], plant=plant,
+                               sensors=sensors, actuators=actuators, divergence_limit=sim.get("divergence_limit"))
+                done = steps
+            except SimulationDiverged as exc:
+                res = exc.partial
+                done = max(1, int(round(exc.time / sim["dt"])))
+            res.metrics()
+            elapsed = (time.perf_counter() - t0) / done
+    except Exception:  # the cases report their own errors; fall back to the fixed estimate
+        return None
+    return CASE_FIXED_S + elapsed * _max_steps(spec)
+
+
+def auto_chunk_size(spec: SweepSpec, to_run: int, slots: int, engine: str, case_seconds: float | None = None) -> int:
+    """Cases per chunk: ~``CHUNK_SECONDS`` of work, and at least 4 chunks per worker slot.
+
+    ``case_seconds`` is the cost of a case (:func:`measure_case_seconds`); without it a
+    fixed estimate ``CASE_FIXED_S + CASE_STEP_S * steps`` (liu2018 on the test machine).
+    """
+    est = case_seconds if case_seconds is not None and case_seconds > 0 else CASE_FIXED_S + CASE_STEP_S * _max_steps(spec)
     by_time = math.ceil(CHUNK_SECONDS.get(engine, 1.0) / est)
     by_balance = math.ceil(max(to_run, 1) / (4 * max(slots, 1)))
     return int(max(1, min(by_time, by_balance, 1000)))
@@ -452,7 +497,21 @@ def run_sweep(spec: SweepSpec, out, *, workers: int | None = None, scheduler=Non
         raise ValueError(f"engine = {engine!r} cannot use a scheduler: use engine 'dask' (or 'auto')")
 
     check_runnable(spec)
-    store = ResultStore(out, spec)
+    store = ResultStore(out, spec)  # takes the store's lock (StoreLocked if another sweep writes it)
+    try:
+        return _run_locked(spec, store, out, workers, scheduler, engine, chunk_size, progress, compact, max_in_flight,
+                           t_start)
+    except OSError as exc:
+        if exc.errno in (errno.ENOSPC, getattr(errno, "EDQUOT", -1)):
+            raise OSError(exc.errno, f"{exc.strerror} while writing the result store {out} (the finished chunks are "
+                                     "kept, no temporary file is left): free space and run the same sweep again to "
+                                     "resume", exc.filename) from None
+        raise
+    finally:
+        store.close()
+
+
+def _run_locked(spec, store, out, workers, scheduler, engine, chunk_size, progress, compact, max_in_flight, t_start):
     done_ids = store.done_ids()
     summary = SweepSummary(out=str(out), total=spec.n_cases, engine=engine)
 
@@ -495,7 +554,8 @@ def run_sweep(spec: SweepSpec, out, *, workers: int | None = None, scheduler=Non
             else:
                 eng = _DaskEngine(core, scheduler)
             summary.workers = eng.slots
-            size = chunk_size or auto_chunk_size(spec, to_run, eng.slots, engine)
+            size = chunk_size or auto_chunk_size(spec, to_run, eng.slots, engine,
+                                                 case_seconds=measure_case_seconds(spec))
             sizer = _AdaptiveSize(size, CHUNK_SECONDS.get(engine, 1.0), eng.slots, to_run, fixed=bool(chunk_size))
             summary.chunk_size = size
             window = max_in_flight or (2 * eng.slots if engine != "serial" else 1)

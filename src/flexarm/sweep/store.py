@@ -1,4 +1,4 @@
-"""The result store: ``DIR/metrics.parquet`` (a directory of parquet parts), time series, the spec.
+"""The result store of sweeps (experiments stage): ``DIR/metrics.parquet`` (parquet parts), time series, the spec.
 
 Layout::
 
@@ -6,6 +6,20 @@ Layout::
     DIR/metrics.parquet/part-*.parquet  one file per finished chunk (a parquet dataset)
     DIR/timeseries/chunk-*.nc           one NetCDF file per chunk, indexed by case id (if kept)
     DIR/.tmp/                           files being written
+    DIR/.lock                           pid and host of the sweep writing the store
+    DIR/damaged/                        parts found unreadable, moved aside
+
+One writer at a time: :class:`ResultStore` takes an exclusive lock on
+``DIR/.lock`` (``fcntl.flock``, released by the kernel when the process dies,
+also on ``kill -9``) and records its pid, host and start time there.  A second
+sweep on the same store raises :class:`StoreLocked` naming the holder; a lock
+file left by a dead process is taken over with a :class:`StoreWarning`.
+
+Damaged parts: every part is read in full (page checksums verified, written
+since this version) and its column types compared with the spec's before a
+store is resumed or read; a truncated, garbage or mistyped part is moved to
+``DIR/damaged/`` with a one-line :class:`StoreWarning` naming it, and a resumed
+sweep runs the cases it held again (they are no longer in the store).
 
 Every file is written under ``DIR/.tmp`` and moved into place with
 ``os.replace`` after an ``fsync``, the series before the metrics part that
@@ -24,16 +38,126 @@ from __future__ import annotations
 
 import json
 import os
+import socket
 import time
 import uuid
+import warnings
 from pathlib import Path
 
-__all__ = ["ResultStore", "load_results", "load_timeseries", "read_store_spec"]
+__all__ = ["ResultStore", "load_results", "load_timeseries", "read_store_spec", "StoreLocked", "StoreWarning",
+           "StoreLock", "check_parts", "quarantine_parts"]
 
 METRICS_DIR = "metrics.parquet"
 SERIES_DIR = "timeseries"
 TMP_DIR = ".tmp"
 SPEC_FILE = "spec.json"
+LOCK_FILE = ".lock"
+DAMAGED_DIR = "damaged"
+
+
+class StoreWarning(UserWarning):
+    """Something in a result store was repaired (a damaged part moved aside, a stale lock taken over)."""
+
+
+class StoreLocked(RuntimeError):
+    """The store is being written by another running sweep; ``.holder`` is its lock record (pid, host, ...)."""
+
+    def __init__(self, root, holder: dict):
+        self.root = str(root)
+        self.holder = holder
+        who = (f"pid {holder.get('pid', '?')} on host {holder.get('host', '?')}, started {holder.get('started', '?')}"
+               if holder else "another process (no details recorded yet)")
+        super().__init__(f"--out = {self.root!r} is being written by another flexarm sweep ({who}): wait for it to "
+                         f"finish, or use another output directory; a lock that outlives its process is taken over "
+                         f"automatically ({Path(self.root) / LOCK_FILE})")
+
+
+def _pid_alive(pid) -> bool:
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, ValueError, TypeError):
+        return True
+    return True
+
+
+class StoreLock:
+    """Exclusive lock of one writer on a store directory (``DIR/.lock``; see the module docstring).
+
+    ``acquire()`` raises :class:`StoreLocked` if another live process holds it.  The lock
+    file is kept (emptied) on release, so there is no unlink race between writers.
+    """
+
+    def __init__(self, root):
+        self.root = Path(root)
+        self.path = self.root / LOCK_FILE
+        self.fd = None
+
+    @staticmethod
+    def _read(fd) -> dict:
+        os.lseek(fd, 0, os.SEEK_SET)
+        data = b""
+        while chunk := os.read(fd, 65536):
+            data += chunk
+        try:
+            record = json.loads(data.decode()) if data.strip() else {}
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            record = {"garbage": True}
+        return record if isinstance(record, dict) else {"garbage": True}
+
+    def acquire(self) -> dict:
+        """Take the lock; returns the record of a stale holder taken over (``{}`` if none)."""
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            try:
+                import fcntl
+            except ImportError:  # pragma: no cover - not POSIX: fall back to the recorded pid
+                fcntl = None
+            if fcntl is not None:
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except BlockingIOError:
+                    raise StoreLocked(self.root, self._read(fd)) from None
+                old = self._read(fd)
+            else:  # pragma: no cover
+                old = self._read(fd)
+                if old.get("pid") and old.get("host") == socket.gethostname() and _pid_alive(old["pid"]):
+                    raise StoreLocked(self.root, old)
+            record = {"pid": os.getpid(), "host": socket.gethostname(),
+                      "started": time.strftime("%Y-%m-%d %H:%M:%S %z")}
+            os.lseek(fd, 0, os.SEEK_SET)
+            os.ftruncate(fd, 0)
+            os.write(fd, json.dumps(record).encode())
+            os.fsync(fd)
+        except BaseException:
+            os.close(fd)
+            raise
+        self.fd = fd
+        stale = old if old.get("pid") not in (None, os.getpid()) or old.get("garbage") else {}
+        if stale:
+            warnings.warn(f"took over the stale lock of {self.root}: pid {stale.get('pid', '?')} on host "
+                          f"{stale.get('host', '?')} (started {stale.get('started', '?')}) is no longer running",
+                          StoreWarning, stacklevel=3)
+        return stale
+
+    def release(self) -> None:
+        if self.fd is None:
+            return
+        try:
+            os.ftruncate(self.fd, 0)
+        except OSError:  # pragma: no cover - e.g. the disk went away; the kernel drops the lock on close anyway
+            pass
+        os.close(self.fd)
+        self.fd = None
+
+    def __enter__(self):
+        self.acquire()
+        return self
+
+    def __exit__(self, *exc):
+        self.release()
+        return False
 
 
 def _fsync_dir(path: Path) -> None:
@@ -76,6 +200,79 @@ def _part_files(root: Path) -> list[Path]:
     return sorted(p for p in d.iterdir() if p.suffix == ".parquet" and not p.name.startswith((".", "_")))
 
 
+_ARROW_KINDS = {"string": ("string", "large_string"), "float64": ("double",), "int64": ("int64",), "bool": ("bool",)}
+
+
+def _read_part(path: Path, column_types: dict | None = None, columns=None):
+    """Read a part in full (page checksums verified) and check its columns; ``ValueError`` says what is wrong."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    try:
+        table = pq.read_table(path, page_checksum_verification=True)
+    except FileNotFoundError:
+        raise
+    except (pa.ArrowException, OSError, ValueError, EOFError) as exc:
+        raise ValueError(f"unreadable ({' '.join(str(exc).split())[:160]})") from None
+    if "case_id" not in table.column_names:
+        raise ValueError("no case_id column")
+    for name in table.column_names:
+        want = (column_types or {}).get(name)
+        got = table.schema.field(name).type
+        if want is not None and not pa.types.is_null(got) and str(got) not in _ARROW_KINDS.get(want, (want,)):
+            raise ValueError(f"column {name!r} has type {got}, the store's spec says {want}")
+    if columns is not None:
+        table = table.select([c for c in columns if c in table.column_names])
+    return table
+
+
+def check_parts(root, column_types: dict | None = None, columns=None) -> tuple[list, list[tuple[Path, str]]]:
+    """Read every part of the store ``root``: ``([(good part, its table), ...], [(damaged part, reason), ...])``.
+
+    ``column_types`` (the spec's, ``spec.json["columns"]``) are checked when given; each kept
+    table holds only ``columns`` (default all; every column is read and verified anyway, one
+    part at a time, so ``columns=[]`` checks a store in bounded memory).  If a
+    part is compacted away by a running sweep while this reads, the parts are listed and
+    read again (the compacted file holds its rows).
+    """
+    for attempt in range(20):
+        good, damaged, vanished = [], [], False
+        for p in _part_files(Path(root)):
+            try:
+                good.append((p, _read_part(p, column_types, columns)))
+            except FileNotFoundError:
+                vanished = True
+                break
+            except ValueError as exc:
+                damaged.append((p, str(exc)))
+        if not vanished:
+            return good, damaged
+        time.sleep(0.05 * (attempt + 1))
+    raise OSError(f"could not read {Path(root) / METRICS_DIR}: its parts keep changing")  # pragma: no cover
+
+
+def quarantine_parts(root, damaged) -> list[Path]:
+    """Move damaged parts (and their chunks' time series) to ``root/damaged/``, one :class:`StoreWarning` each."""
+    root = Path(root)
+    dest = root / DAMAGED_DIR
+    moved = []
+    for path, reason in damaged:
+        dest.mkdir(exist_ok=True)
+        target = dest / f"{path.name}.{time.strftime('%Y%m%d%H%M%S')}-{uuid.uuid4().hex[:6]}"
+        try:
+            os.replace(path, target)
+        except FileNotFoundError:  # pragma: no cover - moved by a concurrent reader
+            continue
+        name = path.name[len("part-"):-len(".parquet")] if path.name.startswith("part-") else None
+        series = root / SERIES_DIR / f"chunk-{name}.nc" if name else None
+        if series is not None and series.is_file():
+            os.replace(series, dest / f"{series.name}.{target.name.rsplit('.', 1)[-1]}")
+        moved.append(target)
+        warnings.warn(f"damaged part {path} moved to {target}: {reason}; its cases are no longer in the store "
+                      "(a resumed sweep runs them again)", StoreWarning, stacklevel=3)
+    return moved
+
+
 def _first_difference(old, new, prefix=""):
     if isinstance(old, dict) and isinstance(new, dict):
         for k in sorted(set(old) | set(new)):
@@ -89,7 +286,11 @@ def _first_difference(old, new, prefix=""):
 
 
 class ResultStore:
-    """Incremental, atomic writer of a sweep's results (one instance per running sweep)."""
+    """Incremental, atomic writer of a sweep's results (one instance per running sweep).
+
+    Creating it takes the store's lock (:class:`StoreLock`; :class:`StoreLocked` if another
+    sweep holds it) and moves damaged parts aside; :meth:`close` releases the lock.
+    """
 
     def __init__(self, root, spec):
         self.root = Path(root)
@@ -98,12 +299,13 @@ class ResultStore:
         self.schema = _arrow_schema(self.column_types)
         self.tag = f"{time.strftime('%Y%m%d%H%M%S')}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
         self._count = 0
+        self._done = None
         if self.root.exists() and not self.root.is_dir():
             raise ValueError(f"--out = {str(root)!r} is not allowed: must be a directory (it is a file)")
         spec_path = self.root / SPEC_FILE
         identity = json.loads(json.dumps(spec.store_identity()))
         if spec_path.is_file():
-            old = json.loads(spec_path.read_text())
+            old = _read_spec_record(spec_path)
             diff = _first_difference(old.get("identity"), identity)
             if diff:
                 key, a, b = diff
@@ -114,40 +316,55 @@ class ResultStore:
                 )
         elif _part_files(self.root):
             raise ValueError(f"--out = {str(root)!r} holds results but no {SPEC_FILE}: use another output directory")
-        for d in (self.root, self.root / METRICS_DIR, self.root / TMP_DIR):
-            d.mkdir(parents=True, exist_ok=True)
-        if spec.output["timeseries"]:
-            (self.root / SERIES_DIR).mkdir(exist_ok=True)
-        self._clean_tmp()
-        from .. import __version__
+        self.root.mkdir(parents=True, exist_ok=True)
+        self.lock = StoreLock(self.root)
+        self.lock.acquire()
+        try:
+            for d in (self.root / METRICS_DIR, self.root / TMP_DIR):
+                d.mkdir(parents=True, exist_ok=True)
+            if spec.output["timeseries"]:
+                (self.root / SERIES_DIR).mkdir(exist_ok=True)
+            self._clean_tmp()
+            good, damaged = check_parts(self.root, self.column_types, columns=["case_id"])
+            quarantine_parts(self.root, damaged)
+            self._done = set()
+            for _, t in good:
+                self._done.update(t.column("case_id").to_pylist())
+            from .. import __version__
 
-        record = {"identity": identity, "spec": spec.to_dict(), "n_cases": spec.n_cases,
-                  "columns": self.column_types, "flexarm_version": __version__}
-        _atomic_write_bytes(self.root / TMP_DIR, spec_path, json.dumps(record, indent=1, default=str).encode())
+            record = {"identity": identity, "spec": spec.to_dict(), "n_cases": spec.n_cases,
+                      "columns": self.column_types, "flexarm_version": __version__}
+            _atomic_write_bytes(self.root / TMP_DIR, spec_path, json.dumps(record, indent=1, default=str).encode())
+        except BaseException:
+            self.lock.release()
+            raise
+
+    def close(self) -> None:
+        """Release the store's lock (the store stays readable and resumable)."""
+        self.lock.release()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
 
     def _clean_tmp(self) -> None:
-        # leftovers of a killed writer; only files older than a minute (another writer may be active)
-        now = time.time()
+        # leftovers of a killed writer (this process holds the lock: no other writer is active)
         for p in (self.root / TMP_DIR).iterdir():
             try:
-                if now - p.stat().st_mtime > 60:
-                    p.unlink()
+                p.unlink()
             except OSError:  # pragma: no cover
                 pass
 
     # ------------------------------------------------------------------ reading
     def done_ids(self) -> set[str]:
-        """Case ids already in the store."""
-        import pyarrow.parquet as pq
-
-        done = set()
-        for p in _part_files(self.root):
-            try:
-                col = pq.read_table(p, columns=["case_id"]).column("case_id")
-            except FileNotFoundError:  # compacted meanwhile
-                continue
-            done.update(col.to_pylist())
-        return done
+        """Case ids already in the store (of the parts that passed the check when the store was opened)."""
+        if self._done is None:  # pragma: no cover - set in __init__
+            good, _ = check_parts(self.root, self.column_types, columns=["case_id"])
+            self._done = {i for _, t in good for i in t.column("case_id").to_pylist()}
+        return set(self._done)
 
     # ------------------------------------------------------------------ writing
     def write_chunk(self, rows: list[dict], timeseries: bytes | None = None) -> Path:
@@ -171,7 +388,7 @@ class ResultStore:
         final = self.root / METRICS_DIR / f"part-{name}.parquet"
         tmp = tmp_dir / f"part-{name}.parquet.tmp"
         try:
-            pq.write_table(table, tmp)
+            pq.write_table(table, tmp, write_page_checksum=True)
             with open(tmp, "rb+") as fh:
                 os.fsync(fh.fileno())
             os.replace(tmp, final)
@@ -182,48 +399,52 @@ class ResultStore:
         return final
 
     def compact(self) -> int:
-        """Merge all parts into one file (bounded memory: one part at a time); returns the rows kept."""
-        return compact_store(self.root)
+        """Merge all parts into one file; returns the rows kept."""
+        return compact_store(self.root, self.column_types)
 
 
-def compact_store(root) -> int:
+def compact_store(root, column_types: dict | None = None) -> int:
+    """Merge all parts of ``root`` into one (duplicates dropped); damaged parts are moved aside first."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     root = Path(root)
-    parts = _part_files(root)
-    if len(parts) <= 1:
-        return sum(pq.ParquetFile(p).metadata.num_rows for p in parts)
-    schemas = []
-    for p in parts:
-        schemas.append(pq.read_schema(p))
-    schema = pa.unify_schemas(schemas)
+    good, damaged = check_parts(root, column_types, columns=[])
+    quarantine_parts(root, damaged)
+    if len(good) <= 1:
+        return sum(pq.ParquetFile(p).metadata.num_rows for p, _ in good)
+    schema = pa.unify_schemas([pq.read_schema(p) for p, _ in good])
     final = root / METRICS_DIR / f"part-{time.strftime('%Y%m%d%H%M%S')}-{os.getpid()}-all-{uuid.uuid4().hex[:6]}.parquet"
     tmp = root / TMP_DIR / (final.name + ".tmp")
     seen = set()
     kept = 0
-    with pq.ParquetWriter(tmp, schema) as writer:
-        for p in parts:
-            t = pq.read_table(p)
-            ids = t.column("case_id").to_pylist()
-            mask = []
-            for i in ids:
-                mask.append(i not in seen)
-                seen.add(i)
-            if not all(mask):
-                t = t.filter(pa.array(mask))
-            if t.num_rows == 0:
-                continue
-            for name in schema.names:
-                if name not in t.column_names:
-                    t = t.append_column(pa.field(name, schema.field(name).type), pa.nulls(t.num_rows, schema.field(name).type))
-            writer.write_table(t.select(schema.names).cast(schema))
-            kept += t.num_rows
-    with open(tmp, "rb+") as fh:
-        os.fsync(fh.fileno())
-    os.replace(tmp, final)
+    try:
+        with pq.ParquetWriter(tmp, schema, write_page_checksum=True) as writer:
+            for p, _ in good:
+                t = pq.read_table(p)
+                ids = t.column("case_id").to_pylist()
+                mask = []
+                for i in ids:
+                    mask.append(i not in seen)
+                    seen.add(i)
+                if not all(mask):
+                    t = t.filter(pa.array(mask))
+                if t.num_rows == 0:
+                    continue
+                for name in schema.names:
+                    if name not in t.column_names:
+                        t = t.append_column(pa.field(name, schema.field(name).type),
+                                            pa.nulls(t.num_rows, schema.field(name).type))
+                writer.write_table(t.select(schema.names).cast(schema))
+                kept += t.num_rows
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, final)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     _fsync_dir(final.parent)
-    for p in parts:
+    for p, _ in good:
         try:
             p.unlink()
         except FileNotFoundError:  # pragma: no cover
@@ -231,12 +452,23 @@ def compact_store(root) -> int:
     return kept
 
 
+def _read_spec_record(path: Path) -> dict:
+    try:
+        record = json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path} is not valid JSON ({' '.join(str(exc).split())}): not a flexarm sweep store, or "
+                         "its spec record is damaged") from None
+    if not isinstance(record, dict) or not isinstance(record.get("identity", {}), dict):
+        raise ValueError(f"{path} is not a flexarm sweep spec record (expected a JSON object with 'identity')")
+    return record
+
+
 def read_store_spec(root) -> dict:
     """The ``spec.json`` record of a store (``{"identity", "spec", "n_cases", "columns"}``)."""
     path = Path(root) / SPEC_FILE
     if not path.is_file():
         raise ValueError(f"DIR = {str(root)!r} is not allowed: must be a sweep output directory (no {SPEC_FILE})")
-    return json.loads(path.read_text())
+    return _read_spec_record(path)
 
 
 def load_results(root, columns=None):
@@ -253,16 +485,14 @@ def load_results(root, columns=None):
 
     root = Path(root)
     record = read_store_spec(root)
-    for attempt in range(5):
-        tables = []
-        try:
-            for p in _part_files(root):
-                tables.append(pq.read_table(p, columns=columns))
-            break
-        except FileNotFoundError:  # a part was compacted away while reading: list again
-            time.sleep(0.05 * (attempt + 1))
-    else:  # pragma: no cover
-        raise RuntimeError(f"could not read {root / METRICS_DIR}: parts keep changing")
+    if columns is not None:
+        if isinstance(columns, str) or not all(isinstance(c, str) for c in columns):
+            raise ValueError(f"columns = {columns!r} is not allowed: must be a list of column names")
+        columns = list(columns)
+    types = record.get("columns") if isinstance(record.get("columns"), dict) else None
+    good, damaged = check_parts(root, types)
+    quarantine_parts(root, damaged)
+    tables = [t.select([c for c in columns if c in t.column_names]) if columns is not None else t for _, t in good]
     if tables:
         table = pa.concat_tables(tables, promote_options="default")
         df = table.to_pandas()
