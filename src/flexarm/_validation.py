@@ -23,7 +23,7 @@ import numpy as np
 
 __all__ = [
     "real", "positive", "nonnegative", "in_interval", "integer_at_least", "integer_in", "choice", "per_joint",
-    "boolean", "physical", "is_number", "RANGES",
+    "boolean", "physical", "is_number", "real_array", "describe", "RANGES",
 ]
 
 #: Physical ranges ``(low, high, unit, what)`` of the model's fields (SI units).
@@ -46,8 +46,9 @@ RANGES = {
 }
 
 
-def _describe(value) -> str:
-    text = repr(value)
+def describe(value) -> str:
+    """A short, one-line ``repr`` of an offending value for error messages."""
+    text = " ".join(repr(value).split())
     return text if len(text) <= 80 else text[:77] + "..."
 
 
@@ -64,18 +65,18 @@ def _as_float(name: str, value) -> float:
     if not is_number(value):
         kind = type(value).__name__
         hint = " (a string is not a number)" if isinstance(value, str) else ""
-        raise ValueError(f"{name} must be a real number, got {_describe(value)} of type {kind}{hint}")
+        raise ValueError(f"{name} must be a real number, got {describe(value)} of type {kind}{hint}")
     try:
         return float(value)
     except (TypeError, ValueError, OverflowError):
-        raise ValueError(f"{name} must be a real number representable as a float, got {_describe(value)}") from None
+        raise ValueError(f"{name} must be a real number representable as a float, got {describe(value)}") from None
 
 
 def real(name: str, value) -> float:
     """``value`` as float; must be a finite real number."""
     v = _as_float(name, value)
     if not math.isfinite(v):
-        raise ValueError(f"{name} = {_describe(value)} is out of range: must be finite")
+        raise ValueError(f"{name} = {describe(value)} is out of range: must be finite")
     return v
 
 
@@ -83,7 +84,7 @@ def positive(name: str, value) -> float:
     """``value`` as float; must be finite and > 0."""
     v = _as_float(name, value)
     if not (math.isfinite(v) and v > 0.0):
-        raise ValueError(f"{name} = {_describe(value)} is out of range: must be finite and > 0")
+        raise ValueError(f"{name} = {describe(value)} is out of range: must be finite and > 0")
     return v
 
 
@@ -91,7 +92,7 @@ def nonnegative(name: str, value) -> float:
     """``value`` as float; must be finite and >= 0."""
     v = _as_float(name, value)
     if not (math.isfinite(v) and v >= 0.0):
-        raise ValueError(f"{name} = {_describe(value)} is out of range: must be finite and >= 0")
+        raise ValueError(f"{name} = {describe(value)} is out of range: must be finite and >= 0")
     return v
 
 
@@ -101,7 +102,7 @@ def in_interval(name: str, value, low: float, high: float, *, closed_high: bool 
     ok = math.isfinite(v) and low <= v and (v <= high if closed_high else v < high)
     if not ok:
         bracket = "]" if closed_high else ")"
-        raise ValueError(f"{name} = {_describe(value)} is out of range: must be in [{low}, {high}{bracket}")
+        raise ValueError(f"{name} = {describe(value)} is out of range: must be in [{low}, {high}{bracket}")
     return v
 
 
@@ -117,28 +118,28 @@ def physical(name: str, value, field: str | None = None, *, low_open: bool | Non
     ok = math.isfinite(v) and (v > low if low_open else v >= low) and v <= high
     if not ok:
         lb = "(" if low_open else "["
-        raise ValueError(f"{name} = {_describe(value)} is out of range: must be in {lb}{low:g}, {high:g}] {unit} "
+        raise ValueError(f"{name} = {describe(value)} is out of range: must be in {lb}{low:g}, {high:g}] {unit} "
                          f"({what})")
     return v
 
 
 def _as_int(name: str, value, allowed: str) -> int:
     if isinstance(value, (bool, np.bool_)) or isinstance(value, (str, bytes)):
-        raise ValueError(f"{name} must be {allowed}, got {_describe(value)} of type {type(value).__name__}")
+        raise ValueError(f"{name} must be {allowed}, got {describe(value)} of type {type(value).__name__}")
     if isinstance(value, np.ndarray) and value.ndim == 0:
         value = value[()]
     if isinstance(value, (int, np.integer)):
         return int(value)
     if isinstance(value, (float, np.floating)) and math.isfinite(value) and float(value).is_integer():
         return int(value)
-    raise ValueError(f"{name} must be {allowed}, got {_describe(value)}")
+    raise ValueError(f"{name} must be {allowed}, got {describe(value)}")
 
 
 def integer_at_least(name: str, value, minimum: int) -> int:
     """``value`` as int; must be an integer >= ``minimum`` (an integral float such as ``3.0`` is accepted)."""
     v = _as_int(name, value, f"an integer >= {minimum}")
     if v < minimum:
-        raise ValueError(f"{name} = {_describe(value)} is out of range: must be an integer >= {minimum}")
+        raise ValueError(f"{name} = {describe(value)} is out of range: must be an integer >= {minimum}")
     return v
 
 
@@ -147,7 +148,7 @@ def integer_in(name: str, value, minimum: int, maximum: int, why: str = "") -> i
     v = _as_int(name, value, f"an integer in [{minimum}, {maximum}]")
     if not minimum <= v <= maximum:
         reason = f" ({why})" if why else ""
-        raise ValueError(f"{name} = {_describe(value)} is out of range: must be an integer in "
+        raise ValueError(f"{name} = {describe(value)} is out of range: must be an integer in "
                          f"[{minimum}, {maximum}]{reason}")
     return v
 
@@ -156,13 +157,47 @@ def boolean(name: str, value) -> bool:
     """``value`` as bool; only ``True``/``False`` (or a NumPy bool) -- not ``"false"``, ``0`` or ``None``."""
     if isinstance(value, (bool, np.bool_)):
         return bool(value)
-    raise ValueError(f"{name} must be True or False, got {_describe(value)} of type {type(value).__name__}")
+    raise ValueError(f"{name} must be True or False, got {describe(value)} of type {type(value).__name__}")
+
+
+def _non_numbers(value, depth=0):
+    """Yield the items of a nested list/tuple that are not real numbers (``bool`` and strings included)."""
+    if isinstance(value, (list, tuple)) and depth < 8:
+        for v in value:
+            yield from _non_numbers(v, depth + 1)
+    elif isinstance(value, np.ndarray):
+        if value.dtype.kind not in "iuf":
+            yield value
+    elif not is_number(value):
+        yield value
+
+
+def real_array(name: str, value) -> np.ndarray:
+    """``value`` as a float array of real numbers; refuses strings, booleans (also inside lists), ``None``, objects.
+
+    Finiteness and shape are the caller's to check.
+    """
+    if isinstance(value, (list, tuple)):
+        bad = next(_non_numbers(value), None)
+        if bad is not None:
+            raise ValueError(f"{name} must be an array of real numbers, got {describe(value)} "
+                             f"(the item {describe(bad)} is not a number)")
+    elif not (isinstance(value, np.ndarray) or is_number(value)):
+        raise ValueError(f"{name} must be an array of real numbers, got {describe(value)} of type "
+                         f"{type(value).__name__}")
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError):  # ragged nesting
+        raise ValueError(f"{name} must be a rectangular array of real numbers, got {describe(value)}") from None
+    if arr.dtype.kind not in "iuf":
+        raise ValueError(f"{name} must be an array of real numbers, got {describe(value)} (dtype {arr.dtype})")
+    return np.array(arr, dtype=float)
 
 
 def choice(name: str, value, allowed: Sequence[str]) -> str:
     """``value`` must be one of ``allowed`` (strings)."""
     if not isinstance(value, str) or value not in allowed:
-        raise ValueError(f"{name} = {_describe(value)} is not allowed: must be one of {', '.join(map(repr, allowed))}")
+        raise ValueError(f"{name} = {describe(value)} is not allowed: must be one of {', '.join(map(repr, allowed))}")
     return value
 
 
@@ -184,7 +219,7 @@ def per_joint(name: str, value, n: int, check) -> tuple:
         items = list(value)
     elif value is None or isinstance(value, (Mapping, set, frozenset)) or not isinstance(value, Sequence):
         raise ValueError(f"{name} must be a number or a sequence of {n} numbers (one per joint), "
-                         f"got {_describe(value)} of type {type(value).__name__}")
+                         f"got {describe(value)} of type {type(value).__name__}")
     else:
         items = list(value)
     if len(items) != n:

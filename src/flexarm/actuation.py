@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validation import is_number, physical
+from ._validation import describe, is_number, physical
 
 __all__ = ["Actuators"]
 
@@ -35,7 +35,7 @@ def _limit(name, value):
         return physical(name, value)
     if not isinstance(value, (list, tuple, np.ndarray)) or np.ndim(value) != 1 or len(value) == 0:
         raise ValueError(f"{name} must be None, a number or a non-empty sequence of numbers (one per joint), "
-                         f"got {value!r}")
+                         f"got {describe(value)}")
     return tuple(physical(f"{name}[{i}]", v, name) for i, v in enumerate(value))
 
 

@@ -26,7 +26,7 @@ import numpy as np
 import scipy.linalg
 
 from . import _dynamics_kernels as _k
-from ._validation import is_number, choice, in_interval, integer_in, per_joint, physical
+from ._validation import choice, real_array, in_interval, integer_in, per_joint, physical
 from .modes import MAX_MODES, MAX_RATIO, ClampedMassModes, clamped_mass_modes
 
 __all__ = ["Link", "FlexibleArm", "ArmArrays"]
@@ -76,15 +76,7 @@ class Link:
 
 def _finite_array(name: str, value) -> np.ndarray:
     """``value`` as a float array of real numbers (no strings, bools, NaN or infinities)."""
-    try:
-        arr = np.asarray(value)
-    except (TypeError, ValueError):  # ragged nesting
-        raise ValueError(f"{name} must be an array of real numbers, got {value!r}") from None
-    if arr.dtype.kind == "O" and all(is_number(v) for v in arr.ravel()):
-        arr = arr.astype(float)
-    if arr.dtype.kind not in "iuf":
-        raise ValueError(f"{name} must be an array of real numbers, got dtype {arr.dtype} ({value!r})")
-    arr = np.ascontiguousarray(arr, dtype=float)
+    arr = np.ascontiguousarray(real_array(name, value))
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} = {value!r} is out of range: every entry must be finite")
     return arr

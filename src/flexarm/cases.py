@@ -22,6 +22,7 @@
 
 from __future__ import annotations
 
+from ._validation import physical
 from .arm import FlexibleArm, Link
 
 __all__ = ["liu2018", "deluca_siciliano1991", "geared_two_link", "CASES", "get_case"]
@@ -52,7 +53,8 @@ def liu2018(payload_increase: float = 0.0, modes=2, damping_ratio: float = 0.0, 
         damping_ratio=damping_ratio,
         mode_boundary=mode_boundary,
     )
-    return arm.with_payload_increase(payload_increase) if payload_increase else arm
+    inc = physical("payload_increase", payload_increase)
+    return arm.with_payload_increase(inc) if inc else arm
 
 
 def deluca_siciliano1991(modes=2, mode_boundary: str = "carried") -> FlexibleArm:
@@ -148,7 +150,8 @@ def geared_two_link(payload_increase: float = 0.0, modes=2, damping_ratio: float
         mode_boundary=mode_boundary,
         hub_inertia=[10.0, 25.6],
     )
-    return arm.with_payload_increase(payload_increase) if payload_increase else arm
+    inc = physical("payload_increase", payload_increase)
+    return arm.with_payload_increase(inc) if inc else arm
 
 
 CASES = {"liu2018": liu2018, "deluca_siciliano1991": deluca_siciliano1991, "geared_two_link": geared_two_link}
@@ -156,6 +159,6 @@ CASES = {"liu2018": liu2018, "deluca_siciliano1991": deluca_siciliano1991, "gear
 
 def get_case(name: str, **kwargs) -> FlexibleArm:
     """Build a built-in case by name."""
-    if name not in CASES:
+    if not isinstance(name, str) or name not in CASES:
         raise ValueError(f"case = {name!r} is not known: must be one of {', '.join(map(repr, CASES))}")
     return CASES[name](**kwargs)

@@ -11,15 +11,19 @@ stderr, ``flexarm COMMAND: error: ...``, never a traceback.
 
 from __future__ import annotations
 
-import argparse
-import json
-import os
-import sys
-import tempfile
-import warnings
-from pathlib import Path
+from ._startup import interrupted_exit
+from ._startup import quiet_interrupt as _quiet_interrupt
 
-import numpy as np
+with _quiet_interrupt():  # Ctrl-C while the command line loads: exit 130 (flexarm._startup)
+    import argparse
+    import json
+    import os
+    import sys
+    import tempfile
+    import warnings
+    from pathlib import Path
+
+    import numpy as np
 
 __all__ = ["main", "run_parser", "ArgumentParser", "EXIT_CODES", "check_output_file", "check_output_dir"]
 
@@ -129,7 +133,7 @@ def _cmd_analyze(args) -> int:
     return 0
 
 
-_EXPERIMENT_KEYS = {"case", "arm", "controller", "speed", "final", "payload", "duration", "dt", "control_every",
+_EXPERIMENT_KEYS = {"case", "arm", "controller", "speed", "final", "payload", "duration", "dt", "control_every", "save_every",
                     "plant_modes", "output", "controller_parameters", "sensors", "actuators"}
 _SENSOR_KEYS = ("encoder_counts", "angle_noise", "deflection_noise", "delay", "seed")
 _ACTUATOR_KEYS = ("torque_limit", "torque_rate_limit")
@@ -181,7 +185,7 @@ def _experiment_value(key: str, value):
         physical(label, value, "payload_increase")
     elif key in ("duration", "dt"):
         positive(label, value)
-    elif key in ("control_every", "plant_modes"):
+    elif key in ("control_every", "save_every", "plant_modes"):
         integer_at_least(label, value, 1)
     elif key in ("controller_parameters", "sensors", "actuators"):
         if not isinstance(value, dict):
@@ -202,6 +206,26 @@ def _experiment_from_toml(path: str) -> dict:
         except ValueError as exc:
             raise ValueError(f"{path}: {exc}") from None
     return data
+
+
+def _check_run(duration, dt, control_every, save_every, sensors, plant, arm, overrides) -> None:
+    """The simulator's run-size checks (:func:`flexarm.simulation.check_run_settings`), before any work."""
+    from ._validation import integer_at_least, positive
+    from .simulation import check_run_settings, run_memory_bytes
+
+    duration, dt = positive("duration", duration), positive("dt", dt)
+    if dt > 0.01:
+        raise ValueError(f"dt = {dt!r} is out of range: must be in (0, 0.01] s for RK4 on a flexible arm")
+    control_every = integer_at_least("control_every", control_every, 1)
+    save_every = integer_at_least("save_every", save_every, 1)
+    n_steps = int(round(duration / dt))
+    if n_steps < 1 or abs(n_steps * dt - duration) > 1e-9 * max(duration, 1.0):
+        raise ValueError(f"duration = {duration!r} must be a positive whole number of steps dt = {dt!r}")
+    ext = overrides.get("eso_extended_states", 1)
+    ne = 2 + (ext if isinstance(ext, int) and not isinstance(ext, bool) and ext > 0 else 1)
+    check_run_settings(duration, dt, n_steps, control_every, save_every, sensors.delay, run_memory_bytes(
+        n_steps, control_every, save_every, arm.n_joints, plant.n_coordinates, arm.n_modes, ne,
+        noise=sensors.angle_noise > 0 or sensors.deflection_noise > 0))
 
 
 def _set_overrides(items) -> dict:
@@ -246,7 +270,6 @@ def _cmd_simulate(args) -> int:
     name = get("controller", "adrc-npd")
     overrides = dict(exp.get("controller_parameters", {}))
     overrides.update(_set_overrides(args.set))
-    ctrl = controllers.from_paper(name, arm, **overrides)
     sens = _table(exp, "sensors", _SENSOR_KEYS)
     for key in _SENSOR_KEYS:
         if getattr(args, key, None) is not None:
@@ -258,6 +281,7 @@ def _cmd_simulate(args) -> int:
     act = {k: (tuple(v) if isinstance(v, list) else v) for k, v in act.items()}
     sensors, actuators = Sensors(**sens), Actuators(**act)
     n = arm.n_joints
+    actuators.arrays(n)  # per-joint limits of the right length
     speed = get("speed", 2.0)
     final = get("final", None)
     if final is None:
@@ -265,11 +289,14 @@ def _cmd_simulate(args) -> int:
     traj = trajectories.Maneuver(final=final, speed=speed if isinstance(speed, list) else [speed] * n)
     duration = get("duration", 6.0)
     dt = get("dt", 5e-4)
+    save_every = get("save_every", 1)
+    _check_run(duration, dt, get("control_every", 1), save_every, sensors, plant, arm, overrides)  # before the work
+    ctrl = controllers.from_paper(name, arm, **overrides)
     status = "ok"
     error = None
     try:
         res = simulate(arm, ctrl, traj, duration=duration, dt=dt, plant=plant, control_every=get("control_every", 1),
-                       sensors=sensors, actuators=actuators)
+                       save_every=save_every, sensors=sensors, actuators=actuators)
     except SimulationDiverged as exc:
         res, status, error = exc.partial, "diverged", str(exc)
     metrics = res.metrics()
@@ -313,7 +340,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "(section 4.1) and print per-joint metrics. Exit status 1 if the run diverged.")
     p.add_argument("experiment", nargs="?", default=None,
                    help="optional TOML experiment file (keys: case, arm, controller, speed, final, payload, duration, "
-                        "dt, control_every, plant_modes, output, [controller_parameters], [sensors], [actuators]); "
+                        "dt, control_every, save_every, plant_modes, output, [controller_parameters], [sensors], "
+                        "[actuators]); "
                         "options override it")
     p.add_argument("--case", default=None, help="built-in case (default liu2018)")
     p.add_argument("--arm", default=None, help="ARM.toml instead of a built-in case")
@@ -326,6 +354,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dt", type=float, default=None, help="RK4 step (s), default 0.0005")
     p.add_argument("--control-every", dest="control_every", type=int, default=None,
                    help="control period in RK4 steps (default 1)")
+    p.add_argument("--save-every", dest="save_every", type=int, default=None, metavar="K",
+                   help="keep every K-th step in the output and the metrics (default 1; for long runs)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="controller parameter override, JSON value (e.g. --set eso_omega0=10); repeatable")
     g = p.add_argument_group("sensors (flexarm.sensing; default ideal)")
@@ -354,8 +384,11 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def run_parser(parser: argparse.ArgumentParser, argv=None, name: str | None = None) -> int:
+def run_parser(parser, argv=None, name: str | None = None) -> int:
     """Parse ``argv`` and run the chosen command; returns the exit status (:data:`EXIT_CODES`).
+
+    ``parser`` is an ``argparse.ArgumentParser`` or a function building one (called here, so a
+    Ctrl-C while it is built is handled too).
 
     Usage errors, ``ValueError`` / ``TypeError`` (invalid input) give status 2, an ``OSError``
     during the work status 3, a locked sweep store status 4 and Ctrl-C status 130: each a
@@ -372,6 +405,8 @@ def run_parser(parser: argparse.ArgumentParser, argv=None, name: str | None = No
         say("warning", message)
 
     try:
+        if not isinstance(parser, argparse.ArgumentParser):
+            parser = parser()
         args = parser.parse_args(argv)
         prog = f"flexarm {name or args.command}"
         with warnings.catch_warnings():
@@ -394,7 +429,8 @@ def run_parser(parser: argparse.ArgumentParser, argv=None, name: str | None = No
 
 
 def main(argv=None) -> int:
-    return run_parser(build_parser(), argv)
+    """The ``flexarm`` command; returns its exit status (:data:`EXIT_CODES`)."""
+    return interrupted_exit(run_parser(build_parser, argv))
 
 
 if __name__ == "__main__":  # pragma: no cover

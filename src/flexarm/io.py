@@ -1,4 +1,4 @@
-"""Reading and writing arm descriptions as TOML.
+"""Reading and writing arm descriptions as TOML (model stage: the arm's parameters on disk).
 
 Layout::
 
@@ -16,7 +16,9 @@ Layout::
     tip_mass = 10.0             # kg
     tip_inertia = 0.0           # kg m^2
 
-Unknown keys are rejected with a message naming them.
+Unknown keys are rejected with a message naming them; so are tables of the wrong
+shape (``arm = 5``, ``link = [1, 2]``), files that are not UTF-8 TOML (named by path)
+and unreadable files.
 """
 
 from __future__ import annotations
@@ -34,18 +36,26 @@ _LINK_KEYS = {"length", "density", "rigidity", "tip_mass", "tip_inertia"}
 
 def arm_from_dict(data: dict) -> FlexibleArm:
     """Build a :class:`FlexibleArm` from the TOML layout (see module docstring)."""
+    if not isinstance(data, dict):
+        raise ValueError(f"an arm description must be a table with [arm] and [[link]], got {type(data).__name__}")
     unknown = set(data) - {"arm", "link"}
     if unknown:
         raise ValueError(f"unknown top-level key(s) {sorted(unknown)}: allowed are 'arm' and 'link'")
-    arm_table = dict(data.get("arm", {}))
+    arm_table = data.get("arm", {})
+    if not isinstance(arm_table, dict):
+        raise ValueError(f"arm = {arm_table!r} is not allowed: must be a table [arm] (keys {sorted(_ARM_KEYS)})")
+    arm_table = dict(arm_table)
     unknown = set(arm_table) - _ARM_KEYS
     if unknown:
         raise ValueError(f"unknown key(s) {sorted(unknown)} in [arm]: allowed are {sorted(_ARM_KEYS)}")
     links = data.get("link")
     if not isinstance(links, list) or not links:
-        raise ValueError("link: at least one [[link]] table is required")
+        raise ValueError(f"link = {links!r} is not allowed: at least one [[link]] table is required")
     built = []
     for i, table in enumerate(links):
+        if not isinstance(table, dict):
+            raise ValueError(f"link {i + 1} = {table!r} is not allowed: each [[link]] must be a table with keys "
+                             f"{sorted(_LINK_KEYS)}")
         unknown = set(table) - _LINK_KEYS
         if unknown:
             raise ValueError(f"unknown key(s) {sorted(unknown)} in link {i + 1}: allowed are {sorted(_LINK_KEYS)}")
@@ -56,24 +66,40 @@ def arm_from_dict(data: dict) -> FlexibleArm:
             built.append(Link(**table))
         except ValueError as exc:
             raise ValueError(f"link {i + 1}: {exc}") from None
-    return FlexibleArm(links=built, **arm_table)
+    try:
+        return FlexibleArm(links=built, **arm_table)
+    except ValueError as exc:
+        raise ValueError(f"[arm]: {exc}") from None
 
 
 def read_toml(path, what: str = "file") -> dict:
     """Parse a TOML file; a missing file or invalid TOML is a ``ValueError`` naming ``what`` and the path."""
+    if not isinstance(path, (str, Path)):
+        raise ValueError(f"{what} = {path!r} is not allowed: must be the path of a .toml file")
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"{what} = {str(path)!r} is not allowed: must be an existing .toml file")
-    with path.open("rb") as fh:
-        try:
-            return tomllib.load(fh)
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"{path}: not valid TOML: {exc}") from None
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ValueError(f"{what} = {str(path)!r} cannot be read: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not valid TOML (not UTF-8 text: byte {exc.start} is {raw[exc.start]:#04x})") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{path}: not valid TOML: {exc}") from None
 
 
 def load_arm(path) -> FlexibleArm:
-    """Load an arm from a TOML file."""
-    return arm_from_dict(read_toml(path, "arm file"))
+    """Load an arm from a TOML file; any problem is a ``ValueError`` naming the file and the field."""
+    data = read_toml(path, "arm file")
+    try:
+        return arm_from_dict(data)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
 
 
 def _fmt(value) -> str:
@@ -86,6 +112,8 @@ def _fmt(value) -> str:
 
 def arm_to_toml(arm: FlexibleArm) -> str:
     """TOML text of an arm, readable by :func:`load_arm`."""
+    if not isinstance(arm, FlexibleArm):
+        raise ValueError(f"arm must be a flexarm.FlexibleArm, got {type(arm).__name__}")
     d = arm.to_dict()
     lines = ["[arm]"] + [f"{k} = {_fmt(v)}" for k, v in d["arm"].items()]
     for link in d["link"]:

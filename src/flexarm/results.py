@@ -695,18 +695,30 @@ def load_result(path: str | os.PathLike[str]) -> SimulationResult:
     ------
     ValueError
         If ``path`` is not a ``.nc`` file (CSV files hold only the data
-        table, without the metadata needed to rebuild a result).
+        table, without the metadata needed to rebuild a result), does not
+        exist, or is not a NetCDF file of a result (the message names it).
     """
     import xarray as xr
 
+    if not isinstance(path, (str, os.PathLike)):
+        raise ValueError(f"path must be the path of a '.nc' file, got {path!r}")
     ext = os.path.splitext(os.fspath(path))[1].lower()
     if ext != ".nc":
         raise ValueError(
             f"path must be a '.nc' file written by SimulationResult.save; got {os.fspath(path)!r} "
             "(CSV tables carry no metadata: read them with pandas.read_csv(path, index_col='time'))"
         )
-    with xr.open_dataset(
-        path, engine="scipy", decode_times=False, decode_timedelta=False
-    ) as ds:
+    if not os.path.isfile(path):
+        raise ValueError(f"path = {os.fspath(path)!r} is not allowed: must be an existing '.nc' file")
+    try:
+        ds = xr.open_dataset(path, engine="scipy", decode_times=False, decode_timedelta=False)
+    except (TypeError, ValueError, OSError, EOFError, IndexError, KeyError) as exc:  # scipy's reader on garbage
+        text = " ".join(str(exc).split())[:160]
+        raise ValueError(f"path = {os.fspath(path)!r} is not a NetCDF-3 file written by SimulationResult.save "
+                         f"({type(exc).__name__}: {text})") from None
+    with ds:
         ds.load()
-        return SimulationResult.from_xarray(ds)
+        try:
+            return SimulationResult.from_xarray(ds)
+        except ValueError as exc:
+            raise ValueError(f"{os.fspath(path)}: {exc}") from None

@@ -94,20 +94,13 @@ def _float_array(cls: str, name: str, value: Any) -> FloatArray:
 
     Strings (also numeric ones), booleans, ``None`` and other objects are refused.
     """
+    from ._validation import real_array
+
     label = f"{cls}.{name}" if cls else name
-    allowed = f"{label} must be a real number or a sequence of real numbers"
     try:
-        arr = np.asarray(value)
-    except (TypeError, ValueError) as exc:  # ragged nesting
-        raise ValueError(f"{allowed}; got {_fmt(value)}") from exc
-    if arr.dtype.kind == "O":
-        items = arr.ravel().tolist()
-        if not all(isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) for v in items):
-            raise ValueError(f"{allowed}; got {_fmt(value)}")
-    elif arr.dtype.kind not in "iuf":
-        kind = {"b": "booleans", "U": "strings", "S": "bytes"}.get(arr.dtype.kind, f"dtype {arr.dtype}")
-        raise ValueError(f"{allowed}; got {kind}: {_fmt(value)}")
-    return np.array(arr, dtype=np.float64)
+        return real_array(label, value)
+    except ValueError:
+        raise ValueError(f"{label} must be a real number or a sequence of real numbers; got {_fmt(value)}") from None
 
 
 def _per_joint(

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import shlex
+from pathlib import Path
 
 __all__ = ["add_parser", "build_parser", "main", "run_command", "parse_overrides"]
 
@@ -72,13 +73,34 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    return _configure(argparse.ArgumentParser(prog="flexarm reproduce", description=DESCRIPTION))
+    from ..cli import ArgumentParser
+
+    return _configure(ArgumentParser(prog="flexarm reproduce", description=DESCRIPTION))
+
+
+def _check_arguments(args) -> None:
+    """The command line's own checks, before any work (the pipeline checks the rest)."""
+    from ..cli import check_output_dir
+    from .._validation import integer_at_least
+
+    if args.workers is not None:
+        integer_at_least("--workers", args.workers, 1)
+    if getattr(args, "draws", None) is not None:
+        integer_at_least("--draws", args.draws, 1)
+    check_output_dir("--out", args.out)
+    for label, case in (("--case", args.case), ("--extended-case", getattr(args, "extended_case", None))):
+        if case is None or case == "stiff-geared-test-arm":
+            continue
+        from ..cases import CASES
+
+        if case not in CASES and not (case.endswith(".toml") and Path(case).is_file()):
+            raise ValueError(f"{label} = {case!r} is not allowed: must be a built-in case ({', '.join(CASES)}) or an "
+                             "existing ARM.toml file")
 
 
 def run_command(args) -> int:
     """Run the reproduction for parsed ``args``; 0 on success (diverged runs are results, not errors)."""
     import time
-    from pathlib import Path
 
     from .pipeline import run_reproduction
 
@@ -97,7 +119,8 @@ def run_command(args) -> int:
     ext_case = getattr(args, "extended_case", None)
     ext_settings = None
     if not extended and (draws is not None or ext_case is not None):
-        raise SystemExit("flexarm reproduce: --draws and --extended-case need --extended")
+        raise ValueError("--draws and --extended-case need --extended")
+    _check_arguments(args)
     if extended:
         from .extended import default_extended_settings
 
@@ -127,6 +150,7 @@ def run_command(args) -> int:
 
 
 def main(argv=None) -> int:
+    from .._startup import interrupted_exit
     from ..cli import run_parser
 
-    return run_parser(build_parser(), argv, name="reproduce")
+    return interrupted_exit(run_parser(build_parser, argv, name="reproduce"))

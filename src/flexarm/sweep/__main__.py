@@ -9,16 +9,19 @@ from .cli import add_parsers
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m flexarm.sweep", description="flexarm sweeps: sweep | results")
+    from ..cli import ArgumentParser
+
+    parser = ArgumentParser(prog="python -m flexarm.sweep", description="flexarm sweeps: sweep | results")
     sub = parser.add_subparsers(dest="command", required=True)
     add_parsers(sub)
     return parser
 
 
 def main(argv=None) -> int:
+    from .._startup import interrupted_exit
     from ..cli import run_parser
 
-    return run_parser(build_parser(), argv)
+    return interrupted_exit(run_parser(build_parser, argv))
 
 
 if __name__ == "__main__":  # pragma: no cover

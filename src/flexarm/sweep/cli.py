@@ -1,4 +1,4 @@
-"""Command line of sweeps: ``flexarm sweep`` and ``flexarm results``.
+"""Command line of sweeps (experiments stage): ``flexarm sweep`` and ``flexarm results``.
 
 :func:`add_parsers` registers both subcommands on an ``argparse`` subparsers
 object; each sets ``func`` (returning the exit code) like the other
@@ -104,9 +104,12 @@ def _spec_from_args(args):
 
 
 def cmd_sweep(args) -> int:
+    from ..cli import check_output_dir
     from .runner import SweepInterrupted, run_sweep
 
     spec = _spec_from_args(args)
+    if not args.dry_run:
+        check_output_dir("--out", args.out)
     if args.dry_run:
         axes = ", ".join(f"{k} ({len(v)})" for k, v in spec.grid.items())
         mc = f" x {spec.draws} Monte Carlo draws ({', '.join(sorted(spec.distributions))})" if spec.draws else ""
@@ -165,8 +168,11 @@ def format_results(df, by=None) -> str:
 
 
 def cmd_results(args) -> int:
+    from ..cli import check_output_file
     from .store import load_results
 
+    if args.csv:
+        check_output_file("--csv", args.csv)
     df = load_results(args.dir)
     print(format_results(df, args.by))
     if args.csv:

@@ -70,9 +70,11 @@ Layout (every table optional; see ``docs/sweeps.md``)::
 Every check happens when the spec is built and raises :class:`ValueError` naming
 the key, the value and what is allowed.
 
-Cases are expanded lazily (:meth:`SweepSpec.iter_cases`): the grid is an
-``itertools.product`` over the axes (controller settings outermost, so that a
-chunk reuses one controller) and Monte Carlo draw ``k`` is drawn from
+Cases are expanded lazily (:meth:`SweepSpec.iter_cases`): the grid is the
+cross product of the axes in ``itertools.product`` order, without materialising
+the axes (a ``start:stop:count`` axis of more than 100,000 values stays a lazy
+:class:`LinearRange`), controller settings outermost so that a chunk reuses one
+controller, and Monte Carlo draw ``k`` is drawn from
 ``numpy.random.default_rng(SeedSequence(seed, spawn_key=(k,)))``, so draws do
 not depend on the grid, on the number of draws or on the order of execution.
 A case id is a 64-bit BLAKE2 hash (16 hex digits) of the spec's fixed settings
@@ -94,12 +96,11 @@ from __future__ import annotations
 import copy
 import functools
 import hashlib
-import itertools
 import json
 import math
 import os
 import re
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -115,6 +116,7 @@ __all__ = [
     "load_spec",
     "build_spec",
     "parse_values",
+    "LinearRange",
     "noise_seed",
     "METRIC_NAMES",
     "TIMESERIES_VARIABLES",
@@ -402,6 +404,46 @@ def _unknown(label: str, key: str, value, allowed) -> ValueError:
 # value lists: "start:stop:count", "a,b,c", lists
 # ---------------------------------------------------------------------------
 _RANGE = re.compile(r"^\s*([^:,]+):([^:,]+):([^:,]+)\s*$")
+#: A ``start:stop:count`` axis longer than this stays lazy (:class:`LinearRange`): never built in memory.
+MATERIALIZE_LIMIT = 100_000
+
+
+class LinearRange(Sequence):
+    """The values of ``numpy.linspace(start, stop, count)``, computed on demand (a lazy grid axis).
+
+    Element ``i`` is ``i * step + start`` with ``step = (stop - start) / (count - 1)`` and the
+    last element ``stop`` -- the same float operations as ``numpy.linspace``, so the values
+    (and the case ids made of them) equal those of a materialised axis bit for bit.
+    """
+
+    def __init__(self, start: float, stop: float, count: int):
+        self.start, self.stop, self.count = float(start), float(stop), int(count)
+        self.step = (self.stop - self.start) / (self.count - 1) if self.count > 1 else 0.0
+
+    def __len__(self) -> int:
+        return self.count
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return [self[j] for j in range(*i.indices(self.count))]
+        if i < 0:
+            i += self.count
+        if not 0 <= i < self.count:
+            raise IndexError(i)
+        if i == self.count - 1 and self.count > 1:
+            return self.stop
+        return float(i * self.step + self.start)
+
+    def __iter__(self):
+        for i in range(self.count):
+            yield self[i]
+
+    def __repr__(self) -> str:
+        return f"LinearRange({self.start!r}, {self.stop!r}, {self.count})"
+
+    def to_spec(self) -> str:
+        """``"start:stop:count"``, which :func:`parse_values` reads back to the same values."""
+        return f"{self.start!r}:{self.stop!r}:{self.count}"
 
 
 def _number(text: str):
@@ -425,6 +467,9 @@ def parse_values(label: str, value) -> list:
 
     ``"1:50:50"`` is ``numpy.linspace(1, 50, 50)`` (both ends included); numbers
     in strings are parsed, anything else is kept as a string (controller names).
+    A range of more than :data:`MATERIALIZE_LIMIT` values is returned as a lazy
+    :class:`LinearRange` (same values), so counting the cases of a huge grid
+    (``--dry-run``) never builds it.
     """
     if isinstance(value, str):
         m = _RANGE.match(value)
@@ -436,6 +481,11 @@ def parse_values(label: str, value) -> list:
                 raise _err(label, value, allowed)
             if count > 1 and start == stop:
                 raise _err(label, value, allowed + " and start != stop when count > 1")
+            if count > MATERIALIZE_LIMIT:
+                axis = LinearRange(start, stop, count)
+                if abs(axis.step) < 4 * math.ulp(max(abs(axis.start), abs(axis.stop))):
+                    raise _err(label, value, allowed + f" whose {count} points are distinct floating-point numbers")
+                return axis
             return [float(v) for v in np.linspace(float(start), float(stop), count)]
         if ":" in value:
             raise _err(label, value, "'start:stop:count' with numbers start, stop and an integer count >= 1 "
@@ -771,6 +821,16 @@ class SweepSpec:
             if p is None or not p.sweepable:
                 raise _unknown("grid.", key, value, [k for k, v in params.items() if v.sweepable])
             values = parse_values(f"grid.{key}", value)
+            if isinstance(values, LinearRange):
+                if p.kind != "float" or p.section not in ("override", "plant", "trajectory", "sensors", "actuators"):
+                    raise _err(f"grid.{key}", value, f"at most {MATERIALIZE_LIMIT} values (a longer axis is only "
+                                                     "possible for real-valued controller, plant, trajectory, sensor "
+                                                     "or actuator parameters)")
+                # a linear axis lies between its ends: checking them checks every value
+                p.check(f"grid.{key}[0]", values[0])
+                p.check(f"grid.{key}[{len(values) - 1}]", values[-1])
+                grid[key] = values
+                continue
             checked = [p.check(f"grid.{key}[{i}]", v) for i, v in enumerate(values)]
             seen = set()
             for i, v in enumerate(checked):
@@ -951,7 +1011,7 @@ class SweepSpec:
             "trajectory": {k: v for k, v in self.trajectory.items()
                            if not (k == "speed" and ("speed" in self.grid or "speed" in self.distributions))},
             "simulation": {k: v for k, v in self.simulation.items() if k not in self.grid},
-            "grid": {k: list(v) for k, v in self.grid.items()},
+            "grid": {k: (v.to_spec() if isinstance(v, LinearRange) else list(v)) for k, v in self.grid.items()},
             "output": dict(self.output),
         }
         if self.sensors:
@@ -1047,7 +1107,7 @@ class SweepSpec:
         axes = list(self.grid)
         draws = range(self.draws) if self.draws else [None]
         index = 0
-        for point in itertools.product(*self.grid.values()):
+        for point in _product(list(self.grid.values())):
             for k in draws:
                 if index >= start:
                     params = dict(zip(axes, point))
@@ -1060,6 +1120,20 @@ class SweepSpec:
 
     def __len__(self) -> int:
         return self.n_cases
+
+
+def _product(axes):
+    """``itertools.product(*axes)`` without materialising the axes (lazy :class:`LinearRange` axes stay lazy)."""
+    if not axes:
+        yield ()
+        return
+    if len(axes) == 1:
+        for v in axes[0]:
+            yield (v,)
+        return
+    for head in axes[0]:
+        for rest in _product(axes[1:]):
+            yield (head, *rest)
 
 
 def _case_names():

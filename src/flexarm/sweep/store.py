@@ -465,6 +465,8 @@ def _read_spec_record(path: Path) -> dict:
 
 def read_store_spec(root) -> dict:
     """The ``spec.json`` record of a store (``{"identity", "spec", "n_cases", "columns"}``)."""
+    if not isinstance(root, (str, os.PathLike)):
+        raise ValueError(f"root must be the path of a sweep's result store (its --out DIR), got {root!r}")
     path = Path(root) / SPEC_FILE
     if not path.is_file():
         raise ValueError(f"DIR = {str(root)!r} is not allowed: must be a sweep output directory (no {SPEC_FILE})")
@@ -483,8 +485,8 @@ def load_results(root, columns=None):
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    root = Path(root)
     record = read_store_spec(root)
+    root = Path(root)
     if columns is not None:
         if isinstance(columns, str) or not all(isinstance(c, str) for c in columns):
             raise ValueError(f"columns = {columns!r} is not allowed: must be a list of column names")
@@ -516,6 +518,7 @@ def load_timeseries(root, case_ids=None):
     """
     import xarray as xr
 
+    read_store_spec(root)
     root = Path(root)
     df = load_results(root, columns=["case_id", "timeseries"] if _has_series(root) else ["case_id"])
     if "timeseries" not in df.columns:

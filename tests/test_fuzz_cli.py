@@ -1,0 +1,250 @@
+"""Fuzzing the command line with invalid inputs: exit status 2, one line on stderr naming the field, no traceback.
+
+Over 100 invalid command lines for every command (``analyze``, ``simulate``,
+``sweep``, ``results``, ``reproduce``): malformed option values, out-of-range
+values, unknown keys and wrong structures in TOML files (``link = [1, 2]``, ``arm =
+5``), binary and garbage files, garbage JSON, ``--set`` parse errors, output paths
+that cannot be written (a missing folder, an existing file, a directory, a path
+under ``/proc``).  They run in-process through ``flexarm.cli.main`` (cheap); a few
+run as real processes, where a traceback, Ctrl-C at start-up (exit 130) and the
+exit status of the installed module entry points are visible.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from flexarm.cli import EXIT_CODES, main
+
+UNWRITABLE = "/proc/flexarm-fuzz/out"  # not creatable, even for root
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cli-fuzz")
+    f = {}
+
+    def w(name, text, binary=False):
+        p = d / name
+        (p.write_bytes if binary else p.write_text)(text)
+        f[name] = str(p)
+
+    w("link_list.toml", "link = [1, 2]\n")
+    w("arm_int.toml", "arm = 5\n[[link]]\nlength = 1.0\ndensity = 1.0\nrigidity = 1.0\n")
+    w("binary.toml", bytes(range(256)) * 4, binary=True)
+    w("garbage.toml", "[[link\nlength = = 3\n")
+    w("bad_link.toml", "[[link]]\nlength = -1.0\ndensity = 1.0\nrigidity = 1.0\n")
+    w("str_link.toml", '[[link]]\nlength = "1.0"\ndensity = 1.0\nrigidity = 1.0\n')
+    w("unknown_link.toml", "[[link]]\nlength = 1.0\ndensity = 1.0\nrigidity = 1.0\nmass = 3.0\n")
+    w("absurd.toml", "[[link]]\nlength = 1e-60\ndensity = 1.0\nrigidity = 1.0\n")
+    w("gravity.toml", "[arm]\ngravity = 9.81\n[[link]]\nlength = 1.0\ndensity = 1.0\nrigidity = 1.0\n")
+    w("no_link.toml", "[arm]\nmodes = 2\n")
+    w("exp_unknown.toml", 'controler = "pd"\n')
+    w("exp_arm_int.toml", "arm = 5\n")
+    w("exp_speed_str.toml", 'speed = "fast"\n')
+    w("exp_sensors_int.toml", "sensors = 5\n")
+    w("exp_params_int.toml", "controller_parameters = 3\n")
+    w("exp_duration_str.toml", 'duration = "6"\n')
+    w("exp_final_scalar.toml", "final = 1.0\n")
+    w("exp_control_every.toml", "control_every = 1.5\n")
+    w("exp_output_int.toml", "output = 5\n")
+    w("exp_delay.toml", "[sensors]\ndelay = -3\n")
+    w("exp_act_unknown.toml", "[actuators]\ntorque_limt = 3\n")
+    w("exp_controller.toml", 'controller = "lqr"\n')
+    w("exp_payload.toml", "payload = -5.0\n")
+    w("spec_arm_int.toml", "arm = 5\n")
+    w("spec_grid_list.toml", "grid = [1, 2]\n")
+    w("spec_unknown.toml", "[grd]\nspeed = 1\n")
+    w("spec_speed.toml", "[grid]\nspeed = [2.0, -1.0]\n")
+    w("spec_mc.toml", '[montecarlo]\ndraws = 3\npayload = { dist = "gamma" }\n')
+    w("a_file.txt", "not a directory\n")
+    store = d / "fake_store"
+    store.mkdir()
+    (store / "spec.json").write_text("garbage{")
+    f["fake_store"] = str(store)
+    nostore = d / "not_a_store"
+    nostore.mkdir()
+    f["not_a_store"] = str(nostore)
+    f["dir"] = str(d)
+    f["missing"] = str(d / "missing.toml")
+    # an empty but valid store, to read
+    from flexarm.sweep import build_spec
+    from flexarm.sweep.store import ResultStore
+
+    ResultStore(d / "empty_store", build_spec(duration=0.01)).close()
+    f["empty_store"] = str(d / "empty_store")
+    return f
+
+
+def _cases(f):
+    """(argv, token the one-line error must contain)."""
+    c = []
+    add = lambda argv, token: c.append((argv, token))  # noqa: E731
+    # --- analyze
+    for argv, tok in [(["analyze", "nosuchcase"], "CASE"), (["analyze", "--modes", "0"], "modes"),
+                      (["analyze", "--modes", "51"], "modes"), (["analyze", "--modes", "two"], "--modes"),
+                      (["analyze", "--resolution", "1"], "resolution"), (["analyze", "--resolution", "1.5"], "--resolution"),
+                      (["analyze", "--controller", "lqr"], "--controller"), (["analyze", "--bogus"], "--bogus"),
+                      (["analyze", f["missing"]], "missing.toml"), (["analyze", f["link_list.toml"]], "link"),
+                      (["analyze", f["arm_int.toml"]], "arm"), (["analyze", f["binary.toml"]], "binary.toml"),
+                      (["analyze", f["garbage.toml"]], "garbage.toml"), (["analyze", f["bad_link.toml"]], "length"),
+                      (["analyze", f["str_link.toml"]], "length"), (["analyze", f["unknown_link.toml"]], "mass"),
+                      (["analyze", f["absurd.toml"]], "length"), (["analyze", f["gravity.toml"]], "gravity"),
+                      (["analyze", f["no_link.toml"]], "link"), (["analyze", f["dir"]], "CASE"),
+                      (["analyze", "a", "b"], "unrecognized")]:
+        add(argv, tok)
+    # --- simulate: option values
+    sim = ["simulate"]
+    for opt, val, tok in [("--speed", "abc", "--speed"), ("--speed", "-2", "speed"), ("--speed", "0", "speed"),
+                          ("--speed", "1e60", "speed"), ("--payload", "x", "--payload"), ("--payload", "-1", "payload"),
+                          ("--payload", "1e60", "payload"), ("--plant-modes", "0", "modes"),
+                          ("--plant-modes", "2.5", "--plant-modes"), ("--duration", "-1", "duration"),
+                          ("--duration", "0", "duration"), ("--duration", "nan", "duration"),
+                          ("--duration", "1e8", "duration"), ("--duration", "0.30001", "duration"),
+                          ("--dt", "0.05", "dt"), ("--dt", "0", "dt"), ("--dt", "inf", "dt"),
+                          ("--control-every", "0", "control_every"), ("--control-every", "100000", "control_every"),
+                          ("--control-every", "x", "--control-every"), ("--save-every", "0", "save_every"),
+                          ("--save-every", "10000000", "save_every"),
+                          ("--encoder-counts", "2", "encoder_counts"), ("--encoder-counts", "1e3", "--encoder-counts"),
+                          ("--angle-noise", "-1", "angle_noise"), ("--angle-noise", "10", "angle_noise"),
+                          ("--deflection-noise", "-0.001", "deflection_noise"),
+                          ("--deflection-noise", "-1e-3", "--deflection-noise"), ("--delay", "-1", "delay"),
+                          ("--delay", "100000", "delay"), ("--seed", "-1", "seed"),
+                          ("--torque-limit", "lots", "--torque-limit"), ("--torque-limit", "-5", "torque_limit"),
+                          ("--torque-limit", "1,2,3", "torque_limit"), ("--torque-limit", "0", "torque_limit"),
+                          ("--torque-rate-limit", "0", "torque_rate_limit"), ("--torque-rate-limit", "1,,2", "--torque-rate-limit"),
+                          ("--controller", "lqr", "--controller"), ("--case", "nosuch", "CASE"),
+                          ("--arm", f["missing"], "missing.toml"), ("--arm", f["link_list.toml"], "link"),
+                          ("--output", "run.txt", "--output"), ("--output", "/nonexistent/run.nc", "--output"),
+                          ("--output", f["dir"], "--output"), ("--output", UNWRITABLE + ".nc", "--output")]:
+        # a short run in case the value were accepted (the run-length options keep the default 6 s)
+        short = [] if opt in ("--duration", "--delay", "--control-every", "--save-every") else ["--duration", "0.01"]
+        add(sim + [opt, val] + short, tok)
+    for item, tok in [("kp=abc", "kp"), ("=3", "NAME=VALUE"), ("noequals", "NAME=VALUE"), ("kp=[4, 4", "kp"),
+                      ("eso_omega0={", "eso_omega0"), ("bogus_param=1", "bogus_param"), ("rate_source=td", "rate_source")]:
+        add(sim + ["--set", item, "--duration", "0.01"], tok)
+    for name, tok in [("exp_unknown.toml", "controler"), ("exp_arm_int.toml", "arm"), ("exp_speed_str.toml", "speed"),
+                      ("exp_sensors_int.toml", "sensors"), ("exp_params_int.toml", "controller_parameters"),
+                      ("exp_duration_str.toml", "duration"), ("exp_final_scalar.toml", "final"),
+                      ("exp_control_every.toml", "control_every"), ("exp_output_int.toml", "output"),
+                      ("exp_delay.toml", "delay"), ("exp_act_unknown.toml", "torque_limt"),
+                      ("exp_controller.toml", "controller"), ("exp_payload.toml", "payload"),
+                      ("binary.toml", "binary.toml"), ("garbage.toml", "garbage.toml"), ("missing", "missing.toml")]:
+        add(sim + [f[name]], tok)
+    add(sim + [f["dir"]], "experiment file")
+    # --- sweep
+    sw = ["sweep", "--dry-run", "--out", f["dir"] + "/never"]
+    for opts, tok in [(["--speed", "1:50"], "grid.speed"), (["--speed", "fast"], "grid.speed"),
+                      (["--speed", "0,-1"], "grid.speed"), (["--speed", "1:1:3"], "grid.speed"),
+                      (["--payload", "-1"], "grid.payload"), (["--controller", "lqr"], "grid.controller"),
+                      (["--grid", "noequals"], "--grid"), (["--grid", "nonsense=1"], "grid.nonsense"),
+                      (["--grid", "eso_omega0=0,10"], "eso_omega0"), (["--mc", "payload"], "--mc"),
+                      (["--mc", "payload=gamma:1,2"], "--mc"), (["--mc", "payload=uniform:a,b"], "--mc"),
+                      (["--mc", "payload=uniform:2,1", "--draws", "3"], "payload"), (["--draws", "0"], "draws"),
+                      (["--draws", "5"], "draws"), (["--draws", "x"], "--draws"), (["--duration", "-1"], "duration"),
+                      (["--duration", "x"], "--duration"), (["--dt", "1"], "dt"), (["--decimation", "0"], "decimation"),
+                      (["--seed", "-1", "--mc", "payload=uniform:0,1", "--draws", "2"], "seed"),
+                      (["--case", "nope"], "arm.case"), (["--case", f["missing"]], "arm.file"),
+                      (["--plant-modes", "0"], "grid.modes"), (["--encoder-counts", "2"], "encoder_counts"),
+                      (["--delay", "-1"], "grid.delay"), (["--torque-limit", "0"], "torque_limit"),
+                      (["--angle-noise", "-1"], "angle_noise"), (["--engine", "gpu"], "--engine"),
+                      (["--duration", "1:1000:1000000"], "--duration"),
+                      (["--grid", "duration=1:1000:1000000"], "grid.duration"),
+                      ([f["missing"]], "SPEC"), ([f["binary.toml"]], "binary.toml"), ([f["garbage.toml"]], "garbage.toml"),
+                      ([f["spec_arm_int.toml"]], "arm"), ([f["spec_grid_list.toml"]], "grid"),
+                      ([f["spec_unknown.toml"]], "grd"), ([f["spec_speed.toml"]], "grid.speed"),
+                      ([f["spec_mc.toml"]], "montecarlo.payload.dist")]:
+        add(sw + opts, tok)
+    run = ["sweep", "--duration", "0.01", "--no-progress"]
+    for opts, tok in [(["--out", f["a_file.txt"]], "--out"), (["--out", UNWRITABLE], "--out"),
+                      (["--out", f["dir"] + "/s1", "--workers", "0"], "workers"),
+                      (["--out", f["dir"] + "/s2", "--chunk-size", "0"], "chunk_size"),
+                      (["--out", f["dir"] + "/s3", "--workers", "two"], "--workers")]:
+        add(run + opts, tok)
+    add(["sweep", "--speed", "2"], "--out")
+    # --- results
+    for argv, tok in [(["results", f["dir"] + "/nothing"], "DIR"), (["results", f["not_a_store"]], "DIR"),
+                      (["results", f["fake_store"]], "spec.json"), (["results", f["a_file.txt"]], "DIR"),
+                      (["results", f["empty_store"], "--csv", "/nonexistent/x.csv"], "--csv"),
+                      (["results", f["empty_store"], "--csv", f["dir"]], "--csv"),
+                      (["results", f["empty_store"], "--csv", UNWRITABLE + ".csv"], "--csv"),
+                      (["results", f["empty_store"], "--by", "nonsense"], "--by"), (["results"], "DIR")]:
+        add(argv, tok)
+    # --- reproduce
+    for argv, tok in [(["reproduce", "--workers", "0"], "--workers"), (["reproduce", "--workers", "x"], "--workers"),
+                      (["reproduce", "--draws", "3"], "--extended"), (["reproduce", "--extended-case", "x"], "--extended"),
+                      (["reproduce", "--extended", "--draws", "0"], "--draws"),
+                      (["reproduce", "--out", f["a_file.txt"]], "--out"), (["reproduce", "--out", UNWRITABLE], "--out"),
+                      (["reproduce", "--case", "nope"], "--case"), (["reproduce", "--case", f["missing"]], "--case"),
+                      (["reproduce", "--extended", "--extended-case", "nope"], "--extended-case"),
+                      (["reproduce", "--set", "noequals"], "--set"), (["reproduce", "--bogus"], "--bogus")]:
+        add(argv, tok)
+    add(["nonsense"], "nonsense")
+    return c
+
+
+def test_at_least_100_invalid_command_lines(files):
+    assert len(_cases(files)) >= 100
+
+
+def test_every_invalid_command_line_exits_2_with_one_line_naming_the_field(files, capsys):
+    problems = []
+    cases = _cases(files)
+    t_all = time.perf_counter()
+    for argv, token in cases:
+        try:
+            code = main(argv)
+        except BaseException as exc:  # main must not raise (SystemExit included)
+            problems.append(f"{argv}: raised {type(exc).__name__}: {exc}")
+            continue
+        out = capsys.readouterr()
+        lines = [line for line in out.err.splitlines() if line.strip()]
+        if code != EXIT_CODES["invalid input"]:
+            problems.append(f"{argv}: exit status {code}, stderr {out.err[-300:]!r}")
+        elif len(lines) != 1 or "Traceback" in out.err:
+            problems.append(f"{argv}: stderr is not one line: {out.err[-400:]!r}")
+        elif token.lower() not in lines[0].lower():
+            problems.append(f"{argv}: the error does not name {token!r}: {lines[0]}")
+    print(f"CLI fuzz: {len(cases)} invalid command lines tried, {len(cases) - len(problems)} clear, "
+          f"{time.perf_counter() - t_all:.1f} s")
+    assert not problems, f"{len(problems)} of {len(cases)}:\n" + "\n".join(problems)
+
+
+def _run(args, **kw):
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(Path(__file__).resolve().parents[1] / "src"), env.get("PYTHONPATH", "")])
+    return subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True, env=env, timeout=300, **kw)
+
+
+@pytest.mark.parametrize("args, token", [
+    (["flexarm.cli", "simulate", "--set", "kp=abc"], "kp"),
+    (["flexarm.sweep", "sweep", "--speed", "1:50", "--out", "x"], "grid.speed"),
+    (["flexarm.reproduce", "--workers", "0"], "--workers"),
+])
+def test_real_processes_exit_2_without_a_traceback(args, token):
+    proc = _run(args)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and token in proc.stderr
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="POSIX signals")
+@pytest.mark.parametrize("delay", [0.4, 1.0])
+def test_ctrl_c_during_start_up_exits_130_without_a_traceback(delay):
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(Path(__file__).resolve().parents[1] / "src"), env.get("PYTHONPATH", "")])
+    proc = subprocess.Popen([sys.executable, "-m", "flexarm.cli", "analyze", "--resolution", "9"], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(delay)  # flexarm (numba, SciPy, the kernels) is still loading
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    if proc.returncode == 0:  # pragma: no cover - a very fast machine finished first
+        pytest.skip("the command finished before the interrupt")
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1 and "interrupted" in err
