@@ -190,6 +190,19 @@ def _tmpfs(path, size_kb):
     return path if res.returncode == 0 else None
 
 
+def _open_files_under(path):
+    """Files under ``path`` this process holds open (Linux /proc)."""
+    out = []
+    for fd in os.listdir("/proc/self/fd"):
+        try:
+            target = os.readlink(f"/proc/self/fd/{fd}")
+        except OSError:
+            continue
+        if target.startswith(str(path)):
+            out.append(target)
+    return out
+
+
 def _fill(path, leave_bytes):
     """Fill the file system of ``path`` to ``leave_bytes`` free."""
     st = os.statvfs(path)
@@ -210,6 +223,7 @@ def test_full_disk_stops_cleanly_and_a_resume_gives_identical_results(reference,
             run_sweep(spec(), root, workers=1, progress=False, chunk_size=1)
         assert e.value.errno == errno.ENOSPC
         assert not list((root / ".tmp").iterdir())  # no temporary file left
+        assert not _open_files_under(mnt)  # nor a deleted one held open (its space would stay in use)
         assert (root / LOCK_FILE).read_text() == ""  # the lock was released
         before = len(load_results(root))
         assert 0 <= before < 8
@@ -223,8 +237,10 @@ def test_full_disk_stops_cleanly_and_a_resume_gives_identical_results(reference,
         code = main(["sweep", "--controller", "pd,adrc-pd", "--speed", "2,20", "--payload", "0,24.75", "--duration",
                      "0.05", "--out", str(root2), "--workers", "1", "--chunk-size", "1", "--no-progress"])
         assert code == EXIT_CODES["i/o error"] == 3
+        assert not _open_files_under(mnt)
     finally:
-        subprocess.run(["umount", str(mnt)], check=False)
+        if subprocess.run(["umount", str(mnt)], capture_output=True).returncode != 0:
+            subprocess.run(["umount", "-l", str(mnt)], capture_output=True)  # never leave the mount behind
 
 
 def test_simulated_full_disk_leaves_no_temporary_file(reference, tmp_path, monkeypatch, capsys):
@@ -235,8 +251,8 @@ def test_simulated_full_disk_leaves_no_temporary_file(reference, tmp_path, monke
     def write_table(table, where, **kw):
         calls["n"] += 1
         if calls["n"] == 3:  # the third part: half written, then the disk is full
-            Path(where).write_bytes(b"PAR1" + b"\0" * 100)
-            raise OSError(errno.ENOSPC, "No space left on device", str(where))
+            where.write(b"PAR1" + b"\0" * 100)
+            raise OSError(errno.ENOSPC, "No space left on device", getattr(where, "name", None))
         return real_write(table, where, **kw)
 
     monkeypatch.setattr(pq, "write_table", write_table)

@@ -388,8 +388,10 @@ class ResultStore:
         final = self.root / METRICS_DIR / f"part-{name}.parquet"
         tmp = tmp_dir / f"part-{name}.parquet.tmp"
         try:
-            pq.write_table(table, tmp, write_page_checksum=True)
-            with open(tmp, "rb+") as fh:
+            # our own file object, closed even when the write fails (a full disk must not keep a deleted file open)
+            with open(tmp, "wb") as fh:
+                pq.write_table(table, fh, write_page_checksum=True)
+                fh.flush()
                 os.fsync(fh.fileno())
             os.replace(tmp, final)
         except BaseException:
@@ -419,7 +421,7 @@ def compact_store(root, column_types: dict | None = None) -> int:
     seen = set()
     kept = 0
     try:
-        with pq.ParquetWriter(tmp, schema, write_page_checksum=True) as writer:
+        with open(tmp, "wb") as fh, pq.ParquetWriter(fh, schema, write_page_checksum=True) as writer:
             for p, _ in good:
                 t = pq.read_table(p)
                 ids = t.column("case_id").to_pylist()
@@ -437,7 +439,7 @@ def compact_store(root, column_types: dict | None = None) -> int:
                                             pa.nulls(t.num_rows, schema.field(name).type))
                 writer.write_table(t.select(schema.names).cast(schema))
                 kept += t.num_rows
-        with open(tmp, "rb+") as fh:
+        with open(tmp, "rb+") as fh:  # the writer closed its end; make the merged file durable
             os.fsync(fh.fileno())
         os.replace(tmp, final)
     except BaseException:
