@@ -76,3 +76,63 @@ def test_invalid_inputs():
         clamped_mass_roots(2, mass_ratio=-1)
     with pytest.raises(ValueError, match="inertia_ratio"):
         clamped_mass_roots(2, inertia_ratio=np.inf)
+
+
+# ---------------------------------------------------------------------------
+# extreme but finite parameters: a valid answer up to the supported ratios, a clear refusal beyond
+# ---------------------------------------------------------------------------
+def _tip_mass_equation(x, mu):
+    """Closed-form frequency equation of a cantilever with a tip mass (J = 0), divided by cosh x."""
+    return (1 + np.cos(x) * np.cosh(x) + mu * x * (np.cos(x) * np.sinh(x) - np.sin(x) * np.cosh(x))) / np.cosh(x)
+
+
+@pytest.mark.parametrize("mu", [1e2, 1e4, 1e6])
+def test_heavy_tip_mass_roots_follow_the_closed_form_and_the_static_limit(mu):
+    from scipy.optimize import brentq
+
+    roots = clamped_mass_roots(3, mass_ratio=mu)
+    # independent roots of the classical equation, bracketed on a fine grid
+    xs = np.linspace(1e-4, roots[-1] + 0.5, 400001)
+    v = _tip_mass_equation(xs, mu)
+    idx = np.flatnonzero(np.sign(v[:-1]) != np.sign(v[1:]))[:3]
+    ref = [brentq(_tip_mass_equation, xs[i], xs[i + 1], args=(mu,), xtol=1e-15) for i in idx]
+    np.testing.assert_allclose(roots, ref, rtol=1e-11)
+    # the tip mass on the static stiffness 3 EI / l^3: x_1^4 = 3 rho l / M (1 + O(1/mu))
+    assert abs(roots[0] ** 4 * mu / 3 - 1) < 1.0 / mu
+
+
+def test_no_root_is_lost_up_to_the_supported_ratios():
+    from flexarm.modes import MAX_RATIO, _frequency_function
+
+    for m_ratio in (0.0, 1.0, 1e3, MAX_RATIO):
+        for j_ratio in (0.0, 1.0, 1e3, MAX_RATIO):
+            roots = clamped_mass_roots(3, m_ratio, j_ratio)
+            # sign changes of the determinant on a grid 100x finer than the scan (geometric near 0)
+            xs = np.concatenate([np.geomspace(1e-4, 0.05, 3000), np.linspace(0.05, roots[-1] + 0.1, 30000)])
+            v = np.array([_frequency_function(x, m_ratio, j_ratio) for x in xs])
+            found = xs[np.flatnonzero(np.sign(v[:-1]) != np.sign(v[1:]))][:3]
+            np.testing.assert_allclose(roots, found, atol=1e-3)
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    ({"mass_ratio": 1e7}, "mass_ratio"), ({"inertia_ratio": 1e60}, "inertia_ratio"),
+    ({"mass_ratio": float("nan")}, "mass_ratio"), ({"mass_ratio": "1"}, "mass_ratio"),
+])
+def test_unsupported_ratios_are_refused_with_the_range(kwargs, field):
+    with pytest.raises(ValueError, match=rf"^{field}( = .* is out of range: must be| must be a real)"):
+        clamped_mass_roots(2, **kwargs)
+
+
+@pytest.mark.parametrize("args", [(1e-60, 1.0, 1.0), (1.0, 1e-60, 1.0), (1.0, 1.0, 1e60), (1e60, 1.0, 1.0)])
+def test_absurd_link_parameters_are_refused_not_crashing(args):
+    # before: ZeroDivisionError / OverflowError inside the mode computation
+    with pytest.raises(ValueError, match=r"(length|density|rigidity) = .* is out of range: must be in \["):
+        clamped_mass_modes(2, *args)
+
+
+def test_extreme_supported_parameters_give_valid_modes():
+    # the corners of the physical ranges: finite frequencies, shapes normalised to phi(l) = 1
+    for length, density, rigidity, mass in [(1e-3, 1e-6, 1e12, 1e-3), (1e3, 1e5, 1e-6, 0.0), (1e3, 1e-6, 1e-6, 1e3)]:
+        m = clamped_mass_modes(2, length, density, rigidity, mass)
+        assert np.all(np.isfinite(m.frequencies)) and np.all(m.frequencies > 0)
+        np.testing.assert_allclose(m.shape(np.array([length]))[:, 0], 1.0, rtol=1e-8)
