@@ -102,16 +102,19 @@ def test_heavy_tip_mass_roots_follow_the_closed_form_and_the_static_limit(mu):
 
 
 def test_no_root_is_lost_up_to_the_supported_ratios():
+    from scipy.optimize import brentq
+
     from flexarm.modes import MAX_RATIO, _frequency_function
 
     for m_ratio in (0.0, 1.0, 1e3, MAX_RATIO):
         for j_ratio in (0.0, 1.0, 1e3, MAX_RATIO):
             roots = clamped_mass_roots(3, m_ratio, j_ratio)
-            # sign changes of the determinant on a grid 100x finer than the scan (geometric near 0)
-            xs = np.concatenate([np.geomspace(1e-4, 0.05, 3000), np.linspace(0.05, roots[-1] + 0.1, 30000)])
+            # sign changes of the determinant on a grid ~10x finer than the scan (geometric near 0)
+            xs = np.concatenate([np.geomspace(1e-4, 0.05, 400), np.linspace(0.05, roots[-1] + 0.1, 4000)])
             v = np.array([_frequency_function(x, m_ratio, j_ratio) for x in xs])
-            found = xs[np.flatnonzero(np.sign(v[:-1]) != np.sign(v[1:]))][:3]
-            np.testing.assert_allclose(roots, found, atol=1e-3)
+            idx = np.flatnonzero(np.sign(v[:-1]) != np.sign(v[1:]))[:3]
+            found = [brentq(_frequency_function, xs[i], xs[i + 1], args=(m_ratio, j_ratio), xtol=1e-15) for i in idx]
+            np.testing.assert_allclose(roots, found, rtol=1e-9)
 
 
 @pytest.mark.parametrize("kwargs, field", [
