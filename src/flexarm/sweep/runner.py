@@ -25,7 +25,11 @@ pickling, writing one parquet part -- is a few to a few tens of ms, i.e.
 well under 5 %), but small enough that every worker gets several chunks: it
 starts from an estimate of the case cost and follows the measured cost as
 chunks come back (diverging cases stop early and are much cheaper), shrinking
-towards the end so no worker is left with a long last chunk.
+towards the end so no worker is left with a long last chunk.  The first
+estimate is measured (:func:`measure_case_seconds`: the spec's first case run
+for a few hundred and a few thousand steps in this process), so the first
+chunks, which a kill early in a sweep loses, are about ``CHUNK_SECONDS`` long
+whatever the model's size (``benchmarks/bench_first_chunk.py``).
 """
 
 from __future__ import annotations
@@ -168,15 +172,17 @@ def _max_steps(spec: SweepSpec) -> float:
     return max(durations) / min(dts)
 
 
-def measure_case_seconds(spec: SweepSpec, probe_steps: int = 400) -> float | None:
+def measure_case_seconds(spec: SweepSpec, short: int = 200, long: int = 4000) -> float | None:
     """Seconds one case of ``spec`` takes in this process, measured (``None`` if it cannot be built).
 
-    Runs the spec's first case for ``probe_steps`` steps twice (the first run loads the
-    compiled kernels) and scales the second run's time per step to the longest case of
-    the spec, plus :data:`CASE_FIXED_S` for building its controller and metrics.  This
-    follows the model's size (links, modes) and the machine's speed and load, which a
-    fixed per-step constant does not; a case that diverges early is cheaper, so the
-    estimate errs towards small first chunks.
+    Runs the spec's first case (``simulate`` and its metrics) for ``short`` and ``long``
+    steps -- after one warm-up run that loads the compiled kernels, best of two each --
+    and fits ``t = a + b * steps``: ``a`` is the per-run cost (set-up, metrics), ``b`` the
+    cost of a step.  The estimate is ``CASE_FIXED_S + a + b * steps`` of the spec's
+    longest case; it follows the model's size (links, modes), the sensors and actuators,
+    and the machine's speed and load, which the fixed estimate of :func:`auto_chunk_size`
+    does not.  A case that diverges early is cheaper, so the estimate errs towards small
+    first chunks (the adaptive size follows the measured cost of the chunks after that).
     """
     from ..simulation import SimulationDiverged, simulate
     from .worker import build_case_inputs, case_realism
@@ -187,22 +193,37 @@ def measure_case_seconds(spec: SweepSpec, probe_steps: int = 400) -> float | Non
     try:
         arm, ctrl, traj, plant, sim = build_case_inputs(core, params)
         sensors, actuators, _ = case_realism(core, params)
-        steps = max(1, min(probe_steps, int(round(sim["duration"] / sim["dt"]))))
-        elapsed = None
-        for _ in range(2):
-            t0 = time.perf_counter()
-            try:
-                res = simulate(arm, ctrl, traj, duration=steps * sim["dt"], dt=sim["dt"], plant=plant,
-                               sensors=sensors, actuators=actuators, divergence_limit=sim.get("divergence_limit"))
-                done = steps
-            except SimulationDiverged as exc:
-                res = exc.partial
-                done = max(1, int(round(exc.time / sim["dt"])))
-            res.metrics()
-            elapsed = (time.perf_counter() - t0) / done
+        dt = sim["dt"]
+        n_steps = int(round(sim["duration"] / dt))
+
+        def timed(steps, repeat=2):
+            best, done = math.inf, steps
+            for _ in range(repeat):
+                t0 = time.perf_counter()
+                try:
+                    res = simulate(arm, ctrl, traj, duration=steps * dt, dt=dt, plant=plant, sensors=sensors,
+                                   actuators=actuators, divergence_limit=sim.get("divergence_limit"))
+                    done = steps
+                except SimulationDiverged as exc:
+                    res = exc.partial
+                    done = max(1, int(round(exc.time / dt)))
+                res.metrics()
+                best = min(best, time.perf_counter() - t0)
+            return best, done
+
+        floor = (sensors.delay + 1 if sensors is not None else 1) + 1
+        short, long = max(floor, min(short, n_steps)), max(floor, min(long, n_steps))
+        timed(short, repeat=1)  # loads the kernels
+        t1, d1 = timed(short)
+        t2, d2 = timed(long)
     except Exception:  # the cases report their own errors; fall back to the fixed estimate
         return None
-    return CASE_FIXED_S + elapsed * _max_steps(spec)
+    if d2 > d1 and t2 > t1:
+        per_step = (t2 - t1) / (d2 - d1)
+        per_run = max(0.0, t1 - per_step * d1)
+    else:  # the probe diverged early (or timing noise): an upper bound
+        per_step, per_run = t2 / d2, 0.0
+    return CASE_FIXED_S + per_run + per_step * _max_steps(spec)
 
 
 def auto_chunk_size(spec: SweepSpec, to_run: int, slots: int, engine: str, case_seconds: float | None = None) -> int:
@@ -554,8 +575,11 @@ def _run_locked(spec, store, out, workers, scheduler, engine, chunk_size, progre
             else:
                 eng = _DaskEngine(core, scheduler)
             summary.workers = eng.slots
+            # the first chunks hold ~CHUNK_SECONDS of work at the measured case cost (a kill early loses little);
+            # no need to measure when every worker gets only a couple of cases anyway
+            few = math.ceil(max(to_run, 1) / (4 * max(eng.slots, 1))) <= 2
             size = chunk_size or auto_chunk_size(spec, to_run, eng.slots, engine,
-                                                 case_seconds=measure_case_seconds(spec))
+                                                 case_seconds=None if few else measure_case_seconds(spec))
             sizer = _AdaptiveSize(size, CHUNK_SECONDS.get(engine, 1.0), eng.slots, to_run, fixed=bool(chunk_size))
             summary.chunk_size = size
             window = max_in_flight or (2 * eng.slots if engine != "serial" else 1)
