@@ -22,6 +22,7 @@ import pytest
 SCRIPT = Path(__file__).with_name("boundscheck_grid.py")
 
 
+@pytest.mark.slow
 def test_kernels_in_bounds_over_the_shape_grid(tmp_path):
     env = dict(os.environ, NUMBA_BOUNDSCHECK="1", NUMBA_CACHE_DIR=str(tmp_path / "numba-cache"))
     try:

@@ -651,7 +651,7 @@ def test_extended_settings_and_cli():
     assert not args.extended and args.draws is None and args.extended_case is None
     from flexarm.reproduce.cli import run_command
 
-    with pytest.raises(SystemExit):
+    with pytest.raises(ValueError, match="--draws and --extended-case need --extended"):  # exit status 2, one line
         run_command(build_parser().parse_args(["--draws", "30"]))
 
 

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from flexarm.sweep import build_spec, load_results, run_sweep
+from flexarm.sweep.store import StoreWarning
 
 ARGS = dict(controller="adrc-pd", speed="1:30:50", payload="0,24.75", duration=0.2)
 N_CASES = 100
@@ -81,7 +82,11 @@ def test_interrupt_then_resume(tmp_path, sig):
 
     # the same sweep again resumes: the finished cases are skipped, the rest run
     spec = build_spec(**ARGS)
-    summary = run_sweep(spec, out, workers=2, progress=False)
+    if sig == signal.SIGKILL:  # the killed sweep could not release its lock: the resume takes it over
+        with pytest.warns(StoreWarning, match=r"took over the stale lock .* is no longer running"):
+            summary = run_sweep(spec, out, workers=2, progress=False)
+    else:
+        summary = run_sweep(spec, out, workers=2, progress=False)
     assert summary.skipped == len(before) and summary.ran == N_CASES - len(before)
     after = load_results(out)
     assert len(after) == N_CASES and after["case_id"].is_unique

@@ -1,6 +1,6 @@
 """Command-line interface (the report end of the pipeline): ``flexarm analyze | simulate | reproduce | sweep | results``.
 
-Exit status (:data:`EXIT_CODES`, also in ``docs/cli.md``): 0 success; 1 the work ran but
+Exit status (:data:`EXIT_CODES`, also in ``docs/reliability.md``): 0 success; 1 the work ran but
 failed (``simulate``: the run diverged; ``sweep``: chunks lost to worker failures); 2
 invalid input -- a bad option or value, a malformed or unreadable input file, an output
 path that cannot be written (checked before any work); 3 an I/O error during the work
@@ -323,7 +323,7 @@ def _cmd_simulate(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     parser = ArgumentParser(prog="flexarm", description=__doc__.split("\n\n")[0],
                             epilog="Exit status: 0 ok, 1 run diverged / chunks lost, 2 invalid input, 3 I/O error, "
-                                   "4 sweep store locked, 130 Ctrl-C, 143 SIGTERM (docs/cli.md).")
+                                   "4 sweep store locked, 130 Ctrl-C, 143 SIGTERM (docs/reliability.md).")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("analyze", help="modes, natural frequencies, perturbation parameter mu, fast subsystem")
     p.add_argument("case", nargs="?", default="liu2018", help="built-in case name or ARM.toml (default liu2018)")

@@ -22,7 +22,7 @@ from .spec import (
     noise_seed,
     parse_values,
 )
-from .store import load_results, load_timeseries, read_store_spec
+from .store import StoreLocked, StoreWarning, load_results, load_timeseries, read_store_spec
 
 __all__ = [
     "SweepSpec",
@@ -40,6 +40,8 @@ __all__ = [
     "load_results",
     "load_timeseries",
     "read_store_spec",
+    "StoreLocked",
+    "StoreWarning",
     "METRIC_NAMES",
     "TIMESERIES_VARIABLES",
     "DEFAULT_VARIABLES",
