@@ -177,6 +177,8 @@ def real_array(name: str, value) -> np.ndarray:
 
     Finiteness and shape are the caller's to check.
     """
+    if isinstance(value, np.ndarray) and value.dtype.kind in "iuf":  # the fast path (no copy of a float array)
+        return np.asarray(value, dtype=float)
     if isinstance(value, (list, tuple)):
         bad = next(_non_numbers(value), None)
         if bad is not None:

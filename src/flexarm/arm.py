@@ -18,6 +18,7 @@ tip of link ``i``; an optional hub inertia turns with link ``i``'s base frame.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from functools import cached_property
@@ -77,7 +78,9 @@ class Link:
 def _finite_array(name: str, value) -> np.ndarray:
     """``value`` as a float array of real numbers (no strings, bools, NaN or infinities)."""
     arr = np.ascontiguousarray(real_array(name, value))
-    if not np.all(np.isfinite(arr)):
+    # (for the short state vectors of the hot paths a Python loop is several times faster than the ufunc)
+    finite = all(map(math.isfinite, arr.ravel().tolist())) if arr.size <= 64 else bool(np.isfinite(arr).all())
+    if not finite:
         raise ValueError(f"{name} = {value!r} is out of range: every entry must be finite")
     return arr
 
