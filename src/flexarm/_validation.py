@@ -106,12 +106,12 @@ def in_interval(name: str, value, low: float, high: float, *, closed_high: bool 
     return v
 
 
-def physical(name: str, value, field: str | None = None, *, low_open: bool | None = None) -> float:
+def physical(name: str, value, field: str | None = None, *, low_open: bool = False) -> float:
     """``value`` as float within the physical range ``RANGES[field]`` (``field`` defaults to ``name``).
 
-    The lower end is open when it is 0 for a quantity that must be > 0, i.e. when
-    ``low_open`` is true (default: closed; the ranges' lower ends are > 0 or 0 for
-    quantities that may vanish).
+    The range is closed (``[low, high]``; its lower end is > 0, or 0 for a quantity that
+    may vanish); ``low_open=True`` excludes the lower end.  The message states the range,
+    the unit and what it stands for.
     """
     low, high, unit, what = RANGES[field or name]
     v = _as_float(name, value)
