@@ -8,7 +8,8 @@ length ``max(N_d, n_eso)`` passed as a length-``N_d`` state).  With
 order 1..3, plus plant/sensor/actuator variants and the arm's own kernels) in one
 subprocess with bounds checking and a fresh numba cache directory, so the checked
 machine code never reaches the normal cache.  Compilation dominates its cost
-(~50 s of CPU).
+(~50 s of CPU).  The shapes that hung are also compared with the plain-Python
+reference loop (same numbers, in the normal process).
 """
 
 import json
@@ -36,3 +37,27 @@ def test_kernels_in_bounds_over_the_shape_grid(tmp_path):
     assert report["runs"] == 20 * 7 + 4 and report["arm_calls"] == 21 * 6
     # the checked code was written to the fresh cache, not next to the sources
     assert any((tmp_path / "numba-cache").rglob("*.nbi"))
+
+
+@pytest.mark.parametrize("links, modes, ext", [(1, 1, 1), (1, 1, 3), (2, 1, 3), (1, 2, 3)])
+def test_the_shapes_that_hung_match_the_python_loop(links, modes, ext):
+    # the shapes whose scratch rows were longer than the design model: now in bounds and the same numbers
+    # as the plain-Python reference loop
+    import numpy as np
+
+    import flexarm
+    from flexarm._simulation_reference import simulate_reference
+    from flexarm.simulation import _build_result, prepare, run_compiled
+
+    arm = flexarm.FlexibleArm([flexarm.Link(length=1.0 - 0.2 * i, density=2.0, rigidity=2e4, tip_mass=0.5)
+                               for i in range(links)], modes=modes, hub_inertia=[1.0] * links)
+    ctrl = flexarm.controllers.from_paper("adrc-npd", arm, eso_extended_states=ext, mu_resolution=5)
+    traj = flexarm.trajectories.Maneuver(final=[0.5] * links, speed=[5.0] * links)
+    setup = prepare(arm, ctrl, traj, duration=0.05)
+    status, _, _, _ = run_compiled(setup)
+    assert status == 0
+    comp = _build_result(setup, setup.n_saved)
+    ref = simulate_reference(setup)
+    np.testing.assert_allclose(comp.theta, ref["x"][:, :links], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(comp.q, ref["x"][:, links:], rtol=1e-9, atol=1e-12 * max(1.0, np.abs(ref["x"]).max()))
+    np.testing.assert_allclose(comp.tau_s, ref["tau_s"], rtol=1e-9, atol=1e-9 * np.abs(ref["tau_s"]).max())
