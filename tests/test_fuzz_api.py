@@ -351,7 +351,11 @@ def _make_store():
     from flexarm.sweep import build_spec
     from flexarm.sweep.store import ResultStore
 
+    import atexit
+    import shutil
+
     root = tempfile.mkdtemp(prefix="flexarm-fuzz-")
+    atexit.register(shutil.rmtree, root, True)
     ResultStore(root, build_spec(duration=0.01)).close()
     return root
 
