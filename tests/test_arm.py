@@ -240,7 +240,7 @@ def test_invalid_link(kwargs, field):
         (dict(hub_inertia=[0.1, -1.0]), r"hub_inertia\[1\]"),
         (dict(rotor_inertia=[0.1]), "rotor_inertia"),
         (dict(rotor_inertia=[1e-3, -1e-3]), r"rotor_inertia\[1\]"),
-        (dict(rotor_inertia=np.nan), "rotor_inertia.*finite"),
+        (dict(rotor_inertia=np.nan), "rotor_inertia.*out of range"),
         (dict(gear_ratio=[100.0, 0.0]), r"gear_ratio\[1\].*nonzero"),
         (dict(gear_ratio=[np.inf, 1.0]), r"gear_ratio\[0\].*finite"),
         (dict(gear_ratio=[1.0, 2.0, 3.0]), "gear_ratio"),

@@ -15,7 +15,7 @@ import pytest
 import flexarm
 
 SRC = Path(flexarm.__file__).parent
-RANK = {"_validation": 0, "_version": 0, "model": 1, "control": 2, "simulation": 3, "analysis": 4, "experiments": 5,
+RANK = {"_validation": 0, "_version": 0, "_startup": 0, "model": 1, "control": 2, "simulation": 3, "analysis": 4, "experiments": 5,
         "report": 6, "cli": 7, "__init__": 8}
 TAG = {0: "[shared by every stage]", 1: "[model]", 2: "[control]", 3: "[simulation]", 4: "[analysis]",
        5: "[experiments]", 6: "[report]", 7: "[cli", 8: "[public API]"}
@@ -95,7 +95,7 @@ def test_first_docstring_line_names_the_stage():
     for module, path, is_pkg in _modules():
         doc = ast.get_docstring(ast.parse(path.read_text())) or ""
         tag = TAG[_rank(module)] if module.count(".") else TAG[8]
-        if module.split(".")[-1] in ("_validation", "_version"):
+        if module.split(".")[-1] in ("_validation", "_version", "_startup"):
             tag = TAG[0]
         if not doc.startswith(tag):
             bad.append(f"{module}: {doc[:60]!r} should start with {tag!r}")

@@ -14,29 +14,32 @@ before it: :mod:`flexarm.model` (arm, modes, dynamics, time scales, cases) ->
 :mod:`flexarm.cli` is the command line on top.
 """
 
-from .model import cases
-from .control import composite as controllers
-from .control import trajectories
-from .experiments import sweep
-from .simulation.actuation import Actuators
-from .model.arm import FlexibleArm, Link
-from .model.io import load_arm, save_arm
-from .simulation.results import SimulationResult, load_result
-from .simulation.loop import SimulationDiverged, simulate
-from .simulation.sensing import Sensors
-from .model.modes import ClampedMassModes, clamped_mass_modes, clamped_mass_roots
-from .model.timescale import (
-    FastSubsystem,
-    PerturbationParameter,
-    SlowSubsystem,
-    boundary_layer_correction,
-    fast_subsystem,
-    inverse_mass_blocks,
-    perturbation_parameter,
-    quasi_static_deflection,
-    slow_manifold,
-    slow_subsystem,
-)
+from ._startup import quiet_interrupt as _quiet_interrupt
+
+with _quiet_interrupt():  # Ctrl-C while the command line starts: exit 130, no traceback (flexarm._startup)
+    from .model import cases
+    from .control import composite as controllers
+    from .control import trajectories
+    from .experiments import sweep
+    from .simulation.actuation import Actuators
+    from .model.arm import FlexibleArm, Link
+    from .model.io import load_arm, save_arm
+    from .simulation.results import SimulationResult, load_result
+    from .simulation.loop import SimulationDiverged, simulate
+    from .simulation.sensing import Sensors
+    from .model.modes import ClampedMassModes, clamped_mass_modes, clamped_mass_roots
+    from .model.timescale import (
+        FastSubsystem,
+        PerturbationParameter,
+        SlowSubsystem,
+        boundary_layer_correction,
+        fast_subsystem,
+        inverse_mass_blocks,
+        perturbation_parameter,
+        quasi_static_deflection,
+        slow_manifold,
+        slow_subsystem,
+    )
 
 from ._version import __version__
 

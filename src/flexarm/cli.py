@@ -1,22 +1,43 @@
-"""[cli, on top of every stage] Command-line interface: ``flexarm analyze | simulate | reproduce | sweep | results``."""
+"""[cli, on top of every stage] Command-line interface: ``flexarm analyze | simulate | reproduce | sweep | results``.
+
+Exit status (:data:`EXIT_CODES`, also in ``docs/reliability.md``): 0 success; 1 the work ran but
+failed (``simulate``: the run diverged; ``sweep``: chunks lost to worker failures); 2
+invalid input -- a bad option or value, a malformed or unreadable input file, an output
+path that cannot be written (checked before any work); 3 an I/O error during the work
+(e.g. disk full), with the file named; 4 the sweep store is locked by another running
+sweep; 130 / 143 interrupted by SIGINT (Ctrl-C) / SIGTERM.  Every error is one line on
+stderr, ``flexarm COMMAND: error: ...``, never a traceback.
+"""
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
-from pathlib import Path
+from ._startup import interrupted_exit
+from ._startup import quiet_interrupt as _quiet_interrupt
 
-import numpy as np
+with _quiet_interrupt():  # Ctrl-C while the command line loads: exit 130 (flexarm._startup)
+    import argparse
+    import json
+    import os
+    import sys
+    import tempfile
+    import warnings
+    from pathlib import Path
 
-__all__ = ["main"]
+    import numpy as np
 
+from .experiments._cli import (EXIT_CODES, ArgumentParser, check_output_dir, check_output_file,  # noqa: E402
+                               run_parser)
+
+__all__ = ["main", "run_parser", "ArgumentParser", "EXIT_CODES", "check_output_file", "check_output_dir"]
 
 def _load_arm(spec: str | None, modes: int | None = None, payload: float | None = None):
     from .model.cases import CASES, get_case
     from .model.io import load_arm
 
     spec = spec or "liu2018"
+    if not isinstance(spec, str):
+        raise ValueError(f"CASE = {spec!r} is not allowed: must be a built-in case name ({', '.join(CASES)}) or the "
+                         "path of an ARM.toml file")
     if spec in CASES:
         arm = get_case(spec)
     elif Path(spec).suffix == ".toml":
@@ -48,7 +69,7 @@ def _cmd_analyze(args) -> int:
     return 0
 
 
-_EXPERIMENT_KEYS = {"case", "arm", "controller", "speed", "final", "payload", "duration", "dt", "control_every",
+_EXPERIMENT_KEYS = {"case", "arm", "controller", "speed", "final", "payload", "duration", "dt", "control_every", "save_every",
                     "plant_modes", "output", "controller_parameters", "sensors", "actuators"}
 _SENSOR_KEYS = ("encoder_counts", "angle_noise", "deflection_noise", "delay", "seed")
 _ACTUATOR_KEYS = ("torque_limit", "torque_rate_limit")
@@ -77,6 +98,37 @@ def _per_joint_option(name: str, text):
     return parts[0] if len(parts) == 1 else tuple(parts)
 
 
+def _experiment_value(key: str, value):
+    """Check one top-level value of an experiment file (the file's key names the field)."""
+    from ._validation import integer_at_least, physical, positive, real
+
+    label = f"{key} (experiment file)"
+    if key in ("case", "arm", "controller", "output"):
+        if not isinstance(value, str):
+            raise ValueError(f"{label} = {value!r} is not allowed: must be a string")
+        if key == "controller":
+            from .control.composite import CONTROLLER_NAMES
+            from ._validation import choice
+
+            choice(label, value, CONTROLLER_NAMES)
+    elif key in ("speed", "final"):
+        items = value if isinstance(value, list) else [value]
+        if key == "final" and not isinstance(value, list):
+            raise ValueError(f"{label} = {value!r} is not allowed: must be a list of angles (rad), one per joint")
+        for i, v in enumerate(items):
+            (positive if key == "speed" else real)(f"{label}[{i}]" if isinstance(value, list) else label, v)
+    elif key == "payload":
+        physical(label, value, "payload_increase")
+    elif key in ("duration", "dt"):
+        positive(label, value)
+    elif key in ("control_every", "save_every", "plant_modes"):
+        integer_at_least(label, value, 1)
+    elif key in ("controller_parameters", "sensors", "actuators"):
+        if not isinstance(value, dict):
+            raise ValueError(f"[{key}] in the experiment file must be a table, got {value!r}")
+    return value
+
+
 def _experiment_from_toml(path: str) -> dict:
     from .model.io import read_toml
 
@@ -84,7 +136,48 @@ def _experiment_from_toml(path: str) -> dict:
     unknown = set(data) - _EXPERIMENT_KEYS
     if unknown:
         raise ValueError(f"unknown key(s) {sorted(unknown)} in {path}: allowed are {sorted(_EXPERIMENT_KEYS)}")
+    for key, value in data.items():
+        try:
+            _experiment_value(key, value)
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from None
     return data
+
+
+def _check_run(duration, dt, control_every, save_every, sensors, plant, arm, overrides) -> None:
+    """The simulator's run-size checks (:func:`flexarm.simulation.check_run_settings`), before any work."""
+    from ._validation import integer_at_least, positive
+    from .simulation.loop import check_run_settings, run_memory_bytes
+
+    duration, dt = positive("duration", duration), positive("dt", dt)
+    if dt > 0.01:
+        raise ValueError(f"dt = {dt!r} is out of range: must be in (0, 0.01] s for RK4 on a flexible arm")
+    control_every = integer_at_least("control_every", control_every, 1)
+    save_every = integer_at_least("save_every", save_every, 1)
+    n_steps = int(round(duration / dt))
+    if n_steps < 1 or abs(n_steps * dt - duration) > 1e-9 * max(duration, 1.0):
+        raise ValueError(f"duration = {duration!r} must be a positive whole number of steps dt = {dt!r}")
+    ext = overrides.get("eso_extended_states", 1)
+    ne = 2 + (ext if isinstance(ext, int) and not isinstance(ext, bool) and ext > 0 else 1)
+    check_run_settings(duration, dt, n_steps, control_every, save_every, sensors.delay, run_memory_bytes(
+        n_steps, control_every, save_every, arm.n_joints, plant.n_coordinates, arm.n_modes, ne,
+        noise=sensors.angle_noise > 0 or sensors.deflection_noise > 0))
+
+
+def _set_overrides(items) -> dict:
+    """``--set NAME=VALUE`` items as a dict; VALUE is JSON (``5``, ``[4, 4]``, ``"td"``, ``true``)."""
+    out = {}
+    for item in items or []:
+        if "=" not in item or not item.split("=", 1)[0].strip():
+            raise ValueError(f"--set {item!r} must look like NAME=VALUE, e.g. --set eso_omega0=10")
+        key, value = item.split("=", 1)
+        key = key.strip()
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"--set {key}: VALUE {value!r} is not valid JSON ({exc.msg}); write numbers as 10 or "
+                             f"[4, 4], strings in double quotes ('\"td\"'), booleans as true / false") from None
+    return out
 
 
 def _cmd_simulate(args) -> int:
@@ -98,21 +191,22 @@ def _cmd_simulate(args) -> int:
 
     exp = _experiment_from_toml(args.experiment) if args.experiment else {}
     get = lambda key, default: exp.get(key, default) if getattr(args, key, None) is None else getattr(args, key)  # noqa: E731
+    output = get("output", None)
+    if output:
+        check_output_file("--output", output, (".nc", ".csv"))
     arm_spec = args.arm or exp.get("arm") or args.case or exp.get("case") or "liu2018"
     arm = _load_arm(arm_spec)
-    payload = float(get("payload", 0.0))
+    payload = get("payload", 0.0)
+    from ._validation import physical
+
+    payload = physical("--payload", payload, "payload_increase")
     plant_modes = get("plant_modes", None)
     plant = arm.with_payload_increase(payload) if payload else arm
     if plant_modes is not None:
-        plant = plant.replace(modes=int(plant_modes))
+        plant = plant.replace(modes=plant_modes)
     name = get("controller", "adrc-npd")
     overrides = dict(exp.get("controller_parameters", {}))
-    for item in args.set or []:
-        if "=" not in item:
-            raise ValueError(f"--set {item!r} must look like NAME=VALUE")
-        key, value = item.split("=", 1)
-        overrides[key] = json.loads(value)
-    ctrl = controllers.from_paper(name, arm, **overrides)
+    overrides.update(_set_overrides(args.set))
     sens = _table(exp, "sensors", _SENSOR_KEYS)
     for key in _SENSOR_KEYS:
         if getattr(args, key, None) is not None:
@@ -124,22 +218,25 @@ def _cmd_simulate(args) -> int:
     act = {k: (tuple(v) if isinstance(v, list) else v) for k, v in act.items()}
     sensors, actuators = Sensors(**sens), Actuators(**act)
     n = arm.n_joints
+    actuators.arrays(n)  # per-joint limits of the right length
     speed = get("speed", 2.0)
     final = get("final", None)
     if final is None:
         final = [pi / 3, pi / 4] if n == 2 else [pi / 4] * n
-    traj = trajectories.Maneuver(final=final, speed=speed if not np.isscalar(speed) else [speed] * n)
-    duration = float(get("duration", 6.0))
-    dt = float(get("dt", 5e-4))
+    traj = trajectories.Maneuver(final=final, speed=speed if isinstance(speed, list) else [speed] * n)
+    duration = get("duration", 6.0)
+    dt = get("dt", 5e-4)
+    save_every = get("save_every", 1)
+    _check_run(duration, dt, get("control_every", 1), save_every, sensors, plant, arm, overrides)  # before the work
+    ctrl = controllers.from_paper(name, arm, **overrides)
     status = "ok"
     error = None
     try:
-        res = simulate(arm, ctrl, traj, duration=duration, dt=dt, plant=plant, control_every=int(get("control_every", 1)),
-                       sensors=sensors, actuators=actuators)
+        res = simulate(arm, ctrl, traj, duration=duration, dt=dt, plant=plant, control_every=get("control_every", 1),
+                       save_every=save_every, sensors=sensors, actuators=actuators)
     except SimulationDiverged as exc:
         res, status, error = exc.partial, "diverged", str(exc)
     metrics = res.metrics()
-    output = get("output", None)
     if output:
         res.save(output)
     if args.json:
@@ -161,7 +258,9 @@ def _cmd_simulate(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="flexarm", description=__doc__)
+    parser = ArgumentParser(prog="flexarm", description=__doc__.split("\n\n")[0],
+                            epilog="Exit status: 0 ok, 1 run diverged / chunks lost, 2 invalid input, 3 I/O error, "
+                                   "4 sweep store locked, 130 Ctrl-C, 143 SIGTERM (docs/reliability.md).")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("analyze", help="modes, natural frequencies, perturbation parameter mu, fast subsystem")
     p.add_argument("case", nargs="?", default="liu2018", help="built-in case name or ARM.toml (default liu2018)")
@@ -178,7 +277,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "(section 4.1) and print per-joint metrics. Exit status 1 if the run diverged.")
     p.add_argument("experiment", nargs="?", default=None,
                    help="optional TOML experiment file (keys: case, arm, controller, speed, final, payload, duration, "
-                        "dt, control_every, plant_modes, output, [controller_parameters], [sensors], [actuators]); "
+                        "dt, control_every, save_every, plant_modes, output, [controller_parameters], [sensors], "
+                        "[actuators]); "
                         "options override it")
     p.add_argument("--case", default=None, help="built-in case (default liu2018)")
     p.add_argument("--arm", default=None, help="ARM.toml instead of a built-in case")
@@ -191,6 +291,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dt", type=float, default=None, help="RK4 step (s), default 0.0005")
     p.add_argument("--control-every", dest="control_every", type=int, default=None,
                    help="control period in RK4 steps (default 1)")
+    p.add_argument("--save-every", dest="save_every", type=int, default=None, metavar="K",
+                   help="keep every K-th step in the output and the metrics (default 1; for long runs)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="controller parameter override, JSON value (e.g. --set eso_omega0=10); repeatable")
     g = p.add_argument_group("sensors (flexarm.simulation.sensing; default ideal)")
@@ -219,18 +321,9 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def run_parser(parser: argparse.ArgumentParser, argv=None, name: str | None = None) -> int:
-    """Parse ``argv`` and run the chosen command; a ``ValueError`` becomes a one-line error and exit status 2."""
-    args = parser.parse_args(argv)
-    try:
-        return args.func(args)
-    except ValueError as exc:
-        print(f"flexarm {name or args.command}: error: {exc}", file=sys.stderr)
-        return 2
-
-
 def main(argv=None) -> int:
-    return run_parser(build_parser(), argv)
+    """The ``flexarm`` command; returns its exit status (:data:`EXIT_CODES`)."""
+    return interrupted_exit(run_parser(build_parser, argv))
 
 
 if __name__ == "__main__":  # pragma: no cover

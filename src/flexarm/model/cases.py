@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .._validation import in_interval, positive
+from .._validation import in_interval, physical, positive
 from .arm import FlexibleArm, Link
 
 __all__ = ["liu2018", "deluca_siciliano1991", "geared_two_link", "CASES", "DEFAULT_CASE", "get_case", "JointDrive",
@@ -60,7 +60,8 @@ def liu2018(payload_increase: float = 0.0, modes=2, damping_ratio: float = 0.0, 
         damping_ratio=damping_ratio,
         mode_boundary=mode_boundary,
     )
-    return arm.with_payload_increase(payload_increase) if payload_increase else arm
+    inc = physical("payload_increase", payload_increase)
+    return arm.with_payload_increase(inc) if inc else arm
 
 
 def deluca_siciliano1991(modes=2, mode_boundary: str = "carried") -> FlexibleArm:
@@ -230,7 +231,8 @@ def geared_two_link(payload_increase: float = 0.0, modes=2, damping_ratio: float
         rotor_inertia=[d.rotor_inertia for d in GEARED_TWO_LINK_DRIVES],
         gear_ratio=[d.gear_ratio for d in GEARED_TWO_LINK_DRIVES],
     )
-    return arm.with_payload_increase(payload_increase) if payload_increase else arm
+    inc = physical("payload_increase", payload_increase)
+    return arm.with_payload_increase(inc) if inc else arm
 
 
 CASES = {"liu2018": liu2018, "deluca_siciliano1991": deluca_siciliano1991, "geared_two_link": geared_two_link}
