@@ -11,11 +11,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["positive", "nonnegative", "in_interval", "integer_at_least", "choice", "per_joint"]
+__all__ = ["positive", "nonnegative", "in_interval", "integer_at_least", "choice", "per_joint", "boolean", "finite_vector"]
 
 
 def _as_float(name: str, value) -> float:
-    if isinstance(value, bool):
+    # booleans and strings (even numeric ones, "1.5") are refused: a number is expected
+    if isinstance(value, (bool, np.bool_, str, bytes)):
         raise ValueError(f"{name} must be a real number, got {value!r}")
     try:
         return float(value)
@@ -75,3 +76,29 @@ def per_joint(name: str, value, n: int, check) -> tuple[float, ...]:
     if len(items) != n:
         raise ValueError(f"{name} must have {n} entries (one per joint), got {len(items)}")
     return tuple(check(f"{name}[{i}]", v) for i, v in enumerate(items))
+
+
+def boolean(name: str, value) -> bool:
+    """``value`` must be a real boolean (``True``/``False`` or ``numpy.bool_``): no strings, no numbers.
+
+    ``bool("no")`` is ``True``; a setting written ``fast = "no"`` must be refused, not read as on.
+    """
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    raise TypeError(f"{name} must be True or False, got {value!r} ({type(value).__name__})")
+
+
+def finite_vector(name: str, value, n: int) -> tuple[float, ...]:
+    """``n`` finite real numbers (a sequence; strings and booleans refused), as a tuple of floats."""
+    if isinstance(value, (str, bytes)) or np.isscalar(value):
+        raise ValueError(f"{name} must be a sequence of {n} finite real numbers, got {value!r}")
+    items = list(np.asarray(value, dtype=object).ravel()) if not isinstance(value, Sequence) else list(value)
+    if len(items) != n:
+        raise ValueError(f"{name} must have {n} entries (one per joint), got {len(items)}")
+    out = []
+    for i, v in enumerate(items):
+        f = _as_float(f"{name}[{i}]", v)
+        if not math.isfinite(f):
+            raise ValueError(f"{name}[{i}] = {v!r} is out of range: must be a finite real number")
+        out.append(f)
+    return tuple(out)

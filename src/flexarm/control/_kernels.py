@@ -23,6 +23,9 @@ from __future__ import annotations
 import math
 
 import numba
+import numpy as np
+
+from ..model._kernels import cholesky_solve_k, quasi_static_deflection_k
 
 __all__ = [
     "sign_k",
@@ -37,6 +40,19 @@ __all__ = [
     "td_run_k",
     "eso_run_zoh_k",
     "eso_run_euler_k",
+    # controller parts (flexarm.control.contract): step(k, t, bus, *arrays) -> bool
+    "copy_reference_step_k",
+    "pass_through_step_k",
+    "noop_inverse_k",
+    "zero_fast_step_k",
+    "td_prefilter_step_k",
+    "eso_estimator_step_k",
+    "deflection_rate_td_step_k",
+    "adrc_feedback_step_k",
+    "joint_pd_step_k",
+    "mass_decoupling_step_k",
+    "mass_decoupling_inverse_k",
+    "lqr_fast_step_k",
 ]
 
 
@@ -211,3 +227,203 @@ def eso_run_euler_k(y, u, xhat, beta, b0, h, work, out):
         eso_step_euler_k(xhat, y[k - 1], u[k - 1], beta, b0, h, work)
         for i in range(n):
             out[k, i] = xhat[i]
+
+
+# --------------------------------------------------------------------------
+# controller parts: the compiled steps of flexarm.control.parts
+# (signature step(k, t, bus, *arrays) -> bool, see flexarm.control.contract)
+# --------------------------------------------------------------------------
+
+
+@numba.njit(cache=True)
+def copy_reference_step_k(k, t, bus):
+    """No prefilter: ``r = ref``."""
+    ref = bus.ref
+    r = bus.r
+    for i in range(ref.shape[0]):
+        r[i, 0] = ref[i, 0]
+        r[i, 1] = ref[i, 1]
+        r[i, 2] = ref[i, 2]
+    return True
+
+
+@numba.njit(cache=True)
+def pass_through_step_k(k, t, bus):
+    """No decoupling: ``tau_s = v``."""
+    v = bus.v
+    tau_s = bus.tau_s
+    for i in range(v.shape[0]):
+        tau_s[i] = v[i]
+    return True
+
+
+@numba.njit(cache=True)
+def noop_inverse_k(k, t, bus, dtau):
+    """Identity inverse (no decoupling): ``dtau`` unchanged."""
+    return True
+
+
+@numba.njit(cache=True)
+def zero_fast_step_k(k, t, bus):
+    """No fast law: ``tau_f = 0``."""
+    tau_f = bus.tau_f
+    for i in range(tau_f.shape[0]):
+        tau_f[i] = 0.0
+    return True
+
+
+@numba.njit(cache=True)
+def td_prefilter_step_k(k, t, bus, par, h, state):
+    """Two TDs in series per joint on the reference (section 3.1).
+
+    ``par`` (n, 4) = ``r1, h10, r2, h20``; ``h`` (1,) the step (control period);
+    ``state`` (n, 4) = stage 1 ``(x1, x2)``, stage 2 ``(x1, x2)``.  Stage 1 tracks
+    ``theta_d``, stage 2 tracks stage 1's rate; writes
+    ``r = [x1_stage1, x2_stage1, x2_stage2]``.
+    """
+    ref = bus.ref
+    r = bus.r
+    hh = h[0]
+    for i in range(ref.shape[0]):
+        td_step_k(state[i, 0:2], ref[i, 0], par[i, 0], par[i, 1], hh)
+        td_step_k(state[i, 2:4], state[i, 1], par[i, 2], par[i, 3], hh)
+        r[i, 0] = state[i, 0]
+        r[i, 1] = state[i, 1]
+        r[i, 2] = state[i, 3]
+    return True
+
+
+@numba.njit(cache=True)
+def eso_estimator_step_k(k, t, bus, Phi, Gamma, gain, b0, kind, h, state, y_prev, work):
+    """Linear ESO per joint fed ``theta_m`` and ``u_prev``; writes ``xhat = state[:, 0:3]``.
+
+    ``kind[0]`` 0: ZOH current observer (``Phi`` (n, ne, ne), ``Gamma``, ``gain`` (n, ne));
+    1: forward Euler on the previous measurement ``y_prev`` (``gain`` = beta, ``b0`` (n,),
+    ``h`` (1,) the step).  ``state`` (n, ne), ``work`` (ne,) scratch.
+    """
+    theta_m = bus.theta_m
+    u_prev = bus.u_prev
+    xhat = bus.xhat
+    euler = kind[0] == 1
+    hh = h[0]
+    for i in range(theta_m.shape[0]):
+        if euler:
+            eso_step_euler_k(state[i], y_prev[i], u_prev[i], gain[i], b0[i], hh, work)
+        else:
+            eso_step_zoh_k(state[i], theta_m[i], u_prev[i], Phi[i], Gamma[i], gain[i], work)
+        y_prev[i] = theta_m[i]
+        xhat[i, 0] = state[i, 0]
+        xhat[i, 1] = state[i, 1]
+        xhat[i, 2] = state[i, 2]
+    return True
+
+
+@numba.njit(cache=True)
+def deflection_rate_td_step_k(k, t, bus, par, state):
+    """TD on each measured modal coordinate; writes ``dq_hat = x2``.
+
+    ``par`` (3,) = ``r, h0, h``; ``state`` (nq, 2).
+    """
+    q_m = bus.q_m
+    dq_hat = bus.dq_hat
+    for j in range(q_m.shape[0]):
+        td_step_k(state[j], q_m[j], par[0], par[1], par[2])
+        dq_hat[j] = state[j, 1]
+    return True
+
+
+@numba.njit(cache=True)
+def adrc_feedback_step_k(k, t, bus, gains, kind):
+    """Eq. (12) with Eq. (13) (``kind[0] = 0``) or the NPD law (``kind[0] = 1``) on ``r`` and ``xhat``.
+
+    ``gains`` (n, 6) = ``kp, kd, alpha_p, delta_p, alpha_d, delta_d``; writes ``v``.
+    """
+    r = bus.r
+    xhat = bus.xhat
+    v = bus.v
+    kd_ = kind[0]
+    for i in range(v.shape[0]):
+        v[i] = virtual_control_k(kd_, r[i, 0], r[i, 1], r[i, 2], xhat[i, 0], xhat[i, 1], xhat[i, 2],
+                                 gains[i, 0], gains[i, 1], gains[i, 2], gains[i, 3], gains[i, 4], gains[i, 5])
+    return True
+
+
+@numba.njit(cache=True)
+def joint_pd_step_k(k, t, bus, gains):
+    """Independent joint PD torque ``v_i = K_P,i (r_i0 - xhat_i0) + K_D,i (r_i1 - xhat_i1)``; ``gains`` (n, 2)."""
+    r = bus.r
+    xhat = bus.xhat
+    v = bus.v
+    for i in range(v.shape[0]):
+        v[i] = gains[i, 0] * (r[i, 0] - xhat[i, 0]) + gains[i, 1] * (r[i, 1] - xhat[i, 1])
+    return True
+
+
+@numba.njit(cache=True)
+def mass_decoupling_step_k(k, t, bus, L):
+    """Decoupling law ``tau_s = M_thetatheta,s v`` (section 3.1) on the design model; ``L`` (n, n) scratch."""
+    M = bus.M
+    v = bus.v
+    tau_s = bus.tau_s
+    n = v.shape[0]
+    for i in range(n):
+        s = 0.0
+        for j in range(n):
+            s += M[i, j] * v[j]
+        tau_s[i] = s
+    return True
+
+
+@numba.njit(cache=True)
+def mass_decoupling_inverse_k(k, t, bus, dtau, L):
+    """``dtau <- M_thetatheta,s^-1 dtau`` (Cholesky); False if the design mass matrix is not positive definite."""
+    n = dtau.shape[0]
+    return cholesky_solve_k(bus.M[:n, :n], dtau, L, dtau)
+
+
+@numba.njit(cache=True)
+def lqr_fast_step_k(k, t, bus, K_table, K_work, par, flags, K_inv, L, acc, rhs_q, qs):
+    """Fast LQR with the boundary-layer correction, Eq. (15), read as ``tau_f = -K_f [(q - q_s)/mu^2; dq/mu]``.
+
+    ``K_table`` (G, n, 2 nq): one gain (``G = 1``) or a schedule over ``theta_2`` in
+    ``[0, 2 pi)`` interpolated linearly and periodically at ``theta_m[1]`` into
+    ``K_work``; ``par`` (1,) = ``mu``; ``flags`` (1,) = BLC on/off; ``K_inv`` (nq, nq)
+    the inverse design stiffness.  ``q_s`` (Eq. 7 times mu^2) by
+    :func:`flexarm.model._kernels.quasi_static_deflection_k`, the code of
+    :func:`flexarm.model.timescale.quasi_static_deflection`.  ``L`` (n, n), ``acc`` (n,),
+    ``rhs_q``, ``qs`` (nq,) scratch.  False if the design mass matrix is not positive definite.
+    """
+    theta_m = bus.theta_m
+    q_m = bus.q_m
+    dq = bus.dq_hat
+    tau_f = bus.tau_f
+    n = tau_f.shape[0]
+    nqd = q_m.shape[0]
+    mu = par[0]
+    G = K_table.shape[0]
+    if G == 1:
+        Kf = K_table[0]
+    else:
+        Kf = K_work
+        two_pi = 2.0 * np.pi
+        pos = (theta_m[1] % two_pi) / two_pi * G
+        fl = np.floor(pos)
+        wgt = pos - fl
+        g0 = int(fl) % G
+        g1 = (g0 + 1) % G
+        for i in range(n):
+            for c in range(2 * nqd):
+                Kf[i, c] = (1.0 - wgt) * K_table[g0, i, c] + wgt * K_table[g1, i, c]
+    for j in range(nqd):
+        qs[j] = 0.0
+    if flags[0] == 1:
+        if not quasi_static_deflection_k(bus.M, bus.H, bus.tau_s, K_inv, L, acc, rhs_q, qs):
+            return False
+    inv_mu2 = 1.0 / (mu * mu)
+    inv_mu = 1.0 / mu
+    for i in range(n):
+        s = 0.0
+        for j in range(nqd):
+            s += Kf[i, j] * (q_m[j] - qs[j]) * inv_mu2 + Kf[i, nqd + j] * dq[j] * inv_mu
+        tau_f[i] = -s
+    return True

@@ -45,16 +45,27 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
-from .._validation import choice, integer_at_least, nonnegative, positive
+from .._validation import boolean, choice, finite_vector, integer_at_least, nonnegative, positive
 from .._validation import per_joint as _per_joint
+from .contract import (BUS_FIELDS, ROLES, Bus, Controller, Decoupling, Estimator, FastLaw, NoDecoupling, NoFastLaw,
+                       NoPrefilter, Part, Prefilter, RunContext, SlowLaw, SlowPathWarning)
 from .feedback import PAPER_NPD_PARAMETERS, pd_gains_from_poles
+from .parts import (ADRCFeedback, DeflectionRateTD, ExtendedStateObserver, JointPD, LQRFastLaw, MassDecoupling,
+                    TDPrefilter)
 from .tracking_differentiator import PAPER_TD_PARAMETERS
 from ..model.timescale import fast_subsystem, inverse_mass_blocks, perturbation_parameter
 
-__all__ = ["CompositeController", "from_paper", "CONTROLLER_NAMES", "lqr_gain", "default_lqr_weights",
-           "scheduled_lqr_gains", "scheduled_gain"]
+__all__ = ["CompositeController", "PaperController", "from_paper", "CONTROLLER_NAMES", "PAPER_CONTROLLER_NAMES",
+           "build", "register", "controller_names", "controller_parameters", "lqr_gain", "default_lqr_weights",
+           "scheduled_lqr_gains", "scheduled_gain",
+           # the contract (flexarm.control.contract) and the built-in parts (flexarm.control.parts)
+           "Controller", "Part", "Prefilter", "Estimator", "SlowLaw", "Decoupling", "FastLaw", "NoPrefilter",
+           "NoDecoupling", "NoFastLaw", "RunContext", "Bus", "BUS_FIELDS", "ROLES", "SlowPathWarning",
+           "TDPrefilter", "ExtendedStateObserver", "DeflectionRateTD", "ADRCFeedback", "JointPD", "MassDecoupling",
+           "LQRFastLaw"]
 
-CONTROLLER_NAMES = ("pd", "adrc-pd", "adrc-npd")
+#: The paper's three schemes (section 4), the default set of ``flexarm reproduce``.
+PAPER_CONTROLLER_NAMES = ("pd", "adrc-pd", "adrc-npd")
 
 
 def default_lqr_weights(arm) -> tuple[tuple[float, ...], tuple[float, ...]]:
@@ -84,13 +95,29 @@ def _alpha(name, value):
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
-class CompositeController:
-    """A composite slow + fast controller (Fig. 2).  Build with :func:`from_paper`.
+class PaperController(Controller):
+    """The paper's composite slow + fast schemes (Fig. 2) on the contract.  Build with :func:`from_paper`.
 
-    All per-joint parameters are tuples of length ``n``.  The fast gain
-    ``K_f`` (``n x 2 sum m_i``), the perturbation parameter ``mu`` and the
-    design configuration are computed when the controller is built and kept
-    here, so a controller is a complete, immutable description.
+    A :class:`flexarm.controllers.Controller` whose parts are derived from the paper's
+    flat settings below when it is built (so ``dataclasses.replace`` keeps them
+    consistent):
+
+    ============== ============================== ==================================
+    part           ``"adrc-pd"`` / ``"adrc-npd"``  ``"pd"``
+    ============== ============================== ==================================
+    prefilter      :class:`TDPrefilter`            :class:`NoPrefilter`
+    estimator      :class:`ExtendedStateObserver`, (:class:`DeflectionRateTD`)
+                   (:class:`DeflectionRateTD`)
+    slow law       :class:`ADRCFeedback` pd / npd  :class:`JointPD` (torque gains)
+    decoupling     :class:`MassDecoupling`         :class:`NoDecoupling`
+    fast law       :class:`LQRFastLaw` (``fast``), else :class:`NoFastLaw`
+    ============== ============================== ==================================
+
+    (:class:`DeflectionRateTD` when ``fast`` and ``rate_source="td"``; with
+    ``rate_source="true"`` the fast law gets the true deflection rates.)  All
+    per-joint parameters are tuples of length ``n``.  The fast gain ``K_f``
+    (``n x 2 sum m_i``), the perturbation parameter ``mu`` and the design
+    configuration are computed when the controller is built and kept here.
 
     Attributes
     ----------
@@ -98,7 +125,8 @@ class CompositeController:
         "pd", "adrc-pd" or "adrc-npd".
     design_arm : FlexibleArm
         The model the controller is designed on (decoupling law, slow manifold, LQR).
-    slow_law : {"adrc", "pd"}
+    slow_kind : {"adrc", "pd"}
+        ESO-based ADRC (TD, ESO, Eq. 12-13, decoupling) or the joint PD baseline.
     feedback : {"pd", "npd"}
         Feedback law of the ADRC schemes (Eq. 13 or the ``fal`` law).
     kp, kd : tuple of float
@@ -144,9 +172,8 @@ class CompositeController:
         ``(G, n, 2 sum m_i)`` gains of the schedule (``(1, ...)`` = ``K_f`` without one).
     """
 
-    name: str
-    design_arm: object
-    slow_law: str
+    slow_law: SlowLaw = None
+    slow_kind: str
     feedback: str
     kp: tuple
     kd: tuple
@@ -173,27 +200,50 @@ class CompositeController:
     rate_source: str
     rate_td_r: float
     rate_td_h0: float | None
-    eso_input: str = "applied"
     lqr_schedule: int | None = None
     K_f_schedule: np.ndarray | None = field(default=None, repr=False)
 
-    @property
-    def n_joints(self) -> int:
-        return self.design_arm.n_joints
+    def __post_init__(self):
+        adrc = self.slow_kind == "adrc"
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
+        K_sched = self.K_f_schedule if self.K_f_schedule is not None else np.asarray(self.K_f)[None]
+        estimators = []
+        if adrc:
+            set_("prefilter", TDPrefilter(r1=self.td_r1, h10=self.td_h10, r2=self.td_r2, h20=self.td_h20))
+            estimators.append(ExtendedStateObserver(omega0=self.eso_omega0, extended_states=self.eso_extended_states,
+                                                    discretization=self.eso_discretization))
+            set_("slow_law", ADRCFeedback(law=self.feedback, kp=self.kp, kd=self.kd, alpha_p=self.alpha_p,
+                                          delta_p=self.delta_p, alpha_d=self.alpha_d, delta_d=self.delta_d))
+            set_("decoupling", MassDecoupling())
+        else:
+            set_("prefilter", NoPrefilter())
+            set_("slow_law", JointPD(kp=self.torque_kp, kd=self.torque_kd))
+            set_("decoupling", NoDecoupling())
+        if self.fast and self.rate_source == "td":
+            estimators.append(DeflectionRateTD(r=self.rate_td_r, h0=self.rate_td_h0))
+        set_("estimator", tuple(estimators))
+        set_("fast_law", LQRFastLaw(gains=K_sched, mu=self.mu, boundary_layer_correction=self.boundary_layer_correction)
+             if self.fast else NoFastLaw())
+        super().__post_init__()
 
     @property
     def uses_adrc(self) -> bool:
-        return self.slow_law == "adrc"
+        return self.slow_kind == "adrc"
 
     def describe(self) -> dict:
         """Plain-data summary of the settings (for reports and result metadata)."""
         out = {}
+        skip = ("design_arm", "K_f_schedule", "prefilter", "estimator", "slow_law", "decoupling", "fast_law")
         for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if f.name in ("design_arm", "K_f_schedule"):
+            if f.name in skip:
                 continue
-            out[f.name] = v.tolist() if isinstance(v, np.ndarray) else v
+            v = getattr(self, f.name)
+            out["slow_law" if f.name == "slow_kind" else f.name] = v.tolist() if isinstance(v, np.ndarray) else v
         return out
+
+
+#: The earlier name of :class:`PaperController`.
+CompositeController = PaperController
 
 
 _OVERRIDABLE = {
@@ -225,7 +275,11 @@ def from_paper(name: str, arm, **overrides) -> CompositeController:
     --------
     >>> ctrl = from_paper("adrc-npd", flexarm.cases.liu2018(), eso_omega0=30.0)  # doctest: +SKIP
     """
-    choice("name", name, CONTROLLER_NAMES)
+    choice("name", name, PAPER_CONTROLLER_NAMES)
+    from ..model.arm import FlexibleArm
+
+    if not isinstance(arm, FlexibleArm):
+        raise TypeError(f"arm must be a flexarm.FlexibleArm, got {type(arm).__name__}")
     unknown = set(overrides) - _OVERRIDABLE
     if unknown:
         raise ValueError(f"unknown controller parameter(s) {sorted(unknown)}: allowed are {sorted(_OVERRIDABLE)}")
@@ -257,26 +311,22 @@ def from_paper(name: str, arm, **overrides) -> CompositeController:
     eso_ext = integer_at_least("eso_extended_states", o.pop("eso_extended_states", 1), 1)
     eso_disc = choice("eso_discretization", o.pop("eso_discretization", "zoh"), ("zoh", "euler"))
 
-    theta0 = np.asarray(o.pop("initial_theta", np.zeros(n)), dtype=float)
-    if theta0.shape != (n,) or not np.all(np.isfinite(theta0)):
-        raise ValueError(f"initial_theta must be {n} finite angles, got {theta0!r}")
+    theta0 = np.array(finite_vector("initial_theta", o.pop("initial_theta", np.zeros(n)), n))
     Mdiag = np.diag(inverse_mass_blocks(arm, theta0).M_tt)
     torque_kp = _per_joint("torque_kp", o.pop("torque_kp", tuple(np.array(kp) * Mdiag)), n, positive)
     torque_kd = _per_joint("torque_kd", o.pop("torque_kd", tuple(np.array(kd) * Mdiag)), n, positive)
 
-    fast = bool(o.pop("fast", True))
-    blc = bool(o.pop("boundary_layer_correction", True))
+    fast = boolean("fast", o.pop("fast", True))
+    blc = boolean("boundary_layer_correction", o.pop("boundary_layer_correction", True))
     Qd, Rd = default_lqr_weights(arm)
-    lqr_Q = tuple(float(v) for v in o.pop("lqr_Q", Qd))
-    lqr_R = tuple(float(v) for v in o.pop("lqr_R", Rd))
-    if len(lqr_Q) != 2 * arm.n_modes:
-        raise ValueError(f"lqr_Q must have {2 * arm.n_modes} diagonal entries (2 x modal coordinates), got {len(lqr_Q)}")
-    if len(lqr_R) != n:
-        raise ValueError(f"lqr_R must have {n} diagonal entries (one per joint), got {len(lqr_R)}")
-    for i, v in enumerate(lqr_Q):
-        nonnegative(f"lqr_Q[{i}]", v)
-    for i, v in enumerate(lqr_R):
-        positive(f"lqr_R[{i}]", v)
+    lqr_Q = o.pop("lqr_Q", Qd)
+    lqr_R = o.pop("lqr_R", Rd)
+    if np.isscalar(lqr_Q) or len(lqr_Q) != 2 * arm.n_modes:
+        raise ValueError(f"lqr_Q must have {2 * arm.n_modes} diagonal entries (2 x modal coordinates), got {lqr_Q!r}")
+    if np.isscalar(lqr_R) or len(lqr_R) != n:
+        raise ValueError(f"lqr_R must have {n} diagonal entries (one per joint), got {lqr_R!r}")
+    lqr_Q = tuple(nonnegative(f"lqr_Q[{i}]", v) for i, v in enumerate(lqr_Q))
+    lqr_R = tuple(positive(f"lqr_R[{i}]", v) for i, v in enumerate(lqr_R))
     mu = o.pop("mu", None)
     lqr_theta = o.pop("lqr_theta", None)
     resolution = o.pop("mu_resolution", None)
@@ -285,9 +335,7 @@ def from_paper(name: str, arm, **overrides) -> CompositeController:
         mu = pp.mu if mu is None else mu
         lqr_theta = pp.theta if lqr_theta is None else lqr_theta
     mu = positive("mu", mu)
-    lqr_theta = tuple(float(v) for v in np.asarray(lqr_theta, dtype=float).ravel())
-    if len(lqr_theta) != n:
-        raise ValueError(f"lqr_theta must have {n} entries (one per joint), got {len(lqr_theta)}")
+    lqr_theta = finite_vector("lqr_theta", lqr_theta, n)
     fs = fast_subsystem(arm, lqr_theta, mu)
     K_f = lqr_gain(fs.A, fs.B, np.diag(lqr_Q), np.diag(lqr_R))
     rate_source = choice("rate_source", o.pop("rate_source", "td"), ("td", "true"))
@@ -304,8 +352,8 @@ def from_paper(name: str, arm, **overrides) -> CompositeController:
             raise ValueError(f"lqr_schedule is available for two-link arms (the fast subsystem then depends on "
                              f"theta_2 only), got an arm with {n} joints; use lqr_schedule=None")
         K_sched = scheduled_lqr_gains(arm, mu, schedule, np.diag(lqr_Q), np.diag(lqr_R))
-    return CompositeController(
-        name=name, design_arm=arm, slow_law="pd" if name == "pd" else "adrc",
+    return PaperController(
+        name=name, design_arm=arm, slow_kind="pd" if name == "pd" else "adrc",
         feedback="npd" if name == "adrc-npd" else "pd", kp=kp, kd=kd, torque_kp=torque_kp, torque_kd=torque_kd,
         alpha_p=alpha_p, delta_p=delta_p, alpha_d=alpha_d, delta_d=delta_d, td_r1=td_r1, td_h10=td_h10,
         td_r2=td_r2, td_h20=td_h20, eso_omega0=eso_omega0, eso_extended_states=eso_ext,
@@ -345,3 +393,88 @@ def scheduled_gain(controller, theta) -> np.ndarray:
 def _lookup(table, key, joint):
     """Paper parameter ``key`` of joint ``joint`` (1-based) from a ``{joint: {key: value}}`` table."""
     return float(table[joint][key])
+
+
+# --------------------------------------------------------------------------------------------- registry
+@dataclass(frozen=True)
+class _Entry:
+    name: str
+    builder: object
+    parameters: frozenset | None
+    description: str
+
+
+_REGISTRY: dict[str, _Entry] = {}
+
+
+def register(name: str, builder, *, parameters=None, description: str = "", replace: bool = False) -> None:
+    """Register a controller under ``name`` for :func:`build`, the CLI, sweep specs and ``flexarm reproduce``.
+
+    Parameters
+    ----------
+    name : str
+        Registry name (lower case, e.g. ``"ct-lqr"``).
+    builder : callable
+        ``builder(arm, **params) -> Controller``; it validates its parameters.
+    parameters : iterable of str, optional
+        The parameter names ``builder`` accepts (for sweep specs and error messages);
+        ``None``: not declared (anything is passed on).
+    description : str
+        One line for ``--help`` texts and ``docs/controllers.md``.
+    replace : bool
+        Allow replacing an existing entry.
+    """
+    if not isinstance(name, str) or not name or name != name.strip():
+        raise ValueError(f"name must be a non-empty string without surrounding spaces, got {name!r}")
+    if name in _REGISTRY and not replace:
+        raise ValueError(f"controller {name!r} is already registered (pass replace=True to replace it)")
+    if not callable(builder):
+        raise TypeError(f"builder must be callable, got {type(builder).__name__}")
+    _REGISTRY[name] = _Entry(name, builder, None if parameters is None else frozenset(parameters), str(description))
+
+
+def controller_names() -> tuple:
+    """Every registered controller name (built-in first, in registration order)."""
+    return tuple(_REGISTRY)
+
+
+def controller_parameters(name: str) -> frozenset | None:
+    """The parameter names the builder of ``name`` accepts (``None``: not declared)."""
+    choice("controller", name, controller_names())
+    return _REGISTRY[name].parameters
+
+
+def controller_description(name: str) -> str:
+    choice("controller", name, controller_names())
+    return _REGISTRY[name].description
+
+
+def build(name: str, arm, **params) -> Controller:
+    """Build the registered controller ``name`` on the design model ``arm`` with ``params``.
+
+    The paper's schemes are :func:`from_paper` (``build("adrc-npd", arm, eso_omega0=30)``);
+    :func:`controller_names` lists every name.  Unknown parameters raise ``ValueError``
+    naming them and the allowed ones.
+    """
+    choice("controller", name, controller_names())
+    entry = _REGISTRY[name]
+    if entry.parameters is not None:
+        unknown = set(params) - entry.parameters
+        if unknown:
+            raise ValueError(f"unknown parameter(s) {sorted(unknown)} for controller {name!r}: allowed are "
+                             f"{sorted(entry.parameters)}")
+    ctrl = entry.builder(arm, **params)
+    if not isinstance(ctrl, Controller):
+        raise TypeError(f"the builder of {name!r} returned {type(ctrl).__name__}, not a flexarm.controllers.Controller")
+    return ctrl
+
+
+for _name, _text in (("pd", "the paper's PD baseline (independent joint PD) + fast LQR with BLC"),
+                     ("adrc-pd", "the paper's ADRC-PD: TD, ESO, PD + feedforward (Eq. 13), decoupling, fast LQR + BLC"),
+                     ("adrc-npd", "the paper's ADRC-NPD: as ADRC-PD with the nonlinear fal PD law")):
+    register(_name, (lambda nm: lambda arm, **p: from_paper(nm, arm, **p))(_name), parameters=_OVERRIDABLE,
+             description=_text)
+
+#: Every built-in controller name (the paper's three first).  Names registered later by users are in
+#: :func:`controller_names`.
+CONTROLLER_NAMES = controller_names()

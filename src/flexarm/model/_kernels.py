@@ -752,3 +752,36 @@ def potential_gravity_k(x, nmodes, off, length, c0, c1, v, tip, slope, gravity):
         oy += sa * length[i] + ca * d
         alpha += ds
     return vg
+
+
+@njit(**_OPTS)
+def quasi_static_deflection_k(M, H, tau_s, K_inv, L, acc, rhs_q, qs):
+    """Deflection on the slow manifold, Eq. (7) times ``mu^2``, from the slow quantities of the design model.
+
+    ``q_s = -K^-1 [M_qtheta M_thetatheta^-1 (tau_s - H_theta) + H_q]`` with ``M`` (N, N) and
+    ``H`` (N,) at ``(theta, dtheta, q = 0, dq = 0)`` (the ",s" quantities), ``K_inv`` (nq, nq)
+    the inverse of the modal stiffness; the block-inverse identity
+    ``N_qq^-1 N_thetaq^T = -M_qtheta M_thetatheta^-1`` turns Eq. (7) into this form.  This is
+    the code of :func:`flexarm.model.timescale.quasi_static_deflection` and of the fast law's
+    boundary-layer correction in the simulator.  ``L`` (n, n), ``acc`` (n,), ``rhs_q`` (nq,)
+    scratch; writes ``qs`` (nq,).  Returns False if ``M_thetatheta`` is not positive definite.
+    """
+    M, H, tau_s, K_inv = _borrow(M), _borrow(H), _borrow(tau_s), _borrow(K_inv)
+    L, acc, rhs_q, qs = _borrow(L), _borrow(acc), _borrow(rhs_q), _borrow(qs)
+    n = tau_s.shape[0]
+    nq = qs.shape[0]
+    for i in range(n):
+        acc[i] = tau_s[i] - H[i]
+    # slow joint acceleration M_tt^-1 (tau_s - H_theta), then M_qtheta times it plus H_q
+    ok = _cholesky_solve(M[:n, :n], acc, L, acc)
+    for j in range(nq):
+        s = H[n + j]
+        for i in range(n):
+            s += M[n + j, i] * acc[i]
+        rhs_q[j] = s
+    for j in range(nq):
+        s = 0.0
+        for m in range(nq):
+            s -= K_inv[j, m] * rhs_q[m]
+        qs[j] = s
+    return ok

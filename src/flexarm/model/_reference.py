@@ -132,3 +132,19 @@ def energy(arm, x, xd):
         tip = origin + R @ np.array([link.length, modes.shape(np.array([link.length]))[:, 0] @ q])
         vg -= link.density * (wq @ pts) @ g + link.tip_mass * tip @ g
     return 0.5 * xd @ M @ xd + 0.5 * x @ arm.stiffness_matrix() @ x + vg
+
+
+def quasi_static_deflection_blocks(M, H, tau_s, K_inv, n):
+    """Slow-manifold deflection ``q_s = mu^2 z_s`` of Eq. (7) in the paper's form, from ``N = M^-1``.
+
+    ``q_s = K^-1 [N_qq^-1 N_thetaq^T (tau_s - H_theta) - H_q]`` with ``M``, ``H`` the slow
+    (",s", q = 0) quantities; the NumPy reference of
+    :func:`flexarm.model._kernels.quasi_static_deflection_k` (which uses the equivalent
+    ``M``-block form).  Raises ``numpy.linalg.LinAlgError`` if ``M`` is singular.
+    """
+    M = np.asarray(M, float)
+    H = np.asarray(H, float)
+    N = np.linalg.inv(M)
+    N_tq, N_qq = N[:n, n:], N[n:, n:]
+    rhs = np.linalg.solve(N_qq, N_tq.T @ (np.asarray(tau_s, float) - H[:n])) - H[n:]
+    return np.asarray(K_inv, float) @ rhs

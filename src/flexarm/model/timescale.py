@@ -31,6 +31,7 @@ __all__ = [
     "slow_subsystem",
     "slow_manifold",
     "quasi_static_deflection",
+    "quasi_static_deflection_gain",
     "FastSubsystem",
     "fast_subsystem",
     "boundary_layer_correction",
@@ -186,14 +187,50 @@ def quasi_static_deflection(arm, theta, dtheta, tau_s) -> np.ndarray:
     """Deflection on the slow manifold in metres of modal coordinate, ``q_s = mu^2 z_s``.
 
     ``q_s = K^-1 [ N_qq,s^-1 N_thetaq,s^T (tau_s - H_theta,s) - H_q,s ]`` (Eq. 7
-    multiplied by ``mu^2``); independent of ``mu``.
+    multiplied by ``mu^2``); independent of ``mu``.  Evaluated in the equivalent form
+    ``q_s = -K^-1 [M_qtheta M_thetatheta^-1 (tau_s - H_theta,s) + H_q,s]`` (block-inverse
+    identity ``N_qq^-1 N_thetaq^T = -M_qtheta M_thetatheta^-1``) by the compiled kernel
+    :func:`flexarm.model._kernels.quasi_static_deflection_k`: the same code as the
+    simulator's boundary-layer correction (:class:`flexarm.controllers.LQRFastLaw`).
     """
-    blocks = inverse_mass_blocks(arm, theta)
-    slow = slow_subsystem(arm, theta, dtheta)
+    from . import _kernels as dk
+
     n = arm.n_joints
-    K = arm.stiffness_matrix()[n:, n:]
-    rhs = np.linalg.solve(blocks.N_qq, blocks.N_tq.T @ (np.asarray(tau_s, float) - slow.H_theta)) - slow.H_q
-    return np.linalg.solve(K, rhs)
+    theta = np.asarray(theta, dtype=float)
+    tau_s = np.ascontiguousarray(np.asarray(tau_s, dtype=float))
+    if theta.shape != (n,) or tau_s.shape != (n,) or np.shape(dtheta) != (n,):
+        raise ValueError(f"theta, dtheta and tau_s must each have {n} entries (one per joint)")
+    x = arm.configuration(theta)
+    M = arm.mass_matrix(x)
+    H = arm.bias_forces(x, arm.configuration(dtheta))
+    return _quasi_static(M, H, tau_s, arm, dk)
+
+
+def _quasi_static(M, H, tau_s, arm, dk):
+    n, nq = arm.n_joints, arm.n_modes
+    K_inv = np.linalg.inv(arm.stiffness_matrix()[n:, n:])
+    qs = np.zeros(nq)
+    ok = dk.quasi_static_deflection_k(np.ascontiguousarray(M), np.ascontiguousarray(H), tau_s, K_inv,
+                                      np.zeros((n, n)), np.zeros(n), np.zeros(nq), qs)
+    if not ok:
+        raise ValueError("M_thetatheta,s is not positive definite at this configuration")
+    return qs
+
+
+def quasi_static_deflection_gain(arm, theta) -> np.ndarray:
+    """``d q_s / d tau_s`` at rest at ``theta``: the linear map ``q_s = Q_s tau_s`` (nq, n) of Eq. (7).
+
+    ``Q_s = -K^-1 M_qtheta M_thetatheta^-1`` (at rest ``H`` vanishes without gravity),
+    computed column by column with the code of :func:`quasi_static_deflection`; the
+    linearised closed loop uses it for the boundary-layer correction.
+    """
+    from . import _kernels as dk
+
+    n = arm.n_joints
+    x = arm.configuration(theta)
+    M = arm.mass_matrix(x)
+    H = np.zeros(arm.n_coordinates)
+    return np.column_stack([_quasi_static(M, H, np.eye(n)[c].copy(), arm, dk) for c in range(n)])
 
 
 def slow_manifold(arm, theta, dtheta, tau_s, mu: float) -> np.ndarray:

@@ -1,11 +1,12 @@
-"""[simulation] Plain NumPy/Python closed loop: the same maths as :mod:`flexarm.simulation._kernels`.
+"""[simulation] Plain NumPy/Python closed loop: the same composition as the compiled loop, through the parts' Python steps.
 
 Written independently of the compiled loop (plain loops over samples, NumPy
-linear algebra, the control blocks of :mod:`flexarm.control._reference`), for
-the tests: the two must agree to 1e-9.  It can also integrate the plant between
-control instants with a tight-tolerance variable-step solver (DOP853), which
-gives the reference solution of the *same* sampled-data loop used to measure
-the RK4 error.
+linear algebra, each part's ``python_step``), for the tests -- the two agree to
+1e-9 -- and as the *slow path*: a controller with a part that has no compiled
+step runs here (:func:`flexarm.simulate` warns).  It can also integrate the
+plant between control instants with a tight-tolerance variable-step solver
+(DOP853), which gives the reference solution of the *same* sampled-data loop
+used to measure the RK4 error.
 """
 
 from __future__ import annotations
@@ -13,14 +14,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from ..control.contract import BUS_FIELDS, Bus
 from ..model import _reference as _dynamics_reference
-from ..control import _reference as cref
 
-__all__ = ["simulate_reference"]
-
-
-def _td_step(state, u, r, h0, h):
-    return np.array(cref.td_step_ref(float(state[0]), float(state[1]), float(u), r, h0, h))
+__all__ = ["simulate_reference", "run_reference"]
 
 
 def _limit(cmd, prev, tau_max, step_max):
@@ -37,8 +34,82 @@ def _rk4(f, x, xd, dt):
     return x + dt / 6 * (v1 + 2 * v2 + 2 * v3 + v4), xd + dt / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
 
 
-def simulate_reference(setup, dynamics="compiled", integrator="rk4", rtol=1e-11, atol=1e-12):
-    """Run the loop described by a :class:`flexarm.simulation.LoopSetup` in plain Python.
+def new_bus(n, nq):
+    """A :class:`flexarm.controllers.Bus` of zero arrays for ``n`` joints and ``nq`` design-model coordinates."""
+    Nd = n + nq
+    shapes = {"(n, 3)": (n, 3), "(n,)": (n,), "(nq,)": (nq,), "(Nd, Nd)": (Nd, Nd), "(Nd,)": (Nd,)}
+    return Bus(*(np.zeros(shapes[s]) for _, s, _ in BUS_FIELDS))
+
+
+def controller_update(setup, bus, parts, k_ctrl, t):
+    """One control instant of ``setup``'s controller on ``bus`` (measurements and ``ref`` already set).
+
+    Runs the parts' Python steps in the order of :mod:`flexarm.control.contract`, the design-model
+    evaluation, the actuator model and the ESO-input bookkeeping, exactly as the compiled loop.
+    ``parts`` are the run's part arrays (tuples, updated in place).  Returns 0 or the failure status.
+    """
+    ctrl = setup.controller
+    design = ctrl.design_arm
+    ipar, fpar = setup.arg("ipar"), setup.arg("fpar")
+    act_on, aware, needs = bool(ipar[3]), bool(ipar[4]), bool(ipar[6])
+    Tc = fpar[1]
+    tau_max, tau_rate = setup.arg("tau_max"), setup.arg("tau_rate")
+    n = bus.v.shape[0]
+    roles = ctrl.parts
+    j = 0
+
+    def run(j):
+        role, part = roles[j]
+        return bool(part.python_step(k_ctrl, t, bus, *parts[j]))
+
+    if not run(0):
+        return 10
+    bus.xhat[:, 0] = bus.theta_m
+    bus.xhat[:, 1] = bus.dtheta_m
+    bus.xhat[:, 2] = 0.0
+    bus.dq_hat[:] = bus.dq_m
+    j = 1
+    while roles[j][0] == "estimator":
+        if not run(j):
+            return 10 + j
+        j += 1
+    if needs:
+        xs = design.configuration(bus.theta_m)
+        vs = design.configuration(bus.xhat[:, 1])
+        bus.M[:] = design.mass_matrix(xs)
+        bus.H[:] = design.bias_forces(xs, vs)
+    if not run(j):  # slow law
+        return 10 + j
+    dec = j + 1
+    if not run(dec):
+        return 10 + dec
+    shortfall = np.zeros(n)
+    if aware:
+        limited = _limit(bus.tau_s, bus.tau, tau_max, tau_rate * Tc)
+        shortfall = limited - bus.tau_s
+        bus.tau_s[:] = limited
+    if not run(dec + 1):  # fast law
+        return 11 + dec
+    cmd = bus.tau_s + bus.tau_f
+    applied = _limit(cmd, bus.tau, tau_max, tau_rate * Tc) if act_on else cmd
+    bus.tau[:] = applied
+    bus.u_prev[:] = bus.v
+    if aware:
+        dtau = shortfall + applied - cmd
+        if not ctrl.decoupling.python_inverse(k_ctrl, t, bus, dtau, *parts[dec]):
+            return 30
+        bus.u_prev[:] = bus.u_prev + dtau
+    return 0
+
+
+def run_reference(setup, dynamics="compiled", integrator="rk4", rtol=1e-11, atol=1e-12):
+    """Run the loop of a :class:`flexarm.simulation.LoopSetup` in plain Python.
+
+    Returns ``(status, step, x, xd, outputs)`` as the compiled loop (status codes of
+    :mod:`flexarm.simulation._kernels`), ``outputs`` a dict of the saved rows: ``t, x, xd,
+    td`` (shaped reference r), ``tau_s, tau_f, tau`` (applied), ``theta_m, q_m``
+    (measured), ``signals`` (the parts' recorded signals by name) and ``eso`` if an
+    estimator records one.
 
     Parameters
     ----------
@@ -49,27 +120,17 @@ def simulate_reference(setup, dynamics="compiled", integrator="rk4", rtol=1e-11,
         reference :func:`flexarm.model._reference.accelerations`.
     integrator : {"rk4", "dop853"}
         Fixed-step RK4 (as the compiled loop) or DOP853 between control instants.
-
-    Returns
-    -------
-    dict of arrays: ``t, x, xd, td, eso, tau_s, tau_f, tau`` (applied), ``theta_m, q_m`` (measured) at the
-    saved instants.
     """
     a = setup.arg
-    d_stiff_inv, Cq, ipar, fpar = a("d_stiff_inv"), a("Cq"), a("ipar"), a("fpar")
-    kp, kd, tkp, tkd, ap, dp, ad, dd, td_par = (a(k) for k in ("kp", "kd", "tkp", "tkd", "ap", "dp", "ad", "dd", "td_par"))
-    eso_Phi, eso_Gamma, eso_gain, eso_b0, eso_x0 = (a(k) for k in ("eso_Phi", "eso_Gamma", "eso_gain", "eso_b0", "eso_x0"))
-    Kf_table, ref_pos, ref_vel, ref_acc = a("Kf_table"), a("ref_pos"), a("ref_vel"), a("ref_acc")
-    x0, xd0, dt, n_steps, control_every, save_every = (a(k) for k in ("x", "xd", "dt", "n_steps", "control_every",
-                                                                      "save_every"))
-    noise_theta, noise_q, tau_max, tau_rate = a("noise_theta"), a("noise_q"), a("tau_max"), a("tau_rate")
+    Cq, ipar, fpar, ref = a("Cq"), a("ipar"), a("fpar"), a("ref")
+    x0, xd0, limits = a("x"), a("xd"), a("limits")
+    noise_theta, noise_q = a("noise_theta"), a("noise_q")
+    n_steps, control_every, save_every, _, _, delay, _ = (int(v) for v in ipar)
+    dt, Tc, quantum, rate_limit = fpar
     plant = setup.plant
     design = setup.controller.design_arm
     n = plant.n_joints
     nqd = design.n_modes
-    slow_kind, fb_kind, eso_kind, use_fast, use_blc, rate_kind, eso_input, act_on, delay = (int(v) for v in ipar)
-    Tc, mu, rtd_r, rtd_h0, quantum = fpar
-    history = []  # measurements of past control instants (for the delay)
     if dynamics == "compiled":
         def acc(x, xd, tau):
             return plant.accelerations(x, xd, tau)
@@ -78,23 +139,27 @@ def simulate_reference(setup, dynamics="compiled", integrator="rk4", rtol=1e-11,
             return _dynamics_reference.accelerations(plant, x, xd, tau)
     else:
         raise ValueError(f"dynamics = {dynamics!r} must be 'compiled' or 'numpy'")
+    if integrator not in ("rk4", "dop853"):
+        raise ValueError(f"integrator = {integrator!r} must be 'rk4' or 'dop853'")
+    parts = [list(p) for p in setup.fresh_part_arrays()]
+    bus = new_bus(n, nqd)
     x = np.array(x0, dtype=float)
     xd = np.array(xd0, dtype=float)
-    td1 = np.array([[ref_pos[0, i], 0.0] for i in range(n)])
-    td2 = np.zeros((n, 2))
-    eso = np.array(eso_x0, dtype=float)
-    u_prev = np.zeros(n)
-    y_prev = x[:n].copy()
-    qtd = np.zeros((nqd, 2))
-    qtd[:, 0] = Cq @ x[n:]
-    tau = np.zeros(n)
-    tau_s = np.zeros(n)
-    tau_f = np.zeros(n)
-    td_out = np.zeros((n, 3))
-    rows = {k: [] for k in ("t", "x", "xd", "td", "eso", "tau_s", "tau_f", "tau", "theta_m", "q_m")}
+    history = []  # measurements of past control instants (for the delay)
+    keys = ("t", "x", "xd", "td", "tau_s", "tau_f", "tau", "theta_m", "q_m")
+    rows = {k: [] for k in keys}
+    sig_rows = {name: [] for name, _, _ in setup.signals}
+    names = [list(p) for p in setup.part_arrays]
     k_ctrl = 0
-    theta = x[:n].copy()
-    q_meas = Cq @ x[n:]
+    status, step = 0, n_steps
+
+    def finish():
+        out = {k: np.array(v) for k, v in rows.items()}
+        out["signals"] = {k: np.array(v) for k, v in sig_rows.items()}
+        if "eso" in out["signals"]:
+            out["eso"] = out["signals"]["eso"]
+        return out
+
     for k in range(n_steps + 1):
         if k % control_every == 0:
             # sensors: quantise, add noise, delay (flexarm.simulation.sensing)
@@ -107,105 +172,47 @@ def simulate_reference(setup, dynamics="compiled", integrator="rk4", rtol=1e-11,
             if noise_q.shape[0]:
                 q_meas = q_meas + noise_q[k_ctrl]
             history.append((theta, xd[:n].copy(), q_meas, Cq @ xd[n:]))
-            theta, dtheta_meas, q_meas, dq_true = history[max(k_ctrl - delay, 0)]
-            if slow_kind == 0:
-                rate = np.zeros(n)
-                for i in range(n):
-                    td1[i] = _td_step(td1[i], ref_pos[k_ctrl, i], td_par[i, 0], td_par[i, 1], Tc)
-                    td2[i] = _td_step(td2[i], td1[i, 1], td_par[i, 2], td_par[i, 3], Tc)
-                    if eso_kind == 0:
-                        xbar = eso_Phi[i] @ eso[i] + eso_Gamma[i] * u_prev[i]
-                        eso[i] = xbar + eso_gain[i] * (theta[i] - xbar[0])
-                    else:
-                        e = y_prev[i] - eso[i, 0]
-                        der = np.append(eso[i, 1:], 0.0) + eso_gain[i] * e
-                        der[1] += eso_b0[i] * u_prev[i]
-                        eso[i] = eso[i] + Tc * der
-                    y_prev[i] = theta[i]
-                    rate[i] = eso[i, 1]
-                td_out = np.stack([td1[:, 0], td1[:, 1], td2[:, 1]], axis=1)
-            else:
-                rate = dtheta_meas.copy()
-                td_out = np.stack([ref_pos[k_ctrl], ref_vel[k_ctrl], ref_acc[k_ctrl]], axis=1)
-            xs = design.configuration(theta)
-            vs = design.configuration(rate)
-            M = design.mass_matrix(xs)
-            H = design.bias_forces(xs, vs)
-            if slow_kind == 0:
-                u = np.empty(n)
-                for i in range(n):
-                    ep = td_out[i, 0] - eso[i, 0]
-                    ed = td_out[i, 1] - eso[i, 1]
-                    ff = td_out[i, 2] - eso[i, 2]
-                    if fb_kind == 0:
-                        u[i] = ff + kd[i] * ed + kp[i] * ep
-                    else:
-                        u[i] = ff + kp[i] * cref.fal_ref(ep, ap[i], dp[i]) + kd[i] * cref.fal_ref(ed, ad[i], dd[i])
-                tau_s = M[:n, :n] @ u
-                u_prev = u.copy()
-            else:
-                tau_s = tkp * (ref_pos[k_ctrl] - theta) + tkd * (ref_vel[k_ctrl] - dtheta_meas)
-            aware = act_on and eso_input == 0
-            if aware:
-                # limit-aware controller: slow torque limited before the BLC uses it
-                limited = _limit(tau_s, tau, tau_max, tau_rate * Tc)
-                shortfall = limited - tau_s
-                tau_s = limited
-            tau_f = np.zeros(n)
-            if use_fast:
-                if rate_kind == 0:
-                    for j in range(nqd):
-                        qtd[j] = _td_step(qtd[j], q_meas[j], rtd_r, rtd_h0, Tc)
-                    dq_est = qtd[:, 1].copy()
-                else:
-                    dq_est = dq_true
-                qs = np.zeros(nqd)
-                if use_blc:
-                    theta_dd_s = np.linalg.solve(M[:n, :n], tau_s - H[:n])
-                    qs = -d_stiff_inv @ (M[n:, :n] @ theta_dd_s + H[n:])
-                G = Kf_table.shape[0]
-                if G == 1:
-                    Kf = Kf_table[0]
-                else:
-                    pos = (theta[1] % (2 * np.pi)) / (2 * np.pi) * G
-                    g0 = int(np.floor(pos)) % G
-                    w = pos - np.floor(pos)
-                    Kf = (1 - w) * Kf_table[g0] + w * Kf_table[(g0 + 1) % G]
-                tau_f = -Kf @ np.concatenate([(q_meas - qs) / mu**2, dq_est / mu])
-            cmd = tau_s + tau_f
-            if act_on:
-                # actuators: rate limit then saturation (flexarm.simulation.actuation)
-                applied = _limit(cmd, tau, tau_max, tau_rate * Tc)
-                if aware and slow_kind == 0:
-                    # ESO input: the virtual control actually applied, M_tt^-1 (tau_a - tau_f)
-                    u_prev = u_prev + np.linalg.solve(M[:n, :n], shortfall + applied - cmd)
-                tau = applied
-            else:
-                tau = cmd
+            bus.theta_m[:], bus.dtheta_m[:], bus.q_m[:], bus.dq_m[:] = history[max(k_ctrl - delay, 0)]
+            bus.ref[:] = ref[k_ctrl]
+            st = controller_update(setup, bus, parts, k_ctrl, k * dt)
+            if st:
+                return st, k, x, xd, finish()
             k_ctrl += 1
         if k % save_every == 0:
-            rows["t"].append(k * dt)
-            rows["x"].append(x.copy())
-            rows["xd"].append(xd.copy())
-            rows["td"].append(np.array(td_out))
-            rows["eso"].append(eso.copy())
-            rows["tau_s"].append(np.array(tau_s))
-            rows["tau_f"].append(np.array(tau_f))
-            rows["tau"].append(np.array(tau))
-            rows["theta_m"].append(np.array(theta))
-            rows["q_m"].append(np.array(q_meas))
+            for key, val in (("t", k * dt), ("x", x), ("xd", xd), ("td", bus.r), ("tau_s", bus.tau_s),
+                             ("tau_f", bus.tau_f), ("tau", bus.tau), ("theta_m", bus.theta_m), ("q_m", bus.q_m)):
+                rows[key].append(np.array(val, dtype=float))
+            for name, j, key in setup.signals:
+                sig_rows[name].append(np.array(parts[j][names[j].index(key)]))
         if k == n_steps:
             break
-        if integrator == "rk4":
-            x, xd = _rk4(lambda a, b: acc(a, b, tau), x, xd, dt)
-        elif integrator == "dop853":
-            N = x.size
-            held = tau.copy()
-            sol = solve_ivp(lambda t, y: np.concatenate([y[N:], acc(y[:N], y[N:], held)]), (0.0, dt),
-                            np.concatenate([x, xd]), method="DOP853", rtol=rtol, atol=atol)
-            x, xd = sol.y[:N, -1].copy(), sol.y[N:, -1].copy()
-        else:
-            raise ValueError(f"integrator = {integrator!r} must be 'rk4' or 'dop853'")
+        try:
+            if integrator == "rk4":
+                x, xd = _rk4(lambda u, w: acc(u, w, bus.tau), x, xd, dt)
+            else:
+                N = x.size
+                held = bus.tau.copy()
+                sol = solve_ivp(lambda t, y: np.concatenate([y[N:], acc(y[:N], y[N:], held)]), (0.0, dt),
+                                np.concatenate([x, xd]), method="DOP853", rtol=rtol, atol=atol)
+                x, xd = sol.y[:N, -1].copy(), sol.y[N:, -1].copy()
+        except FloatingPointError:
+            return 3, k + 1, x, xd, finish()
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(xd))):
-            raise FloatingPointError(f"reference loop diverged at t = {(k + 1) * dt:.6g} s")
-    return {k: np.array(v) for k, v in rows.items()}
+            return 1, k + 1, x, xd, finish()
+        if np.any(np.abs(x) > limits) or np.any(np.abs(xd) > rate_limit):
+            return 2, k + 1, x, xd, finish()
+    return status, step, x, xd, finish()
+
+
+def simulate_reference(setup, dynamics="compiled", integrator="rk4", rtol=1e-11, atol=1e-12):
+    """Run the loop of ``setup`` in plain Python and return the saved rows (see :func:`run_reference`).
+
+    Raises ``FloatingPointError`` if the run diverges (the compiled loop's statuses 1-3) and
+    ``RuntimeError`` if a part fails.
+    """
+    status, step, _, _, out = run_reference(setup, dynamics, integrator, rtol, atol)
+    if status in (1, 2, 3):
+        raise FloatingPointError(f"reference loop diverged at t = {step * setup.dt:.6g} s (status {status})")
+    if status:
+        raise RuntimeError(f"reference loop stopped at step {step}: controller status {status}")
+    return out

@@ -1,16 +1,22 @@
 """[simulation] Closed-loop simulation: the one entry point :func:`simulate` (section 4.1 setup).
 
 The plant is the full assumed-modes model (Eq. 1) integrated by fixed-step
-classical RK4 (default 0.5 ms, the paper's sampling time); the controller runs
-once per control period (``control_every`` integration steps) and its torque
-is held in between (zero-order hold).  The whole loop is compiled
-(:mod:`flexarm.simulation._kernels`); :mod:`flexarm.simulation._reference`
-keeps a plain-Python loop of the same maths for tests.
+classical RK4 (default 0.5 ms, the paper's sampling time); the controller -- any
+:class:`flexarm.controllers.Controller`, a composition of parts on the contract of
+:mod:`flexarm.control.contract` -- runs once per control period (``control_every``
+integration steps) and its torque is held in between (zero-order hold).  The
+whole loop is compiled: generated for the composition by
+:mod:`flexarm.simulation._loopgen` around the controller-independent kernels of
+:mod:`flexarm.simulation._kernels`, and cached on disk.
+:mod:`flexarm.simulation._reference` runs the same composition through the parts'
+plain-Python steps (the tests' reference, and the slow path for parts without a
+compiled step).
 """
 
 from __future__ import annotations
 
 import json
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,11 +27,11 @@ from . import _kernels as _sk
 from .._validation import integer_at_least, positive
 from .actuation import Actuators
 from .sensing import Sensors
-from ..control import LinearESO
 from .results import SimulationResult
 from ..control.trajectories import Trajectory
 
-__all__ = ["simulate", "SimulationDiverged", "measurement_matrix", "LoopSetup", "LOOP_ARGUMENTS", "prepare", "run_compiled"]
+__all__ = ["simulate", "SimulationDiverged", "measurement_matrix", "LoopSetup", "LOOP_ARGUMENTS", "OUTPUTS", "prepare",
+           "run_compiled", "compiled_loop_for", "status_message"]
 
 
 class SimulationDiverged(FloatingPointError):
@@ -65,21 +71,24 @@ def measurement_matrix(design, plant) -> np.ndarray:
     return C
 
 
-#: Names of the arguments of the compiled loop :func:`flexarm.simulation._kernels.closed_loop_k`, in order.
+#: Names of the arguments of the generated loop (:mod:`flexarm.simulation._loopgen`), in order.
 LOOP_ARGUMENTS = (
-    "plant", "p_stiff", "design", "d_stiff_inv", "Cq", "ipar", "fpar", "kp", "kd", "tkp", "tkd", "ap", "dp", "ad", "dd",
-    "td_par", "eso_Phi", "eso_Gamma", "eso_gain", "eso_b0", "eso_x0", "Kf_table", "ref_pos", "ref_vel", "ref_acc", "x",
-    "xd", "dt", "n_steps", "control_every", "save_every", "limits", "rate_limit", "noise_theta", "noise_q", "tau_max",
-    "tau_rate", "out_t", "out_x", "out_xd", "out_td", "out_eso", "out_taus", "out_tauf", "out_tau", "out_thm", "out_qm",
+    "plant", "p_stiff", "design", "Cq", "ipar", "fpar", "ref", "x", "xd", "limits", "noise_theta", "noise_q", "tau_max",
+    "tau_rate", "outs", "parts", "sig_src", "sig_out",
 )
+#: The output arrays (``outs``), in order.
+OUTPUTS = ("out_t", "out_x", "out_xd", "out_r", "out_taus", "out_tauf", "out_tau", "out_thm", "out_qm")
 
 
 @dataclass(frozen=True)
 class LoopSetup:
-    """Everything the compiled loop needs, in arrays (built by :func:`prepare`).
+    """Everything a closed-loop run needs, in arrays (built by :func:`prepare`).
 
-    ``args`` is the argument tuple of the compiled loop, in the order of
-    :data:`LOOP_ARGUMENTS`; :meth:`arg` fetches one by name.
+    ``args`` is the argument tuple of the generated loop, in the order of
+    :data:`LOOP_ARGUMENTS`; :meth:`arg` fetches one by name, :meth:`output` one
+    output array.  ``part_arrays`` holds, per part in execution order, the dict of
+    its arrays as built for the run (the loops work on copies, so a setup can be
+    run again); ``signals`` the recorded part signals ``(name, slot, array name)``.
     """
 
     args: tuple
@@ -94,29 +103,70 @@ class LoopSetup:
     save_every: int
     sensors: Sensors = Sensors()
     actuators: Actuators = Actuators()
+    part_arrays: tuple = ()
+    signals: tuple = ()
+    context: object = None
 
     def arg(self, name: str):
         """The loop argument called ``name`` (see :data:`LOOP_ARGUMENTS`)."""
         return self.args[LOOP_ARGUMENTS.index(name)]
+
+    def output(self, name: str):
+        """The output array ``name`` (see :data:`OUTPUTS`)."""
+        return self.arg("outs")[OUTPUTS.index(name)]
+
+    def fresh_part_arrays(self) -> tuple:
+        """Copies of every part's arrays (the initial state of a run), per part a tuple in step order."""
+        return tuple(tuple(a.copy() for a in arrs.values()) for arrs in self.part_arrays)
 
 
 def _design_tuple(arm):
     return tuple(arm.arrays.dynamics_args())
 
 
+def _part_arrays(role, part, ctx):
+    """A part's arrays for a run, checked: a dict of str -> float64/int64 arrays, copied C-contiguous."""
+    arrs = part.arrays(ctx)
+    if not isinstance(arrs, dict):
+        raise TypeError(f"{role} part {part.label}: arrays(ctx) must return a dict {{name: array}}, got "
+                        f"{type(arrs).__name__}")
+    out = {}
+    for name, a in arrs.items():
+        if not isinstance(name, str) or not name.isidentifier():
+            raise TypeError(f"{role} part {part.label}: array names must be identifiers, got {name!r}")
+        arr = np.asarray(a)
+        if arr.dtype not in (np.float64, np.int64):
+            raise TypeError(f"{role} part {part.label}: array {name!r} must be float64 or int64, got {arr.dtype}")
+        out[name] = np.array(arr, order="C", copy=True)
+    for key in part.state_arrays:
+        if key not in out:
+            raise TypeError(f"{role} part {part.label}: state array {key!r} is not among its arrays {list(out)}")
+    for sig, key in part.signals.items():
+        if key not in out or out[key].dtype != np.float64:
+            raise TypeError(f"{role} part {part.label}: signal {sig!r} must name one of its float64 arrays, got {key!r}")
+    return out
+
+
 def prepare(arm, controller, trajectory, duration, dt=5e-4, plant=None, control_every=1, save_every=1, x0=None, xd0=None,
             divergence_limit=None, sensors=None, actuators=None) -> LoopSetup:
     """Validate inputs and build the arrays of a closed-loop run (no simulation)."""
-    from ..control.composite import CompositeController
+    from ..control.contract import Controller, RunContext
+    from ..model.arm import FlexibleArm
 
+    if not isinstance(arm, FlexibleArm):
+        raise TypeError(f"arm must be a flexarm.FlexibleArm, got {type(arm).__name__}")
+    if plant is not None and not isinstance(plant, FlexibleArm):
+        raise TypeError(f"plant must be a flexarm.FlexibleArm or None (the arm itself), got {type(plant).__name__} "
+                        f"{plant!r}" + (": build it, e.g. flexarm.cases.liu2018()" if isinstance(plant, str) else ""))
     sensors = Sensors() if sensors is None else sensors
     actuators = Actuators() if actuators is None else actuators
     if not isinstance(sensors, Sensors):
         raise ValueError(f"sensors must be a flexarm.simulation.sensing.Sensors, got {type(sensors).__name__}")
     if not isinstance(actuators, Actuators):
         raise ValueError(f"actuators must be a flexarm.simulation.actuation.Actuators, got {type(actuators).__name__}")
-    if not isinstance(controller, CompositeController):
-        raise ValueError(f"controller must be built by flexarm.controllers.from_paper, got {type(controller).__name__}")
+    if not isinstance(controller, Controller):
+        raise ValueError(f"controller must be a flexarm.controllers.Controller (from_paper, build or composed from "
+                         f"parts), got {type(controller).__name__}")
     if not isinstance(trajectory, Trajectory):
         raise ValueError(f"trajectory must be a flexarm.trajectories.Trajectory, got {type(trajectory).__name__}")
     plant = arm if plant is None else plant
@@ -141,73 +191,48 @@ def prepare(arm, controller, trajectory, duration, dt=5e-4, plant=None, control_
         x = plant.configuration(trajectory.initial)
     else:
         x = np.array(x0, dtype=float)
-        if x.shape != (Np,):
-            raise ValueError(f"x0 must have shape ({Np},), got {x.shape}")
+        if x.shape != (Np,) or not np.all(np.isfinite(x)):
+            raise ValueError(f"x0 must be {Np} finite numbers (shape ({Np},)), got shape {x.shape}")
     xd = np.zeros(Np) if xd0 is None else np.array(xd0, dtype=float)
-    if xd.shape != (Np,):
-        raise ValueError(f"xd0 must have shape ({Np},), got {xd.shape}")
-    # reference at the control instants
+    if xd.shape != (Np,) or not np.all(np.isfinite(xd)):
+        raise ValueError(f"xd0 must be {Np} finite numbers (shape ({Np},)), got shape {xd.shape}")
+    # reference at the control instants: (instants, n, [angle, rate, acceleration])
     n_ctrl = n_steps // control_every + 1
-    ref_pos, ref_vel, ref_acc = (np.ascontiguousarray(a) for a in trajectory.evaluate(np.arange(n_ctrl) * Tc))
-    # ESO matrices per joint
-    ne = 2 + controller.eso_extended_states
-    eso_Phi = np.zeros((n, ne, ne))
-    eso_Gamma = np.zeros((n, ne))
-    eso_gain = np.zeros((n, ne))
-    eso_b0 = np.ones(n)
-    for i in range(n):
-        obs = LinearESO(omega0=controller.eso_omega0[i], dt=Tc, extended_states=controller.eso_extended_states,
-                        discretization=controller.eso_discretization)
-        disc = obs.discrete()
-        if controller.eso_discretization == "zoh":
-            eso_Phi[i], eso_Gamma[i], eso_gain[i] = disc
-        else:
-            eso_gain[i], eso_b0[i] = disc[0], disc[1]
-    eso_x0 = np.zeros((n, ne))
-    eso_x0[:, 0] = x[:n]
-    td_par = np.array([controller.td_r1, controller.td_h10, controller.td_r2, controller.td_h20]).T.copy()
-    ipar = np.array([
-        0 if controller.slow_law == "adrc" else 1,
-        0 if controller.feedback == "pd" else 1,
-        0 if controller.eso_discretization == "zoh" else 1,
-        int(controller.fast), int(controller.boundary_layer_correction),
-        0 if controller.rate_source == "td" else 1,
-        0 if controller.eso_input == "applied" else 1,
-        0 if actuators.ideal else 1,
-        sensors.delay,
-    ], dtype=np.int64)
-    h0 = controller.rate_td_h0 if controller.rate_td_h0 is not None else Tc
-    fpar = np.array([Tc, controller.mu, controller.rate_td_r, h0, sensors.angle_quantum])
-    noise_theta, noise_q = sensors.noise(n_ctrl, n, design.n_modes)
-    tau_max, tau_rate = actuators.arrays(n)
-    K_table = controller.K_f_schedule if controller.K_f_schedule is not None else controller.K_f[None]
-    nd = design.n_joints
-    Kd = design.arrays.stiff[nd:, nd:]
-    d_stiff_inv = np.linalg.inv(Kd)
+    ref = np.ascontiguousarray(np.stack(trajectory.evaluate(np.arange(n_ctrl) * Tc), axis=-1))
     Cq = measurement_matrix(design, plant)
+    nqd = design.n_modes
+    ctx = RunContext(design_arm=design, control_period=Tc, dt=dt, n_joints=n, n_modes=nqd, theta0=x[:n].copy(),
+                     q0=Cq @ x[n:], reference0=ref[0].copy())
+    part_arrays = tuple(_part_arrays(role, part, ctx) for role, part in controller.parts)
+    act_on = not actuators.ideal
+    aware = act_on and controller.eso_input == "applied"
+    ipar = np.array([n_steps, control_every, save_every, int(act_on), int(aware), sensors.delay,
+                     int(controller.needs_design_model)], dtype=np.int64)
+    noise_theta, noise_q = sensors.noise(n_ctrl, n, nqd)
+    tau_max, tau_rate = actuators.arrays(n)
     if divergence_limit is None:
         lengths = np.array([link.length for link in plant.links])
         limits = np.concatenate([np.full(n, 1.0e3), np.repeat(lengths, plant.modes)])
-        rate_limit = 1.0e7
     else:
         limits = np.full(Np, positive("divergence_limit", divergence_limit))
-        rate_limit = 1.0e7
+    rate_limit = 1.0e7
+    fpar = np.array([dt, Tc, sensors.angle_quantum, rate_limit])
     n_saved = n_steps // save_every + 1
     T = lambda *shape: np.zeros(shape)  # noqa: E731
-    nqd = design.n_modes
-    outs = (T(n_saved), T(n_saved, Np), T(n_saved, Np), T(n_saved, n, 3), T(n_saved, n, ne), T(n_saved, n), T(n_saved, n),
+    outs = (T(n_saved), T(n_saved, Np), T(n_saved, Np), T(n_saved, n, 3), T(n_saved, n), T(n_saved, n),
             T(n_saved, n), T(n_saved, n), T(n_saved, nqd))
-    f = lambda v: np.asarray(v, dtype=float)  # noqa: E731
+    signals, sig_out = [], []
+    for j, ((role, part), arrs) in enumerate(zip(controller.parts, part_arrays)):
+        for sig_name, key in part.signals.items():
+            signals.append((sig_name, j, key))
+            sig_out.append(T(n_saved, arrs[key].size))
     args = (
-        _design_tuple(plant), plant.arrays.stiff, _design_tuple(design), d_stiff_inv, Cq, ipar, fpar,
-        f(controller.kp), f(controller.kd), f(controller.torque_kp), f(controller.torque_kd), f(controller.alpha_p),
-        f(controller.delta_p), f(controller.alpha_d), f(controller.delta_d), td_par, eso_Phi, eso_Gamma, eso_gain,
-        eso_b0, eso_x0, np.ascontiguousarray(K_table), ref_pos, ref_vel, ref_acc, x, xd, dt, n_steps,
-        control_every, save_every, limits, rate_limit, noise_theta, noise_q, tau_max, tau_rate, *outs,
+        _design_tuple(plant), plant.arrays.stiff, _design_tuple(design), Cq, ipar, fpar, ref, x, xd, limits,
+        noise_theta, noise_q, tau_max, tau_rate, outs, None, None, tuple(sig_out),
     )
     return LoopSetup(args=args, n_steps=n_steps, n_saved=n_saved, control_period=Tc, plant=plant, controller=controller,
                      trajectory=trajectory, dt=dt, control_every=control_every, save_every=save_every,
-                     sensors=sensors, actuators=actuators)
+                     sensors=sensors, actuators=actuators, part_arrays=part_arrays, signals=tuple(signals), context=ctx)
 
 
 @njit(cache=True)
@@ -224,30 +249,48 @@ def _kinematics_rows(X, nmodes, off, length, tip, slope, tips_out, defl_out):
             defl_out[r, i] = d
 
 
-def _build_result(setup: LoopSetup, rows: int) -> SimulationResult:
-    (out_t, out_x, out_xd, out_td, out_eso, out_taus, out_tauf, out_tau, out_thm,
-     out_qm) = (setup.arg(k) for k in LOOP_ARGUMENTS[-10:])
+def _build_result(setup: LoopSetup, rows: int, outputs=None) -> SimulationResult:
+    """The :class:`SimulationResult` of the first ``rows`` saved rows (outputs of ``setup``, or ``outputs``:
+    a dict from the reference loop)."""
+    if outputs is None:
+        out = dict(zip(OUTPUTS, setup.arg("outs")))
+        sigs = {name: arr for (name, _, _), arr in zip(setup.signals, setup.arg("sig_out"))}
+    else:
+        out = {"out_t": outputs["t"], "out_x": outputs["x"], "out_xd": outputs["xd"], "out_r": outputs["td"],
+               "out_taus": outputs["tau_s"], "out_tauf": outputs["tau_f"], "out_tau": outputs["tau"],
+               "out_thm": outputs["theta_m"], "out_qm": outputs["q_m"]}
+        sigs = {name: outputs["signals"][name].reshape(outputs["signals"][name].shape[0], -1)
+                for name, _, _ in setup.signals}
     sl = slice(0, rows)
     plant = setup.plant
     n = plant.n_joints
-    X = np.ascontiguousarray(out_x[sl])
+    X = np.ascontiguousarray(out["out_x"][sl])
     a = plant.arrays
     tips = np.empty((rows, n, 2))
     defl = np.empty((rows, n))
     _kinematics_rows(X, a.nmodes, a.off, a.length, a.tip, a.slope, tips, defl)
-    t = out_t[sl].copy()
+    t = out["out_t"][sl].copy()
     theta_d = setup.trajectory.evaluate(t)[0]
     ctrl = setup.controller
-    adrc = ctrl.uses_adrc
+    from ..control.contract import NoPrefilter
+
+    shaped = not isinstance(ctrl.prefilter, NoPrefilter)
+    r = out["out_r"]
+    signals = {}
+    for (name, j, key), arr in zip(setup.signals, sigs.values()):
+        shape = setup.part_arrays[j][key].shape
+        signals[name] = arr[sl].reshape((rows, *shape))
+    eso = signals.pop("eso", None) if ctrl.uses_adrc else None
     return SimulationResult(
-        t=t, theta=X[:, :n], dtheta=out_xd[sl, :n], q=X[:, n:], dq=out_xd[sl, n:], theta_d=theta_d,
-        theta_d_hat=out_td[sl, :, 0] if adrc else None, dtheta_d_hat=out_td[sl, :, 1] if adrc else None,
-        ddtheta_d_hat=out_td[sl, :, 2] if adrc else None, eso=out_eso[sl] if adrc else None,
-        tau_s=out_taus[sl], tau_f=out_tauf[sl], tau_applied=out_tau[sl], theta_measured=out_thm[sl],
-        q_measured=out_qm[sl], design_mode_labels=ctrl.design_arm.coordinate_labels()[n:],
+        t=t, theta=X[:, :n], dtheta=out["out_xd"][sl, :n], q=X[:, n:], dq=out["out_xd"][sl, n:], theta_d=theta_d,
+        theta_d_hat=r[sl, :, 0] if shaped else None, dtheta_d_hat=r[sl, :, 1] if shaped else None,
+        ddtheta_d_hat=r[sl, :, 2] if shaped else None, eso=eso,
+        tau_s=out["out_taus"][sl], tau_f=out["out_tauf"][sl], tau_applied=out["out_tau"][sl],
+        theta_measured=out["out_thm"][sl], q_measured=out["out_qm"][sl],
+        design_mode_labels=ctrl.design_arm.coordinate_labels()[n:],
         tip_deflection=defl, end_effector=tips[:, -1, :],
         controller=ctrl.name, trajectory=setup.trajectory, dt=setup.dt, control_period=setup.control_period,
-        mode_labels=plant.coordinate_labels()[n:],
+        mode_labels=plant.coordinate_labels()[n:], signals=signals or None,
         attrs=_run_attrs(setup),
     )
 
@@ -255,7 +298,8 @@ def _build_result(setup: LoopSetup, rows: int) -> SimulationResult:
 def _run_attrs(setup: LoopSetup) -> dict:
     """Metadata of a run kept with its result (sensor and actuator settings included)."""
     plant, ctrl = setup.plant, setup.controller
-    attrs = {"plant_payload_kg": float(plant.links[-1].tip_mass), "mu_s": float(ctrl.mu)}
+    mu = getattr(ctrl, "mu", getattr(ctrl.fast_law, "mu", float("nan")))
+    attrs = {"plant_payload_kg": float(plant.links[-1].tip_mass), "mu_s": float(mu)}
     for key, val in setup.sensors.to_dict().items():
         attrs[f"sensors_{key}"] = "none" if val is None else val
     for key, val in setup.actuators.to_dict().items():
@@ -264,17 +308,50 @@ def _run_attrs(setup: LoopSetup) -> dict:
     return attrs
 
 
+def compiled_loop_for(setup: LoopSetup):
+    """The generated, compiled loop of ``setup``'s controller (:mod:`flexarm.simulation._loopgen`)."""
+    from . import _loopgen
+
+    plan = _loopgen.loop_plan(setup.controller, [tuple(a) for a in setup.part_arrays])
+    return _loopgen.compiled_loop(plan)
+
+
 def run_compiled(setup: LoopSetup):
     """Run the compiled loop of ``setup``; returns ``(status, step, x, xd)`` (final plant state).
 
-    The initial state in ``setup`` is not modified, so a setup can be run again.
+    The initial state in ``setup`` (plant and every part's arrays) is not modified, so
+    a setup can be run again.  Raises TypeError if a part has no compiled step.
     """
+    if not setup.controller.compiled:
+        missing = [f"{role} {p.label}" for role, p in setup.controller.parts if not p.has_compiled_step]
+        raise TypeError(f"part(s) {', '.join(missing) or 'decoupling inverse'} have no compiled step: use "
+                        "flexarm.simulate (which takes the slow path) or flexarm.simulation._reference")
+    loop = compiled_loop_for(setup)
     args = list(setup.args)
     ix, ixd = LOOP_ARGUMENTS.index("x"), LOOP_ARGUMENTS.index("xd")
     x, xd = args[ix].copy(), args[ixd].copy()
     args[ix], args[ixd] = x, xd
-    status, step = _sk.closed_loop_k(*args)
+    parts = setup.fresh_part_arrays()
+    args[LOOP_ARGUMENTS.index("parts")] = parts
+    # recorded signals: flat views of the run's part arrays
+    args[LOOP_ARGUMENTS.index("sig_src")] = tuple(parts[j][list(setup.part_arrays[j]).index(key)].reshape(-1)
+                                                  for _, j, key in setup.signals)
+    status, step = loop(*args)
     return int(status), int(step), x, xd
+
+
+def status_message(setup: LoopSetup, status: int) -> str:
+    """What a non-zero loop status means."""
+    if status in _sk.STATUS_MESSAGES:
+        return _sk.STATUS_MESSAGES[status]
+    parts = setup.controller.parts
+    if status == _sk.INVERSE_STATUS:
+        return f"the decoupling's inverse ({setup.controller.decoupling.label}) failed: {setup.controller.decoupling.failure}"
+    j = status - _sk.PART_STATUS
+    if 0 <= j < len(parts):
+        role, part = parts[j]
+        return f"the {role.replace('_', ' ')} ({part.label}) failed: {part.failure}"
+    return f"unknown status {status}"
 
 
 def simulate(arm, controller, trajectory, duration, dt=5e-4, plant=None, control_every=1, save_every=1, x0=None, xd0=None,
@@ -285,8 +362,12 @@ def simulate(arm, controller, trajectory, duration, dt=5e-4, plant=None, control
     ----------
     arm : FlexibleArm
         The arm (also the plant unless ``plant`` is given).
-    controller : CompositeController
-        From :func:`flexarm.controllers.from_paper`; it carries its own design model.
+    controller : flexarm.controllers.Controller
+        Any controller on the contract (:mod:`flexarm.control.contract`):
+        :func:`flexarm.controllers.from_paper`, :func:`flexarm.controllers.build` or
+        composed from parts; it carries its own design model.  If a part has no
+        compiled step the run goes through the plain-Python reference loop (a
+        :class:`flexarm.controllers.SlowPathWarning` says so; hundreds of times slower).
     trajectory : Trajectory
         Desired joint trajectory, e.g. :class:`flexarm.trajectories.Maneuver`.
     duration : float
@@ -318,7 +399,7 @@ def simulate(arm, controller, trajectory, duration, dt=5e-4, plant=None, control
 
     Raises
     ------
-    ValueError
+    ValueError, TypeError
         Bad input, before any work.
     SimulationDiverged
         If the state becomes non-finite or runaway; the message names the time
@@ -326,17 +407,29 @@ def simulate(arm, controller, trajectory, duration, dt=5e-4, plant=None, control
     """
     setup = prepare(arm, controller, trajectory, duration, dt, plant, control_every, save_every, x0, xd0, divergence_limit,
                     sensors, actuators)
-    status, step, x, xd = run_compiled(setup)
+    if setup.controller.compiled:
+        status, step, x, xd = run_compiled(setup)
+        outputs = None
+    else:
+        from ..control.contract import SlowPathWarning
+        from ._reference import run_reference
+
+        slow = [f"{role} {p.label}" for role, p in setup.controller.parts if not p.has_compiled_step]
+        warnings.warn(f"controller {setup.controller.name!r}: part(s) {', '.join(slow) or 'decoupling inverse'} have no "
+                      f"compiled step, so the whole loop runs in plain Python (flexarm.simulation._reference): the slow "
+                      f"path, some hundreds of times slower than the compiled loop; give every part a numba "
+                      f"compiled_step to run it compiled (docs/controllers.md)", SlowPathWarning, stacklevel=2)
+        status, step, x, xd, outputs = run_reference(setup)
     if status != 0:
         # rows saved before the step that failed: instants 0 .. step - 1
         rows = (step - 1) // setup.save_every + 1 if step > 0 else 1
-        partial = _build_result(setup, rows)
+        partial = _build_result(setup, rows, outputs)
         labels = setup.plant.coordinate_labels()
         worst = int(np.argmax(np.where(np.isfinite(x), np.abs(x), np.inf)))
         state = {lab: float(v) for lab, v in zip(labels, x)}
         raise SimulationDiverged(
-            f"simulation diverged at t = {step * setup.dt:.6g} s (step {step}): {_sk.STATUS_MESSAGES[int(status)]}; "
+            f"simulation diverged at t = {step * setup.dt:.6g} s (step {step}): {status_message(setup, status)}; "
             f"largest coordinate {labels[worst]} = {x[worst]:.6g}, largest rate {np.max(np.where(np.isfinite(xd), np.abs(xd), np.inf)):.6g}",
             time=step * setup.dt, state=state, partial=partial,
         )
-    return _build_result(setup, setup.n_saved)
+    return _build_result(setup, setup.n_saved, outputs)

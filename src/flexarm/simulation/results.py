@@ -29,6 +29,9 @@ name               shape         meaning (units)
                                  received them (m)
 ``tip_deflection`` (T, n)        tip deflection of each link (m)
 ``end_effector``   (T, 2)        end-effector position x, y (m)
+``signals``        {name: (T,..)} signals recorded by the controller's parts
+                                 (:attr:`flexarm.controllers.Part.signals`,
+                                 e.g. a part's state; ``eso`` goes to ``eso``)
 =================  ============  =====================================
 
 Modal coordinates are reported in m, which holds for dimensionless assumed
@@ -217,6 +220,7 @@ class SimulationResult:
         design_mode_labels: Sequence[str] | None = None,
         mode_labels: Sequence[str] | None = None,
         attrs: Mapping[str, Any] | None = None,
+        signals: Mapping[str, ArrayLike] | None = None,
     ) -> None:
         tt = self._array("t", t)
         if tt.ndim != 1 or tt.size == 0:
@@ -336,6 +340,17 @@ class SimulationResult:
         self.control_period = cp_f
         self.mode_labels = labels
         self.attrs = self._check_attrs(attrs)
+        self.signals = {}
+        if signals is not None:
+            if not isinstance(signals, Mapping):
+                raise ValueError(f"signals must be a dict {{name: array}}; got {type(signals).__name__}")
+            for key, val in signals.items():
+                if not isinstance(key, str) or not key.isidentifier():
+                    raise ValueError(f"signals keys must be identifiers; got {key!r}")
+                arr = self._array(f"signals[{key!r}]", val)
+                if arr.ndim < 1 or arr.shape[0] != T:
+                    raise ValueError(f"signals[{key!r}] must have {T} rows (one per sample); got shape {arr.shape}")
+                self.signals[key] = _read_only(arr)
 
     # ------------------------------------------------------------------
     # validation helpers
@@ -508,6 +523,10 @@ class SimulationResult:
             "n_eso_states": k,
         }
         attrs.update(self.attrs)
+        for key, arr in self.signals.items():
+            dims = ("time",) + tuple(f"signal_{key}_{d}" for d in range(1, arr.ndim))
+            data_vars[f"signal_{key}"] = xr.Variable(dims, np.array(arr), {"units": "part-defined",
+                                                                          "long_name": f"controller part signal {key}"})
         return xr.Dataset(data_vars=data_vars, coords=coords, attrs=attrs)
 
     @classmethod
@@ -576,6 +595,8 @@ class SimulationResult:
             control_period=float(ds.attrs["control_period"]),
             mode_labels=labels,
             attrs=user_attrs,
+            signals={str(v)[len("signal_"):]: np.asarray(ds[v].values, dtype=np.float64)
+                     for v in ds.data_vars if str(v).startswith("signal_")} or None,
         )
 
     def to_pandas(self) -> "pd.DataFrame":
@@ -586,7 +607,8 @@ class SimulationResult:
         ddtheta_d_hat_i``, the mode labels (``q11, q12, ...``), their rates
         (``dq11, ...``), ``eso_i_j``, ``tau_s_i, tau_f_i, tip_deflection_i,
         ee_x, ee_y``.  Units are those of :data:`VARIABLES` (not stored in
-        the table).
+        the table).  Part signals (:attr:`signals`) are not in the table
+        (they are in :meth:`to_xarray` and the NetCDF file).
 
         Returns
         -------

@@ -1,0 +1,255 @@
+"""[simulation] The compiled closed loop of a controller composition, generated and cached on disk.
+
+For a :class:`flexarm.controllers.Controller` the loop is generated as Python
+source in which every part's compiled step is called directly (numba then
+compiles the whole loop as one function: the parts' code is linked in and can
+be inlined; no indirection at run time), ``exec``-ed with this file as its
+source file (past its last line) and compiled with ``numba.njit(cache=True)``:
+numba's on-disk cache then holds it across processes (sweep and reproduction
+workers load it instead of compiling).  The function's name carries a hash of
+the composition -- each step function's module, name and source-file stamp
+(modification time and size), the parts' array and signal layout -- and of
+flexarm's own kernel files, so an edited part (or flexarm) gets a new loop,
+never a stale cached one.  Parts whose source file cannot be found (defined in
+an interactive session) give a loop compiled in this process only.
+
+Measured alternatives (``docs/controllers.md``): passing the parts' dispatchers
+as arguments makes numba specialise per function but never hit its disk cache
+(the dispatcher's type is keyed on the object); first-class function types
+cache and cost nothing per call, but fix the argument types of every step, so
+a part could not bring its own arrays.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import inspect
+import os
+from dataclasses import dataclass
+
+import numba
+
+from ..control.contract import BUS_FIELDS, Bus
+
+__all__ = ["LoopPlan", "loop_plan", "compiled_loop", "loop_source"]
+
+# generated code is attributed to this file from this line on (numba's cache keys on file and line)
+_LINE_OFFSET = 100_000
+_LOOPS: dict = {}
+
+
+@dataclass(frozen=True)
+class LoopPlan:
+    """Static layout of a composition: what the generated loop depends on.
+
+    ``slots``: per part in execution order ``(role, step, n_arrays)``; ``inverse`` the
+    decoupling's inverse and the index of the decoupling slot; ``signals``: per
+    recorded signal ``(slot, array index)``; ``key``: the hash naming the loop;
+    ``cacheable``: whether every step has a source file (numba's disk cache).
+    """
+
+    slots: tuple
+    inverse: tuple
+    signals: tuple
+    needs_design: bool
+    key: str
+    cacheable: bool
+
+
+def _stamp(path):
+    try:
+        st = os.stat(path)
+    except (OSError, TypeError):
+        return None
+    return (st.st_mtime_ns, st.st_size)
+
+
+def _identity(fn, what):
+    """``(module, qualname, file, stamp)`` of a compiled step; TypeError if it is not a numba dispatcher."""
+    if not isinstance(fn, numba.core.registry.CPUDispatcher):
+        raise TypeError(f"{what} must be a numba.njit function (a CPUDispatcher), got {type(fn).__name__}: "
+                        "decorate it with @numba.njit, or leave compiled_step = None and give only a "
+                        "python_step (the slow path)")
+    py = fn.py_func
+    try:
+        path = inspect.getfile(py)
+    except TypeError:
+        path = None
+    return (py.__module__, py.__qualname__, path, _stamp(path))
+
+
+_OWN_FILES = None
+
+
+def _own_stamps():
+    global _OWN_FILES
+    if _OWN_FILES is None:
+        from ..control import _kernels as ck
+        from ..model import _kernels as dk
+        from . import _kernels as sk
+
+        _OWN_FILES = (__file__, sk.__file__, ck.__file__, dk.__file__)
+    return tuple(_stamp(p) for p in _OWN_FILES)
+
+
+def loop_plan(controller, array_names) -> LoopPlan:
+    """The :class:`LoopPlan` of ``controller`` given each part's array names (execution order)."""
+    slots, ids, signals = [], [], []
+    cacheable = True
+    inverse = None
+    for j, ((role, part), names) in enumerate(zip(controller.parts, array_names)):
+        ident = _identity(part.compiled_step, f"{role} part {part.label}: compiled_step")
+        cacheable &= ident[3] is not None
+        slots.append((role, part.compiled_step, len(names)))
+        ids.append((role, ident, tuple(names)))
+        for sig_name, arr_name in part.signals.items():
+            signals.append((j, list(names).index(arr_name), sig_name))
+        if role == "decoupling":
+            inv = _identity(part.compiled_inverse, f"decoupling part {part.label}: compiled_inverse")
+            cacheable &= inv[3] is not None
+            inverse = (part.compiled_inverse, j)
+            ids.append(("inverse", inv))
+    needs = controller.needs_design_model
+    text = repr((tuple(ids), tuple((j, a) for j, a, _ in signals), needs, _own_stamps(), numba.__version__))
+    key = hashlib.sha1(text.encode()).hexdigest()[:16]
+    if not cacheable:
+        key += f"_p{os.getpid()}_{id(controller):x}"
+    return LoopPlan(slots=tuple(slots), inverse=inverse, signals=tuple(signals), needs_design=needs, key=key,
+                    cacheable=cacheable)
+
+
+_HEADER = '''def {name}(plant, p_stiff, design, Cq, ipar, fpar, ref, x, xd, limits, noise_theta, noise_q, tau_max, tau_rate,
+        outs, parts, sig_src, sig_out):
+    """Closed loop of one controller composition (generated by flexarm.simulation._loopgen)."""
+    n = tau_max.shape[0]
+    Np = x.shape[0]
+    nqd = Cq.shape[0]
+    Nd = n + nqd
+    n_steps = ipar[0]
+    control_every = ipar[1]
+    save_every = ipar[2]
+    act_on = ipar[3] == 1
+    aware = ipar[4] == 1
+    delay = ipar[5]
+    needs_design = ipar[6] == 1
+    dt = fpar[0]
+    Tc = fpar[1]
+    quantum = fpar[2]
+    rate_limit = fpar[3]
+    # every scratch array sized exactly (plant: Np; design model: Nd; joints: n; modes: nqd)
+    pb = (np.empty((Np, Np)), np.empty(Np), np.empty(Np), np.empty((Np, Np)), np.empty((WORK_ROWS, Np)))
+    stage = np.empty((6, Np))
+    ring = np.zeros((delay + 1, 2 * Nd))
+    xs = np.zeros(Nd)
+    vs = np.zeros(Nd)
+    dwork = np.zeros((WORK_ROWS, Nd))
+    dtau = np.zeros(n)
+{bus_alloc}
+    bus = Bus({bus_args})
+    plant_b, design_b, pb_b = borrow_all(plant), borrow_all(design), borrow_all(pb)
+    p_stiff_b, Cq_b, ref_b, x_b, xd_b = _borrow(p_stiff), _borrow(Cq), _borrow(ref), _borrow(x), _borrow(xd)
+    limits_b, noise_theta_b, noise_q_b = _borrow(limits), _borrow(noise_theta), _borrow(noise_q)
+    tau_max_b, tau_rate_b, stage_b, ring_b = _borrow(tau_max), _borrow(tau_rate), _borrow(stage), _borrow(ring)
+    xs_b, vs_b, dwork_b, dtau_b = _borrow(xs), _borrow(vs), _borrow(dwork), _borrow(dtau)
+    outs_b = borrow_all(outs)
+{part_borrow}
+    b_ref, b_v, b_u = bus.ref, bus.v, bus.u_prev
+    k_ctrl = 0
+    row = 0
+    for k in range(n_steps + 1):
+        if k % control_every == 0:
+            measure_k(k_ctrl, x_b, xd_b, Cq_b, quantum, noise_theta_b, noise_q_b, delay, ring_b, bus.theta_m,
+                      bus.dtheta_m, bus.q_m, bus.dq_m)
+            for i in range(n):
+                b_ref[i, 0] = ref_b[k_ctrl, i, 0]
+                b_ref[i, 1] = ref_b[k_ctrl, i, 1]
+                b_ref[i, 2] = ref_b[k_ctrl, i, 2]
+            t = k * dt
+{control}
+            k_ctrl += 1
+        if k % save_every == 0:
+            save_k(row, k * dt, x_b, xd_b, bus, outs_b)
+{record}
+            row += 1
+        if k == n_steps:
+            break
+        st = advance_k(x_b, xd_b, bus.tau, dt, plant_b, p_stiff_b, pb_b, stage_b, limits_b, rate_limit)
+        if st != 0:
+            return st, k + 1
+    return 0, n_steps
+'''
+
+
+def loop_source(plan: LoopPlan, name: str) -> str:
+    """Python source of the generated loop ``name`` for ``plan`` (readable; see :func:`compiled_loop`)."""
+    shapes = {"(n, 3)": "(n, 3)", "(n,)": "n", "(nq,)": "nqd", "(Nd, Nd)": "(Nd, Nd)", "(Nd,)": "Nd"}
+    bus_alloc = "\n".join(f"    bus_{f} = np.zeros({shapes[s]})" for f, s, _ in BUS_FIELDS)
+    bus_args = ", ".join(f"_borrow(bus_{f})" for f, _, _ in BUS_FIELDS)
+    part_borrow = "\n".join(f"    p{j} = borrow_all(parts[{j}])" + "".join(f"\n    p{j}_{a} = p{j}[{a}]" for a in range(m))
+                            for j, (_, _, m) in enumerate(plan.slots))
+    ctl = []
+    ind = " " * 12
+
+    def arrays(j):
+        return "".join(f", p{j}_{a}" for a in range(plan.slots[j][2]))
+
+    def call(j):
+        return f"{ind}if not _step{j}(k_ctrl, t, bus{arrays(j)}):\n{ind}    return {10 + j}, k"
+
+    roles = [r for r, _, _ in plan.slots]
+    j = 0
+    ctl.append(call(j))  # prefilter
+    j += 1
+    ctl.append(f"{ind}estimator_defaults_k(bus.theta_m, bus.dtheta_m, bus.dq_m, bus.xhat, bus.dq_hat)")
+    while roles[j] == "estimator":
+        ctl.append(call(j))
+        j += 1
+    if plan.needs_design:
+        ctl.append(f"{ind}if needs_design:\n{ind}    design_model_k(bus.theta_m, bus.xhat, design_b, bus.M, bus.H, "
+                   f"xs_b, vs_b, dwork_b)")
+    ctl.append(call(j))  # slow law
+    j += 1
+    dec = j
+    ctl.append(call(j))  # decoupling
+    j += 1
+    ctl.append(f"{ind}if aware:\n{ind}    limit_slow_k(bus.tau_s, bus.tau, tau_max_b, tau_rate_b, Tc, dtau_b)")
+    ctl.append(call(j))  # fast law
+    ctl.append(f"{ind}actuate_k(act_on, aware, bus.tau_s, bus.tau_f, bus.tau, tau_max_b, tau_rate_b, Tc, dtau_b)")
+    ctl.append(f"{ind}for i in range(n):\n{ind}    b_u[i] = b_v[i]")
+    ctl.append(f"{ind}if aware:\n{ind}    if not _inverse(k_ctrl, t, bus, dtau_b{arrays(dec)}):\n{ind}        return 30, k\n"
+               f"{ind}    for i in range(n):\n{ind}        b_u[i] += dtau_b[i]")
+    rec = "\n".join(f"            record_k(sig_src[{s}], sig_out[{s}], row)" for s in range(len(plan.signals)))
+    return _HEADER.format(name=name, bus_alloc=bus_alloc, bus_args=bus_args, part_borrow=part_borrow,
+                          control="\n".join(ctl), record=rec or "            pass")
+
+
+def _inlined(step):
+    """The step re-jitted with ``inline="always"``: numba inlines it into the loop (its own options kept)."""
+    opts = dict(step.targetoptions)
+    opts.pop("cache", None)
+    opts.pop("nopython", None)
+    opts["inline"] = "always"
+    return numba.njit(**opts)(step.py_func)
+
+
+def compiled_loop(plan: LoopPlan):
+    """The numba dispatcher of the generated loop of ``plan`` (one per composition and process)."""
+    loop = _LOOPS.get(plan.key)
+    if loop is not None:
+        return loop
+    from ..model._kernels import WORK_ROWS, _borrow
+    from . import _kernels as sk
+
+    name = "closed_loop_" + plan.key
+    ns = {"__name__": __name__, "np": __import__("numpy"), "Bus": Bus, "WORK_ROWS": WORK_ROWS, "_borrow": _borrow,
+          "borrow_all": sk.borrow_all, "measure_k": sk.measure_k, "estimator_defaults_k": sk.estimator_defaults_k,
+          "design_model_k": sk.design_model_k, "limit_slow_k": sk.limit_slow_k, "actuate_k": sk.actuate_k,
+          "save_k": sk.save_k, "record_k": sk.record_k, "advance_k": sk.advance_k}
+    for j, (_, step, _) in enumerate(plan.slots):
+        ns[f"_step{j}"] = _inlined(step)
+    ns["_inverse"] = _inlined(plan.inverse[0])
+    src = loop_source(plan, name)
+    exec(compile("\n" * _LINE_OFFSET + src, __file__, "exec"), ns)
+    loop = numba.njit(cache=plan.cacheable, nogil=True)(ns[name])
+    _LOOPS[plan.key] = loop
+    return loop
