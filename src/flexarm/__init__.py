@@ -14,8 +14,13 @@ before it: :mod:`flexarm.model` (arm, modes, dynamics, time scales, cases) ->
 :mod:`flexarm.cli` is the command line on top.
 """
 
+import sys as _sys
+
 from .model import cases
 from .control import composite as controllers
+
+# ``from flexarm.controllers import Controller, Prefilter, ...`` (the public name of flexarm.control.composite)
+_sys.modules.setdefault(__name__ + ".controllers", controllers)
 from .control import trajectories
 from .experiments import sweep
 from .simulation.actuation import Actuators

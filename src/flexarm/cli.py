@@ -40,9 +40,14 @@ def _cmd_analyze(args) -> int:
     text = format_analysis(report)
     if args.controller:
         from .analysis.summary import analyze_controller, format_controller_analysis
-        from .control.composite import from_paper
+        from .control.composite import build, controller_names, controller_parameters
 
-        report["controller"] = analyze_controller(from_paper(args.controller, arm, mu_resolution=args.resolution))
+        if args.controller not in controller_names():
+            raise ValueError(f"--controller {args.controller!r} is not a registered controller: one of "
+                             f"{', '.join(controller_names())}")
+        accepted = controller_parameters(args.controller)
+        extra = {"mu_resolution": args.resolution} if accepted is None or "mu_resolution" in accepted else {}
+        report["controller"] = analyze_controller(build(args.controller, arm, **extra))
         text += "\n" + format_controller_analysis(report["controller"])
     print(json.dumps(report, indent=2) if args.json else text)
     return 0
@@ -112,7 +117,10 @@ def _cmd_simulate(args) -> int:
             raise ValueError(f"--set {item!r} must look like NAME=VALUE")
         key, value = item.split("=", 1)
         overrides[key] = json.loads(value)
-    ctrl = controllers.from_paper(name, arm, **overrides)
+    if name not in controllers.controller_names():
+        raise ValueError(f"controller {name!r} is not a registered controller: one of "
+                         f"{', '.join(controllers.controller_names())}")
+    ctrl = controllers.build(name, arm, **overrides)
     sens = _table(exp, "sensors", _SENSOR_KEYS)
     for key in _SENSOR_KEYS:
         if getattr(args, key, None) is not None:
@@ -160,6 +168,12 @@ def _cmd_simulate(args) -> int:
     return 0 if status == "ok" else 1
 
 
+def _controller_names():
+    from .control.composite import controller_names
+
+    return controller_names()
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="flexarm", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -167,9 +181,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("case", nargs="?", default="liu2018", help="built-in case name or ARM.toml (default liu2018)")
     p.add_argument("--modes", type=int, default=None, help="assumed modes per link (overrides the case)")
     p.add_argument("--resolution", type=int, default=None, help="grid points per joint for mu (default 73)")
-    p.add_argument("--controller", default=None, choices=["pd", "adrc-pd", "adrc-npd"],
-                   help="also analyse this controller: gains, bandwidths, K_f, linearised closed-loop stability "
-                        "and the gain/phase/vector margins of each joint loop (broken at its actuator)")
+    p.add_argument("--controller", default=None, metavar="NAME",
+                   help="also analyse this registered controller (" + ", ".join(_controller_names()) + "): "
+                        "gains, bandwidths, K_f, linearised closed-loop stability and the gain/phase/vector margins "
+                        "of each joint loop (broken at its actuator); for controllers other than the paper's, the "
+                        "sampled-data loop linearised from its parts")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
     p.set_defaults(func=_cmd_analyze)
 
@@ -182,7 +198,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "options override it")
     p.add_argument("--case", default=None, help="built-in case (default liu2018)")
     p.add_argument("--arm", default=None, help="ARM.toml instead of a built-in case")
-    p.add_argument("--controller", default=None, choices=["pd", "adrc-pd", "adrc-npd"], help="default adrc-npd")
+    p.add_argument("--controller", default=None, metavar="NAME",
+                   help="registered controller (" + ", ".join(_controller_names()) + "), default adrc-npd")
     p.add_argument("--speed", type=float, default=None, help="maneuver speed omega (rad/s), default 2")
     p.add_argument("--payload", type=float, default=None, help="payload increase dM_p of the plant (kg), default 0")
     p.add_argument("--plant-modes", dest="plant_modes", type=int, default=None,

@@ -33,11 +33,13 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 
-from .._validation import in_interval, integer_at_least, positive
+from .._validation import choice, in_interval, integer_at_least, positive
 from ..control import LinearESO, eso_gains
+from ..model.timescale import quasi_static_deflection_gain
 
 __all__ = ["ClosedLoopLinearization", "linearize_closed_loop", "plant_linearization", "JointLoopMargins",
-           "joint_loop_margins", "broken_loop", "loop_margins"]
+           "joint_loop_margins", "broken_loop", "loop_margins", "SampledLoopParts", "sampled_loop_numerically",
+           "linearize_sampled"]
 
 
 def plant_linearization(arm, theta0):
@@ -115,8 +117,7 @@ def _controller_maps(controller, plant, theta0):
 
     Cq = measurement_matrix(design, plant)
     Md = design.mass_matrix(design.configuration(theta0))
-    Mtt, Mqt = Md[:n, :n], Md[n:, :n]
-    Kd = design.stiffness_matrix()[n:, n:]
+    Mtt = Md[:n, :n]
     ne = 2 + controller.eso_extended_states if controller.uses_adrc else 0
     nxp, nxe = 2 * Np, n * ne
     Up = np.zeros((n, nxp))
@@ -149,7 +150,8 @@ def _controller_maps(controller, plant, theta0):
         Sv = np.zeros((nqd, nxp))
         Sv[:, Np + n:] = Cq
         if controller.boundary_layer_correction:
-            Qs = -np.linalg.solve(Kd, Mqt @ np.linalg.inv(Mtt))  # q_s = Qs tau_s
+            # q_s = Qs tau_s: Eq. (7) at rest, the code of timescale.quasi_static_deflection (and of the simulator)
+            Qs = quasi_static_deflection_gain(design, theta0)
             qs_p, qs_e = Qs @ Gp_s, Qs @ Ge_s
         else:
             qs_p, qs_e = np.zeros((nqd, nxp)), np.zeros((nqd, nxe))
@@ -252,6 +254,21 @@ def _closed_loop_parts(controller, theta0, plant, sampled, dt, control_every):
     return Phi, B_tau, G_tau, T, labels
 
 
+def _method(controller, method, sampled):
+    from ..control.composite import PaperController
+
+    choice("method", method, ("auto", "analytic", "numerical"))
+    if method == "auto":
+        method = "analytic" if isinstance(controller, PaperController) else "numerical"
+    if method == "analytic" and not isinstance(controller, PaperController):
+        raise ValueError(f"method='analytic' linearises the paper's schemes only (flexarm.controllers.from_paper); "
+                         f"controller {getattr(controller, 'name', controller)!r} needs method='numerical'")
+    if method == "numerical" and not sampled:
+        raise ValueError("method='numerical' linearises the sampled-data loop (the parts are discrete-time): "
+                         "pass sampled=True")
+    return method
+
+
 def linearize_closed_loop(controller, theta0, plant=None, sampled=False, dt=5e-4, control_every=1) -> ClosedLoopLinearization:
     """Linearise the composite closed loop of ``controller`` about rest at ``theta0``.
 
@@ -266,6 +283,7 @@ def linearize_closed_loop(controller, theta0, plant=None, sampled=False, dt=5e-4
         ``False``: continuous-time controller.  ``True``: the sampled-data loop
         of :func:`flexarm.simulate` (ZOH at ``dt * control_every``).
     """
+    _method(controller, "analytic", sampled)
     M, _, _, T, labels = _closed_loop_parts(controller, theta0, plant, sampled, dt, control_every)
     if not sampled:
         return ClosedLoopLinearization(M, np.linalg.eigvals(M), False, None, labels)
@@ -349,7 +367,7 @@ def _continuous_eigenvalues(A, period):
     lam = np.linalg.eigvals(A).astype(complex)
     if period is None:
         return lam
-    with np.errstate(divide="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore"):
         return np.log(lam) / period
 
 
@@ -595,7 +613,7 @@ class JointLoopMargins:
 
 
 def joint_loop_margins(controller, theta0, plant=None, sampled=False, dt=5e-4, control_every=1,
-                       points=2000) -> JointLoopMargins:
+                       points=2000, method="auto") -> JointLoopMargins:
     """Loop-at-a-time gain, phase and vector margins of each joint loop about rest at ``theta0``.
 
     The composite closed loop of :func:`linearize_closed_loop` is split at the
@@ -637,6 +655,11 @@ def joint_loop_margins(controller, theta0, plant=None, sampled=False, dt=5e-4, c
         Integration steps per control update, >= 1.
     points : int
         Logarithmic frequency-grid points, >= 100.
+    method : {"auto", "analytic", "numerical"}
+        ``"analytic"``: the closed-form linearisation of the paper's schemes
+        (:func:`linearize_closed_loop`, continuous or sampled); ``"numerical"``: any
+        controller on the contract, sampled loop only (:func:`sampled_loop_numerically`);
+        ``"auto"``: analytic for the paper's schemes, numerical otherwise.
 
     Returns
     -------
@@ -651,8 +674,14 @@ def joint_loop_margins(controller, theta0, plant=None, sampled=False, dt=5e-4, c
     n = controller.design_arm.n_joints if plant is None else plant.n_joints
     if len(theta0) != n:
         raise ValueError(f"theta0 must have {n} entries (one per joint), got {len(theta0)}")
-    Acl, B_tau, G_tau, T, _ = _closed_loop_parts(controller, theta0, plant, sampled, dt, control_every)
+    method = _method(controller, method, sampled)
+    if method == "analytic":
+        Acl, B_tau, G_tau, T, _ = _closed_loop_parts(controller, theta0, plant, sampled, dt, control_every)
+    else:
+        num = sampled_loop_numerically(controller, theta0, plant, dt, control_every)
+        Acl, B_tau, G_tau, T = num.matrix, num.B_tau, num.G_tau, num.period
     lam_cl = _continuous_eigenvalues(Acl, T)
+    lam_cl = lam_cl[np.isfinite(lam_cl)]
     abscissa = float(np.max(lam_cl.real))
     mags = np.abs(lam_cl[np.isfinite(lam_cl)])
     w_min = 1e-2 * max(mags[mags > 0].min(), 1e-3) if np.any(mags > 0) else 1e-4
@@ -675,3 +704,155 @@ def joint_loop_margins(controller, theta0, plant=None, sampled=False, dt=5e-4, c
                             wgc=get("wgc"), wms=get("wms"), gm_lower=get("gm_lower"), gm_upper=get("gm_upper"),
                             open_loop_unstable_poles=tuple(unstable),
                             open_loop_integrators=tuple(integrators), loops=tuple(loops))
+
+
+# --------------------------------------------------------------------------------------------
+# Any controller on the contract: the sampled-data loop linearised numerically over one period
+# --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class SampledLoopParts:
+    """One control period of a sampled-data closed loop, linearised: ``s_{k+1} = A s_k``, ``A = F + B_tau G_tau``.
+
+    Attributes
+    ----------
+    matrix : numpy.ndarray
+        ``A`` (ns, ns), the one-period transition matrix.
+    B_tau : numpy.ndarray
+        (ns, n): how the torques held over the period enter the state.
+    G_tau : numpy.ndarray
+        (n, ns): the torques computed at an instant from the state.
+    period : float
+        Control period ``T`` (s).
+    states : list of str
+        State labels: plant coordinates and rates, then every part's state arrays
+        (``role.Part.array[index]``), then ``u_prev``.
+    """
+
+    matrix: np.ndarray
+    B_tau: np.ndarray
+    G_tau: np.ndarray
+    period: float
+    states: list
+
+
+def sampled_loop_numerically(controller, theta0, plant=None, dt=5e-4, control_every=1, step=1e-5) -> SampledLoopParts:
+    """Linearise the sampled-data loop of any contract controller about rest at ``theta0``, from its parts' steps.
+
+    The state at control instant ``k`` is ``s_k = [x_k; xd_k; c_k; u_prev,k]``: the plant,
+    the state arrays of every part except the prefilter (:attr:`Part.state_arrays`; the
+    prefilter is driven by the reference only, held at ``theta0``: its modes are not loop
+    modes) *before* the update at ``k``, and the virtual control of the previous period.
+    One period maps it through the parts' Python steps
+    (:func:`flexarm.simulation._reference.controller_update`, exactly the loop's
+    sequence), with the measurements of ideal sensors, to the torque ``tau_k = G_tau s_k``
+    held over ``T``, and the plant by the exact zero-order-hold discretisation of its
+    linearisation (:func:`plant_linearization`): ``x_{k+1} = A_d x_k + B_d tau_k``.
+    ``A`` and ``G_tau`` are central differences of that map (step ``step`` scaled by
+    ``max(1, |s_i|)``); the controller's nonlinearities (``fal``, ``f_fh``) are linear near
+    rest (zones of 0.2 rad and ``r h0^2``), so the differences are exact up to round-off.
+    The controller's state at rest is the one its parts build for a run that starts at rest
+    at ``theta0`` on the constant reference ``theta0``; a ``ValueError`` is raised if one
+    period moves it.
+
+    For the paper's schemes this is the loop of :func:`linearize_closed_loop` with
+    ``sampled=True`` in other state coordinates (tested: same nonzero eigenvalues, same
+    loop-at-a-time margins); it works for any controller, compiled or plain Python.
+    """
+    from ..control.contract import Controller
+    from ..control.trajectories import Step
+    from ..simulation import _reference as ref_loop
+    from ..simulation.loop import prepare
+
+    if not isinstance(controller, Controller):
+        raise TypeError(f"controller must be a flexarm.controllers.Controller, got {type(controller).__name__}")
+    dt = positive("dt", dt)
+    control_every = integer_at_least("control_every", control_every, 1)
+    step = positive("step", step)
+    plant = controller.design_arm if plant is None else plant
+    n, Np = plant.n_joints, plant.n_coordinates
+    theta0 = np.asarray(theta0, float).ravel()
+    if theta0.shape != (n,) or not np.all(np.isfinite(theta0)):
+        raise ValueError(f"theta0 must be {n} finite angles, got {theta0!r}")
+    T = dt * control_every
+    setup = prepare(controller.design_arm if plant is None else plant, controller, Step(final=theta0, initial=theta0),
+                    duration=T, dt=dt, plant=plant, control_every=control_every)
+    A, B, _ = plant_linearization(plant, theta0)
+    E = scipy.linalg.expm(np.block([[A, B], [np.zeros((n, 2 * Np + n))]]) * T)
+    Ad, Bd = E[:2 * Np, :2 * Np], E[:2 * Np, 2 * Np:]
+    Cq = setup.arg("Cq")
+    base = setup.fresh_part_arrays()
+    names = [list(p) for p in setup.part_arrays]
+    # state layout: (part index, array index, size, shape)
+    layout, labels = [], [f"{c}" for c in plant.coordinate_labels()] + [f"d{c}" for c in plant.coordinate_labels()]
+    for j, (role, part) in enumerate(controller.parts):
+        if role == "prefilter":
+            continue
+        for key in part.state_arrays:
+            a = names[j].index(key)
+            arr = base[j][a]
+            if arr.dtype != np.float64:
+                continue
+            layout.append((j, a, arr.size, arr.shape))
+            labels += [f"{role}.{part.label}.{key}[{i}]" for i in range(arr.size)]
+    labels += [f"u_prev[{i}]" for i in range(n)]
+    nc = sum(size for _, _, size, _ in layout)
+    ns = 2 * Np + nc + n
+    x_rest = plant.configuration(theta0)
+    s0 = np.concatenate([x_rest, np.zeros(Np)] + [base[j][a].ravel() for j, a, _, _ in layout] + [np.zeros(n)])
+    nqd = controller.design_arm.n_modes
+
+    def one_period(s):
+        parts = [list(tuple(arr.copy() for arr in p)) for p in base]
+        o = 2 * Np
+        for j, a, size, shape in layout:
+            parts[j][a] = s[o:o + size].reshape(shape).copy()
+            o += size
+        bus = ref_loop.new_bus(n, nqd)
+        x, xd = s[:Np], s[Np:2 * Np]
+        bus.theta_m[:], bus.dtheta_m[:] = x[:n], xd[:n]
+        bus.q_m[:], bus.dq_m[:] = Cq @ x[n:], Cq @ xd[n:]
+        bus.u_prev[:] = s[o:o + n]
+        bus.ref[:, 0] = theta0
+        status = ref_loop.controller_update(setup, bus, parts, 0, 0.0)
+        if status:
+            raise ValueError(f"the controller failed at rest (status {status})")
+        tau = bus.tau.copy()
+        xx = np.concatenate([x - x_rest, xd])
+        nxt = Ad @ xx + Bd @ tau
+        nxt[:Np] += x_rest
+        out = [nxt] + [parts[j][a].ravel() for j, a, _, _ in layout] + [bus.u_prev.copy()]
+        return np.concatenate(out), tau
+
+    s1, tau0 = one_period(s0)
+    drift = np.abs(s1 - s0)
+    if drift.max() > 1e-9 * max(1.0, np.abs(s0).max()) or np.abs(tau0).max() > 1e-9:
+        i = int(np.argmax(drift))
+        raise ValueError(f"the loop is not at rest at theta0 = {theta0.tolist()}: {labels[i]} moves by {drift[i]:.3g} "
+                         f"in one period (torque {np.abs(tau0).max():.3g} N m); start the parts at their rest state")
+    Phi = np.zeros((ns, ns))
+    G = np.zeros((n, ns))
+    for i in range(ns):
+        h = step * max(1.0, abs(s0[i]))
+        sp, sm = s0.copy(), s0.copy()
+        sp[i] += h
+        sm[i] -= h
+        (fp, tp), (fm, tm) = one_period(sp), one_period(sm)
+        Phi[:, i] = (fp - fm) / (2 * h)
+        G[:, i] = (tp - tm) / (2 * h)
+    B_tau = np.zeros((ns, n))
+    B_tau[:2 * Np] = Bd
+    return SampledLoopParts(matrix=Phi, B_tau=B_tau, G_tau=G, period=T, states=labels)
+
+
+def linearize_sampled(controller, theta0, plant=None, dt=5e-4, control_every=1) -> ClosedLoopLinearization:
+    """The sampled-data loop of any contract controller linearised (:func:`sampled_loop_numerically`).
+
+    Eigenvalues ``log(z) / T``; zero eigenvalues of the transition matrix (states that the
+    next update overwrites, e.g. ``u_prev``) give ``-inf`` real parts and are dropped.
+    """
+    parts = sampled_loop_numerically(controller, theta0, plant, dt, control_every)
+    z = np.linalg.eigvals(parts.matrix)
+    z = z[np.abs(z) > 1e-12 * max(1.0, np.abs(z).max())]
+    return ClosedLoopLinearization(parts.matrix, np.log(z.astype(complex)) / parts.period, True, parts.period,
+                                   parts.states)

@@ -31,7 +31,7 @@ from .results import SimulationResult
 from ..control.trajectories import Trajectory
 
 __all__ = ["simulate", "SimulationDiverged", "measurement_matrix", "LoopSetup", "LOOP_ARGUMENTS", "OUTPUTS", "prepare",
-           "run_compiled", "compiled_loop_for", "status_message"]
+           "run_compiled", "compiled_loop_for", "loop_is_cached", "status_message"]
 
 
 class SimulationDiverged(FloatingPointError):
@@ -314,6 +314,14 @@ def compiled_loop_for(setup: LoopSetup):
 
     plan = _loopgen.loop_plan(setup.controller, [tuple(a) for a in setup.part_arrays])
     return _loopgen.compiled_loop(plan)
+
+
+def loop_is_cached(setup: LoopSetup) -> bool:
+    """Whether numba's on-disk cache holds the compiled loop of ``setup``'s controller (heuristic)."""
+    try:
+        return bool(compiled_loop_for(setup)._cache._cache_file._load_index())
+    except Exception:  # pragma: no cover - numba internals changed, or an uncacheable loop
+        return False
 
 
 def run_compiled(setup: LoopSetup):

@@ -213,19 +213,19 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
     # The workers load the simulator from numba's cache while this process does the design analysis.  From a
     # cold cache one worker compiles it (and writes the cache) first, and the others then load it, rather than
     # every worker compiling the same code.
-    warm = simulator_cache_is_warm()
+    warm = simulator_cache_is_warm(arm, list(controllers.values()))
     pool = None
     if workers > 1:
-        pool = start_workers(arm, controllers["adrc-pd"], settings, workers, count=workers if warm else 1)
+        pool = start_workers(arm, list(controllers.values()), settings, workers, count=workers if warm else 1)
     design = design_quantities(arm, controllers)
     timings["design_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     if pool is None:
-        warm_up(arm, controllers["adrc-pd"], settings)
+        warm_up(arm, list(controllers.values()), settings)
     else:
         list(pool)
         if not warm:
-            list(start_workers(arm, controllers["adrc-pd"], settings, workers))
+            list(start_workers(arm, list(controllers.values()), settings, workers))
     timings["workers_ready_s"] = time.perf_counter() - t0
 
     plan = experiment_specs(settings)

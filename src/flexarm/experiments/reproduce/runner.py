@@ -146,23 +146,38 @@ def truncate_result(result, rows: int):
 
 
 def warm_up(arm, controller, settings) -> float:
-    """Compile (or load from numba's cache) the simulator in this process before workers start; returns seconds."""
+    """Compile (or load from numba's cache) the simulator in this process before workers start; returns seconds.
+
+    ``controller``: one controller or several (each distinct composition has its own compiled loop).
+    """
     t0 = time.perf_counter()
     traj = _trajectory(settings, settings.slow_speed, arm.n_joints)
-    try:
-        simulate(arm, controller, traj, duration=4 * settings.dt, dt=settings.dt)
-    except SimulationDiverged:
-        pass
+    for ctrl in _as_list(controller):
+        try:
+            simulate(arm, ctrl, traj, duration=4 * settings.dt, dt=settings.dt)
+        except SimulationDiverged:
+            pass
     return time.perf_counter() - t0
 
 
-def simulator_cache_is_warm() -> bool:
-    """Whether numba's on-disk cache holds a compiled closed loop for the current source (a heuristic
-    on numba's cache index; True when it cannot tell)."""
+def _as_list(controller):
+    return list(controller) if isinstance(controller, (list, tuple)) else [controller]
+
+
+def simulator_cache_is_warm(arm=None, controllers=None) -> bool:
+    """Whether numba's on-disk cache holds the compiled closed loop of every controller (a heuristic on
+    numba's cache index; True when it cannot tell).  Without arguments: the plant kernels only."""
     try:
         from ...simulation import _kernels as sk
 
-        return bool(sk.closed_loop_k._cache._cache_file._load_index())
+        if not sk.advance_k._cache._cache_file._load_index():
+            return False
+        if arm is None or controllers is None:
+            return True
+        from ...simulation.loop import loop_is_cached, prepare
+
+        traj = Maneuver(final=(0.1,) * arm.n_joints, speed=(1.0,) * arm.n_joints)
+        return all(loop_is_cached(prepare(arm, c, traj, duration=1e-3, dt=5e-4)) for c in _as_list(controllers))
     except Exception:  # pragma: no cover - numba internals changed
         return True
 

@@ -341,9 +341,12 @@ _OVERRIDE_PARAMS = {
 
 
 def _override_names():
-    from ...control.composite import _OVERRIDABLE
+    from ...control.composite import _OVERRIDABLE, controller_names, controller_parameters
 
-    missing = set(_OVERRIDABLE) - set(_OVERRIDE_PARAMS)
+    declared = set(_OVERRIDABLE)
+    for name in controller_names():  # every registered controller's parameters (flexarm.controllers.register)
+        declared |= set(controller_parameters(name) or ())
+    missing = declared - set(_OVERRIDE_PARAMS)
     # controller parameters added later are accepted and checked by the controller builder itself
     return {**_OVERRIDE_PARAMS, **{k: ("any", lambda label, v: v) for k in missing}}
 
@@ -351,10 +354,10 @@ def _override_names():
 @functools.lru_cache(maxsize=16)
 def parameter_table(n_joints: int) -> dict[str, Param]:
     """Every parameter name known for an arm of ``n_joints`` joints (do not modify the returned dict)."""
-    from ...control.composite import CONTROLLER_NAMES
+    from ...control.composite import controller_names
 
     P = Param
-    table = {"controller": P("controller", "controller", "str", _choice(CONTROLLER_NAMES), "controller scheme")}
+    table = {"controller": P("controller", "controller", "str", _choice(controller_names()), "controller scheme")}
     for name, (kind, check) in _override_names().items():
         table[name] = P(name, "override", kind if kind != "any" else "list", check, "controller parameter")
     table.update({
@@ -683,8 +686,9 @@ class SweepSpec:
             plant[key] = p.check(f"plant.{key}", value)
 
         # ---- controller (names + fixed overrides)
-        from ...control.composite import CONTROLLER_NAMES
+        from ...control.composite import controller_names
 
+        CONTROLLER_NAMES = controller_names()
         ctrl_t = dict(data.get("controller", {}))
         names = ctrl_t.pop("name", None)
         overrides, per_controller = {}, {}

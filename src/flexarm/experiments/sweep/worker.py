@@ -66,7 +66,7 @@ def _design_arm(arm_dict):
 
 
 def _controller(core, name, overrides):
-    from ...control.composite import from_paper
+    from ...control.composite import PAPER_CONTROLLER_NAMES, build, controller_parameters, from_paper
     from ...model.timescale import perturbation_parameter
 
     arm_key = _key(core["arm"])
@@ -75,6 +75,14 @@ def _controller(core, name, overrides):
     def make():
         arm = _design_arm(core["arm"])
         o = dict(overrides)
+        if name not in PAPER_CONTROLLER_NAMES:
+            # another registered controller: the [controller] overrides it accepts (all if it declares none)
+            # (grid axes and [controller.<name>] keys are passed as they are: the builder checks them)
+            accepted = controller_parameters(name)
+            own = core["controller"]["per_controller"].get(name, {})
+            glob = core["controller"]["overrides"]
+            return build(name, arm, **{k: v for k, v in o.items()
+                                       if accepted is None or k in accepted or k in own or k not in glob})
         if "mu" not in o or "lqr_theta" not in o:
             # the perturbation parameter depends on the design model only: compute it once per worker
             res = o.get("mu_resolution")
