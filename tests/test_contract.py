@@ -298,3 +298,55 @@ def test_numerical_linearisation_of_a_new_composition_predicts_its_stability(arm
     rate = np.polyfit(res.t[late], np.log(np.maximum.accumulate(e[late][::-1])[::-1]), 1)[0]
     slowest = max(lam.real for lam in lin.eigenvalues)
     assert slowest < 0 and rate == pytest.approx(slowest, rel=0.02)
+
+
+@pytest.fixture
+def registered_weak_pd():
+    """A registered controller that is not one of the paper's (joint PD + the paper's fast LQR, true rates)."""
+    def builder(arm, kp=(40.0, 8.0), kd=(12.0, 2.5)):
+        return Controller(name="test-weak-pd", design_arm=arm, slow_law=JointPD(kp=kp, kd=kd),
+                          fast_law=from_paper("pd", arm, rate_source="true", mu_resolution=19).fast_law)
+
+    flexarm.controllers.register("test-weak-pd", builder, parameters=("kp", "kd"), description="test")
+    yield "test-weak-pd"
+    flexarm.controllers._REGISTRY.pop("test-weak-pd")
+
+
+def test_cli_and_sweep_specs_accept_a_registered_controller(registered_weak_pd, tmp_path, capsys):
+    from flexarm.cli import main
+    from flexarm.experiments.sweep import worker
+    from flexarm.experiments.sweep.spec import build_spec
+
+    assert main(["simulate", "--case", "geared_two_link", "--controller", "test-weak-pd", "--duration", "0.2",
+                 "--set", "kp=[50.0, 10.0]", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["controller"] == "test-weak-pd" and out["status"] == "ok"
+    assert main(["analyze", "geared_two_link", "--controller", "test-weak-pd"]) == 0
+    text = capsys.readouterr().out
+    assert "sampled-data loop linearised from its parts" in text and "stable" in text
+    assert main(["simulate", "--controller", "no-such-controller", "--duration", "0.2"]) == 2
+    spec = build_spec(case="geared_two_link", controller=["adrc-pd", "test-weak-pd"], speed=[2.0], duration=0.5)
+    cases = [c.params for c in spec.iter_cases()]
+    assert sorted(c["controller"] for c in cases) == ["adrc-pd", "test-weak-pd"]
+    for params in cases:
+        _, ctrl, *_ = worker.build_case_inputs(spec.core(), params)
+        assert ctrl.name == params["controller"]
+
+
+def test_reproduction_runs_a_registered_controller_next_to_the_paper_s(registered_weak_pd, tmp_path):
+    from flexarm.experiments.reproduce import default_settings
+    from flexarm.experiments.reproduce.pipeline import run_reproduction
+
+    s = default_settings(True).replace(speed_grid=(2.0, 50.0), payload_levels=(0.0,), payload_speed_grid=(2.0,),
+                                       duration=1.0)
+    summary = run_reproduction(tmp_path / "rep", settings=s, workers=1, progress=False, case="geared_two_link",
+                               controllers=("adrc-npd", "test-weak-pd"))
+    assert summary["settings"]["controllers"] == ["adrc-npd", "test-weak-pd"]
+    assert set(summary["counts"]["runs_by_controller"]) == {"adrc-npd", "test-weak-pd"}
+    lin = [r for r in summary["design"]["linear_stability"]["rows"] if r["controller"] == "test-weak-pd"]
+    assert lin and all(r["loop"].startswith("sampled") for r in lin)
+    # claims on schemes that did not run are not evaluated; the others are judged
+    verdicts = {c["id"]: c["verdict"] for c in summary["claims"]}
+    assert verdicts["4.2a"] == "not evaluated"  # compares ADRC-PD and ADRC-NPD with PD: neither PD nor ADRC-PD ran
+    assert any(v != "not evaluated" for v in verdicts.values())
+    assert (tmp_path / "rep" / "report.html").is_file()

@@ -115,7 +115,90 @@ def test_fast_subsystem_uncontrollable_when_a_link_is_decoupled():
     assert not bad.is_controllable()
 
 
-def test_boundary_layer_correction():
-    K = np.arange(16.0).reshape(2, 8)
-    zs = np.array([1.0, 2.0, 3.0, 4.0])
-    np.testing.assert_allclose(boundary_layer_correction(K, zs), K[:, :4] @ zs)
+def test_quasi_static_deflection_is_the_simulators_kernel_and_equals_the_paper_form():
+    # timescale.quasi_static_deflection runs the kernel the simulator's fast law runs (M-block form); the
+    # NumPy reference evaluates the paper's Eq. (7) with N = M^-1 blocks: the two agree
+    from flexarm.model import _reference as mref
+
+    rng = np.random.default_rng(4)
+    for arm in (flexarm.cases.liu2018(), three_link_arm(gravity=(0.0, -9.81))):
+        n = arm.n_joints
+        for _ in range(3):
+            theta, dtheta, tau = rng.normal(size=n), rng.normal(size=n), 50 * rng.normal(size=n)
+            qs = quasi_static_deflection(arm, theta, dtheta, tau)
+            x, xd = arm.configuration(theta), arm.configuration(dtheta)
+            K_inv = np.linalg.inv(arm.stiffness_matrix()[n:, n:])
+            ref = mref.quasi_static_deflection_blocks(arm.mass_matrix(x), arm.bias_forces(x, xd), tau, K_inv, n)
+            np.testing.assert_allclose(qs, ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
+
+
+def _held_link():
+    """One flexible link in a vertical plane (gravity -y), horizontal at theta = 0."""
+    L = flexarm.Link
+    return flexarm.FlexibleArm([L(length=1.0, density=2.0, rigidity=2e3, tip_mass=0.5)], modes=2, hub_inertia=[0.2],
+                               gravity=(0.0, -9.81))
+
+
+def _held_run(arm, blc):
+    """The paper's fast LQR (true deflection rates) with a joint PD whose reference makes its torque the gravity
+    moment at theta = 0: a constant slow torque while the arm rests there; start at rest on the slow manifold."""
+    from flexarm.controllers import from_paper
+
+    N = arm.n_coordinates
+    G = arm.bias_forces(np.zeros(N), np.zeros(N))[0]  # gravity moment at theta = 0 (at rest H is gravity only)
+    c = from_paper("pd", arm, rate_source="true", lqr_theta=(0.0,), boundary_layer_correction=blc,
+                   torque_kp=300.0, torque_kd=60.0)
+    theta_d = G / c.torque_kp[0]  # tau_s = K_P (theta_d - 0) = G
+    qs = quasi_static_deflection(arm, [0.0], [0.0], [G])
+    res = flexarm.simulate(arm, c, flexarm.trajectories.Step(final=[theta_d], initial=[theta_d]), duration=8.0,
+                           x0=np.concatenate([[0.0], qs]))
+    return res, c, G, qs, theta_d
+
+
+def test_boundary_layer_correction_holds_the_deflection_on_the_slow_manifold_at_rest():
+    # at rest under a constant slow torque tau_s = G (the gravity moment), Eq. (7) gives
+    # q_s = -K^-1 [M_qt M_tt^-1 (tau_s - H_theta,s) + H_q,s] = -K^-1 H_q: the static sag under gravity.
+    # With the correction the fast law's target is q_s, so tau_f = 0 and the state is an exact equilibrium
+    # of the full model (for a single link H_q does not depend on q, and at theta = 0 neither does the
+    # gravity moment): the simulator must hold it to round-off.
+    arm = _held_link()
+    res, c, G, qs, _ = _held_run(arm, blc=True)
+    N = arm.n_coordinates
+    sag = -np.linalg.solve(arm.stiffness_matrix()[1:, 1:], arm.bias_forces(np.zeros(N), np.zeros(N))[1:])
+    np.testing.assert_allclose(qs, sag, rtol=1e-12)
+    assert np.abs(qs).max() > 1e-3  # a visible sag (2 mm)
+    assert np.abs(res.theta).max() < 1e-12
+    assert np.abs(res.q - qs).max() < 1e-12 * np.abs(qs).max()
+    assert np.abs(res.tau_f).max() < 1e-9 * G
+    # and the boundary-layer correction of Eq. (15) is the term the fast law adds: K_f [z_s; 0]
+    np.testing.assert_allclose(boundary_layer_correction(c.K_f, qs / c.mu**2), c.K_f[:, :2] @ qs / c.mu**2)
+
+
+def test_without_the_correction_the_steady_deflection_differs_by_the_predicted_amount():
+    # without it the fast law drives q to 0: its torque -K_z q / mu^2 pushes the joint away until the PD and
+    # gravity balance it.  The closed loop settles at the static equilibrium (theta*, q*) with
+    #   K q* + H_q(theta*) = 0   and   K_P (theta_d - theta*) - K_z q* / mu^2 = H_theta(theta*, q*),
+    # solved here independently of the simulator (scipy brentq on the model's forces)
+    import scipy.optimize
+
+    arm = _held_link()
+    on, _, _, qs, _ = _held_run(arm, blc=True)
+    off, c, G, _, theta_d = _held_run(arm, blc=False)
+    N = arm.n_coordinates
+    K = arm.stiffness_matrix()[1:, 1:]
+    Kz = c.K_f[0, :2] / c.mu**2
+
+    def sag(th):
+        return -np.linalg.solve(K, arm.bias_forces(np.array([th, 0.0, 0.0]), np.zeros(N))[1:])
+
+    def balance(th):
+        q = sag(th)
+        return c.torque_kp[0] * (theta_d - th) - Kz @ q - arm.bias_forces(np.concatenate([[th], q]), np.zeros(N))[0]
+
+    th_star = scipy.optimize.brentq(balance, -1.5, 1.5, xtol=1e-15)
+    assert abs(th_star) > 0.1  # the uncorrected fast loop moves the arm by a tenth of a radian
+    np.testing.assert_allclose(off.theta[-1, 0], th_star, rtol=1e-9)
+    np.testing.assert_allclose(off.q[-1], sag(th_star), rtol=1e-9)
+    predicted = sag(th_star) - qs
+    np.testing.assert_allclose(off.q[-1] - on.q[-1], predicted, rtol=1e-8)
+    assert np.abs(predicted).max() > 1e-5

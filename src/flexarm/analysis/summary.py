@@ -124,8 +124,11 @@ def analyze_controller(controller, theta=None, dt: float = 5e-4) -> dict:
     ``False`` when the intact loop is unstable).
     """
     from ..control import eso_gains
+    from ..control.composite import PaperController
     from .linearization import joint_loop_margins, linearize_closed_loop
 
+    if not isinstance(controller, PaperController):
+        return _analyze_contract_controller(controller, theta, dt)
     arm = controller.design_arm
     n = arm.n_joints
     ne = 2 + controller.eso_extended_states
@@ -167,9 +170,43 @@ def analyze_controller(controller, theta=None, dt: float = 5e-4) -> dict:
     }
 
 
+def _analyze_contract_controller(controller, theta=None, dt: float = 5e-4) -> dict:
+    """:func:`analyze_controller` for any controller on the contract: its parts, and the sampled-data loop
+    linearised from the parts' steps (:func:`flexarm.analysis.linearization.sampled_loop_numerically`) at rest
+    at the configuration ``theta`` (default zeros)."""
+    from .linearization import joint_loop_margins, linearize_sampled
+
+    arm = controller.design_arm
+    n = arm.n_joints
+    if theta is None:
+        theta = getattr(controller, "lqr_theta", None) or (0.0,) * n
+    th = tuple(map(float, theta))
+    lin = linearize_sampled(controller, th, dt=dt)
+    margins = joint_loop_margins(controller, th, sampled=True, dt=dt, method="numerical")
+    entry = {"theta_rad": list(th), "sampled": {"stable": lin.is_stable, "spectral_abscissa": lin.spectral_abscissa,
+                                                "least_damped": lin.table()[:4],
+                                                "margins_meaningful": margins.closed_loop_stable,
+                                                "joint_margins": margins.table()}}
+    return {"controller": controller.name, "parts": {f"{i}:{role}": p.describe() for i, (role, p) in
+                                                     enumerate(controller.parts)},
+            "linear": [entry], "n_joints": n, "method": "numerical (sampled-data loop from the parts' steps)"}
+
+
 def format_controller_analysis(rep: dict) -> str:
     """Text form of :func:`analyze_controller`."""
     out = [f"Controller {rep['controller']}"]
+    if "parts" in rep:
+        for key, desc in rep["parts"].items():
+            cfg = ", ".join(f"{k}={v}" for k, v in desc.items() if k != "part" and not isinstance(v, list))
+            out.append(f"  {key.split(':', 1)[1]:<10} {desc['part']}({cfg})")
+        for entry in rep["linear"]:
+            e = entry["sampled"]
+            lead = e["least_damped"][0]
+            out.append(f"  sampled-data loop linearised from its parts at theta = [{_nums(entry['theta_rad'], '{:.4f}')}] "
+                       f"rad: {'stable' if e['stable'] else 'UNSTABLE'}, max Re = {e['spectral_abscissa']:.4g} 1/s "
+                       f"(eigenvalue {lead['real']:.4g} {lead['imag']:+.4g}j, damping {lead['damping_ratio']:.3f})")
+            out.extend(_format_joint_margins(e))
+        return "\n".join(out)
     g = rep["gains"]
     out.append(f"  kp = {_nums(g['kp'])}, kd = {_nums(g['kd'])}; PD torque gains K_P = {_nums(g['torque_kp'])}, "
                f"K_D = {_nums(g['torque_kd'])}")

@@ -22,8 +22,9 @@ DESCRIPTION = (
 
 def parse_overrides(items) -> dict:
     """``["eso_omega0=30", "adrc-npd.kp=[4, 4]"]`` -> ``{"eso_omega0": 30, "adrc-npd": {"kp": [4, 4]}}`` (JSON values)."""
-    from .config import CONTROLLERS
+    from ...control.composite import controller_names
 
+    CONTROLLERS = controller_names()
     out: dict = {}
     for item in items or []:
         if "=" not in item:
@@ -47,6 +48,9 @@ def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="worker processes for the runs and figures (default: all cores)")
     p.add_argument("--case", default="liu2018", help="built-in case or ARM.toml (default liu2018)")
+    p.add_argument("--controllers", default=None, metavar="A,B,C",
+                   help="registered controllers to run, comma-separated (default pd,adrc-pd,adrc-npd, the paper's); "
+                        "the paper's claims about a scheme not in the set are 'not evaluated'")
     p.add_argument("--set", action="append", metavar="[CONTROLLER.]NAME=VALUE",
                    help="controller parameter override (JSON value), for all controllers or one, e.g. "
                         "--set eso_omega0=30 --set adrc-npd.kp=[4,4]; repeatable")
@@ -90,6 +94,16 @@ def run_command(args) -> int:
         argv += ["--workers", str(args.workers)]
     if args.case != "liu2018":
         argv += ["--case", args.case]
+    names = None
+    if getattr(args, "controllers", None):
+        from ...control.composite import controller_names
+
+        names = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
+        bad = [c for c in names if c not in controller_names()]
+        if bad or not names:
+            raise ValueError(f"--controllers {args.controllers!r}: unknown name(s) {bad}; registered controllers: "
+                             f"{', '.join(controller_names())}")
+        argv += ["--controllers", ",".join(names)]
     for item in args.set or []:
         argv += ["--set", item]
     extended = bool(getattr(args, "extended", False))
@@ -110,6 +124,7 @@ def run_command(args) -> int:
     t0 = time.perf_counter()
     summary = run_reproduction(args.out, quick=args.quick, workers=args.workers, case=args.case,
                                controller_overrides=overrides, progress=args.progress, command=shlex.join(argv),
+                               controllers=names,
                                extended=extended, extended_settings=ext_settings)
     c = summary["counts"]
     v = c["verdicts"]

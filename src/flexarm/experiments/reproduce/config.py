@@ -15,10 +15,19 @@ import numpy as np
 
 __all__ = ["ReproductionSettings", "default_settings", "CONTROLLERS", "CONTROLLER_LABELS"]
 
-#: Controllers of the paper, in the order they are plotted.
+#: Controllers of the paper, in the order they are plotted (the default of ``ReproductionSettings.controllers``).
 CONTROLLERS = ("pd", "adrc-pd", "adrc-npd")
+
+
+class _Labels(dict):
+    """Labels of the paper's controllers; any other registered name is shown upper-cased."""
+
+    def __missing__(self, key):
+        return str(key).upper()
+
+
 #: Labels used in figures and tables.
-CONTROLLER_LABELS = {"pd": "PD", "adrc-pd": "ADRC-PD", "adrc-npd": "ADRC-NPD"}
+CONTROLLER_LABELS = _Labels({"pd": "PD", "adrc-pd": "ADRC-PD", "adrc-npd": "ADRC-NPD"})
 
 
 def _grid(values) -> tuple[float, ...]:
@@ -65,6 +74,10 @@ class ReproductionSettings:
         Frames per second of the GIF.
     figure_dpi : int
         Resolution of the PNG figures (12 x 8 in figures: 1440 x 960 px at 120 dpi, 1200 x 800 px at 100 dpi).
+    controllers : tuple of str
+        Registered controller names to run (:func:`flexarm.controllers.controller_names`), in plotting
+        order; default the paper's three.  The paper's claims name its three schemes: a claim whose
+        scheme is not in the set is "not evaluated".
     """
 
     quick: bool = False
@@ -85,8 +98,18 @@ class ReproductionSettings:
     animation_frame_step: float = 0.05
     animation_fps: int = 20
     figure_dpi: int = 120
+    controllers: tuple = CONTROLLERS
 
     def __post_init__(self):
+        from ...control.composite import controller_names
+
+        names = (self.controllers,) if isinstance(self.controllers, str) else tuple(self.controllers)
+        known = controller_names()
+        bad = [c for c in names if c not in known]
+        if not names or bad or len(set(names)) != len(names):
+            raise ValueError(f"controllers = {self.controllers!r} must be distinct registered controller names "
+                             f"({', '.join(known)})")
+        object.__setattr__(self, "controllers", names)
         check_duration_dt(self.duration, self.dt)
         for name in ("speed_grid", "payload_levels", "payload_speed_grid"):
             grid = _grid(getattr(self, name))

@@ -155,7 +155,7 @@ def design_quantities(arm, controllers, mu_resolution=None) -> dict:
 
 def controller_settings(controllers) -> dict:
     """``describe()`` of every controller (plain data, K_f included)."""
-    return {n: controllers[n].describe() for n in CONTROLLERS if n in controllers}
+    return {n: c.describe() for n, c in controllers.items()}
 
 
 def linear_stability(controllers, configurations, dt=5e-4) -> dict:
@@ -165,17 +165,22 @@ def linear_stability(controllers, configurations, dt=5e-4) -> dict:
     ``{"rows": [...], "error": None}``; ``rows`` empty and ``error`` set if the analysis is unavailable.
     """
     try:
-        from ...analysis.linearization import linearize_closed_loop
+        from ...analysis.linearization import linearize_closed_loop, linearize_sampled
+        from ...control.composite import PaperController
     except Exception as exc:  # pragma: no cover - module missing in an older flexarm
         return {"rows": [], "error": f"flexarm.analysis.linearization unavailable: {exc}"}
     rows = []
     try:
-        for name in CONTROLLERS:
-            if name not in controllers:
-                continue
+        for name in controllers:
+            paper_scheme = isinstance(controllers[name], PaperController)
             for label, theta in configurations.items():
                 for sampled in (False, True):
-                    lin = linearize_closed_loop(controllers[name], tuple(theta), sampled=sampled, dt=dt)
+                    if paper_scheme:
+                        lin = linearize_closed_loop(controllers[name], tuple(theta), sampled=sampled, dt=dt)
+                    elif sampled:  # any other controller: the sampled loop, linearised from its parts
+                        lin = linearize_sampled(controllers[name], tuple(theta), dt=dt)
+                    else:
+                        continue
                     top = lin.table()[0]
                     rows.append({"controller": name, "configuration": label, "theta_rad": [float(v) for v in theta],
                                  "loop": f"sampled ({dt * 1e3:g} ms ZOH)" if sampled else "continuous",

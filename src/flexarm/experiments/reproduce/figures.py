@@ -23,7 +23,17 @@ __all__ = ["comparison_figure", "speed_sweep_figure", "rms_sweep_figure", "error
 
 FIGSIZE = (12.0, 8.0)
 ADJUST = dict(left=0.07, right=0.98, bottom=0.08, top=0.91, wspace=0.2, hspace=0.25)
-COLORS = {c: f"C{i}" for i, c in enumerate(CONTROLLERS)}
+class _Colors(dict):
+    """The paper's controllers C0-C2; other registered controllers by their registry position."""
+
+    def __missing__(self, key):
+        from ...control.composite import controller_names
+
+        names = controller_names()
+        return f"C{names.index(key) % 10}" if key in names else "C7"
+
+
+COLORS = _Colors({c: f"C{i}" for i, c in enumerate(CONTROLLERS)})
 
 
 def _plt():
@@ -209,7 +219,7 @@ def _legend_extras(ax, any_div, any_inf):
 def _sweep_panel(ax, rows, name, joint, settings, ylabel, paper_key=None):
     any_div = any_inf = False
     n_finite = 0
-    for slot, c in enumerate(CONTROLLERS):
+    for slot, c in enumerate(settings.controllers):
         x, y, div = _sweep_values(rows, c, name, joint)
         if x.size == 0:
             continue
@@ -317,7 +327,7 @@ def payload_figure(rows, settings, path) -> str:
     levels = settings.payload_levels
     cmap = mpl.colormaps["viridis"]
     colors = {p: cmap(0.9 * k / max(1, len(levels) - 1)) for k, p in enumerate(levels)}
-    for col, c in enumerate(CONTROLLERS):
+    for col, c in enumerate(settings.controllers):
         for row, j in enumerate((1, 2)):
             ax = grid[row, col]
             any_div = False

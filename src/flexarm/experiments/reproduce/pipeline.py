@@ -13,7 +13,7 @@ from pathlib import Path
 
 from ... import __version__
 from ...model.arm import FlexibleArm
-from ...control.composite import from_paper
+from ...control.composite import PAPER_CONTROLLER_NAMES, build, from_paper
 from . import figures as F
 from . import paper
 from .claims import evaluate_claims
@@ -66,16 +66,20 @@ def resolve_case(case) -> tuple[FlexibleArm, str]:
     return arm, name
 
 
-def normalise_overrides(overrides) -> dict:
+def normalise_overrides(overrides, names=CONTROLLERS) -> dict:
     """``{controller: {parameter: value}}`` from ``{parameter: value}`` (all controllers) and/or
-    ``{controller: {parameter: value}}`` (one controller; wins over the general ones)."""
+    ``{controller: {parameter: value}}`` (one controller; wins over the general ones), for the controllers ``names``."""
+    from ...control.composite import controller_names
+
+    CONTROLLERS = tuple(names)
+    known = controller_names()
     per = {c: {} for c in CONTROLLERS}
     if not overrides:
         return per
     if not isinstance(overrides, Mapping):
         raise ValueError(f"controller_overrides must be a dict, got {type(overrides).__name__}")
     for key, value in overrides.items():
-        if key not in CONTROLLERS and key not in ("all", "*"):
+        if key not in known and key not in ("all", "*"):
             for c in CONTROLLERS:
                 per[c][key] = value
     for key in ("all", "*"):
@@ -83,6 +87,8 @@ def normalise_overrides(overrides) -> dict:
             for c in CONTROLLERS:
                 per[c].update(dict(overrides[key]))
     for key, value in overrides.items():
+        if key in known and key not in CONTROLLERS:
+            raise ValueError(f"controller_overrides[{key!r}]: {key!r} is not among the controllers run ({', '.join(CONTROLLERS)})")
         if key in CONTROLLERS:
             if not isinstance(value, Mapping):
                 raise ValueError(f"controller_overrides[{key!r}] must be a dict of parameters, got {value!r}")
@@ -108,9 +114,9 @@ def experiment_specs(settings: ReproductionSettings) -> dict:
         "fig06": (s.fast_speed, 0.0), "fig07": (s.fast_speed, s.payload_increase),
         "fig10": (s.error_speed, 0.0),
     }.items():
-        figs[fig] = {c: add(c, speed, payload, True) for c in CONTROLLERS}
-    speed_sweep = [add(c, w, 0.0, False) for c in CONTROLLERS for w in s.speed_grid]
-    payload_sweep = [add(c, w, p, False) for c in CONTROLLERS for p in s.payload_levels for w in s.payload_speed_grid]
+        figs[fig] = {c: add(c, speed, payload, True) for c in s.controllers}
+    speed_sweep = [add(c, w, 0.0, False) for c in s.controllers for w in s.speed_grid]
+    payload_sweep = [add(c, w, p, False) for c in s.controllers for p in s.payload_levels for w in s.payload_speed_grid]
     # figure runs first (they return their series), then the rest
     ordered = sorted(specs.values(), key=lambda sp: (not sp.keep_series, sp.payload, sp.speed, sp.controller))
     return {"specs": ordered, "figures": figs, "speed_sweep": speed_sweep, "payload_sweep": payload_sweep}
@@ -159,7 +165,8 @@ def _parallel_map(tasks, workers, progress, desc):
 
 def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int | None = None, case="liu2018",
                      controller_overrides=None, settings: ReproductionSettings | None = None, progress: bool = True,
-                     command: str | None = None, extended: bool = False, extended_settings=None) -> dict:
+                     command: str | None = None, extended: bool = False, extended_settings=None,
+                     controllers=None) -> dict:
     """Run the whole reproduction of section 4 and write the report into ``out_dir``.
 
     Parameters
@@ -188,6 +195,9 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
         modes, Monte Carlo) and add them to the report and to ``summary["extended"]``.
     extended_settings : flexarm.experiments.reproduce.extended.ExtendedSettings, optional
         Their experiment set (implies ``extended``); default ``default_extended_settings(quick)``.
+    controllers : sequence of str, optional
+        Registered controller names to run (``flexarm.controllers.build``; default ``settings.controllers``,
+        the paper's three).  The design table is always the paper's schemes' (section 2 of the report).
 
     Returns
     -------
@@ -201,12 +211,17 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
     workers = int(workers) if workers is not None else (os.cpu_count() or 1)
     if workers < 1:
         raise ValueError(f"workers = {workers!r} must be >= 1")
+    if controllers is not None:
+        settings = settings.replace(controllers=tuple(controllers))
     arm, case_name = resolve_case(case)
-    overrides = normalise_overrides(controller_overrides)
+    names = settings.controllers
+    overrides = normalise_overrides(controller_overrides, names)
     timings = {}
 
     t0 = time.perf_counter()
-    controllers = {c: from_paper(c, arm, **overrides[c]) for c in CONTROLLERS}  # validates the overrides
+    controllers = {c: build(c, arm, **overrides[c]) for c in names}  # validates the overrides
+    # the design quantities are the paper's (K_f, gains, time scales): its schemes, with the overrides given for them
+    paper_ctrls = {c: controllers[c] if c in controllers else from_paper(c, arm) for c in PAPER_CONTROLLER_NAMES}
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "runs").mkdir(exist_ok=True)
@@ -217,7 +232,7 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
     pool = None
     if workers > 1:
         pool = start_workers(arm, list(controllers.values()), settings, workers, count=workers if warm else 1)
-    design = design_quantities(arm, controllers)
+    design = design_quantities(arm, paper_ctrls)
     timings["design_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     if pool is None:
@@ -284,7 +299,7 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
 
     perf_rows = []
     for speed in (settings.slow_speed, settings.fast_speed):
-        for c in CONTROLLERS:
+        for c in names:
             o = outcomes[(c, round(speed, 10), 0.0)]
             pp = paper.PERFORMANCE.get((speed, c), {"overshoot": (None, None), "settling_time": (None, None)})
             for j in (1, 2):
@@ -373,9 +388,9 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
                                "linear_stability": design["linear_stability"]}),
         "counts": {"runs": len(outcomes), "diverged": n_div,
                    "diverged_by_controller": {c: sum(o.diverged for o in outcomes.values() if o.spec.controller == c)
-                                              for c in CONTROLLERS},
+                                              for c in names},
                    "runs_by_controller": {c: sum(1 for o in outcomes.values() if o.spec.controller == c)
-                                          for c in CONTROLLERS},
+                                          for c in names},
                    "verdicts": verdict_counts},
         "tables": {"performance": perf_rows},
         "claims": claims,

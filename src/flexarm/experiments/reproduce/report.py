@@ -61,7 +61,7 @@ def _figure_caption(summary, fig, base):
 def _sweep_caption(summary, fig, base, payload_sweep=False):
     runs = [r for r in summary["runs"] if fig in r["figures"]]
     parts = []
-    for c in CONTROLLERS:
+    for c in summary["settings"].get("controllers", CONTROLLERS):
         rc = [r for r in runs if r["controller"] == c]
         d = [r for r in rc if r["status"] == "diverged"]
         if d:
@@ -88,6 +88,7 @@ def write_report(out: Path, summary: dict, settings) -> None:
     doc.p(f"Generated {summary['generated']} by `{cmd}` in {summary['timings']['total_s']:.0f} s with "
           f"{summary['workers']} worker process(es) ({'quick' if s['quick'] else 'full'} experiment set; numba cache "
           f"{summary.get('numba_cache', 'unknown')}).")
+    CONTROLLERS = tuple(settings.controllers)
     per = [f"{LBL[c]} {counts['diverged_by_controller'][c]} of {counts['runs_by_controller'][c]}" for c in CONTROLLERS]
     doc.p(f"**{counts['runs']} closed-loop runs, {counts['diverged']} diverged** ({'; '.join(per)}). "
           f"**Verdicts on {n_claims} claims: {vc.get('holds', 0)} hold, {vc.get('does not hold', 0)} do not hold, "
@@ -141,9 +142,9 @@ def write_report(out: Path, summary: dict, settings) -> None:
         f"{s['animation_frame_step']:g} s at {s['animation_fps']} frames/s.",
     ])
     ctrl = summary["controllers"]
-    keys = [k for k in next(iter(ctrl.values())) if k not in ("name", "K_f")]
+    keys = list(dict.fromkeys(k for c in CONTROLLERS for k in ctrl[c] if k not in ("name", "K_f")))
     doc.table(["parameter"] + [LBL[c] for c in CONTROLLERS],
-              [[k] + [_value(ctrl[c][k]) for c in CONTROLLERS] for k in keys],
+              [[k] + [_value(ctrl[c].get(k, "")) for c in CONTROLLERS] for k in keys],
               caption="Controller settings (flexarm.controllers.from_paper; K_f in section 2)")
     ov = summary["controller_overrides"]
     doc.p("Controller overrides: " + ("; ".join(f"{LBL[c]}: {v}" for c, v in ov.items()) if ov else

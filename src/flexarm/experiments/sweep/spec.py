@@ -351,11 +351,17 @@ def _override_names():
     return {**_OVERRIDE_PARAMS, **{k: ("any", lambda label, v: v) for k in missing}}
 
 
-@functools.lru_cache(maxsize=16)
 def parameter_table(n_joints: int) -> dict[str, Param]:
     """Every parameter name known for an arm of ``n_joints`` joints (do not modify the returned dict)."""
     from ...control.composite import controller_names
 
+    return _parameter_table(n_joints, controller_names())
+
+
+@functools.lru_cache(maxsize=16)
+def _parameter_table(n_joints: int, names: tuple) -> dict[str, Param]:
+    # cached per set of registered controllers (flexarm.controllers.register adds names)
+    controller_names = lambda: names  # noqa: E731
     P = Param
     table = {"controller": P("controller", "controller", "str", _choice(controller_names()), "controller scheme")}
     for name, (kind, check) in _override_names().items():
