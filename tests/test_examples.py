@@ -32,3 +32,8 @@ def test_example_runs(script, tmp_path):
             assert im.size[0] > 600 and im.size[1] > 400
     if script.name.startswith("02_"):
         assert (tmp_path / "adrc-npd.nc").is_file()
+    if script.name.startswith("07_"):
+        # the user-written part ran compiled and, in plain Python, through the slow path with the same numbers
+        assert "slow path" in proc.stdout
+        diff = float(proc.stdout.rsplit("largest difference", 1)[1].split()[0])
+        assert diff < 1e-9
