@@ -111,7 +111,7 @@ slow = Controller(name="adrc-npd-lowpass-python", design_arm=arm, prefilter=LowP
 with warnings.catch_warnings(record=True) as caught:
     warnings.simplefilter("always")
     res_py = flexarm.simulate(arm, slow, traj, duration=0.2)
-print("warning:", next(str(w.message) for w in caught if issubclass(w.category, SlowPathWarning))[:110], "...")
+print("SlowPathWarning:", next(str(w.message) for w in caught if issubclass(w.category, SlowPathWarning)))
 res_c = flexarm.simulate(arm, mine, traj, duration=0.2)
 diff = max(np.abs(res_py.theta - res_c.theta).max(), np.abs(res_py.tau_s - res_c.tau_s).max() / np.abs(res_c.tau_s).max())
 print(f"plain Python vs compiled over 0.2 s: largest difference {diff:.2e} (angles rad, torque relative)")

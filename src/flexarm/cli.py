@@ -237,11 +237,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run_parser(parser: argparse.ArgumentParser, argv=None, name: str | None = None) -> int:
-    """Parse ``argv`` and run the chosen command; a ``ValueError`` becomes a one-line error and exit status 2."""
+    """Parse ``argv`` and run the chosen command; a ``ValueError`` or ``TypeError`` (bad input, e.g.
+    ``--set fast='"no"'``) becomes a one-line error and exit status 2."""
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except ValueError as exc:
+    except (ValueError, TypeError) as exc:
         print(f"flexarm {name or args.command}: error: {exc}", file=sys.stderr)
         return 2
 

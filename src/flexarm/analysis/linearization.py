@@ -21,7 +21,17 @@ Everything else is the loop of :mod:`flexarm.controllers`:
 Two forms: the continuous-time loop (controller in continuous time, the
 paper's analysis setting) and the sampled-data loop exactly as simulated
 (zero-order hold at the control period, exact discretisation of the plant,
-the ZOH "current" ESO).
+the ZOH "current" ESO).  The boundary-layer correction's map ``q_s = Q_s tau_s``
+is the code of :func:`flexarm.model.timescale.quasi_static_deflection` (the
+simulator's too).
+
+Any other controller on the contract (:mod:`flexarm.control.contract`):
+:func:`sampled_loop_numerically` linearises its sampled-data loop over one
+control period from the parts' steps (central differences of the loop's own
+sequence with the plant's exact ZOH discretisation); :func:`linearize_sampled`
+and :func:`joint_loop_margins` (``method="numerical"``) use it.  On the
+paper's schemes it gives the analytic sampled loop's spectrum and margins
+(tested).
 """
 
 from __future__ import annotations

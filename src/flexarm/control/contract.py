@@ -376,6 +376,7 @@ class Controller:
 
     def describe(self) -> dict:
         """Plain-data summary: name, eso_input and each part's configuration."""
-        return {"name": self.name, "eso_input": self.eso_input,
-                "parts": {role if role != "estimator" else f"estimator[{i}]": p.describe()
-                          for i, (role, p) in enumerate(self.parts)}}
+        parts = {"prefilter": self.prefilter.describe()}
+        parts.update({f"estimator[{i}]": e.describe() for i, e in enumerate(self.estimator)})
+        parts.update({role: getattr(self, role).describe() for role in ("slow_law", "decoupling", "fast_law")})
+        return {"name": self.name, "eso_input": self.eso_input, "parts": parts}

@@ -429,12 +429,14 @@ def warmup(core=None):
         except Exception:  # pragma: no cover - errors surface in the cases
             pass
     arm = flexarm.cases.liu2018()
-    ctrl = flexarm.controllers.from_paper("adrc-pd", arm, mu=0.0167, lqr_theta=(0.0, 0.0))
     traj = flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(2.0, 2.0))
-    try:
-        flexarm.simulate(arm, ctrl, traj, duration=0.002, dt=5e-4).metrics()
-    except Exception:  # pragma: no cover
-        pass
+    # the paper's schemes use two compiled loops (docs/controllers.md): load (or compile) both
+    for name in ("adrc-pd", "pd"):
+        ctrl = flexarm.controllers.from_paper(name, arm, mu=0.0167, lqr_theta=(0.0, 0.0))
+        try:
+            flexarm.simulate(arm, ctrl, traj, duration=0.002, dt=5e-4).metrics()
+        except Exception:  # pragma: no cover
+            pass
     return os.getpid()
 
 
