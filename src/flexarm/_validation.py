@@ -23,7 +23,7 @@ import numpy as np
 
 __all__ = [
     "real", "positive", "nonnegative", "finite_nonzero", "in_interval", "integer_at_least", "integer_in", "choice", "per_joint",
-    "boolean", "physical", "is_number", "real_array", "describe", "RANGES",
+    "boolean", "physical", "is_number", "real_array", "describe", "finite_vector", "RANGES",
 ]
 
 #: Physical ranges ``(low, high, unit, what)`` of the model's fields (SI units).
@@ -163,13 +163,6 @@ def integer_in(name: str, value, minimum: int, maximum: int, why: str = "") -> i
     return v
 
 
-def boolean(name: str, value) -> bool:
-    """``value`` as bool; only ``True``/``False`` (or a NumPy bool) -- not ``"false"``, ``0`` or ``None``."""
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    raise ValueError(f"{name} must be True or False, got {describe(value)} of type {type(value).__name__}")
-
-
 def _non_numbers(value, depth=0):
     """Yield the items of a nested list/tuple that are not real numbers (``bool`` and strings included)."""
     if isinstance(value, (list, tuple)) and depth < 8:
@@ -237,3 +230,29 @@ def per_joint(name: str, value, n: int, check) -> tuple:
     if len(items) != n:
         raise ValueError(f"{name} must have {n} entries (one per joint), got {len(items)}")
     return tuple(check(f"{name}[{i}]", v) for i, v in enumerate(items))
+
+
+def boolean(name: str, value) -> bool:
+    """``value`` must be a real boolean (``True``/``False`` or ``numpy.bool_``): no strings, no numbers.
+
+    ``bool("no")`` is ``True``; a setting written ``fast = "no"`` must be refused, not read as on.
+    """
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    raise TypeError(f"{name} must be True or False, got {describe(value)} of type {type(value).__name__}")
+
+
+def finite_vector(name: str, value, n: int) -> tuple[float, ...]:
+    """``n`` finite real numbers (a sequence; strings and booleans refused), as a tuple of floats."""
+    if isinstance(value, (str, bytes)) or np.isscalar(value):
+        raise ValueError(f"{name} must be a sequence of {n} finite real numbers, got {value!r}")
+    items = list(np.asarray(value, dtype=object).ravel()) if not isinstance(value, Sequence) else list(value)
+    if len(items) != n:
+        raise ValueError(f"{name} must have {n} entries (one per joint), got {len(items)}")
+    out = []
+    for i, v in enumerate(items):
+        f = _as_float(f"{name}[{i}]", v)
+        if not math.isfinite(f):
+            raise ValueError(f"{name}[{i}] = {v!r} is out of range: must be a finite real number")
+        out.append(f)
+    return tuple(out)

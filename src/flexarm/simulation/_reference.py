@@ -1,11 +1,12 @@
-"""[simulation] Plain NumPy/Python closed loop: the same maths as :mod:`flexarm.simulation._kernels`.
+"""[simulation] Plain NumPy/Python closed loop: the same composition as the compiled loop, through the parts' Python steps.
 
 Written independently of the compiled loop (plain loops over samples, NumPy
-linear algebra, the control blocks of :mod:`flexarm.control._reference`), for
-the tests: the two must agree to 1e-9.  It can also integrate the plant between
-control instants with a tight-tolerance variable-step solver (DOP853), which
-gives the reference solution of the *same* sampled-data loop used to measure
-the RK4 error.
+linear algebra, each part's ``python_step``), for the tests -- the two agree to
+1e-9 -- and as the *slow path*: a controller with a part that has no compiled
+step runs here (:func:`flexarm.simulate` warns).  It can also integrate the
+plant between control instants with a tight-tolerance variable-step solver
+(DOP853), which gives the reference solution of the *same* sampled-data loop
+used to measure the RK4 error.
 """
 
 from __future__ import annotations
@@ -13,14 +14,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from ..control.contract import BUS_FIELDS, Bus
 from ..model import _reference as _dynamics_reference
-from ..control import _reference as cref
 
-__all__ = ["simulate_reference", "ReferenceController"]
-
-
-def _td_step(state, u, r, h0, h):
-    return np.array(cref.td_step_ref(float(state[0]), float(state[1]), float(u), r, h0, h))
+__all__ = ["simulate_reference", "run_reference", "ReferenceController"]
 
 
 def _limit(cmd, prev, tau_max, step_max):
@@ -37,153 +34,137 @@ def _rk4(f, x, xd, dt):
     return x + dt / 6 * (v1 + 2 * v2 + 2 * v3 + v4), xd + dt / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
 
 
-class ReferenceController:
-    """The sampled-data controller of the loop, in plain Python, driven by measurements.
+def new_bus(n, nq):
+    """A :class:`flexarm.controllers.Bus` of zero arrays for ``n`` joints and ``nq`` design-model coordinates."""
+    Nd = n + nq
+    shapes = {"(n, 3)": (n, 3), "(n,)": (n,), "(nq,)": (nq,), "(Nd, Nd)": (Nd, Nd), "(Nd,)": (Nd,)}
+    return Bus(*(np.zeros(shapes[s]) for _, s, _ in BUS_FIELDS))
 
-    Holds the state of the sensors (delay line), the tracking differentiators,
-    the ESO, the modal-rate TD and the actuators of the loop described by a
-    :class:`flexarm.simulation.LoopSetup`; :meth:`step` runs one control
-    instant.  :func:`simulate_reference` drives it with its own plant; the
-    EXUDYN validation (``tests/exudyn_reference.py``) drives it with another.
+
+def controller_update(setup, bus, parts, k_ctrl, t):
+    """One control instant of ``setup``'s controller on ``bus`` (measurements and ``ref`` already set).
+
+    Runs the parts' Python steps in the order of :mod:`flexarm.control.contract`, the design-model
+    evaluation, the actuator model and the ESO-input bookkeeping, exactly as the compiled loop.
+    ``parts`` are the run's part arrays (tuples, updated in place).  Returns 0 or the failure status.
+    """
+    ctrl = setup.controller
+    design = ctrl.design_arm
+    ipar, fpar = setup.arg("ipar"), setup.arg("fpar")
+    act_on, aware, needs = bool(ipar[3]), bool(ipar[4]), bool(ipar[6])
+    Tc = fpar[1]
+    tau_max, tau_rate = setup.arg("tau_max"), setup.arg("tau_rate")
+    n = bus.v.shape[0]
+    roles = ctrl.parts
+    j = 0
+
+    def run(j):
+        role, part = roles[j]
+        return bool(part.python_step(k_ctrl, t, bus, *parts[j]))
+
+    if not run(0):
+        return 10
+    bus.xhat[:, 0] = bus.theta_m
+    bus.xhat[:, 1] = bus.dtheta_m
+    bus.xhat[:, 2] = 0.0
+    bus.dq_hat[:] = bus.dq_m
+    j = 1
+    while roles[j][0] == "estimator":
+        if not run(j):
+            return 10 + j
+        j += 1
+    if needs:
+        xs = design.configuration(bus.theta_m)
+        vs = design.configuration(bus.xhat[:, 1])
+        bus.M[:] = design.mass_matrix(xs)
+        bus.H[:] = design.bias_forces(xs, vs)
+    if not run(j):  # slow law
+        return 10 + j
+    dec = j + 1
+    if not run(dec):
+        return 10 + dec
+    shortfall = np.zeros(n)
+    if aware:
+        limited = _limit(bus.tau_s, bus.tau, tau_max, tau_rate * Tc)
+        shortfall = limited - bus.tau_s
+        bus.tau_s[:] = limited
+    if not run(dec + 1):  # fast law
+        return 11 + dec
+    cmd = bus.tau_s + bus.tau_f
+    applied = _limit(cmd, bus.tau, tau_max, tau_rate * Tc) if act_on else cmd
+    bus.tau[:] = applied
+    bus.u_prev[:] = bus.v
+    if aware:
+        dtau = shortfall + applied - cmd
+        if not ctrl.decoupling.python_inverse(k_ctrl, t, bus, dtau, *parts[dec]):
+            return 30
+        bus.u_prev[:] = bus.u_prev + dtau
+    return 0
+
+
+class ReferenceController:
+    """The sampled-data controller of a loop set-up in plain Python, driven by measurements from any plant.
+
+    Holds the sensor models' state (delay line), the parts' arrays and the signal bus of the
+    :class:`flexarm.simulation.LoopSetup` it is built from; :meth:`update` runs one control
+    instant from the true joint angles and rates and the design model's modal coordinates and
+    rates (quantisation, noise and delay applied here, as in the compiled loop).
+    :func:`run_reference` drives it with its own plant; the EXUDYN validation
+    (``tests/exudyn_reference.py``) drives it with another.
     """
 
     def __init__(self, setup):
         a = setup.arg
-        self.d_stiff_inv, self.Cq, ipar, fpar = a("d_stiff_inv"), a("Cq"), a("ipar"), a("fpar")
-        (self.kp, self.kd, self.tkp, self.tkd, self.ap, self.dp, self.ad, self.dd,
-         self.td_par) = (a(k) for k in ("kp", "kd", "tkp", "tkd", "ap", "dp", "ad", "dd", "td_par"))
-        (self.eso_Phi, self.eso_Gamma, self.eso_gain, self.eso_b0) = (
-            a(k) for k in ("eso_Phi", "eso_Gamma", "eso_gain", "eso_b0"))
-        self.Kf_table, self.ref_pos, self.ref_vel, self.ref_acc = a("Kf_table"), a("ref_pos"), a("ref_vel"), a("ref_acc")
-        self.noise_theta, self.noise_q, self.tau_max, self.tau_rate = (
-            a("noise_theta"), a("noise_q"), a("tau_max"), a("tau_rate"))
-        self.design = setup.controller.design_arm
-        x0 = np.array(a("x"), dtype=float)
-        n = self.n = self.design.n_joints
-        nqd = self.design.n_modes
-        (self.slow_kind, self.fb_kind, self.eso_kind, self.use_fast, self.use_blc, self.rate_kind, self.eso_input,
-         self.act_on, self.delay) = (int(v) for v in ipar)
-        self.Tc, self.mu, self.rtd_r, self.rtd_h0, self.quantum = fpar
+        self.setup = setup
+        self.ref, self.noise_theta, self.noise_q = a("ref"), a("noise_theta"), a("noise_q")
+        self.delay = int(a("ipar")[5])
+        self.Tc, self.quantum = float(a("fpar")[1]), float(a("fpar")[2])
+        design = setup.controller.design_arm
+        self.n = design.n_joints
+        self.parts = [list(p) for p in setup.fresh_part_arrays()]
+        self.bus = new_bus(self.n, design.n_modes)
         self.history = []  # measurements of past control instants (for the delay)
-        self.td1 = np.array([[self.ref_pos[0, i], 0.0] for i in range(n)])
-        self.td2 = np.zeros((n, 2))
-        self.eso = np.array(a("eso_x0"), dtype=float)
-        self.u_prev = np.zeros(n)
-        self.y_prev = x0[:n].copy()
-        self.qtd = np.zeros((nqd, 2))
-        self.qtd[:, 0] = self.Cq @ x0[n:]
-        self.tau = np.zeros(n)
-        self.tau_s = np.zeros(n)
-        self.tau_f = np.zeros(n)
-        self.td_out = np.zeros((n, 3))
         self.k_ctrl = 0
-        self.theta = x0[:n].copy()
-        self.q_meas = self.Cq @ x0[n:]
 
-    def step(self, theta_true, dtheta_true, q_true, dq_true) -> np.ndarray:
-        """One control instant: true joint angles and rates (n,), the design model's modal coordinates and rates.
+    @property
+    def tau(self) -> np.ndarray:
+        """The torque applied until the next control instant (n,)."""
+        return self.bus.tau
 
-        Applies the sensor models, runs the controller and the actuator models;
-        returns the torque applied until the next instant (also ``self.tau``).
-        """
-        n, nqd = self.n, self.design.n_modes
-        k_ctrl = self.k_ctrl
-        eso, td1, td2, qtd = self.eso, self.td1, self.td2, self.qtd
-        Tc, mu = self.Tc, self.mu
-        # sensors: quantise, add noise, delay (flexarm.simulation.sensing)
-        theta = np.array(theta_true, dtype=float)
+    def update(self, theta, dtheta, q_design, dq_design, t=None) -> int:
+        """One control instant; returns 0 or the loop's failure status (``self.tau`` holds the torque)."""
+        theta = np.array(theta, dtype=float)
         if self.quantum > 0:
             theta = self.quantum * np.floor(theta / self.quantum + 0.5)
         if self.noise_theta.shape[0]:
-            theta = theta + self.noise_theta[k_ctrl]
-        q_meas = np.array(q_true, dtype=float)
+            theta = theta + self.noise_theta[self.k_ctrl]
+        q_meas = np.array(q_design, dtype=float)
         if self.noise_q.shape[0]:
-            q_meas = q_meas + self.noise_q[k_ctrl]
-        self.history.append((theta, np.array(dtheta_true, dtype=float), q_meas, np.array(dq_true, dtype=float)))
-        theta, dtheta_meas, q_meas, dq_true = self.history[max(k_ctrl - self.delay, 0)]
-        if self.slow_kind == 0:
-            rate = np.zeros(n)
-            for i in range(n):
-                td1[i] = _td_step(td1[i], self.ref_pos[k_ctrl, i], self.td_par[i, 0], self.td_par[i, 1], Tc)
-                td2[i] = _td_step(td2[i], td1[i, 1], self.td_par[i, 2], self.td_par[i, 3], Tc)
-                if self.eso_kind == 0:
-                    xbar = self.eso_Phi[i] @ eso[i] + self.eso_Gamma[i] * self.u_prev[i]
-                    eso[i] = xbar + self.eso_gain[i] * (theta[i] - xbar[0])
-                else:
-                    e = self.y_prev[i] - eso[i, 0]
-                    der = np.append(eso[i, 1:], 0.0) + self.eso_gain[i] * e
-                    der[1] += self.eso_b0[i] * self.u_prev[i]
-                    eso[i] = eso[i] + Tc * der
-                self.y_prev[i] = theta[i]
-                rate[i] = eso[i, 1]
-            td_out = np.stack([td1[:, 0], td1[:, 1], td2[:, 1]], axis=1)
-        else:
-            rate = dtheta_meas.copy()
-            td_out = np.stack([self.ref_pos[k_ctrl], self.ref_vel[k_ctrl], self.ref_acc[k_ctrl]], axis=1)
-        design = self.design
-        xs = design.configuration(theta)
-        vs = design.configuration(rate)
-        M = design.mass_matrix(xs)
-        H = design.bias_forces(xs, vs)
-        if self.slow_kind == 0:
-            u = np.empty(n)
-            for i in range(n):
-                ep = td_out[i, 0] - eso[i, 0]
-                ed = td_out[i, 1] - eso[i, 1]
-                ff = td_out[i, 2] - eso[i, 2]
-                if self.fb_kind == 0:
-                    u[i] = ff + self.kd[i] * ed + self.kp[i] * ep
-                else:
-                    u[i] = (ff + self.kp[i] * cref.fal_ref(ep, self.ap[i], self.dp[i])
-                            + self.kd[i] * cref.fal_ref(ed, self.ad[i], self.dd[i]))
-            tau_s = M[:n, :n] @ u
-            self.u_prev = u.copy()
-        else:
-            tau_s = self.tkp * (self.ref_pos[k_ctrl] - theta) + self.tkd * (self.ref_vel[k_ctrl] - dtheta_meas)
-        aware = self.act_on and self.eso_input == 0
-        if aware:
-            # limit-aware controller: slow torque limited before the BLC uses it
-            limited = _limit(tau_s, self.tau, self.tau_max, self.tau_rate * Tc)
-            shortfall = limited - tau_s
-            tau_s = limited
-        tau_f = np.zeros(n)
-        if self.use_fast:
-            if self.rate_kind == 0:
-                for j in range(nqd):
-                    qtd[j] = _td_step(qtd[j], q_meas[j], self.rtd_r, self.rtd_h0, Tc)
-                dq_est = qtd[:, 1].copy()
-            else:
-                dq_est = dq_true
-            qs = np.zeros(nqd)
-            if self.use_blc:
-                theta_dd_s = np.linalg.solve(M[:n, :n], tau_s - H[:n])
-                qs = -self.d_stiff_inv @ (M[n:, :n] @ theta_dd_s + H[n:])
-            G = self.Kf_table.shape[0]
-            if G == 1:
-                Kf = self.Kf_table[0]
-            else:
-                pos = (theta[1] % (2 * np.pi)) / (2 * np.pi) * G
-                g0 = int(np.floor(pos)) % G
-                w = pos - np.floor(pos)
-                Kf = (1 - w) * self.Kf_table[g0] + w * self.Kf_table[(g0 + 1) % G]
-            tau_f = -Kf @ np.concatenate([(q_meas - qs) / mu**2, dq_est / mu])
-        cmd = tau_s + tau_f
-        if self.act_on:
-            # actuators: rate limit then saturation (flexarm.simulation.actuation)
-            applied = _limit(cmd, self.tau, self.tau_max, self.tau_rate * Tc)
-            if aware and self.slow_kind == 0:
-                # ESO input: the virtual control actually applied, M_tt^-1 (tau_a - tau_f)
-                self.u_prev = self.u_prev + np.linalg.solve(M[:n, :n], shortfall + applied - cmd)
-            self.tau = applied
-        else:
-            self.tau = cmd
-        self.tau_s, self.tau_f, self.td_out, self.theta, self.q_meas = tau_s, tau_f, td_out, theta, q_meas
-        self.k_ctrl = k_ctrl + 1
-        return self.tau
+            q_meas = q_meas + self.noise_q[self.k_ctrl]
+        self.history.append((theta, np.array(dtheta, dtype=float), q_meas, np.array(dq_design, dtype=float)))
+        bus = self.bus
+        bus.theta_m[:], bus.dtheta_m[:], bus.q_m[:], bus.dq_m[:] = self.history[max(self.k_ctrl - self.delay, 0)]
+        bus.ref[:] = self.ref[self.k_ctrl]
+        status = controller_update(self.setup, bus, self.parts, self.k_ctrl, self.k_ctrl * self.Tc if t is None else t)
+        self.k_ctrl += 1
+        return status
+
+    def step(self, theta, dtheta, q_design, dq_design) -> np.ndarray:
+        """:meth:`update`, raising ``FloatingPointError`` on a failure; returns a copy of the applied torque."""
+        status = self.update(theta, dtheta, q_design, dq_design)
+        if status:
+            raise FloatingPointError(f"controller failed at control instant {self.k_ctrl - 1} (status {status})")
+        return self.bus.tau.copy()
 
 
-def simulate_reference(setup, dynamics="compiled", integrator="rk4", rtol=1e-11, atol=1e-12):
-    """Run the loop described by a :class:`flexarm.simulation.LoopSetup` in plain Python.
+def run_reference(setup, dynamics="compiled", integrator="rk4", rtol=1e-11, atol=1e-12):
+    """Run the loop of a :class:`flexarm.simulation.LoopSetup` in plain Python.
+
+    Returns ``(status, step, x, xd, outputs)`` as the compiled loop (status codes of
+    :mod:`flexarm.simulation._kernels`), ``outputs`` a dict of the saved rows: ``t, x, xd,
+    td`` (shaped reference r), ``tau_s, tau_f, tau`` (applied), ``theta_m, q_m``
+    (measured), ``signals`` (the parts' recorded signals by name) and ``eso`` if an
+    estimator records one.
 
     Parameters
     ----------
@@ -194,18 +175,16 @@ def simulate_reference(setup, dynamics="compiled", integrator="rk4", rtol=1e-11,
         reference :func:`flexarm.model._reference.accelerations`.
     integrator : {"rk4", "dop853"}
         Fixed-step RK4 (as the compiled loop) or DOP853 between control instants.
-
-    Returns
-    -------
-    dict of arrays: ``t, x, xd, td, eso, tau_s, tau_f, tau`` (applied), ``theta_m, q_m`` (measured) at the
-    saved instants.
     """
     a = setup.arg
-    Cq = a("Cq")
-    x0, xd0, dt, n_steps, control_every, save_every = (a(k) for k in ("x", "xd", "dt", "n_steps", "control_every",
-                                                                      "save_every"))
+    Cq, ipar, fpar = a("Cq"), a("ipar"), a("fpar")
+    x0, xd0, limits = a("x"), a("xd"), a("limits")
+    n_steps, control_every, save_every = (int(v) for v in ipar[:3])
+    dt, rate_limit = fpar[0], fpar[3]
     plant = setup.plant
+    design = setup.controller.design_arm
     n = plant.n_joints
+    nqd = design.n_modes
     if dynamics == "compiled":
         def acc(x, xd, tau):
             return plant.accelerations(x, xd, tau)
@@ -214,37 +193,66 @@ def simulate_reference(setup, dynamics="compiled", integrator="rk4", rtol=1e-11,
             return _dynamics_reference.accelerations(plant, x, xd, tau)
     else:
         raise ValueError(f"dynamics = {dynamics!r} must be 'compiled' or 'numpy'")
+    if integrator not in ("rk4", "dop853"):
+        raise ValueError(f"integrator = {integrator!r} must be 'rk4' or 'dop853'")
     ctrl = ReferenceController(setup)
+    parts, bus = ctrl.parts, ctrl.bus
     x = np.array(x0, dtype=float)
     xd = np.array(xd0, dtype=float)
-    tau = np.zeros(n)
-    rows = {k: [] for k in ("t", "x", "xd", "td", "eso", "tau_s", "tau_f", "tau", "theta_m", "q_m")}
+    keys = ("t", "x", "xd", "td", "tau_s", "tau_f", "tau", "theta_m", "q_m")
+    rows = {k: [] for k in keys}
+    sig_rows = {name: [] for name, _, _ in setup.signals}
+    names = [list(p) for p in setup.part_arrays]
+    status, step = 0, n_steps
+
+    def finish():
+        out = {k: np.array(v) for k, v in rows.items()}
+        out["signals"] = {k: np.array(v) for k, v in sig_rows.items()}
+        if "eso" in out["signals"]:
+            out["eso"] = out["signals"]["eso"]
+        return out
+
     for k in range(n_steps + 1):
         if k % control_every == 0:
-            tau = ctrl.step(x[:n], xd[:n], Cq @ x[n:], Cq @ xd[n:])
+            # sensors (quantise, add noise, delay: flexarm.simulation.sensing) and the controller
+            st = ctrl.update(x[:n], xd[:n], Cq @ x[n:], Cq @ xd[n:], k * dt)
+            if st:
+                return st, k, x, xd, finish()
         if k % save_every == 0:
-            rows["t"].append(k * dt)
-            rows["x"].append(x.copy())
-            rows["xd"].append(xd.copy())
-            rows["td"].append(np.array(ctrl.td_out))
-            rows["eso"].append(ctrl.eso.copy())
-            rows["tau_s"].append(np.array(ctrl.tau_s))
-            rows["tau_f"].append(np.array(ctrl.tau_f))
-            rows["tau"].append(np.array(tau))
-            rows["theta_m"].append(np.array(ctrl.theta))
-            rows["q_m"].append(np.array(ctrl.q_meas))
+            for key, val in (("t", k * dt), ("x", x), ("xd", xd), ("td", bus.r), ("tau_s", bus.tau_s),
+                             ("tau_f", bus.tau_f), ("tau", bus.tau), ("theta_m", bus.theta_m), ("q_m", bus.q_m)):
+                rows[key].append(np.array(val, dtype=float))
+            for name, j, key in setup.signals:
+                sig_rows[name].append(np.array(parts[j][names[j].index(key)]))
         if k == n_steps:
             break
-        if integrator == "rk4":
-            x, xd = _rk4(lambda a, b: acc(a, b, tau), x, xd, dt)
-        elif integrator == "dop853":
-            N = x.size
-            held = tau.copy()
-            sol = solve_ivp(lambda t, y: np.concatenate([y[N:], acc(y[:N], y[N:], held)]), (0.0, dt),
-                            np.concatenate([x, xd]), method="DOP853", rtol=rtol, atol=atol)
-            x, xd = sol.y[:N, -1].copy(), sol.y[N:, -1].copy()
-        else:
-            raise ValueError(f"integrator = {integrator!r} must be 'rk4' or 'dop853'")
+        try:
+            if integrator == "rk4":
+                x, xd = _rk4(lambda u, w: acc(u, w, bus.tau), x, xd, dt)
+            else:
+                N = x.size
+                held = bus.tau.copy()
+                sol = solve_ivp(lambda t, y: np.concatenate([y[N:], acc(y[:N], y[N:], held)]), (0.0, dt),
+                                np.concatenate([x, xd]), method="DOP853", rtol=rtol, atol=atol)
+                x, xd = sol.y[:N, -1].copy(), sol.y[N:, -1].copy()
+        except FloatingPointError:
+            return 3, k + 1, x, xd, finish()
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(xd))):
-            raise FloatingPointError(f"reference loop diverged at t = {(k + 1) * dt:.6g} s")
-    return {k: np.array(v) for k, v in rows.items()}
+            return 1, k + 1, x, xd, finish()
+        if np.any(np.abs(x) > limits) or np.any(np.abs(xd) > rate_limit):
+            return 2, k + 1, x, xd, finish()
+    return status, step, x, xd, finish()
+
+
+def simulate_reference(setup, dynamics="compiled", integrator="rk4", rtol=1e-11, atol=1e-12):
+    """Run the loop of ``setup`` in plain Python and return the saved rows (see :func:`run_reference`).
+
+    Raises ``FloatingPointError`` if the run diverges (the compiled loop's statuses 1-3) and
+    ``RuntimeError`` if a part fails.
+    """
+    status, step, _, _, out = run_reference(setup, dynamics, integrator, rtol, atol)
+    if status in (1, 2, 3):
+        raise FloatingPointError(f"reference loop diverged at t = {step * setup.dt:.6g} s (status {status})")
+    if status:
+        raise RuntimeError(f"reference loop stopped at step {step}: controller status {status}")
+    return out
