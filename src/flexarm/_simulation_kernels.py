@@ -360,7 +360,10 @@ def closed_loop_k(
     noise_theta, noise_q, limits = _borrow(noise_theta), _borrow(noise_q), _borrow(limits)
     n_nt = noise_theta.shape[0]
     n_nq = noise_q.shape[0]
-    k_ctrl = 0
+    # np.int64, not the literal 0: numba would otherwise also compile controller_step_k for the transient type
+    # Literal[int](0) that k_ctrl has before type inference unifies it with k_ctrl + 1 (a second full
+    # compilation of the controller, ~8 s of the first run, never called)
+    k_ctrl = np.int64(0)
     row = 0
     for k in range(n_steps + 1):
         if k % control_every == 0:
@@ -435,3 +438,38 @@ def closed_loop_k(
             if abs(x[r]) > limits[r] or abs(xd[r]) > rate_limit:
                 return 2, k + 1
     return 0, n_steps
+
+
+def callee_arguments(args) -> dict:
+    """Arguments of the two compiled callees of :func:`closed_loop_k`, with the types they get inside it.
+
+    ``args`` is the argument tuple of :func:`closed_loop_k` (``flexarm.simulation.LoopSetup.args``).
+    Returns ``{"rk4_step_k": (dispatcher, args), "controller_step_k": (dispatcher, args)}``, where each
+    ``args`` tuple is built like the loop builds its own (fresh buffers of the same shapes, dtypes and
+    layouts), so that ``dispatcher.compile(tuple(numba.typeof(a) for a in args))`` compiles -- and writes to
+    numba's on-disk cache -- exactly the specialisation the loop will link.  This lets two processes compile
+    the two halves of the simulator at the same time (:mod:`flexarm.compilation`); the loop, compiled after
+    them, loads both from the cache instead of compiling them again.  Nothing is executed.  Compiled code is
+    the same either way: numba links a callee's optimised LLVM module into its caller, whether the callee was
+    compiled in this process or loaded from the cache.
+
+    Keep this in step with :func:`closed_loop_k` when its calls change (``tests/test_simulation.py`` checks
+    that the loop then uses these specialisations and no other).
+    """
+    (plant, p_stiff, design, d_stiff_inv, Cq, ipar, fpar, kp, kd, tkp, tkd, ap, dp, ad, dd, td_par, eso_Phi,
+     eso_Gamma, eso_gain, eso_b0, eso_x0, Kf_table, ref_pos, ref_vel, ref_acc, x, xd, dt, n_steps, control_every,
+     save_every, limits, rate_limit, noise_theta, noise_q, tau_max, tau_rate) = args[:37]
+    n = tkp.shape[0]
+    Np = x.shape[0]
+    nqd = Cq.shape[0]
+    Nd = n + nqd
+    ne = eso_Phi.shape[1]
+    pb = (np.empty((Np, Np)), np.empty(Np), np.empty(Np), np.empty((Np, Np)), np.empty((WORK_ROWS, Np)))
+    db = (np.empty((Nd, Nd)), np.empty(Nd), np.empty(Nd), np.empty((Nd, Nd)), np.empty((WORK_ROWS, Nd)))
+    rk4 = (np.empty(Np), np.empty(Np), np.zeros(n), float(dt), plant, p_stiff, pb, np.empty((10, Np)))
+    ctrl = (0, np.empty(n), np.empty(n), np.empty(nqd), np.empty(nqd), ref_pos, ref_vel, ref_acc, design, d_stiff_inv,
+            ipar, fpar, kp, kd, tkp, tkd, ap, dp, ad, dd, td_par, eso_Phi, eso_Gamma, eso_gain, eso_b0, Kf_table,
+            np.zeros((n, 2 * nqd)), np.zeros((n, 4)), np.zeros((n, ne)), np.zeros(n), np.zeros(n), np.zeros((nqd, 2)),
+            db, np.zeros((7, max(Nd, ne))), np.zeros(n), np.zeros(n), np.zeros((n, 3)), tau_max, tau_rate, np.zeros(n),
+            np.zeros(n))
+    return {"rk4_step_k": (rk4_step_k, rk4), "controller_step_k": (controller_step_k, ctrl)}

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from .arm import FlexibleArm, Link
 
-__all__ = ["liu2018", "deluca_siciliano1991", "geared_two_link", "CASES", "get_case"]
+__all__ = ["liu2018", "deluca_siciliano1991", "geared_two_link", "CASES", "get_case", "DEFAULT_CASE", "torque_limits"]
 
 
 def liu2018(payload_increase: float = 0.0, modes=2, damping_ratio: float = 0.0, mode_boundary: str = "payload") -> FlexibleArm:
@@ -159,3 +159,19 @@ def get_case(name: str, **kwargs) -> FlexibleArm:
     if name not in CASES:
         raise ValueError(f"case = {name!r} is not known: must be one of {', '.join(map(repr, CASES))}")
     return CASES[name](**kwargs)
+
+
+#: The arm used when no case is named (``flexarm reproduce``, ``simulate``, ``sweep``, ``analyze``, the README):
+#: one on which the paper's design can work.  ``liu2018`` stays the arm that matches the paper's two stated
+#: numbers; the report shows its failure in a section of its own.
+DEFAULT_CASE = "geared_two_link"
+
+
+def torque_limits(name: str) -> tuple | None:
+    """Peak torque of each joint's drive (N m) of a built-in case, or None when the case states none.
+
+    Placeholder until the geared motors of ``geared_two_link`` are modelled: no case states drive limits yet.
+    """
+    if name not in CASES:
+        raise ValueError(f"case = {name!r} is not known: must be one of {', '.join(map(repr, CASES))}")
+    return None

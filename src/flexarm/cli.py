@@ -13,10 +13,10 @@ __all__ = ["main"]
 
 
 def _load_arm(spec: str | None, modes: int | None = None, payload: float | None = None):
-    from .cases import CASES, get_case
+    from .cases import CASES, DEFAULT_CASE, get_case
     from .io import load_arm
 
-    spec = spec or "liu2018"
+    spec = spec or DEFAULT_CASE
     if spec in CASES:
         arm = get_case(spec)
     elif Path(spec).suffix == ".toml":
@@ -97,7 +97,9 @@ def _cmd_simulate(args) -> int:
 
     exp = _experiment_from_toml(args.experiment) if args.experiment else {}
     get = lambda key, default: exp.get(key, default) if getattr(args, key, None) is None else getattr(args, key)  # noqa: E731
-    arm_spec = args.arm or exp.get("arm") or args.case or exp.get("case") or "liu2018"
+    from .cases import DEFAULT_CASE
+
+    arm_spec = args.arm or exp.get("arm") or args.case or exp.get("case") or DEFAULT_CASE
     arm = _load_arm(arm_spec)
     payload = float(get("payload", 0.0))
     plant_modes = get("plant_modes", None)
@@ -163,7 +165,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="flexarm", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("analyze", help="modes, natural frequencies, perturbation parameter mu, fast subsystem")
-    p.add_argument("case", nargs="?", default="liu2018", help="built-in case name or ARM.toml (default liu2018)")
+    from .cases import DEFAULT_CASE
+
+    p.add_argument("case", nargs="?", default=DEFAULT_CASE,
+                   help=f"built-in case name or ARM.toml (default {DEFAULT_CASE}; liu2018: the paper's stated arm)")
     p.add_argument("--modes", type=int, default=None, help="assumed modes per link (overrides the case)")
     p.add_argument("--resolution", type=int, default=None, help="grid points per joint for mu (default 73)")
     p.add_argument("--controller", default=None, choices=["pd", "adrc-pd", "adrc-npd"],
@@ -179,7 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="optional TOML experiment file (keys: case, arm, controller, speed, final, payload, duration, "
                         "dt, control_every, plant_modes, output, [controller_parameters], [sensors], [actuators]); "
                         "options override it")
-    p.add_argument("--case", default=None, help="built-in case (default liu2018)")
+    p.add_argument("--case", default=None, help=f"built-in case (default {DEFAULT_CASE})")
     p.add_argument("--arm", default=None, help="ARM.toml instead of a built-in case")
     p.add_argument("--controller", default=None, choices=["pd", "adrc-pd", "adrc-npd"], help="default adrc-npd")
     p.add_argument("--speed", type=float, default=None, help="maneuver speed omega (rad/s), default 2")

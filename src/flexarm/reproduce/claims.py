@@ -6,9 +6,11 @@ Verdicts:
     The criterion is met by our numbers.
 ``"does not hold"``
     It is not.
-``"does not hold (diverged)"``
-    At least one run the claim needs diverged (its metrics are NaN); the
-    claim cannot hold for an unstable closed loop.
+``"not testable: the runs it rests on diverged"`` (:data:`NOT_TESTABLE`)
+    At least one run the claim needs diverged (its metrics are NaN): the
+    numbers the criterion compares do not exist, so the claim is neither
+    confirmed nor refuted by this arm (the divergence itself is claim S1's
+    subject, which is judged holds / does not hold).
 ``"not evaluated"``
     A run the claim needs is not in the experiment set (custom settings).
 
@@ -17,6 +19,10 @@ the report prints them next to the verdicts.  A settling time (or vibration
 decay time) that is NaN because the response was still outside its band at
 the end of the record (not because of a divergence) counts as longer than the
 record (``inf``).
+
+Every verdict comes with ``evidence`` (the numbers the criterion compared, in
+full, for ``claims.csv``) and ``evidence_line`` (one line for the report's table:
+the runs it rests on and the start of the evidence; :func:`evidence_line`).
 """
 
 from __future__ import annotations
@@ -30,9 +36,13 @@ import numpy as np
 from .config import CONTROLLER_LABELS as LBL
 from .measures import METRIC_KEYS
 
-__all__ = ["Claim", "CLAIMS", "Evidence", "evaluate_claims", "VERDICTS", "MissingRun"]
+__all__ = ["Claim", "CLAIMS", "Evidence", "evaluate_claims", "evidence_line", "VERDICTS", "NOT_TESTABLE", "MissingRun",
+           "EVIDENCE_LINE_CHARS"]
 
-VERDICTS = ("holds", "does not hold", "does not hold (diverged)", "not evaluated")
+NOT_TESTABLE = "not testable: the runs it rests on diverged"
+VERDICTS = ("holds", "does not hold", NOT_TESTABLE, "not evaluated")
+#: longest ``evidence_line`` (characters)
+EVIDENCE_LINE_CHARS = 160
 ADRC = ("adrc-pd", "adrc-npd")
 ALL = ("pd", "adrc-pd", "adrc-npd")
 JOINTS = (1, 2)
@@ -719,6 +729,49 @@ CLAIMS: tuple[Claim, ...] = (
 )
 
 
+def _runs_text(used) -> str:
+    """``"6 runs (omega = 2 rad/s; ΔM = 0 kg)"``: the runs a claim rests on, named by their grid."""
+    speeds = sorted({o.spec.speed for o in used})
+    payloads = sorted({o.spec.payload for o in used})
+
+    def grid(vals, unit):
+        if len(vals) <= 3:
+            return ", ".join(f"{v:.3g}" for v in vals) + f" {unit}"
+        return f"{len(vals)} values {vals[0]:.3g}..{vals[-1]:.3g} {unit}"
+
+    return f"{len(used)} runs (omega = {grid(speeds, 'rad/s')}; ΔM = {grid(payloads, 'kg')})"
+
+
+def _shorten(text: str, limit: int) -> str:
+    """``text`` cut at the last clause boundary ("; " or ". ") that keeps it within ``limit`` characters."""
+    if len(text) <= limit:
+        return text
+    head = text[: limit - 2]
+    cut = max(head.rfind("; "), head.rfind(". "))
+    if cut < limit // 3:
+        cut = head.rfind(" ")
+    return head[: max(cut, 1)].rstrip(" ;,.:") + " …"
+
+
+def evidence_line(verdict: str, evidence: str, used, diverged, limit: int = EVIDENCE_LINE_CHARS) -> str:
+    """One line naming what a verdict rests on (for the report's table; the full evidence is in claims.csv).
+
+    A claim whose runs diverged: how many of the runs it rests on diverged, per controller.  Otherwise the
+    runs it rests on (their speeds and payloads) and the evidence, cut at a clause boundary if too long.
+    """
+    if diverged:
+        per = []
+        for c in ALL:
+            n_used = sum(1 for o in used if o.spec.controller == c)
+            n_div = sum(1 for o in diverged if o.spec.controller == c)
+            if n_used:
+                per.append(f"{LBL[c]} {n_div}/{n_used}")
+        return _shorten(f"{len(diverged)} of the {len(used)} runs it rests on diverged ({', '.join(per)})", limit)
+    if not used:
+        return _shorten(evidence, limit)
+    return _shorten(f"{_runs_text(used)}: {evidence}", limit)
+
+
 def evaluate_claims(outcomes: dict, settings, design: dict | None = None, claims=CLAIMS) -> list[dict]:
     """Verdict and evidence of every claim, as plain data."""
     ev = Evidence(outcomes, settings, design)
@@ -732,18 +785,18 @@ def evaluate_claims(outcomes: dict, settings, design: dict | None = None, claims
         diverged = [o for o in ev.diverged]
         if ok is None:
             verdict = "not evaluated"
-        elif diverged:
-            verdict = "does not hold (diverged)"
+        elif diverged and claim.check is not _stable:  # S1 is about the divergences themselves
+            verdict = NOT_TESTABLE
         else:
             verdict = "holds" if ok else "does not hold"
+        line = evidence_line(verdict, evidence, ev.used, diverged if verdict == NOT_TESTABLE else [])
         if diverged:
             shown = sorted(diverged, key=lambda o: (o.spec.controller, o.spec.speed, o.spec.payload))
-            lst = ", ".join(f"{LBL[o.spec.controller]} omega = {o.spec.speed:.3g}, ΔM = {o.spec.payload:g} kg "
-                            f"at t = {o.diverged_at:.3g} s" for o in shown[:6])
-            more = f" and {len(shown) - 6} more" if len(shown) > 6 else ""
-            evidence = f"{len(shown)} of the {len(ev.used)} runs used diverged ({lst}{more}). " + evidence
+            lst = ", ".join(f"{o.spec.run_id} at t = {o.diverged_at:.3g} s" for o in shown)
+            evidence = f"{len(shown)} of the {len(ev.used)} runs used diverged: {lst}. " + evidence
         out.append({"id": claim.id, "source": claim.source, "claim": claim.text, "criterion": claim.criterion,
-                    "verdict": verdict, "evidence": evidence, "figure": claim.figure,
+                    "verdict": verdict, "evidence": evidence, "evidence_line": line, "figure": claim.figure,
                     "runs_used": len(ev.used), "runs_diverged": len(diverged),
+                    "used_runs": [o.spec.run_id for o in ev.used],
                     "diverged_runs": [o.spec.run_id for o in diverged]})
     return out

@@ -46,7 +46,11 @@ def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="coarse grids and 4 s runs (for tests, < 20 s)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="worker processes for the runs and figures (default: all cores)")
-    p.add_argument("--case", default="liu2018", help="built-in case or ARM.toml (default liu2018)")
+    from ..cases import DEFAULT_CASE
+
+    p.add_argument("--case", default=DEFAULT_CASE,
+                   help=f"built-in case or ARM.toml (default {DEFAULT_CASE}; --case liu2018 redoes the whole case "
+                        "study on the paper's stated arm)")
     p.add_argument("--set", action="append", metavar="[CONTROLLER.]NAME=VALUE",
                    help="controller parameter override (JSON value), for all controllers or one, e.g. "
                         "--set eso_omega0=30 --set adrc-npd.kp=[4,4]; repeatable")
@@ -88,7 +92,9 @@ def run_command(args) -> int:
         argv.append("--quick")
     if args.workers is not None:
         argv += ["--workers", str(args.workers)]
-    if args.case != "liu2018":
+    from ..cases import DEFAULT_CASE
+
+    if args.case != DEFAULT_CASE:
         argv += ["--case", args.case]
     for item in args.set or []:
         argv += ["--set", item]
@@ -111,11 +117,17 @@ def run_command(args) -> int:
     summary = run_reproduction(args.out, quick=args.quick, workers=args.workers, case=args.case,
                                controller_overrides=overrides, progress=args.progress, command=shlex.join(argv),
                                extended=extended, extended_settings=ext_settings)
+    from .claims import NOT_TESTABLE
+
     c = summary["counts"]
     v = c["verdicts"]
-    print(f"report: {Path(args.out) / 'report.html'} ({c['runs']} runs, {c['diverged']} diverged; claims: "
-          f"{v.get('holds', 0)} hold, {v.get('does not hold', 0)} do not hold, "
-          f"{v.get('does not hold (diverged)', 0)} do not hold (diverged)) in {time.perf_counter() - t0:.1f} s")
+    print(f"report: {Path(args.out) / 'report.html'} (case {summary['case']['name']}: {c['runs']} runs, "
+          f"{c['diverged']} diverged; {len(summary['claims'])} claims: {v.get('holds', 0)} hold, "
+          f"{v.get('does not hold', 0)} do not hold, {v.get(NOT_TESTABLE, 0)} not testable because the runs they "
+          f"rest on diverged) in {time.perf_counter() - t0:.1f} s")
+    tq = summary.get("torque") or {}
+    if tq.get("exceeding"):
+        print(f"drive torque limits exceeded in {len({e['run_id'] for e in tq['exceeding']})} runs (report section 6)")
     ext = summary.get("extended")
     if ext:
         mc = ext["studies"]["montecarlo"]["aggregate"]

@@ -133,11 +133,11 @@ def write_sections(doc, ext: dict, number: int, base_summary: dict | None = None
         f"Maneuver of section 4.1, a = ({s['final'][0]:.4f}, {s['final'][1]:.4f}) rad at omega = {s['speed']:g} rad/s "
         f"(the desired motion ends at {math.pi / s['speed']:.3g} s); {s['duration']:g} s per run at dt = control "
         f"period = {s['dt'] * 1e3:g} ms (RK4; longer control periods only in the control-period rows of study 1); settling band {s['band']:.0%} of the amplitude; controllers "
-        f"`flexarm.controllers.from_paper(name, design_arm)` with the paper's settings (section 1), designed on the "
+        f"`flexarm.controllers.from_paper(name, design_arm)` with the paper's settings (section 10), designed on the "
         f"nominal arm — the plant's changes are never seen by the controller. A run diverged when flexarm.simulate "
         f"raises SimulationDiverged or a tip deflection exceeds {s['deflection_limit']:g} x its link length; its "
         f"metrics are empty ('—') and it is counted, never dropped. 'Worst joint' = the larger of the two joints' "
-        f"values (a settling time only when both joints settle). Metrics as in section 1; peak torque is of the "
+        f"values (a settling time only when both joints settle). Metrics as in section 10; peak torque is of the "
         f"applied torque."))
     doc.table(["controller", *METRIC_HEADERS],
               [[LBL[c], *_metric_cells({"status": "ok", **{k: [m[k] for m in ext["nominal"][c]["metrics"]]

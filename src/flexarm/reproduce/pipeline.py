@@ -7,12 +7,15 @@ import json
 import os
 import platform
 import sys
+import threading
 import time
 from collections.abc import Mapping
 from pathlib import Path
 
 from .. import __version__
 from ..arm import FlexibleArm
+from .. import cases as _cases
+from ..compilation import compile_simulator
 from ..controllers import from_paper
 from . import figures as F
 from . import paper
@@ -22,8 +25,9 @@ from .design import controller_settings, design_quantities, linear_stability
 from .measures import EXTRA_KEYS, METRIC_KEYS
 from .report import write_report
 from .runner import RunSpec, execute, nan_to_none, run_all, simulator_cache_is_warm, start_workers, warm_up, write_csv
+from .stated_arm import STATED_CASE, growth_run, mechanism, mechanism_sentences
 
-__all__ = ["run_reproduction", "resolve_case", "normalise_overrides", "experiment_specs", "FIGURES"]
+__all__ = ["run_reproduction", "resolve_case", "normalise_overrides", "experiment_specs", "torque_check", "FIGURES"]
 
 #: figure file -> what it shows
 FIGURES = {
@@ -39,10 +43,13 @@ FIGURES = {
 
 
 def resolve_case(case) -> tuple[FlexibleArm, str]:
-    """``(arm, description)`` from a built-in case name, an ``ARM.toml`` path, a FlexibleArm or a callable."""
-    from ..cases import CASES, get_case
+    """``(arm, description)`` from a built-in case name, an ``ARM.toml`` path, a FlexibleArm or a callable
+    (None: :data:`flexarm.cases.DEFAULT_CASE`)."""
+    from ..cases import CASES, DEFAULT_CASE, get_case
     from ..io import load_arm
 
+    if case is None:
+        case = DEFAULT_CASE
     if isinstance(case, FlexibleArm):
         arm, name = case, "custom FlexibleArm"
     elif isinstance(case, (str, os.PathLike)):
@@ -129,6 +136,35 @@ def _row(outcome) -> dict:
     return row
 
 
+def torque_check(outcomes: dict, case_name: str) -> dict:
+    """Peak joint torques of every run against the drive limits of the case (:func:`flexarm.cases.torque_limits`).
+
+    Returns ``{"limits": [N m per joint] or None, "exceeding": [{"run_id", "controller", "speed", "payload",
+    "joint", "peak_torque", "limit"}, ...], "peak": {controller: [largest peak |tau| per joint over its finished
+    runs]}, "runs_checked": int, "runs_diverged": [run ids whose peak torque is unknown]}``.  Cases that are not
+    built in (an ARM.toml, an arm object) have no stated limits.
+    """
+    limits = _cases.torque_limits(case_name) if case_name in _cases.CASES else None
+    limits = None if limits is None else [float(v) for v in limits]
+    exceeding, peak, diverged, checked = [], {}, [], 0
+    for key in sorted(outcomes, key=lambda k: (k[0], k[2], k[1])):
+        o = outcomes[key]
+        if o.diverged:
+            diverged.append(o.spec.run_id)
+            continue
+        checked += 1
+        pk = [float(m["peak_torque"]) for m in o.metrics]
+        cur = peak.setdefault(o.spec.controller, [0.0] * len(pk))
+        peak[o.spec.controller] = [max(a, b) for a, b in zip(cur, pk)]
+        if limits is not None:
+            for j, (v, lim) in enumerate(zip(pk, limits)):
+                if v > lim:
+                    exceeding.append({"run_id": o.spec.run_id, "controller": o.spec.controller, "speed": o.spec.speed,
+                                      "payload": o.spec.payload, "joint": j + 1, "peak_torque": v, "limit": lim})
+    return {"limits": limits, "exceeding": exceeding, "peak": peak, "runs_checked": checked,
+            "runs_diverged": diverged}
+
+
 def _call(tag, fn, args):
     return tag, fn(*args)
 
@@ -157,7 +193,7 @@ def _parallel_map(tasks, workers, progress, desc):
     return out
 
 
-def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int | None = None, case="liu2018",
+def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int | None = None, case=None,
                      controller_overrides=None, settings: ReproductionSettings | None = None, progress: bool = True,
                      command: str | None = None, extended: bool = False, extended_settings=None) -> dict:
     """Run the whole reproduction of section 4 and write the report into ``out_dir``.
@@ -172,7 +208,7 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
     workers : int, optional
         Worker processes (joblib, loky); default: all cores.  1 runs everything in this process.
     case : str, path, FlexibleArm or callable
-        The arm: a built-in case name (default ``"liu2018"``), an ``ARM.toml`` file, an arm, or a callable
+        The arm: a built-in case name (default :data:`flexarm.cases.DEFAULT_CASE`), an ``ARM.toml`` file, an arm, or a callable
         returning one.  The plant of a payload increase dM is ``arm.with_payload_increase(dM)``.
     controller_overrides : dict, optional
         Parameters passed to :func:`flexarm.controllers.from_paper`: ``{"eso_omega0": 30.0}`` for all three
@@ -210,23 +246,45 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "runs").mkdir(exist_ok=True)
-    # The workers load the simulator from numba's cache while this process does the design analysis.  From a
-    # cold cache one worker compiles it (and writes the cache) first, and the others then load it, rather than
-    # every worker compiling the same code.
+    # From a cold numba cache the simulator is compiled first, in parts on the workers (flexarm.compilation),
+    # while this process does the design analysis; then every worker loads it from the cache.
     warm = simulator_cache_is_warm()
-    pool = None
-    if workers > 1:
-        pool = start_workers(arm, controllers["adrc-pd"], settings, workers, count=workers if warm else 1)
+    compiled: dict = {}
+    compiler = None
+    if not warm:
+        def _compile():
+            try:
+                compiled.update(compile_simulator(workers=workers, progress=progress))
+            except BaseException as exc:  # re-raised in the main thread below
+                compiled["error"] = exc
+
+        compiler = threading.Thread(target=_compile, daemon=True)
+        compiler.start()
     design = design_quantities(arm, controllers)
+    # the paper's stated arm (its own section): the same controller settings, designed on liu2018
+    stated_is_main = case_name == STATED_CASE
+    s_arm = arm if stated_is_main else _cases.get_case(STATED_CASE)
+    s_controllers = controllers if stated_is_main else {c: from_paper(c, s_arm, **overrides[c]) for c in CONTROLLERS}
+    s_mech = mechanism(s_arm, s_controllers, settings.final, settings.dt)
+    if not stated_is_main:
+        from ..timescale import perturbation_parameter
+
+        pp = perturbation_parameter(s_arm)
+        s_perturbation = {"mu_s": float(pp.mu), "omega_min_rad_s": float(pp.omega_min),
+                          "theta_rad": [float(v) for v in pp.theta]}
     timings["design_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    if pool is None:
-        warm_up(arm, controllers["adrc-pd"], settings)
+    if compiler is not None:
+        compiler.join()
+        if "error" in compiled:
+            raise compiled["error"]
+        timings["compile_s"] = compiled.get("wall_s", time.perf_counter() - t0)
+    t1 = time.perf_counter()
+    if workers > 1:
+        list(start_workers(arm, controllers["adrc-pd"], settings, workers))
     else:
-        list(pool)
-        if not warm:
-            list(start_workers(arm, controllers["adrc-pd"], settings, workers))
-    timings["workers_ready_s"] = time.perf_counter() - t0
+        warm_up(arm, controllers["adrc-pd"], settings)
+    timings["workers_ready_s"] = time.perf_counter() - t1
 
     plan = experiment_specs(settings)
     lengths = [link.length for link in arm.links]
@@ -253,12 +311,30 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
     configs = {"initial (theta = 0)": (0.0,) * arm.n_joints, "target (theta = a)": settings.final}
     tasks = [("animation.gif", F.animation, (arm, fig_outcomes["fig06"], settings, str(out / "animation.gif"))),
              # the linear analysis runs in a worker, where python-control is imported already
-             ("linear analysis", linear_stability, (controllers, configs, settings.dt))]
+             ("linear analysis", linear_stability, (controllers, configs, settings.dt)),
+             ("headline.png", F.headline_figure, (fig_outcomes["fig04"], fig_outcomes["fig06"], settings,
+                                                  str(out / "headline.png")))]
+    # the paper's stated arm: linear analysis, the growing mode, one maneuver run per controller
+    s_dir = out / "stated_arm"
+    (s_dir / "runs").mkdir(parents=True, exist_ok=True)
+    growth_duration = float(max(settings.duration, 6.0))
+    for c in CONTROLLERS:
+        tasks.append((f"growth {c}", growth_run, (s_arm, s_controllers[c], settings.final, growth_duration, settings.dt)))
+    s_outcomes = {}
+    if stated_is_main:
+        s_outcomes = dict(fig_outcomes["fig04"])
+    else:
+        tasks.append(("stated linear", linear_stability, (s_controllers, configs, settings.dt)))
+        for c in CONTROLLERS:
+            tasks.append((f"stated run {c}", execute, (RunSpec(c, settings.slow_speed, 0.0, True), s_arm,
+                                                       s_controllers[c], settings, str(s_dir))))
     for fig in ("fig04", "fig05", "fig06", "fig07"):
         tasks.append((f"{fig}.png", F.comparison_figure,
                       (fig_outcomes[fig], settings, titles[fig], str(out / f"{fig}.png"), lengths)))
     tasks.append(("fig10.png", F.error_figure, (fig_outcomes["fig10"], settings, str(out / "fig10.png"))))
     tasks += [("run", execute, (sp, arm, controllers[sp.controller], settings, str(out))) for sp in sweep_specs]
+    growth = {}
+    s_linear = None
     for tag, result in _parallel_map(tasks, workers, progress, "sweep runs and figures"):
         if tag == "run":
             outcomes[result.spec.key] = result
@@ -266,6 +342,14 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
             anim = result
         elif tag == "linear analysis":
             design["linear_stability"] = result
+        elif tag.startswith("growth "):
+            growth[tag.split(" ", 1)[1]] = result
+        elif tag == "stated linear":
+            s_linear = result
+        elif tag.startswith("stated run "):
+            s_outcomes[tag.rsplit(" ", 1)[1]] = result
+    if stated_is_main:
+        s_linear = design["linear_stability"]
     anim["path"] = "animation.gif"
     timings["sweeps_and_figures_s"] = time.perf_counter() - t0
 
@@ -312,14 +396,33 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
     t0 = time.perf_counter()
     tasks = [("fig08.png", F.speed_sweep_figure, (speed_rows, settings, str(out / "fig08.png"))),
              ("fig09.png", F.rms_sweep_figure, (speed_rows, settings, str(out / "fig09.png"))),
-             ("fig11.png", F.payload_figure, (payload_rows, settings, str(out / "fig11.png")))]
+             ("fig11.png", F.payload_figure, (payload_rows, settings, str(out / "fig11.png"))),
+             ("stated_arm.png", F.stated_arm_figure, (growth, {c: s_outcomes[c] for c in CONTROLLERS}, settings,
+                                                      str(out / "stated_arm.png"), STATED_CASE))]
     _parallel_map(tasks, workers, progress, "sweep figures")
     timings["sweep_figures_s"] = time.perf_counter() - t0
 
     # ------------------------------------------------------------------ claims
     claims = evaluate_claims(outcomes, settings, design)
-    write_csv(out / "claims.csv", claims, ["id", "source", "claim", "criterion", "verdict", "evidence", "figure",
-                                            "runs_used", "runs_diverged"])
+    write_csv(out / "claims.csv", claims, ["id", "source", "claim", "criterion", "verdict", "evidence_line", "evidence",
+                                            "figure", "runs_used", "runs_diverged", "diverged_runs", "used_runs"])
+
+    # ------------------------------------------------------------------ drive torque limits
+    torque = torque_check(outcomes, case_name)
+
+    # ------------------------------------------------------------------ the paper's stated arm
+    s_files = {c: (f"stated_arm/{o.file}" if o.file and not stated_is_main else o.file) for c, o in s_outcomes.items()}
+    stated = {
+        "case": STATED_CASE, "is_main_case": stated_is_main, "parameters": s_arm.to_dict(),
+        "perturbation": design["perturbation"] if stated_is_main else s_perturbation,
+        "linear_stability": s_linear, "mechanism": s_mech,
+        "sentences": mechanism_sentences(s_mech, (s_linear or {}).get("rows", [])),
+        "growth": nan_to_none(growth),
+        "runs": {c: {"id": o.spec.run_id, "status": o.status, "diverged_at": o.diverged_at, "message": o.message,
+                     "divergence_kind": o.divergence_kind, "file": s_files[c], "n_samples": o.n_samples}
+                 for c, o in s_outcomes.items()},
+        "figure": "stated_arm.png",
+    }
 
     # ------------------------------------------------------------------ robustness studies (--extended)
     ext = None
@@ -363,7 +466,7 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
         "command": command,
         "platform": {"python": platform.python_version(), "machine": platform.machine(), "cpus": os.cpu_count()},
         "workers": workers,
-        "numba_cache": "warm" if warm else "cold (compiled in this run)",
+        "numba_cache": "warm" if warm else f"cold (compiled in this run in {compiled.get('wall_s', 0.0):.0f} s)",
         "case": {"name": case_name, "parameters": arm.to_dict()},
         "settings": settings.to_dict(),
         "controller_overrides": {c: v for c, v in overrides.items() if v},
@@ -379,6 +482,9 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
                    "verdicts": verdict_counts},
         "tables": {"performance": perf_rows},
         "claims": claims,
+        "torque": torque,
+        "stated_arm": stated,
+        "compile": nan_to_none(compiled) if compiled else {"cold": False},
         "figures": {fig: {"file": f"{fig}.png", "title": FIGURES[fig], "data": fig_data[fig]} for fig in FIGURES},
         "animation": {**anim, "data": fig_data["fig06"]},
         "runs": runs,

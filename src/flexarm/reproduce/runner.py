@@ -157,14 +157,10 @@ def warm_up(arm, controller, settings) -> float:
 
 
 def simulator_cache_is_warm() -> bool:
-    """Whether numba's on-disk cache holds a compiled closed loop for the current source (a heuristic
-    on numba's cache index; True when it cannot tell)."""
-    try:
-        from .. import _simulation_kernels as sk
+    """Whether numba's on-disk cache holds a compiled closed loop (:func:`flexarm.compilation.simulator_cache_is_warm`)."""
+    from ..compilation import simulator_cache_is_warm as warm
 
-        return bool(sk.closed_loop_k._cache._cache_file._load_index())
-    except Exception:  # pragma: no cover - numba internals changed
-        return True
+    return warm()
 
 
 def prewarm(arm, controller, settings) -> float:

@@ -52,7 +52,7 @@ def add_parsers(subparsers) -> None:
         description="Run every case of a sweep not yet in --out; rerunning the same command resumes. "
                     "Options override / extend SPEC.toml. Value lists: 'a,b,c' or 'start:stop:count'.")
     p.add_argument("spec", nargs="?", metavar="SPEC.toml", help="experiment spec (see docs/sweeps.md)")
-    p.add_argument("--case", help="design model: built-in case name or ARM.toml (default liu2018)")
+    p.add_argument("--case", help="design model: built-in case name or ARM.toml (default flexarm.cases.DEFAULT_CASE, geared_two_link)")
     p.add_argument("--controller", help="controllers to sweep, e.g. pd,adrc-pd,adrc-npd (default adrc-npd)")
     p.add_argument("--speed", help="maneuver speeds (rad/s), e.g. 1:50:50")
     p.add_argument("--payload", help="payload increases of the plant (kg), e.g. 0,8.25,16.5,24.75")

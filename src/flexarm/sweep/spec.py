@@ -3,7 +3,7 @@
 Layout (every table optional; see ``docs/sweeps.md``)::
 
     [arm]                      # the design model (the controller is designed on it)
-    case = "liu2018"           # a built-in case ...
+    case = "geared_two_link"   # a built-in case (default flexarm.cases.DEFAULT_CASE) ...
     # file = "my_arm.toml"     # ... or an arm file (relative to the spec file)
     # modes = 2                # assumed modes of the design model
 
@@ -630,7 +630,7 @@ class SweepSpec:
     @classmethod
     def from_dict(cls, data: Mapping, base_dir: str | os.PathLike | None = None) -> "SweepSpec":
         """Validate a spec given as the TOML layout (module docstring) and build it."""
-        from ..cases import CASES, get_case
+        from ..cases import CASES, DEFAULT_CASE, get_case
         from ..io import load_arm
 
         if not isinstance(data, Mapping):
@@ -663,7 +663,7 @@ class SweepSpec:
                 raise ValueError(f"arm.file = {f!r}: {exc}") from None
             source = str(f)
         else:
-            name = arm_t.get("case", "liu2018")
+            name = arm_t.get("case", DEFAULT_CASE)
             if name not in CASES:
                 raise _err("arm.case", name, "one of " + ", ".join(repr(c) for c in CASES)
                            + " (or give arm.file = an arm TOML file)")
