@@ -15,7 +15,7 @@ import pytest
 
 import flexarm
 from flexarm.reproduce import ReproductionSettings, default_settings, run_measures, slow_loop_bandwidth
-from flexarm.reproduce.claims import VERDICTS, evaluate_claims
+from flexarm.reproduce.claims import EVIDENCE_LINE_CHARS, NOT_TESTABLE, VERDICTS, evaluate_claims
 from flexarm.reproduce.cli import parse_overrides
 from flexarm.reproduce.figures import arm_shape
 from flexarm.reproduce.measures import METRIC_KEYS, vibration_decay_time
@@ -63,8 +63,11 @@ def test_command_output(report):
 def test_every_file_written(report):
     out, summary, _ = report
     for name in ["report.html", "report.md", "summary.json", "animation.gif", "sweep_speed.csv", "sweep_payload.csv",
-                 "runs.csv", "table_performance.csv", "table_design.csv", "table_kf.csv", "claims.csv"]:
+                 "runs.csv", "table_performance.csv", "table_design.csv", "table_kf.csv", "claims.csv", "headline.png",
+                 "stated_arm.png"]:
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    for run in summary["stated_arm"]["runs"].values():
+        assert (out / run["file"]).is_file(), run
     for fig in FIGURES:
         entry = summary["figures"][fig]
         assert entry["file"] == f"{fig}.png"
@@ -76,16 +79,21 @@ def test_every_file_written(report):
 def test_figures_are_valid_images(report):
     from PIL import Image
 
+    from flexarm.reproduce.figures import LAYOUT_KEY
+
     out, _, _ = report
-    for fig in FIGURES:
+    for fig in FIGURES + ["headline", "stated_arm"]:
         path = out / f"{fig}.png"
         with Image.open(path) as im:
             im.verify()
         with Image.open(path) as im:
             assert im.format == "PNG"
-            assert im.size[0] >= 1200 and im.size[1] >= 800, (fig, im.size)
+            small = fig == "headline"  # the first screen's figure
+            assert im.size[0] >= (600 if small else 1200) and im.size[1] >= (400 if small else 800), (fig, im.size)
             im.load()
             assert np.unique(np.asarray(im.convert("L"))).size > 10, f"{fig} looks blank"
+            # no legend over an axes (data), no text clipped by the figure's edge (figures.layout_problems)
+            assert im.text.get(LAYOUT_KEY) == "ok", (fig, im.text.get(LAYOUT_KEY))
     with Image.open(out / "animation.gif") as im:
         assert im.format == "GIF" and im.n_frames > 5
 
@@ -150,10 +158,20 @@ def test_claims_have_verdicts_from_the_numbers(report):
         assert c["evidence"]
         diverged = [runs[i] for i in c["diverged_runs"]]
         assert all(r["status"] == "diverged" for r in diverged)
-        if diverged:
-            assert c["verdict"] == "does not hold (diverged)", c["id"]
+        if diverged and c["id"] != "S1":  # S1 is about the divergences themselves
+            assert c["verdict"] == NOT_TESTABLE, c["id"]
         else:
-            assert c["verdict"] != "does not hold (diverged)", c["id"]
+            assert c["verdict"] != NOT_TESTABLE, c["id"]
+        # one line naming the evidence in the report; the whole of it, with every run used, in claims.csv
+        line = c["evidence_line"]
+        assert line and "\n" not in line and len(line) <= EVIDENCE_LINE_CHARS, (c["id"], line)
+        assert " more" not in line, line
+        assert all(i in runs for i in c["used_runs"]) and len(c["used_runs"]) == c["runs_used"]
+    with (out / "claims.csv").open() as fh:
+        rows = {r["id"]: r for r in csv.DictReader(fh)}
+    for c in summary["claims"]:
+        assert rows[c["id"]]["evidence"] == c["evidence"] and rows[c["id"]]["verdict"] == c["verdict"]
+        assert json.loads(rows[c["id"]]["used_runs"]) == c["used_runs"]
     ids = {c["id"] for c in summary["claims"]}
     assert {"S1", "4.2c", "4.3b", "4.4a", "4.4g", "4.4l", "A1", "A5"} <= ids
 
@@ -161,6 +179,7 @@ def test_claims_have_verdicts_from_the_numbers(report):
 def test_report_states_settings_design_and_divergence(report):
     out, summary, _ = report
     md = (out / "report.md").read_text()
+    assert "does not hold (diverged)" not in md and "more)" not in md
     for fig in FIGURES:
         assert f"{fig}.png" in md
     assert "animation.gif" in md and "magnified" in md
@@ -245,12 +264,237 @@ def test_report_html_in_headless_chromium(report, tmp_path):
     assert m, f"probe result missing from the DOM:\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}"
     result = json.loads(html.unescape(m.group(1)))
     srcs = [i[0] for i in result["images"]]
-    assert set(srcs) == {f"{f}.png" for f in FIGURES} | {"animation.gif"}, srcs
+    assert set(srcs) == {f"{f}.png" for f in FIGURES} | {"animation.gif", "headline.png", "stated_arm.png"}, srcs
     broken = [i for i in result["images"] if not (i[1] and i[2] > 0)]
     assert not broken, f"images that did not load: {broken}"
     assert result["errors"] == [], result["errors"]
     console = [line for line in proc.stderr.splitlines() if ":CONSOLE" in line]
     assert console == [], console
+
+
+_SCREEN = """<script>
+window.addEventListener('load', function () {
+  function rect(el) { if (!el) return null; var r = el.getBoundingClientRect();
+    return {top: r.top + window.scrollY, bottom: r.bottom + window.scrollY, left: r.left, right: r.right}; }
+  var ids = ['what-was-run', 'headline', 'headline-figure', 'claim-counts', 'toc', '10-settings-used',
+             '11-design-quantities', '1-time-responses-figs-4-7'];
+  var out = {viewport: [window.innerWidth, window.innerHeight], rects: {}, spans: [], links: [],
+             width: document.documentElement.scrollWidth};
+  ids.forEach(function (i) { out.rects[i] = rect(document.getElementById(i)); });
+  var img = document.querySelector('#headline-figure img');
+  out.rects['headline-img'] = rect(img);
+  out.headline_rows = document.querySelectorAll('#headline tbody tr').length;
+  document.querySelectorAll('#claims td.span').forEach(function (td) {
+    var cs = window.getComputedStyle(td);
+    out.spans.push([td.getBoundingClientRect().height, parseFloat(cs.fontSize), td.scrollWidth, td.clientWidth]);
+  });
+  document.querySelectorAll('#toc a').forEach(function (a) {
+    var id = a.getAttribute('href').slice(1);
+    out.links.push([id, !!document.getElementById(id)]);
+  });
+  var pre = document.createElement('pre'); pre.id = '__screen'; pre.textContent = JSON.stringify(out);
+  document.body.appendChild(pre);
+});
+</script>"""
+
+
+def _probe(chromium, out, tmp_path, script, marker, size):
+    text = (out / "report.html").read_text()
+    probe = out / f"_probe_{marker}.html"
+    probe.write_text(text.replace("<head>", "<head>\n" + script, 1))
+    flags = CHROMIUM_FLAGS + [f"--user-data-dir={tmp_path / ('profile-' + marker)}", f"--window-size={size}",
+                              "--hide-scrollbars"]
+    try:
+        proc = subprocess.run([chromium, *flags, "--virtual-time-budget=10000", "--dump-dom", probe.as_uri()],
+                              capture_output=True, text=True, timeout=180)
+    finally:
+        probe.unlink()
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    m = re.search(rf'<pre id="__{marker}">(.*?)</pre>', proc.stdout, re.S)
+    assert m, f"probe result missing:\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}"
+    return json.loads(html.unescape(m.group(1)))
+
+
+@pytest.mark.parametrize("size", ["1280,800", "1366,768"])
+def test_first_screen_holds_the_result(report, tmp_path, size):
+    """What was run, the headline table and figure, the claim counts and the contents fit the first screen;
+    settings and design quantities come after; every evidence line is one line; the contents' links resolve."""
+    chromium = _chromium()
+    out, summary, _ = report
+    r = _probe(chromium, out, tmp_path, _SCREEN, "screen", size)
+    w, h = r["viewport"]
+    # the page's viewport: the window less what the browser keeps for itself (headless Chromium: ~140 px)
+    assert w == int(size.split(",")[0]) and 0.75 * int(size.split(",")[1]) <= h <= int(size.split(",")[1])
+    rects = r["rects"]
+    for key in ("what-was-run", "headline", "headline-figure", "headline-img", "claim-counts", "toc"):
+        assert rects[key] is not None, key
+        assert rects[key]["bottom"] <= h, (key, rects[key], h)  # on the first screen
+        assert rects[key]["right"] <= w + 1, (key, rects[key], w)
+    assert rects["headline-img"]["bottom"] - rects["headline-img"]["top"] > 150  # a figure one can read
+    for later in ("10-settings-used", "11-design-quantities", "1-time-responses-figs-4-7"):
+        assert rects[later]["top"] > rects["toc"]["bottom"], later
+    assert rects["10-settings-used"]["top"] > h
+    assert r["headline_rows"] == 6  # three schemes at omega = 2 and 50
+    assert r["width"] <= w  # no horizontal scrolling
+    assert r["links"] and all(ok for _, ok in r["links"]), r["links"]
+    assert len(r["spans"]) == len(summary["claims"])
+    for height, font, scroll_w, client_w in r["spans"]:
+        assert height < 2.2 * font, (height, font)  # one line of text (padding included)
+        assert scroll_w <= client_w + 1
+
+
+def test_first_screen_numbers(report):
+    """The headline table holds the numbers of the runs, ours beside the paper's."""
+    from flexarm.reproduce import paper
+    from flexarm.reproduce.report import headline_rows
+
+    out, summary, _ = report
+    rows = headline_rows(summary)
+    runs = {r["id"]: r for r in summary["runs"]}
+    s = summary["settings"]
+    assert [(float(r[0]), r[1]) for r in rows] == [(w, lab) for w in (s["slow_speed"], s["fast_speed"])
+                                                   for lab in ("PD", "ADRC-PD", "ADRC-NPD")]
+    md = (out / "report.md").read_text()
+    top = md[: md.index("## 1.")]
+    for row in rows:
+        c = {"PD": "pd", "ADRC-PD": "adrc-pd", "ADRC-NPD": "adrc-npd"}[row[1]]
+        run = runs[f"{c}_w{float(row[0]):.4g}_dM0"]
+        if run["status"] != "ok":
+            assert row[2] == "diverged"
+            continue
+        pp = paper.PERFORMANCE[(float(row[0]), c)]
+        for k, (key, j) in enumerate([("overshoot", 1), ("overshoot", 2)]):
+            ours = f"{run['metrics'][j - 1][key]:.2f}"
+            want = ours if pp[key][j - 1] is None else f"{ours} ({pp[key][j - 1]:.2f})"
+            assert row[2 + k] == want
+        assert row[6] == f"{run['metrics'][0]['rms_error']:.3g}"
+        assert " | ".join(row[:3]) in top
+    assert "The paper's 37 claims:" in top and "Contents:" in top
+
+
+# --------------------------------------------------------------------------- the paper's stated arm
+def test_stated_arm_section(report):
+    """liu2018 in its own section: the linear analysis says unstable, the simulated growth rate equals the
+    predicted one, and one short maneuver run per controller diverges; the case study itself is not rerun."""
+    out, summary, _ = report
+    st = summary["stated_arm"]
+    assert st["case"] == "liu2018" and not st["is_main_case"] and summary["case"]["name"] == "geared_two_link"
+    assert math.isclose(st["perturbation"]["mu_s"], 0.0167, rel_tol=0.01)
+    assert math.isclose(st["perturbation"]["omega_min_rad_s"], 59.81, rel_tol=0.001)
+    rows = st["linear_stability"]["rows"]
+    assert {r["controller"] for r in rows} == {"pd", "adrc-pd", "adrc-npd"}
+    for c in ("pd", "adrc-pd", "adrc-npd"):
+        assert not all(r["stable"] for r in rows if r["controller"] == c), c
+    for c, g in st["growth"].items():
+        # physics against physics: the nonlinear simulation's growth rate is the linearisation's
+        assert g["predicted_rate"] > 0 and math.isclose(g["fitted_rate"], g["predicted_rate"], rel_tol=0.02), (c, g)
+        assert g["diverged_at"] is not None
+    assert set(st["runs"]) == {"pd", "adrc-pd", "adrc-npd"}
+    for c, r in st["runs"].items():
+        assert r["status"] == "diverged", c
+        res = flexarm.load_result(out / r["file"])
+        assert res.t[-1] <= r["diverged_at"] + 1e-9 and res.controller == c
+    assert len(st["sentences"]) == 2 and "K_D T / J" in st["sentences"][0] and "ESO" in st["sentences"][1]
+    # the whole case study stays on the default arm: only 3 + 3 extra runs on liu2018
+    assert all(not r["id"].startswith("liu2018") for r in summary["runs"])
+    md = (out / "report.md").read_text()
+    sec = md[md.index("## 7. The paper's stated arm"): md.index("## 8.")]
+    assert "stated_arm.png" in sec and "--case liu2018" in sec and "**Mechanism.**" in sec
+    for c, g in st["growth"].items():
+        assert f"{g['fitted_rate']:.4g}" in sec
+
+
+def test_layout_problems_detects_a_legend_over_data_and_a_clipped_label():
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    from flexarm.reproduce.figures import _figure_legend, layout_problems
+
+    fig, ax = plt.subplots(figsize=(4, 3), layout="constrained")
+    ax.plot([0, 1], [0, 1], label="a line")
+    ax.legend(loc="upper left")
+    assert any("legend overlaps the axes" in p for p in layout_problems(fig))
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(4, 3))
+    ax.plot([0, 1], [0, 1])
+    ax.set_ylabel("a label far too long to fit " * 4)
+    fig.subplots_adjust(left=0.01)
+    assert any("clipped" in p for p in layout_problems(fig))
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(4, 3), layout="constrained")
+    ax.plot([0, 1], [0, 1], label="a line")
+    _figure_legend(fig, *ax.get_legend_handles_labels())
+    assert layout_problems(fig) == []
+    plt.close(fig)
+
+
+def test_a_panel_without_values_says_so(tmp_path):
+    from PIL import Image
+
+    from flexarm.reproduce.figures import LAYOUT_KEY, rms_sweep_figure
+
+    s = default_settings(True)
+    rows = []
+    for c in ("pd", "adrc-pd", "adrc-npd"):
+        for w in s.speed_grid:
+            rows.append({"controller": c, "speed": w, "payload": 0.0, "status": "diverged", "diverged_at": 0.5 + w / 100,
+                         **{f"{k}_{j}": None for k in METRIC_KEYS for j in (1, 2)}})
+    import matplotlib.pyplot as plt
+
+    seen = []
+    orig = plt.close
+
+    def spy(fig=None):
+        if fig is not None and hasattr(fig, "axes"):
+            seen.append([(ax.axison, [t.get_text() for t in ax.texts]) for ax in fig.axes])
+        return orig(fig)
+
+    plt.close = spy
+    try:
+        rms_sweep_figure(rows, s, str(tmp_path / "f.png"))
+    finally:
+        plt.close = orig
+    (panels,) = seen
+    assert len(panels) == 2
+    for axison, texts in panels:
+        assert not axison  # no empty axes ...
+        assert any("no values" in t and "All 15 runs of this panel diverged" in t for t in texts)  # ... but why
+    with Image.open(tmp_path / "f.png") as im:
+        assert im.text.get(LAYOUT_KEY) == "ok"
+
+
+def test_animation_keeps_every_arm_inside_its_frame(report):
+    """Every frame of every panel (finished runs and liu2018's diverging ones) lies inside the axes limits."""
+    from flexarm.reproduce.figures import animation_frames, animation_magnification
+
+    out, summary, _ = report
+    s = default_settings(True)
+    for kind in ("fig06", "stated"):
+        if kind == "fig06":
+            runs = [r for r in summary["runs"] if "fig06" in r["figures"]]
+            arm = flexarm.cases.get_case(summary["case"]["name"])
+            items = [(r["controller"], r["file"], r["status"], r["diverged_at"]) for r in runs]
+        else:
+            arm = flexarm.cases.liu2018()
+            items = [(c, r["file"], r["status"], r["diverged_at"]) for c, r in summary["stated_arm"]["runs"].items()]
+        outcomes = {}
+        for c, file, status, t_div in items:
+            res = flexarm.load_result(out / file)
+            outcomes[c] = RunOutcome(spec=RunSpec(c, float(res.trajectory.speed[0]), 0.0, True), status=status,
+                                     diverged_at=t_div, message=None, metrics=[], extras={}, wall_time=0.0,
+                                     n_samples=res.n_samples, result=res)
+        mag = animation_magnification(arm, outcomes)
+        frames = animation_frames(arm, outcomes, s, mag)
+        lo, hi = frames["limits"]
+        for c, per_frame in frames["shapes"].items():
+            for shapes in per_frame:
+                pts = np.concatenate(shapes)
+                assert np.all(np.isfinite(pts)) and pts.min() >= lo and pts.max() <= hi, (kind, c)
+        if kind == "fig06":
+            assert summary["animation"]["limits"] == [lo, hi]
+            assert all(v is None for v in frames["frozen"].values())
 
 
 # --------------------------------------------------------------------------- units (fast)
@@ -302,7 +546,8 @@ def test_add_parser_hooks_into_an_argparse_cli():
     assert args.func is run_command and args.command == "reproduce"
     assert args.out == "x" and args.quick and args.workers == 3 and args.set == ["eso_omega0=30"]
     args = parser.parse_args(["reproduce"])
-    assert args.out == "flexarm-report" and not args.quick and args.workers is None and args.case == "liu2018"
+    assert args.out == "flexarm-report" and not args.quick and args.workers is None
+    assert args.case == flexarm.cases.DEFAULT_CASE == "geared_two_link"
     proc = subprocess.run([sys.executable, "-m", "flexarm.reproduce", "--help"], capture_output=True, text=True)
     assert proc.returncode == 0 and "--quick" in proc.stdout and "--workers" in proc.stdout
 
@@ -362,7 +607,7 @@ def test_claim_verdicts_follow_the_numbers():
     unsettled_adrc = [_fake("adrc-pd", 2.0, 0.0, os_=(4.75, 4.82), ts=(math.nan, 2.29)), good[1]]
     assert verdict(unsettled_adrc) == "does not hold"  # not settled = longer than the record
     diverged = [good[0], _fake("pd", 2.0, 0.0, diverged=True)]
-    assert verdict(diverged) == "does not hold (diverged)"
+    assert verdict(diverged) == NOT_TESTABLE
     assert verdict(good[:1]) == "not evaluated"
 
 
@@ -400,13 +645,41 @@ def test_deflection_runaway_cuts_the_run():
     assert deflection_runaway(res, arm, None) is None
 
 
-def test_custom_settings_and_overrides(tmp_path):
-    tiny = ReproductionSettings(duration=0.3, speed_grid=(2.0, 50.0), payload_levels=(0.0, 24.75),
-                                payload_speed_grid=(2.0, 50.0), error_speed=10.0, animation_duration=0.2,
-                                animation_frame_step=0.1, figure_dpi=100)
-    summary = flexarm.reproduce.run_reproduction(tmp_path, workers=1, settings=tiny, progress=False,
+def _tiny_settings(**kw):
+    return ReproductionSettings(**{**dict(duration=0.3, speed_grid=(2.0, 50.0), payload_levels=(0.0, 24.75),
+                                          payload_speed_grid=(2.0, 50.0), error_speed=10.0, animation_duration=0.2,
+                                          animation_frame_step=0.1, figure_dpi=100), **kw})
+
+
+def test_custom_settings_overrides_torque_limits_and_compile_notice(tmp_path, monkeypatch, capsys):
+    """A small custom run with overrides; a monkeypatched drive limit is stated and the runs beyond it named
+    with their peak torque; a cold cache (monkeypatched) prints the compile notice and a progress bar."""
+    import flexarm.compilation as fc
+
+    tiny = _tiny_settings()
+    monkeypatch.setattr(flexarm.cases, "torque_limits", lambda name: (900.0, 300.0))
+    monkeypatch.setattr(fc, "simulator_cache_is_warm", lambda: False)
+    summary = flexarm.reproduce.run_reproduction(tmp_path, workers=1, settings=tiny, progress=True,
                                                  controller_overrides={"eso_omega0": 30.0,
                                                                        "adrc-npd": {"eso_omega0": 25.0}})
+    err = capsys.readouterr().err
+    assert re.search(r"compiling the simulator, first run only, about \d+ s", err), err[-2000:]
+    assert "compiling the simulator: 1/1 parts" in err  # the bar, with elapsed time
+    assert err.index("compiling the simulator, first run only") < err.index("figure runs")
+    assert summary["compile"]["cold"] and summary["numba_cache"].startswith("cold")
+    # drive limits: every finished run above a limit is named, with its peak, and no other
+    tq = summary["torque"]
+    assert tq["limits"] == [900.0, 300.0]
+    expected = {(r["id"], j + 1): m["peak_torque"] for r in summary["runs"] if r["status"] == "ok"
+                for j, m in enumerate(r["metrics"]) if m["peak_torque"] > (900.0, 300.0)[j]}
+    assert expected, "the monkeypatched limits should be exceeded by some runs"
+    assert {(e["run_id"], e["joint"]): e["peak_torque"] for e in tq["exceeding"]} == expected
+    md = (tmp_path / "report.md").read_text()
+    sec = md[md.index("## 6. Drive torques"): md.index("## 7.")]
+    assert "joint 1: 900 N m, joint 2: 300 N m" in sec
+    for (run_id, j), v in expected.items():
+        assert f"| {run_id} |" in sec and f"{v:.4g}" in sec
+    assert f"runs exceed the drive torque limits" in md[: md.index("## 1.")]
     assert summary["controllers"]["adrc-pd"]["eso_omega0"] == [30.0, 30.0]
     assert summary["controllers"]["adrc-npd"]["eso_omega0"] == [25.0, 25.0]
     assert summary["controller_overrides"]["pd"] == {"eso_omega0": 30.0}
@@ -417,6 +690,25 @@ def test_custom_settings_and_overrides(tmp_path):
         assert (tmp_path / f"{fig}.png").is_file()
     with pytest.raises(ValueError):
         flexarm.reproduce.run_reproduction(tmp_path, case="no-such-case", settings=tiny)
+
+
+def test_case_liu2018_redoes_the_whole_case_study_on_it(tmp_path):
+    """--case liu2018: every run on liu2018 (its loops diverge), claims resting on them not testable, and the
+    stated-arm section reuses the case study's own runs (no extra maneuver runs)."""
+    tiny = _tiny_settings(duration=1.5)
+    summary = flexarm.reproduce.run_reproduction(tmp_path, workers=1, case="liu2018", settings=tiny, progress=False)
+    assert summary["case"]["name"] == "liu2018"
+    plan = experiment_specs(tiny)
+    assert summary["counts"]["runs"] == len(plan["specs"])
+    assert summary["counts"]["diverged_by_controller"]["pd"] == summary["counts"]["runs_by_controller"]["pd"]
+    st = summary["stated_arm"]
+    assert st["is_main_case"] and st["linear_stability"] == summary["design"]["linear_stability"]
+    fig04 = {r["controller"]: r for r in summary["runs"] if "fig04" in r["figures"]}
+    for c, r in st["runs"].items():
+        assert r["file"] == fig04[c]["file"] and r["status"] == fig04[c]["status"]
+    assert not (tmp_path / "stated_arm" / "runs").exists() or not list((tmp_path / "stated_arm" / "runs").iterdir())
+    verdicts = {c["id"]: c["verdict"] for c in summary["claims"]}
+    assert verdicts["S1"] == "does not hold" and verdicts["4.2a"] == NOT_TESTABLE
 
 
 # --------------------------------------------------------------------------- robustness studies (--extended)
@@ -493,8 +785,8 @@ def test_extended_files_figures_and_report_sections(extended_report):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     md = (out / "report.md").read_text()
     html_text = (out / "report.html").read_text()
-    for head in ["10. Robustness studies", "10.1 Sensor noise", "10.2 Torque limits", "10.3 Unmodelled modes",
-                 "10.4 Monte Carlo", "11. Files", "Why not liu2018"]:
+    for head in ["12. Robustness studies", "12.1 Sensor noise", "12.2 Torque limits", "12.3 Unmodelled modes",
+                 "12.4 Monte Carlo", "13. Files", "Why not liu2018"]:
         assert head in md, head
     assert md.count("**Verdict.**") == 4 and md.count("**Setup.**") == 4
     for fig in EXT_FIGURES:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -134,6 +135,10 @@ def _cmd_simulate(args) -> int:
     dt = float(get("dt", 5e-4))
     status = "ok"
     error = None
+    # first run after installing: compile the simulator with a notice and progress on stderr (flexarm.compilation)
+    from .compilation import compile_simulator
+
+    compile_simulator(workers=min(2, os.cpu_count() or 1), progress=True)
     try:
         res = simulate(arm, ctrl, traj, duration=duration, dt=dt, plant=plant, control_every=int(get("control_every", 1)),
                        sensors=sensors, actuators=actuators)

@@ -39,17 +39,27 @@ LAYOUT_KEY = "flexarm-layout"
 def _finish(fig, path, dpi) -> str:
     """Check the layout (:func:`layout_problems`), write ``fig`` to ``path`` with the result in the PNG's text
     chunk :data:`LAYOUT_KEY`, and close it."""
+    from PIL import Image, PngImagePlugin
+
     plt = _plt()
-    problems = layout_problems(fig)
-    fig.savefig(path, dpi=dpi, metadata={LAYOUT_KEY: "; ".join(problems) if problems else "ok"})
+    fig.set_dpi(dpi)
+    fig.canvas.draw()  # one rendering, checked and then written as it is (what savefig would draw again)
+    problems = layout_problems(fig, drawn=True)
+    w, h = fig.canvas.get_width_height()
+    im = Image.frombuffer("RGBA", (w, h), bytes(fig.canvas.buffer_rgba()), "raw", "RGBA", 0, 1)
+    info = PngImagePlugin.PngInfo()
+    info.add_text(LAYOUT_KEY, "; ".join(problems) if problems else "ok")
+    info.add_text("Software", "flexarm (matplotlib Agg)")
+    im.save(path, format="png", pnginfo=info, dpi=(dpi, dpi))
     plt.close(fig)
     return path
 
 
-def layout_problems(fig) -> list[str]:
-    """Layout faults of a drawn figure: a legend overlapping an axes (it could hide data), text outside the
-    figure (clipped).  Empty list when there are none."""
-    fig.canvas.draw()
+def layout_problems(fig, drawn: bool = False) -> list[str]:
+    """Layout faults of a figure: a legend overlapping an axes (it could hide data) or another text, text
+    outside the figure (clipped).  Empty list when there are none.  ``drawn``: the canvas was just drawn."""
+    if not drawn:
+        fig.canvas.draw()
     renderer = fig.canvas.get_renderer()
     problems = []
     legends = list(fig.legends) + [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None]

@@ -112,6 +112,13 @@ def cmd_sweep(args) -> int:
         mc = f" x {spec.draws} Monte Carlo draws ({', '.join(sorted(spec.distributions))})" if spec.draws else ""
         print(f"{spec.n_cases} cases: {axes}{mc}")
         return 0
+    if args.scheduler is None and args.engine in (None, "auto", "serial", "processes", "threads"):
+        # a cold numba cache: compile the simulator once, in parts in parallel, with a notice (flexarm.compilation),
+        # instead of letting every local worker compile it alone
+        from ..compilation import compile_simulator
+        from .runner import default_workers
+
+        compile_simulator(workers=min(2, args.workers or default_workers()), progress=not args.no_progress)
     try:
         summary = run_sweep(spec, args.out, workers=args.workers, scheduler=args.scheduler, engine=args.engine,
                             chunk_size=args.chunk_size, progress=not args.no_progress)
