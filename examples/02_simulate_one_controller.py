@@ -1,27 +1,26 @@
 # %% [markdown]
 # # Simulate one controller
 #
-# ADRC-NPD (section 3 of the paper, settings of section 4.1) on the arm of `two_link_arm.toml`,
-# following the paper's maneuver to (pi/3, pi/4) rad at omega = 2 rad/s.  The run is kept short
-# so the example finishes in seconds.  A closed loop can diverge (with flexarm's substitute for the
-# paper's lost Table 1 the paper's settings are unstable): `simulate` then raises
-# `SimulationDiverged`, whose `.partial` holds the result up to the divergence.
+# ADRC-NPD (section 3 of the paper, settings of section 4.1) on flexarm's default arm
+# (`flexarm.cases.DEFAULT_CASE`, geared_two_link), following the paper's maneuver to (pi/3, pi/4) rad
+# at omega = 2 rad/s.  The run is kept short so the example finishes in seconds.  A closed loop can
+# diverge (on liu2018, flexarm's substitute for the paper's lost Table 1, the paper's settings are
+# unstable): `simulate` then raises `SimulationDiverged`, whose `.partial` holds the result up to the
+# divergence.
 
 # %%
 from math import pi
-from pathlib import Path
 
 import flexarm
 
-HERE = Path(__file__).resolve().parent if "__file__" in globals() else Path.cwd()
-arm = flexarm.load_arm(HERE / "two_link_arm.toml")
+arm = flexarm.cases.get_case(flexarm.cases.DEFAULT_CASE)
 ctrl = flexarm.controllers.from_paper("adrc-npd", arm)
 traj = flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(2.0, 2.0))
 print(f"controller {ctrl.name}: kp = {ctrl.kp}, kd = {ctrl.kd}, ESO omega_0 = {ctrl.eso_omega0}, mu = {ctrl.mu:.4f} s")
 
-# %% Simulate 1 s at the paper's 0.5 ms step
+# %% Simulate 4 s at the paper's 0.5 ms step
 try:
-    res = flexarm.simulate(arm, ctrl, traj, duration=1.0, dt=5e-4)
+    res = flexarm.simulate(arm, ctrl, traj, duration=4.0, dt=5e-4)
     diverged = None
 except flexarm.SimulationDiverged as exc:
     res, diverged = exc.partial, exc

@@ -7,7 +7,6 @@
 
 # %%
 from math import pi
-from pathlib import Path
 
 import matplotlib
 
@@ -16,8 +15,7 @@ matplotlib.use("Agg")
 import flexarm  # noqa: E402
 from flexarm.plotting import plot_comparison  # noqa: E402
 
-HERE = Path(__file__).resolve().parent if "__file__" in globals() else Path.cwd()
-arm = flexarm.load_arm(HERE / "two_link_arm.toml")
+arm = flexarm.cases.get_case(flexarm.cases.DEFAULT_CASE)  # geared_two_link
 traj = flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(10.0, 10.0))
 
 # %%
@@ -25,7 +23,7 @@ results = {}
 for name in ("pd", "adrc-pd", "adrc-npd"):
     ctrl = flexarm.controllers.from_paper(name, arm)
     try:
-        results[name] = flexarm.simulate(arm, ctrl, traj, duration=0.6, save_every=2)
+        results[name] = flexarm.simulate(arm, ctrl, traj, duration=3.0, save_every=2)
     except flexarm.SimulationDiverged as exc:
         results[f"{name} (diverged at t = {exc.time:.3g} s)"] = exc.partial
         print(f"{name}: diverged at t = {exc.time:.4g} s")
@@ -36,6 +34,6 @@ for ax in fig.axes[2:]:                       # keep the deflection axes readabl
     finite = [abs(r.tip_deflection).max() for k, r in results.items() if "diverged" not in k]
     if finite:
         ax.set_ylim(-1.2 * max(finite), 1.2 * max(finite))
-fig.suptitle("omega = 10 rad/s, first 0.6 s")
+fig.suptitle(f"{flexarm.cases.DEFAULT_CASE}, omega = 10 rad/s, first 3 s")
 fig.savefig("comparison.png", dpi=120)
 print("wrote comparison.png")

@@ -24,6 +24,15 @@ def three_link_arm(gravity=None, damping_ratio=0.0, boundary="payload"):
     )
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _compiled_simulator():
+    """From a cold numba cache, compile the closed-loop simulator once for the session, its two halves in two
+    processes at once (flexarm.compilation), instead of serially in the first test that simulates."""
+    from flexarm.compilation import compile_simulator
+
+    compile_simulator(workers=2, progress=False)
+
+
 @pytest.fixture
 def liu():
     return flexarm.cases.liu2018()

@@ -56,7 +56,7 @@ def test_simulate_json_and_output(tmp_path, capsys):
 
 def test_simulate_divergence_exit_code_and_experiment_file(tmp_path, capsys):
     exp = tmp_path / "exp.toml"
-    exp.write_text('controller = "pd"\nspeed = 2.0\nduration = 0.5\n')
+    exp.write_text('case = "liu2018"\ncontroller = "pd"\nspeed = 2.0\nduration = 0.5\n')
     assert main(["simulate", str(exp), "--json"]) == 1
     report = json.loads(capsys.readouterr().out)
     assert report["status"] == "diverged" and "t = " in report["error"]

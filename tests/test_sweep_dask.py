@@ -15,7 +15,7 @@ pytest.importorskip("distributed")
 from flexarm.sweep import build_spec, load_results, run_sweep  # noqa: E402
 from flexarm.sweep.__main__ import main as sweep_main  # noqa: E402
 
-SPEC = dict(controller="pd,adrc-pd", speed="2,8,20", payload="0,24.75", duration=0.3)
+SPEC = dict(case="liu2018", controller="pd,adrc-pd", speed="2,8,20", payload="0,24.75", duration=0.3)
 
 
 def _free_port() -> int:

@@ -10,7 +10,7 @@ import pytest
 
 from flexarm.sweep import build_spec, load_results, run_sweep
 
-ARGS = dict(controller="adrc-pd", speed="1:30:50", payload="0,24.75", duration=0.2)
+ARGS = dict(case="liu2018", controller="adrc-pd", speed="1:30:50", payload="0,24.75", duration=0.2)
 N_CASES = 100
 
 
@@ -40,7 +40,8 @@ def _alive(pid):
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL], ids=["SIGINT", "SIGTERM", "kill-9"])
 def test_interrupt_then_resume(tmp_path, sig):
     out = tmp_path / "store"
-    cmd = [sys.executable, "-m", "flexarm.sweep", "sweep", "--controller", ARGS["controller"], "--speed", ARGS["speed"],
+    cmd = [sys.executable, "-m", "flexarm.sweep", "sweep", "--case", ARGS["case"], "--controller", ARGS["controller"],
+           "--speed", ARGS["speed"],
            "--payload", ARGS["payload"], "--duration", str(ARGS["duration"]), "--out", str(out), "--workers", "2",
            "--chunk-size", "1", "--no-progress"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -14,7 +14,7 @@ from flexarm.sweep.__main__ import main as sweep_main
 
 # Short cases.  The assertions do not depend on which closed loops of liu2018 converge (that is
 # physics, still being tuned): they check consistency, and failures are forced where a test needs them.
-SMALL = dict(controller="pd,adrc-pd", speed="2,20", payload="0,24.75", duration=0.3)
+SMALL = dict(case="liu2018", controller="pd,adrc-pd", speed="2,20", payload="0,24.75", duration=0.3)
 VOLATILE = ["elapsed_s", "timeseries"]
 ERROR = r"^[A-Za-z_.]+: "  # "ExceptionName: message"
 

@@ -292,10 +292,11 @@ def test_delay_grid_of_whole_floats_is_accepted():
 # change only if the liu2018 case data or the defaults of the spec change -- and then old stores of
 # these specs could not be resumed anyway.
 OLD_SPECS = {
-    "grid": (dict(grid={"controller": ["pd", "adrc-npd"], "speed": [2.0, 4.0], "payload": [0.0, 24.75],
+    # (the arm named: the default case was liu2018 then)
+    "grid": (dict(arm={"case": "liu2018"}, grid={"controller": ["pd", "adrc-npd"], "speed": [2.0, 4.0], "payload": [0.0, 24.75],
                         "modes": [2, 3]}),
              ["bb464b72b9fb4561", "09fa527e5f269354", "65b325c197617ab6", "8730043562ef5d3f"]),
-    "mc": (dict(plant={"ei_scale": 0.9}, controller={"eso_omega0": 25.0, "pd": {"fast": False}},
+    "mc": (dict(arm={"case": "liu2018"}, plant={"ei_scale": 0.9}, controller={"eso_omega0": 25.0, "pd": {"fast": False}},
                 simulation={"duration": 2.0},
                 montecarlo={"draws": 3, "seed": 5, "payload": {"dist": "uniform", "low": 0.0, "high": 2.0}}),
            ["29cf919b503312a3", "fc5ebe6401d73709", "fe0be63fe2c47ea6"]),
