@@ -24,7 +24,8 @@ from .config import CONTROLLERS, ReproductionSettings, default_settings
 from .design import controller_settings, design_quantities, linear_stability
 from .measures import EXTRA_KEYS, METRIC_KEYS
 from .report import write_report
-from .runner import RunSpec, execute, nan_to_none, run_all, simulator_cache_is_warm, start_workers, warm_up, write_csv
+from .runner import (RunSpec, cpu_seconds, execute, nan_to_none, run_all, simulator_cache_is_warm, start_workers, warm_up,
+                     write_csv)
 from .stated_arm import STATED_CASE, growth_run, mechanism, mechanism_sentences
 
 __all__ = ["run_reproduction", "resolve_case", "normalise_overrides", "experiment_specs", "torque_check", "FIGURES"]
@@ -166,10 +167,13 @@ def torque_check(outcomes: dict, case_name: str) -> dict:
 
 
 def _call(tag, fn, args):
-    return tag, fn(*args)
+    """Run one task; ``(tag, result, wall s, CPU s of the process that ran it)``."""
+    t0, c0 = time.perf_counter(), cpu_seconds()
+    result = fn(*args)
+    return tag, result, time.perf_counter() - t0, cpu_seconds() - c0
 
 
-def _parallel_map(tasks, workers, progress, desc):
+def _parallel_map(tasks, workers, progress, desc, profile=None):
     """Run ``(tag, fn, args)`` tasks (in the loky pool if ``workers > 1``); ``[(tag, result)]`` in completion order."""
     from tqdm.auto import tqdm
 
@@ -183,8 +187,15 @@ def _parallel_map(tasks, workers, progress, desc):
     out = []
     bar = tqdm(gen, total=len(tasks), desc=desc, unit="task", file=sys.stderr, disable=not progress,
                dynamic_ncols=True)
-    for tag, result in bar:
+    for tag, result, wall, cpu in bar:
         out.append((tag, result))
+        if profile is not None:
+            kind = "runs" if tag == "run" or tag.startswith(("stated run", "growth")) else (
+                "figures" if tag.endswith((".png", ".gif")) else "analysis")
+            p = profile.setdefault(kind, {"tasks": 0, "wall_s": 0.0, "cpu_s": 0.0})
+            p["tasks"] += 1
+            p["wall_s"] += wall
+            p["cpu_s"] += cpu
         if tag == "run":
             status = "ok" if not result.diverged else f"diverged at {result.diverged_at:.3g} s"
             bar.set_postfix_str(f"{result.spec.run_id}: {status}", refresh=False)
@@ -295,6 +306,9 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
     outcomes = run_all(series_specs, arm, controllers, settings, workers=workers, progress=progress, out_dir=out,
                        desc="figure runs")
     timings["figure_runs_s"] = time.perf_counter() - t0
+    # CPU time of the tasks in the processes that ran them (benchmarks/bench_first_run.py prints the split)
+    profile = {"runs": {"tasks": len(outcomes), "wall_s": sum(o.wall_time for o in outcomes.values()),
+                        "cpu_s": sum(o.cpu_time for o in outcomes.values())}}
 
     # stage 2: the figures of those runs, the animation and the linear analysis, mixed with the sweep runs
     # (so that no worker idles while another renders the animation)
@@ -335,7 +349,7 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
     tasks += [("run", execute, (sp, arm, controllers[sp.controller], settings, str(out))) for sp in sweep_specs]
     growth = {}
     s_linear = None
-    for tag, result in _parallel_map(tasks, workers, progress, "sweep runs and figures"):
+    for tag, result in _parallel_map(tasks, workers, progress, "sweep runs and figures", profile):
         if tag == "run":
             outcomes[result.spec.key] = result
         elif tag == "animation.gif":
@@ -399,7 +413,7 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
              ("fig11.png", F.payload_figure, (payload_rows, settings, str(out / "fig11.png"))),
              ("stated_arm.png", F.stated_arm_figure, (growth, {c: s_outcomes[c] for c in CONTROLLERS}, settings,
                                                       str(out / "stated_arm.png"), STATED_CASE))]
-    _parallel_map(tasks, workers, progress, "sweep figures")
+    _parallel_map(tasks, workers, progress, "sweep figures", profile)
     timings["sweep_figures_s"] = time.perf_counter() - t0
 
     # ------------------------------------------------------------------ claims
@@ -489,11 +503,13 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
         "animation": {**anim, "data": fig_data["fig06"]},
         "runs": runs,
         "timings": timings,
+        "profile": profile,
     }
     if ext is not None:
         summary["extended"] = ext
     t0 = time.perf_counter()
     summary["timings"]["total_s"] = time.perf_counter() - t_start
+    profile["main_cpu_s"] = cpu_seconds()  # this process (its threads included) since it started
     write_report(out, summary, settings)
     summary["timings"]["report_s"] = time.perf_counter() - t0
     summary["timings"]["total_s"] = time.perf_counter() - t_start

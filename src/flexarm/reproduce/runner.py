@@ -23,7 +23,16 @@ from ..simulation import SimulationDiverged, simulate
 from ..trajectories import Maneuver
 from .measures import nan_measures, run_measures
 
-__all__ = ["RunSpec", "RunOutcome", "execute", "run_all", "warm_up", "prewarm", "start_workers", "simulator_cache_is_warm", "format_number"]
+__all__ = ["RunSpec", "RunOutcome", "execute", "run_all", "warm_up", "prewarm", "start_workers", "simulator_cache_is_warm",
+           "format_number", "cpu_seconds"]
+
+
+def cpu_seconds() -> float:
+    """User + system CPU time of this process so far (s)."""
+    import os
+
+    t = os.times()
+    return t.user + t.system
 
 
 def format_number(v: float) -> str:
@@ -66,6 +75,8 @@ class RunOutcome:
     divergence_kind: str | None = None
     #: NetCDF file of the series, relative to the output directory (series runs only)
     file: str | None = None
+    #: CPU time (user + system) of the process that ran it, during the run (s)
+    cpu_time: float = 0.0
 
     @property
     def diverged(self) -> bool:
@@ -81,7 +92,7 @@ def execute(spec: RunSpec, arm, controller, settings, out_dir=None) -> RunOutcom
     n = arm.n_joints
     traj = _trajectory(settings, spec.speed, n)
     plant = arm.with_payload_increase(spec.payload) if spec.payload else arm
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), cpu_seconds()
     try:
         with warnings.catch_warnings():
             # flexarm.simulate's divergence message takes nanmax of an all-NaN state; the message says it already
@@ -113,7 +124,8 @@ def execute(spec: RunSpec, arm, controller, settings, out_dir=None) -> RunOutcom
         res.save(os.path.join(out_dir, file))
     return RunOutcome(spec=spec, status=status, diverged_at=t_div, message=message, metrics=metrics, extras=extras,
                       wall_time=time.perf_counter() - t0, n_samples=int(res.n_samples),
-                      result=res if spec.keep_series else None, divergence_kind=kind, file=file)
+                      result=res if spec.keep_series else None, divergence_kind=kind, file=file,
+                      cpu_time=cpu_seconds() - c0)
 
 
 def deflection_runaway(result, arm, limit):
