@@ -33,6 +33,23 @@ def _compiled_simulator():
     compile_simulator(workers=2, progress=False)
 
 
+@pytest.fixture(scope="session")
+def quick_report(tmp_path_factory):
+    """The README's quick reproduction, run as written in a temporary directory: ``(out, summary, process)``."""
+    import json
+
+    from readme_commands import README, command_env, quick_reproduce_command, run_command
+
+    cmd = quick_reproduce_command(README.read_text())
+    work = tmp_path_factory.mktemp("readme-quick")
+    proc = run_command(cmd, work, command_env(work))
+    assert proc.returncode == 0, f"{cmd!r} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-6000:]}"
+    out = work / cmd.split("--out", 1)[1].split()[0]
+    summary = json.loads((out / "summary.json").read_text(),
+                         parse_constant=lambda c: pytest.fail(f"summary.json is not strict JSON: {c}"))
+    return out, summary, proc
+
+
 @pytest.fixture
 def liu():
     return flexarm.cases.liu2018()

@@ -28,7 +28,8 @@ SPECIALISED_ARMS = {
 
 @pytest.fixture(scope="module")
 def extra_kernel():
-    return k._accelerations_kernel(k.SPECIALISED_MODES + EXTRA_SHAPES)
+    # generated code for the extra shapes only: the production kernel (compared below too) has SPECIALISED_MODES
+    return k._accelerations_kernel(EXTRA_SHAPES)
 
 
 @pytest.fixture(scope="module")
@@ -54,7 +55,7 @@ def test_liu2018_is_specialised():
 @pytest.mark.parametrize("name", list(SPECIALISED_ARMS))
 def test_generated_and_generic_match_reference(name, extra_kernel, generic_kernel):
     arm = SPECIALISED_ARMS[name]()
-    assert tuple(arm.modes) in k.SPECIALISED_MODES + EXTRA_SHAPES
+    assert tuple(arm.modes) in k.SPECIALISED_MODES + EXTRA_SHAPES  # generated code in accelerations_k or extra
     rng = np.random.default_rng(11)
     for _ in range(4):
         x, xd = random_state(arm, rng)
@@ -129,7 +130,9 @@ def test_no_reference_counting_in_compiled_kernels():
     # numba's incref/decref of ~25 array arguments cost more than the dynamics itself
     arm = flexarm.cases.liu2018()
     x, xd = random_state(arm, np.random.default_rng(16))
-    kernel = k._accelerations_kernel(k.SPECIALISED_MODES, cache=False)
+    # uncached, to read its LLVM IR: one generated shape (the argument handling that matters is the kernel's
+    # entry, the same for every shape) and the generic branch, at half the compilation time of both shapes
+    kernel = k._accelerations_kernel(k.SPECIALISED_MODES[:1], cache=False)
     call(kernel, arm, x, xd, np.zeros(arm.n_joints))
     mass_bias = njit(**dict(k._OPTS, cache=False))(k.mass_bias_k.py_func)
     N = arm.n_coordinates

@@ -1,68 +1,21 @@
 """Every command the README shows runs as written (in a temporary directory), and what it says of them holds.
 
-Commands are the lines of the README's fenced ``bash`` blocks (``&&`` chains split) and its inline
-`` `flexarm ...` `` spans; the ``python`` blocks run as one script.  Two parts of the Quick start are not run
-here: ``pip install ...`` (it would repoint the shared installation; the package under test is this tree,
-put on ``PYTHONPATH``) and ``python -m pytest`` (this suite itself; ``.ci/run`` runs exactly that line).
-The full ``flexarm reproduce`` (the first Quick start command) runs in :func:`test_quick_start_reproduce`
-(marked slow; it is the project's "done" check: the default report has no diverged run).
+The commands are those of :mod:`readme_commands`; the ``python`` blocks run as one script.  The quick
+reproduction runs once for the session (the ``quick_report`` fixture, whose report tests/test_reproduce.py
+checks); the full ``flexarm reproduce`` (the first Quick start command) runs in
+:func:`test_quick_start_reproduce` (marked slow; it is the project's "done" check: the default report has no
+diverged run).
 """
 
 import json
-import os
 import re
-import shlex
-import stat
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-README = ROOT / "README.md"
-FULL_REPRODUCE = "flexarm reproduce"
-
-
-def fenced_blocks(text: str, lang: str) -> list[str]:
-    return re.findall(rf"^```{lang}\n(.*?)^```", text, re.M | re.S)
-
-
-def inline_commands(text: str) -> list[str]:
-    return [m for m in re.findall(r"`(flexarm [^`]+)`", text)]
-
-
-def readme_commands(text: str) -> list[str]:
-    """Every shell command of the README, in order, without duplicates (see the module docstring)."""
-    out = []
-    for block in fenced_blocks(text, "bash"):
-        for line in block.splitlines():
-            line = line.split(" #", 1)[0].strip()
-            if not line or line.startswith("#"):
-                continue
-            for part in (p.strip() for p in line.split("&&")):
-                if part.startswith("pip install") or part == "python -m pytest":
-                    continue
-                out.append(part)
-    out += inline_commands(text)
-    return list(dict.fromkeys(out))
-
-
-def _env(tmp_path: Path) -> dict:
-    """This tree's flexarm on PYTHONPATH and a ``flexarm`` executable for it first on PATH."""
-    bin_dir = tmp_path / "_bin"
-    bin_dir.mkdir(exist_ok=True)
-    shim = bin_dir / "flexarm"
-    shim.write_text(f"#!/bin/sh\nexec {shlex.quote(sys.executable)} -m flexarm.cli \"$@\"\n")
-    shim.chmod(shim.stat().st_mode | stat.S_IEXEC)
-    env = dict(os.environ, MPLBACKEND="Agg", PATH=f"{bin_dir}{os.pathsep}{os.environ.get('PATH', '')}")
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "src")] + [p for p in [os.environ.get("PYTHONPATH")] if p])
-    return env
-
-
-def _run(cmd: str, cwd: Path, env: dict, timeout=900):
-    return subprocess.run(["bash", "-c", cmd], cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
-
+from readme_commands import (FULL_REPRODUCE, README, ROOT, command_env, fenced_blocks, quick_reproduce_command,
+                             readme_commands, run_command)
 
 def test_quick_start_is_the_two_commands_and_the_ci_runs_the_test_command():
     text = README.read_text()
@@ -77,15 +30,20 @@ def test_quick_start_is_the_two_commands_and_the_ci_runs_the_test_command():
     assert len(cmds) >= 8
 
 
-def test_every_readme_command_runs_as_written(tmp_path):
-    """Each command (but the full reproduction, below) in a fresh directory, in the README's order."""
-    env = _env(tmp_path)
+def test_every_readme_command_runs_as_written(tmp_path, quick_report):
+    """Each command in a fresh directory, in the README's order -- but the full reproduction (below) and the
+    quick one, which the session's report fixture runs as written (``quick_report``; its checks are in
+    tests/test_reproduce.py)."""
+    env = command_env(tmp_path)
     work = tmp_path / "work"
     work.mkdir()
-    cmds = [c for c in readme_commands(README.read_text()) if c != FULL_REPRODUCE]
+    quick = quick_reproduce_command(README.read_text())
+    out, summary, proc = quick_report
+    assert proc.args[-1] == quick and proc.returncode == 0
+    cmds = [c for c in readme_commands(README.read_text()) if c not in (FULL_REPRODUCE, quick)]
     outputs = {}
     for cmd in cmds:
-        proc = _run(cmd, work, env)
+        proc = run_command(cmd, work, env)
         assert proc.returncode == 0, f"{cmd!r} failed ({proc.returncode}):\n{proc.stdout[-2000:]}\n{proc.stderr[-3000:]}"
         outputs[cmd] = proc.stdout
     # what the README says of them
@@ -96,7 +54,6 @@ def test_every_readme_command_runs_as_written(tmp_path):
     assert "continuous: stable" in geared and "sampled   : stable" in geared and "UNSTABLE" not in geared
     assert "continuous: UNSTABLE" in liu
     assert (work / "run.nc").is_file()
-    summary = json.loads((work / "quick-report" / "summary.json").read_text())
     assert summary["case"]["name"] == "geared_two_link" and summary["settings"]["quick"]
     assert (work / "sweep-out").is_dir()
 
@@ -117,7 +74,7 @@ try:
 except flexarm.SimulationDiverged as exc:
     print(f"liu2018: diverged at {exc.time}; partial {exc.partial.n_samples}")
 ''')
-    proc = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=_env(tmp_path), capture_output=True,
+    proc = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=command_env(tmp_path), capture_output=True,
                           text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert (tmp_path / "run.nc").is_file()
@@ -131,8 +88,8 @@ except flexarm.SimulationDiverged as exc:
 def test_quick_start_reproduce(tmp_path):
     """``flexarm reproduce`` as written: the default case study, its full set of runs, none diverged; the first
     screen shows the headline comparison and the stated-arm section shows liu2018's instability."""
-    env = _env(tmp_path)
-    proc = _run(FULL_REPRODUCE, tmp_path, env, timeout=1800)
+    env = command_env(tmp_path)
+    proc = run_command(FULL_REPRODUCE, tmp_path, env, timeout=1800)
     assert proc.returncode == 0, proc.stderr[-3000:]
     out = tmp_path / "flexarm-report"
     summary = json.loads((out / "summary.json").read_text())

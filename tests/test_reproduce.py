@@ -29,15 +29,9 @@ CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic
 
 # --------------------------------------------------------------------------- the quick report, once
 @pytest.fixture(scope="module")
-def report(tmp_path_factory):
-    out = tmp_path_factory.mktemp("report")
-    env = {**os.environ, "MPLBACKEND": "Agg"}
-    proc = subprocess.run([sys.executable, "-m", "flexarm.reproduce", "--out", str(out), "--quick", "--workers", "2"],
-                          capture_output=True, text=True, timeout=900, env=env)
-    assert proc.returncode == 0, f"reproduce failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-6000:]}"
-    summary = json.loads((out / "summary.json").read_text(),
-                         parse_constant=lambda c: pytest.fail(f"summary.json is not strict JSON: {c}"))
-    return out, summary, proc
+def report(quick_report):
+    """The README's ``flexarm reproduce --quick ...``, run as written (conftest.quick_report)."""
+    return quick_report
 
 
 def _close(a, b):
@@ -696,7 +690,7 @@ def test_case_liu2018_redoes_the_whole_case_study_on_it(tmp_path):
     """--case liu2018: every run on liu2018 (its loops diverge), claims resting on them not testable, and the
     stated-arm section reuses the case study's own runs (no extra maneuver runs)."""
     tiny = _tiny_settings(duration=1.5)
-    summary = flexarm.reproduce.run_reproduction(tmp_path, workers=1, case="liu2018", settings=tiny, progress=False)
+    summary = flexarm.reproduce.run_reproduction(tmp_path, workers=2, case="liu2018", settings=tiny, progress=False)
     assert summary["case"]["name"] == "liu2018"
     plan = experiment_specs(tiny)
     assert summary["counts"]["runs"] == len(plan["specs"])
