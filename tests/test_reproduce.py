@@ -359,7 +359,7 @@ def test_first_screen_numbers(report):
         pp = paper.PERFORMANCE[(float(row[0]), c)]
         for k, (key, j) in enumerate([("overshoot", 1), ("overshoot", 2)]):
             ours = f"{run['metrics'][j - 1][key]:.2f}"
-            want = ours if pp[key][j - 1] is None else f"{ours} ({pp[key][j - 1]:.2f})"
+            want = f"{ours} (—)" if pp[key][j - 1] is None else f"{ours} ({pp[key][j - 1]:.2f})"
             assert row[2 + k] == want
         assert row[6] == f"{run['metrics'][0]['rms_error']:.3g}"
         assert " | ".join(row[:3]) in top
@@ -763,6 +763,8 @@ def _direct(arm, row, ext):
 def test_extended_files_figures_and_report_sections(extended_report):
     from PIL import Image
 
+    from flexarm.reproduce.figures import LAYOUT_KEY
+
     out, summary = extended_report
     ext = summary["extended"]
     for fig in EXT_FIGURES:
@@ -774,6 +776,7 @@ def test_extended_files_figures_and_report_sections(extended_report):
             assert im.format == "PNG" and im.size[0] >= 1200 and im.size[1] >= 800
             im.load()
             assert np.unique(np.asarray(im.convert("L"))).size > 10, f"{fig} looks blank"
+            assert im.text.get(LAYOUT_KEY) == "ok", (fig, im.text.get(LAYOUT_KEY))  # legends off the data
     for name in ["ext_sensors.csv", "ext_torque.csv", "ext_modes.csv", "ext_montecarlo.csv", "ext_settle_fraction.csv",
                  "ext_series.npz"]:
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name

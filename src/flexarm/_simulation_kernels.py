@@ -361,8 +361,8 @@ def closed_loop_k(
     n_nt = noise_theta.shape[0]
     n_nq = noise_q.shape[0]
     # np.int64, not the literal 0: numba would otherwise also compile controller_step_k for the transient type
-    # Literal[int](0) that k_ctrl has before type inference unifies it with k_ctrl + 1 (a second full
-    # compilation of the controller, ~8 s of the first run, never called)
+    # Literal[int](0) that k_ctrl has before type inference unifies it with k_ctrl + 1 (a second compilation
+    # of the controller update in the first run, a specialisation never called)
     k_ctrl = np.int64(0)
     row = 0
     for k in range(n_steps + 1):

@@ -1,9 +1,12 @@
 """Reproduction of the case study of Liu, Liu & Meng (2018), section 4 (``flexarm reproduce``).
 
-:func:`run_reproduction` redoes Figs. 4-11 on a case (default ``liu2018``),
-writes ``report.html`` / ``report.md``, the figures, an animation, the data
-behind every figure and table and ``summary.json``, and judges each of the
-paper's claims from the numbers.  The experiment set is
+:func:`run_reproduction` redoes Figs. 4-11 on a case (default
+:data:`flexarm.cases.DEFAULT_CASE`, ``geared_two_link``), writes ``report.html`` /
+``report.md`` (first screen: what was run, the headline comparison, the claim
+counts, contents; ``docs/report.md``), the figures, an animation, the data behind
+every figure and table and ``summary.json``, and judges each of the paper's
+claims from the numbers.  Its section "The paper's stated arm" shows why the
+paper's settings fail on ``liu2018`` (:mod:`.stated_arm`).  The experiment set is
 :class:`ReproductionSettings` (:func:`default_settings` for the full and the
 quick set); controller parameters can be overridden.
 
@@ -16,7 +19,8 @@ table, a figure and a computed verdict (docs/robustness.md).
 Modules: :mod:`.config` (settings), :mod:`.paper` (the paper's numbers),
 :mod:`.runner` (parallel runs), :mod:`.measures` (per-run numbers),
 :mod:`.design` (design quantities), :mod:`.claims` (criteria and verdicts),
-:mod:`.figures`, :mod:`.report`, :mod:`.pipeline`, :mod:`.cli`;
+:mod:`.stated_arm` (the section on liu2018), :mod:`.figures`, :mod:`.report`, :mod:`.document`,
+:mod:`.pipeline`, :mod:`.cli`;
 :mod:`.extended`, :mod:`.extended_figures`, :mod:`.extended_report` (robustness studies).
 """
 

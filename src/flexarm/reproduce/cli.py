@@ -13,9 +13,10 @@ import shlex
 __all__ = ["add_parser", "build_parser", "main", "run_command", "parse_overrides"]
 
 DESCRIPTION = (
-    "Redo every simulation of section 4 of Liu, Liu & Meng (2018) (Figs. 4-11), compare with the numbers the paper "
-    "prints, judge each of its claims, and write report.html, report.md, fig04.png..fig11.png, animation.gif, "
-    "summary.json and the data (CSV, NetCDF) into DIR. With --extended, also the robustness studies of the three "
+    "Redo every simulation of section 4 of Liu, Liu & Meng (2018) (Figs. 4-11) on flexarm's default arm "
+    "(geared_two_link; --case liu2018 for the paper's stated arm, whose failure the report shows in a section of its "
+    "own), compare with the numbers the paper prints, judge each of its claims, and write report.html, report.md, "
+    "fig04.png..fig11.png, animation.gif, summary.json and the data (CSV, NetCDF) into DIR. With --extended, also the robustness studies of the three "
     "controllers (sensor noise, torque limits, unmodelled modes, Monte Carlo; docs/robustness.md)."
 )
 

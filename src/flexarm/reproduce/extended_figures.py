@@ -14,7 +14,7 @@ import numpy as np
 
 from .config import CONTROLLER_LABELS as LBL
 from .config import CONTROLLERS
-from .figures import COLORS, FIGSIZE, _plt
+from .figures import COLORS, FIGSIZE, _plt, finish_figure, legends_to_figure
 
 __all__ = ["sensors_figure", "torque_figure", "modes_figure", "montecarlo_figure"]
 
@@ -156,9 +156,8 @@ def sensors_figure(study, settings, path) -> str:
                  + "\n(joint 1 solid, joint 2 dashed; "
                  f"deflection noise std = {settings.deflection_noise_ratio:g} m per rad of angle noise"
                  + ("; control-period runs with ideal sensors)" if n_rows == 3 else ")"))
-    fig.savefig(path, dpi=settings.figure_dpi)
-    plt.close(fig)
-    return path
+    legends_to_figure(fig)  # one legend, below the panels: it covers no data
+    return finish_figure(fig, path, settings.figure_dpi)
 
 
 def _period_panels(axes, rows, periods, settings):
@@ -264,9 +263,8 @@ def torque_figure(study, series, settings, path) -> str:
         if ax.lines:
             ax.legend(loc="best", fontsize="x-small")
     fig.suptitle("Robustness 2 - torque saturation; ESO fed the applied (solid) or the commanded (dashed) control")
-    fig.savefig(path, dpi=settings.figure_dpi)
-    plt.close(fig)
-    return path
+    legends_to_figure(fig)  # one legend, below the panels: it covers no data
+    return finish_figure(fig, path, settings.figure_dpi)
 
 
 def modes_figure(study, series, settings, path) -> str:
@@ -340,9 +338,8 @@ def modes_figure(study, series, settings, path) -> str:
         ax.legend(loc="best", fontsize="x-small")
     fig.suptitle(f"Robustness 3 - plant with more assumed modes per link than the {study['design_modes'][0]}-mode "
                  f"design model (spillover)")
-    fig.savefig(path, dpi=settings.figure_dpi)
-    plt.close(fig)
-    return path
+    legends_to_figure(fig)  # one legend, below the panels: it covers no data
+    return finish_figure(fig, path, settings.figure_dpi)
 
 
 def montecarlo_figure(study, settings, path) -> str:
@@ -400,6 +397,5 @@ def montecarlo_figure(study, settings, path) -> str:
     pr = study.get("payload_range") or s.get("payload_range")
     fig.suptitle(f"Robustness 4 - Monte Carlo: EI x U({settings.ei_range[0]:g}, {settings.ei_range[1]:g}), rho x "
                  f"U({settings.rho_range[0]:g}, {settings.rho_range[1]:g}), payload + U({pr[0]:g}, {pr[1]:g}) kg")
-    fig.savefig(path, dpi=settings.figure_dpi)
-    plt.close(fig)
-    return path
+    legends_to_figure(fig)  # one legend, below the panels: it covers no data
+    return finish_figure(fig, path, settings.figure_dpi)

@@ -26,7 +26,7 @@ from . import paper
 
 __all__ = ["comparison_figure", "speed_sweep_figure", "rms_sweep_figure", "error_figure", "payload_figure",
            "headline_figure", "stated_arm_figure", "animation", "animation_frames", "arm_shape", "layout_problems",
-           "FIGSIZE"]
+           "legends_to_figure", "finish_figure", "LAYOUT_KEY", "FIGSIZE"]
 
 FIGSIZE = (12.0, 8.0)
 COLORS = {c: f"C{i}" for i, c in enumerate(CONTROLLERS)}
@@ -36,7 +36,7 @@ COLORS = {c: f"C{i}" for i, c in enumerate(CONTROLLERS)}
 LAYOUT_KEY = "flexarm-layout"
 
 
-def _finish(fig, path, dpi) -> str:
+def finish_figure(fig, path, dpi) -> str:
     """Check the layout (:func:`layout_problems`), write ``fig`` to ``path`` with the result in the PNG's text
     chunk :data:`LAYOUT_KEY`, and close it."""
     from PIL import Image, PngImagePlugin
@@ -78,12 +78,18 @@ def layout_problems(fig, drawn: bool = False) -> list[str]:
     for ax in fig.axes:
         for axis in (ax.xaxis, ax.yaxis):
             lo, hi = sorted(axis.get_view_interval())
-            eps = 1e-9 * max(1.0, abs(hi - lo))
-            for locs, labels in ((axis.get_majorticklocs(), axis.get_majorticklabels()),
-                                 (axis.get_minorticklocs(), axis.get_minorticklabels())):
+            log = axis.get_scale() == "log"
+            eps = 1e-9 * (abs(np.log(hi / lo)) if log and lo > 0 else abs(hi - lo))
+            for tick in list(axis.get_major_ticks()) + list(axis.get_minor_ticks()):
+                labels = (tick.label1, tick.label2)
                 ticks.update(labels)
-                if ax.axison:
-                    shown += [lab for loc, lab in zip(locs, labels) if lo - eps <= loc <= hi + eps]
+                loc = tick.get_loc()
+                if loc is None or not ax.axison:
+                    continue
+                inside = (np.log(lo) - eps <= np.log(loc) <= np.log(hi) + eps) if (log and lo > 0 and loc > 0) \
+                    else (lo - eps <= loc <= hi + eps)
+                if inside:
+                    shown += [lab for lab in labels if lab.get_visible()]
     texts = [t for t in fig.findobj(lambda a: hasattr(a, "get_text") and hasattr(a, "get_window_extent"))
              if t not in ticks and t.get_text() and t.get_visible()] + [t for t in shown if t.get_text()]
     for leg in legends:
@@ -102,6 +108,19 @@ def layout_problems(fig, drawn: bool = False) -> list[str]:
     if tight.x0 < -0.5 or tight.y0 < -0.5 or tight.x1 > fb.width + 0.5 or tight.y1 > fb.height + 0.5:
         problems.append(f"content {tight.bounds} extends beyond the figure (0, 0, {fb.width}, {fb.height}): clipped")
     return problems
+
+
+def legends_to_figure(fig, where="lower", ncol=None):
+    """Move every axes legend of ``fig`` into one figure legend outside the panels (entries merged by label)."""
+    handles, labels = [], []
+    for ax in fig.axes:
+        leg = ax.get_legend()
+        if leg is None:
+            continue
+        handles += list(leg.legend_handles)
+        labels += [t.get_text() for t in leg.get_texts()]
+        leg.remove()
+    return _figure_legend(fig, handles, labels, where=where, ncol=ncol)
 
 
 def _no_values(ax, text):
@@ -124,8 +143,11 @@ def _figure_legend(fig, handles, labels, where="lower", ncol=None):
         return None
     first = tuple(CONTROLLER_LABELS.values())
     seen = dict(sorted(seen.items(), key=lambda kv: 0 if kv[0].startswith(first) else 1))
+    if ncol is None:  # as many columns as fit the figure's width (about 15 characters per inch, small font)
+        width = fig.get_figwidth() * 15
+        ncol = max(1, min(len(seen), 5, int(width // (max(len(k) for k in seen) + 8))))
     return fig.legend(list(seen.values()), list(seen), loc=f"outside {where} center", fontsize="small",
-                      ncol=ncol or min(len(seen), 5), frameon=False)
+                      ncol=ncol, frameon=False)
 
 
 def _plt():
@@ -255,7 +277,7 @@ def comparison_figure(outcomes: dict, settings, title: str, path: str, lengths=N
                                       if xmax < settings.duration else ""))
     _title(fig, title, outcomes)
     _figure_legend(fig, *axes[0].get_legend_handles_labels())
-    return _finish(fig, path, settings.figure_dpi)
+    return finish_figure(fig, path, settings.figure_dpi)
 
 
 def headline_figure(slow: dict, fast: dict, settings, path: str) -> str:
@@ -294,7 +316,7 @@ def headline_figure(slow: dict, fast: dict, settings, path: str) -> str:
             if j == 0:
                 ax.set_ylabel("rad", fontsize=8)
     _figure_legend(fig, *grid[0, 0].get_legend_handles_labels(), where="upper", ncol=4)
-    return _finish(fig, path, settings.figure_dpi)
+    return finish_figure(fig, path, settings.figure_dpi)
 
 
 def stated_arm_figure(growth: dict, outcomes: dict, settings, path: str, case: str = "liu2018") -> str:
@@ -376,7 +398,7 @@ def stated_arm_figure(growth: dict, outcomes: dict, settings, path: str, case: s
     fig.suptitle(f"The paper's stated arm ({case}) with the paper's settings: the growing mode (top), the "
                  f"maneuver up to the divergence (bottom)")
     _figure_legend(fig, handles, labels, where="lower", ncol=4)
-    return _finish(fig, path, settings.figure_dpi)
+    return finish_figure(fig, path, settings.figure_dpi)
 
 
 def _time_span(outcomes, duration):
@@ -485,7 +507,7 @@ def speed_sweep_figure(rows, settings, path) -> str:
                  f"(initial payload, {settings.duration:g} s runs)")
     _figure_legend(fig, *_legend_extras(grid.ravel(), any(f[0] for f in flags), any(f[1] for f in flags)),
                    where="lower")
-    return _finish(fig, path, settings.figure_dpi)
+    return finish_figure(fig, path, settings.figure_dpi)
 
 
 def rms_sweep_figure(rows, settings, path) -> str:
@@ -499,7 +521,7 @@ def rms_sweep_figure(rows, settings, path) -> str:
     fig.suptitle(f"Fig. 9 - RMS tracking error (the paper's 'MSE', Eq. 16, over {settings.duration:g} s) vs maneuver speed")
     _figure_legend(fig, *_legend_extras(grid.ravel(), any(f[0] for f in flags), any(f[1] for f in flags)),
                    where="lower")
-    return _finish(fig, path, settings.figure_dpi)
+    return finish_figure(fig, path, settings.figure_dpi)
 
 
 def error_figure(outcomes: dict, settings, path) -> str:
@@ -536,7 +558,7 @@ def error_figure(outcomes: dict, settings, path) -> str:
     grid[1].set_title(f"(b) initial stage, t <= {spans[1]:.3g} s" + (" (4 pi/omega)" if spans[1] == zoom else ""))
     _title(fig, f"Fig. 10 - tracking error of theta_1 at omega = {w:g} rad/s (initial payload)", outcomes)
     _figure_legend(fig, *grid[0].get_legend_handles_labels())
-    return _finish(fig, path, settings.figure_dpi)
+    return finish_figure(fig, path, settings.figure_dpi)
 
 
 def payload_figure(rows, settings, path) -> str:
@@ -579,7 +601,7 @@ def payload_figure(rows, settings, path) -> str:
                 any_div_fig = any_div_fig or any_div
     fig.suptitle(f"Fig. 11 - RMS tracking error vs maneuver speed for payload increases {', '.join(f'{p:g}' for p in levels)} kg")
     _figure_legend(fig, *_legend_extras(grid.ravel(), any_div_fig, False), where="lower", ncol=len(levels) + 1)
-    return _finish(fig, path, settings.figure_dpi)
+    return finish_figure(fig, path, settings.figure_dpi)
 
 
 # --------------------------------------------------------------------------- animation

@@ -100,13 +100,15 @@ TOC_LABELS = {"time": "Figs. 4-7", "speed": "Figs. 8-10", "payload": "Fig. 11", 
               "diverged": "diverged runs", "why": "why we differ", "settings": "settings", "design": "design quantities"}
 
 
-def _headline_cell(v, paper_v, status, digits=2):
+def _headline_cell(v, paper_v, status, digits=2, printed=True):
+    """``"ours (paper's)"``; ``"ours (—)"`` where the paper prints no value, ``"ours"`` for a quantity it never
+    prints (``printed=False``)."""
     if status != "ok":
         return "diverged"
     ours = _dec(v) if digits == 2 else _num(v, 3)
-    if paper_v is None:
+    if not printed:
         return ours
-    return f"{ours} ({_dec(paper_v)})"
+    return f"{ours} ({'—' if paper_v is None else _dec(paper_v)})"
 
 
 def headline_rows(summary) -> list[list[str]]:
@@ -131,7 +133,8 @@ def headline_rows(summary) -> list[list[str]]:
             rows.append([f"{speed:g}", LBL[c],
                          _headline_cell(r[1]["overshoot"], r[1]["overshoot_paper"], st),
                          _headline_cell(r[2]["overshoot"], r[2]["overshoot_paper"], st), *ts,
-                         _headline_cell(r[1]["rms_error"], None, st, 3), _headline_cell(r[2]["rms_error"], None, st, 3)])
+                         _headline_cell(r[1]["rms_error"], None, st, 3, printed=False),
+                         _headline_cell(r[2]["rms_error"], None, st, 3, printed=False)])
     return rows
 
 
@@ -180,7 +183,7 @@ def _top(doc, summary):
     left = Document("")
     left.table(["omega [rad/s]", "controller", "overshoot θ1 [%]", "overshoot θ2 [%]", "settling θ1 [s]",
                 "settling θ2 [s]", "RMS error θ1 [rad]", "RMS error θ2 [rad]"], headline_rows(summary),
-               caption="Headline: ours, the paper's in brackets (initial payload)", id="headline")
+               caption="Headline: ours, the paper's in brackets (— : not printed), initial payload", id="headline")
     left.p(f"Settling: {s['band']:.0%} band; RMS error: the paper's 'MSE' of Eq. (16), not printed by the paper. "
            f"Full table: section 1; every run: runs.csv.")
     right = Document("")
