@@ -116,7 +116,8 @@ def main(argv=None) -> int:
         same = numbers(first["summary"]) == numbers(second["summary"])
         print(f"  every run's numbers bitwise equal to the first run's: {same}")
         if args.compare_serial:
-            src2 = fresh_copy(tmp / "clone2")
+            src2 = tmp / "clone2" / "src"  # the same sources as the first copy, without its cache
+            shutil.copytree(src, src2, ignore=shutil.ignore_patterns("__pycache__"))
             serial = run(src2, tmp / "clone2" / "report-serial", args.quick, 1)
             print(f"first run compiled in one process (--workers 1): {serial['wall_s']:.1f} s wall, "
                   f"{serial['cpu_children_s']:.1f} s CPU")
