@@ -96,3 +96,11 @@ def test_simulate_sensors_and_actuators_from_options_and_file(tmp_path, capsys):
     assert "torque_limt" in capsys.readouterr().err
     assert main(["simulate", "--torque-limit", "lots"]) == 2
     assert "--torque-limit" in capsys.readouterr().err
+
+
+def test_simulate_as_the_issue_tried_it_tracks_on_the_default_arm(capsys):
+    """``flexarm simulate --controller adrc-npd --speed 2`` (no case): the default arm, a finished run."""
+    assert main(["simulate", "--controller", "adrc-npd", "--speed", "2", "--duration", "3", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["status"] == "ok" and report["error"] is None
+    assert all(m["overshoot"] is not None for m in report["metrics"])

@@ -673,7 +673,7 @@ def test_custom_settings_overrides_torque_limits_and_compile_notice(tmp_path, mo
     assert "joint 1: 900 N m, joint 2: 300 N m" in sec
     for (run_id, j), v in expected.items():
         assert f"| {run_id} |" in sec and f"{v:.4g}" in sec
-    assert f"runs exceed the drive torque limits" in md[: md.index("## 1.")]
+    assert "runs exceed the drive torque limits" in md[: md.index("## 1.")]
     assert summary["controllers"]["adrc-pd"]["eso_omega0"] == [30.0, 30.0]
     assert summary["controllers"]["adrc-npd"]["eso_omega0"] == [25.0, 25.0]
     assert summary["controller_overrides"]["pd"] == {"eso_omega0": 30.0}

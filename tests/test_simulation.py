@@ -214,3 +214,35 @@ def test_plant_with_more_modes_shows_spillover():
     w_peak = w[band][np.argmax(spec[band])]
     nearest = w_plant[np.argmin(np.abs(w_plant - w_peak))]
     assert nearest > 1.2 * w_design and abs(w_peak - nearest) < 0.02 * nearest
+
+
+def test_callee_arguments_are_the_specialisations_the_loop_uses():
+    """flexarm.compilation compiles the loop's two callees ahead, in other processes, with the argument types
+    built by callee_arguments; the loop, compiled after them, must need no other specialisation of them (numba's
+    cache index then holds exactly that one signature, not also e.g. a transient Literal[int](0) one)."""
+    import numba
+
+    from flexarm import _simulation_kernels as sk
+
+    arm = flexarm.cases.geared_two_link()
+    ctrl = flexarm.controllers.from_paper("adrc-npd", arm, mu=0.01, lqr_theta=(0.0, 0.0))
+    traj = flexarm.trajectories.Maneuver(final=(np.pi / 3, np.pi / 4), speed=(2.0, 2.0))
+    flexarm.simulate(arm, ctrl, traj, duration=2e-3)  # the loop is compiled (or loaded) by now
+    parts = sk.callee_arguments(prepare(arm, ctrl, traj, duration=2e-3).args)
+    assert set(parts) == {"rk4_step_k", "controller_step_k"}
+    for name, (dispatcher, args) in parts.items():
+        sig = tuple(numba.typeof(a) for a in args)
+        cached = {key[0] for key in dispatcher._cache._cache_file._load_index()}
+        assert cached == {sig}, (name, cached)
+
+
+def test_compile_simulator_inputs_and_warm_cache():
+    from flexarm.compilation import compile_part, compile_simulator, notice, simulator_cache_is_warm
+
+    with pytest.raises(ValueError, match="workers"):
+        compile_simulator(workers=0)
+    with pytest.raises(ValueError, match="name"):
+        compile_part("everything")
+    assert simulator_cache_is_warm()  # the session compiled it (conftest)
+    assert compile_simulator(workers=1, progress=False) == {"cold": False, "wall_s": 0.0, "parts": {}}
+    assert notice(2).startswith("compiling the simulator, first run only, about ") and "2 processes" in notice(2)

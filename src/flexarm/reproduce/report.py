@@ -191,7 +191,7 @@ def _top(doc, summary):
               f"θ1, θ2 at omega = {s['slow_speed']:g} and {s['fast_speed']:g} rad/s (Figs. 4, 6).",
               id="headline-figure")
     doc.columns(left, right, id="headline-block")
-    doc.p(_verdict_counts_text(summary) + f" (section 5; criteria fixed before the runs). Drive torques: "
+    doc.p(_verdict_counts_text(summary) + " (section 5; criteria fixed before the runs). Drive torques: "
           + _torque_text(summary) + " (section 6).", cls="counts", id="claim-counts")
     doc.toc([(SECTIONS[k], TOC_LABELS[k]) for k in SECTIONS]
             + ([("12. Robustness studies (`--extended`)", "robustness")] if summary.get("extended") else [])
