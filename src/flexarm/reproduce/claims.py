@@ -736,8 +736,8 @@ def _runs_text(used) -> str:
 
     def grid(vals, unit):
         if len(vals) <= 3:
-            return ", ".join(f"{v:.3g}" for v in vals) + f" {unit}"
-        return f"{len(vals)} values {vals[0]:.3g}..{vals[-1]:.3g} {unit}"
+            return ", ".join(f"{v:.4g}" for v in vals) + f" {unit}"
+        return f"{len(vals)} values {vals[0]:.4g}..{vals[-1]:.4g} {unit}"
 
     return f"{len(used)} runs (omega = {grid(speeds, 'rad/s')}; ΔM = {grid(payloads, 'kg')})"
 
