@@ -640,9 +640,10 @@ def test_deflection_runaway_cuts_the_run():
 
 
 def _tiny_settings(**kw):
+    # small figures: these runs check numbers and files, not pictures (the quick report's figures are checked)
     return ReproductionSettings(**{**dict(duration=0.3, speed_grid=(2.0, 50.0), payload_levels=(0.0, 24.75),
                                           payload_speed_grid=(2.0, 50.0), error_speed=10.0, animation_duration=0.2,
-                                          animation_frame_step=0.1, figure_dpi=100), **kw})
+                                          animation_frame_step=0.1, figure_dpi=50), **kw})
 
 
 def test_custom_settings_overrides_torque_limits_and_compile_notice(tmp_path, monkeypatch, capsys):
@@ -689,7 +690,7 @@ def test_custom_settings_overrides_torque_limits_and_compile_notice(tmp_path, mo
 def test_case_liu2018_redoes_the_whole_case_study_on_it(tmp_path):
     """--case liu2018: every run on liu2018 (its loops diverge), claims resting on them not testable, and the
     stated-arm section reuses the case study's own runs (no extra maneuver runs)."""
-    tiny = _tiny_settings(duration=1.5)
+    tiny = _tiny_settings(duration=0.5)  # PD diverges within 10 ms, the ADRC loops after ~1 s
     summary = flexarm.reproduce.run_reproduction(tmp_path, workers=2, case="liu2018", settings=tiny, progress=False)
     assert summary["case"]["name"] == "liu2018"
     plan = experiment_specs(tiny)
