@@ -214,3 +214,25 @@ def test_plant_with_more_modes_shows_spillover():
     w_peak = w[band][np.argmax(spec[band])]
     nearest = w_plant[np.argmin(np.abs(w_plant - w_peak))]
     assert nearest > 1.2 * w_design and abs(w_peak - nearest) < 0.02 * nearest
+
+
+def test_compile_simulator_inputs_and_warm_cache():
+    from flexarm.simulation.compilation import compile_simulator, notice, simulator_cache_is_warm
+
+    with pytest.raises(ValueError, match="workers"):
+        compile_simulator(workers=0)
+    assert simulator_cache_is_warm()  # the session compiled it (conftest)
+    assert compile_simulator(workers=1, progress=False) == {"cold": False, "wall_s": 0.0, "parts": {}}
+    assert notice(2).startswith("compiling the simulator, first run only, about ") and "2 processes" in notice(2)
+    assert "processes" not in notice(1)
+
+
+def test_compile_simulator_compiles_each_composition_once(tmp_path):
+    """adrc-pd and adrc-npd share one compiled loop (a law flag), pd has its own: two loops for the three."""
+    from flexarm.simulation import compilation as fc
+
+    arm, ctrls = fc._default_controllers()
+    todo = fc._compositions(arm, ctrls)
+    assert len(ctrls) == 3 and len(todo) == 2
+    assert {c.name for c in todo} in ({"pd", "adrc-pd"}, {"pd", "adrc-npd"})
+

@@ -31,10 +31,10 @@ from .experiments._cli import (EXIT_CODES, ArgumentParser, check_output_dir, che
 __all__ = ["main", "run_parser", "ArgumentParser", "EXIT_CODES", "check_output_file", "check_output_dir"]
 
 def _load_arm(spec: str | None, modes: int | None = None, payload: float | None = None):
-    from .model.cases import CASES, get_case
+    from .model.cases import CASES, DEFAULT_CASE, get_case
     from .model.io import load_arm
 
-    spec = spec or "liu2018"
+    spec = spec or DEFAULT_CASE
     if not isinstance(spec, str):
         raise ValueError(f"CASE = {spec!r} is not allowed: must be a built-in case name ({', '.join(CASES)}) or the "
                          "path of an ARM.toml file")
@@ -196,10 +196,12 @@ def _cmd_simulate(args) -> int:
 
     exp = _experiment_from_toml(args.experiment) if args.experiment else {}
     get = lambda key, default: exp.get(key, default) if getattr(args, key, None) is None else getattr(args, key)  # noqa: E731
+    from .model.cases import DEFAULT_CASE
+
     output = get("output", None)
     if output:
         check_output_file("--output", output, (".nc", ".csv"))
-    arm_spec = args.arm or exp.get("arm") or args.case or exp.get("case") or "liu2018"
+    arm_spec = args.arm or exp.get("arm") or args.case or exp.get("case") or DEFAULT_CASE
     arm = _load_arm(arm_spec)
     payload = get("payload", 0.0)
     from ._validation import physical
@@ -239,6 +241,10 @@ def _cmd_simulate(args) -> int:
     ctrl = controllers.build(name, arm, **overrides)
     status = "ok"
     error = None
+    # first run after installing: compile the simulator with a notice and progress on stderr
+    from .simulation.compilation import compile_simulator
+
+    compile_simulator(arm, [ctrl], workers=1, progress=True)
     try:
         res = simulate(arm, ctrl, traj, duration=duration, dt=dt, plant=plant, control_every=get("control_every", 1),
                        save_every=save_every, sensors=sensors, actuators=actuators)
@@ -277,7 +283,10 @@ def build_parser() -> argparse.ArgumentParser:
                                    "4 sweep store locked, 130 Ctrl-C, 143 SIGTERM (docs/reliability.md).")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("analyze", help="modes, natural frequencies, perturbation parameter mu, fast subsystem")
-    p.add_argument("case", nargs="?", default="liu2018", help="built-in case name or ARM.toml (default liu2018)")
+    from .model.cases import DEFAULT_CASE
+
+    p.add_argument("case", nargs="?", default=DEFAULT_CASE,
+                   help=f"built-in case name or ARM.toml (default {DEFAULT_CASE}; liu2018: the paper's stated arm)")
     p.add_argument("--modes", type=int, default=None, help="assumed modes per link (overrides the case)")
     p.add_argument("--resolution", type=int, default=None, help="grid points per joint for mu (default 73)")
     p.add_argument("--controller", default=None, metavar="NAME",
@@ -296,7 +305,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "dt, control_every, save_every, plant_modes, output, [controller_parameters], [sensors], "
                         "[actuators]); "
                         "options override it")
-    p.add_argument("--case", default=None, help="built-in case (default liu2018)")
+    p.add_argument("--case", default=None, help=f"built-in case (default {DEFAULT_CASE})")
     p.add_argument("--arm", default=None, help="ARM.toml instead of a built-in case")
     p.add_argument("--controller", default=None, metavar="NAME",
                    help="registered controller (" + ", ".join(_controller_names()) + "), default adrc-npd")

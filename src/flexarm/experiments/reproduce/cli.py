@@ -14,9 +14,10 @@ from pathlib import Path
 __all__ = ["add_parser", "build_parser", "main", "run_command", "parse_overrides"]
 
 DESCRIPTION = (
-    "Redo every simulation of section 4 of Liu, Liu & Meng (2018) (Figs. 4-11), compare with the numbers the paper "
-    "prints, judge each of its claims, and write report.html, report.md, fig04.png..fig11.png, animation.gif, "
-    "summary.json and the data (CSV, NetCDF) into DIR. With --extended, also the robustness studies of the three "
+    "Redo every simulation of section 4 of Liu, Liu & Meng (2018) (Figs. 4-11) on flexarm's default arm "
+    "(geared_two_link; --case liu2018 for the paper's stated arm, whose failure the report shows in a section of its "
+    "own), compare with the numbers the paper prints, judge each of its claims, and write report.html, report.md, "
+    "fig04.png..fig11.png, animation.gif, summary.json and the data (CSV, NetCDF) into DIR. With --extended, also the robustness studies of the three "
     "controllers (sensor noise, torque limits, unmodelled modes, Monte Carlo; docs/robustness.md)."
 )
 
@@ -48,7 +49,11 @@ def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="coarse grids and 4 s runs (for tests, < 20 s)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="worker processes for the runs and figures (default: all cores)")
-    p.add_argument("--case", default="liu2018", help="built-in case or ARM.toml (default liu2018)")
+    from ...model.cases import DEFAULT_CASE
+
+    p.add_argument("--case", default=DEFAULT_CASE,
+                   help=f"built-in case or ARM.toml (default {DEFAULT_CASE}; --case liu2018 redoes the whole case "
+                        "study on the paper's stated arm)")
     p.add_argument("--controllers", default=None, metavar="A,B,C",
                    help="registered controllers to run, comma-separated (default pd,adrc-pd,adrc-npd, the paper's); "
                         "the paper's claims about a scheme not in the set are 'not evaluated'")
@@ -114,7 +119,9 @@ def run_command(args) -> int:
         argv.append("--quick")
     if args.workers is not None:
         argv += ["--workers", str(args.workers)]
-    if args.case != "liu2018":
+    from ...model.cases import DEFAULT_CASE
+
+    if args.case != DEFAULT_CASE:
         argv += ["--case", args.case]
     names = None
     if getattr(args, "controllers", None):
@@ -149,11 +156,17 @@ def run_command(args) -> int:
                                controller_overrides=overrides, progress=args.progress, command=shlex.join(argv),
                                controllers=names,
                                extended=extended, extended_settings=ext_settings)
+    from .claims import NOT_TESTABLE
+
     c = summary["counts"]
     v = c["verdicts"]
-    print(f"report: {Path(args.out) / 'report.html'} ({c['runs']} runs, {c['diverged']} diverged; claims: "
-          f"{v.get('holds', 0)} hold, {v.get('does not hold', 0)} do not hold, "
-          f"{v.get('does not hold (diverged)', 0)} do not hold (diverged)) in {time.perf_counter() - t0:.1f} s")
+    print(f"report: {Path(args.out) / 'report.html'} (case {summary['case']['name']}: {c['runs']} runs, "
+          f"{c['diverged']} diverged; {len(summary['claims'])} claims: {v.get('holds', 0)} hold, "
+          f"{v.get('does not hold', 0)} do not hold, {v.get(NOT_TESTABLE, 0)} not testable because the runs they "
+          f"rest on diverged) in {time.perf_counter() - t0:.1f} s")
+    tq = summary.get("torque") or {}
+    if tq.get("exceeding"):
+        print(f"drive torque limits exceeded in {len({e['run_id'] for e in tq['exceeding']})} runs (report section 6)")
     ext = summary.get("extended")
     if ext:
         mc = ext["studies"]["montecarlo"]["aggregate"]

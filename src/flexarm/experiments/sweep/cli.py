@@ -52,7 +52,7 @@ def add_parsers(subparsers) -> None:
         description="Run every case of a sweep not yet in --out; rerunning the same command resumes. "
                     "Options override / extend SPEC.toml. Value lists: 'a,b,c' or 'start:stop:count'.")
     p.add_argument("spec", nargs="?", metavar="SPEC.toml", help="experiment spec (see docs/sweeps.md)")
-    p.add_argument("--case", help="design model: built-in case name or ARM.toml (default liu2018)")
+    p.add_argument("--case", help="design model: built-in case name or ARM.toml (default flexarm.cases.DEFAULT_CASE, geared_two_link)")
     p.add_argument("--controller", help="controllers to sweep, e.g. pd,adrc-pd,adrc-npd (default adrc-npd)")
     p.add_argument("--speed", help="maneuver speeds (rad/s), e.g. 1:50:50")
     p.add_argument("--payload", help="payload increases of the plant (kg), e.g. 0,8.25,16.5,24.75")
@@ -115,6 +115,14 @@ def cmd_sweep(args) -> int:
         mc = f" x {spec.draws} Monte Carlo draws ({', '.join(sorted(spec.distributions))})" if spec.draws else ""
         print(f"{spec.n_cases} cases: {axes}{mc}")
         return 0
+    if args.scheduler is None and args.engine in (None, "auto", "serial", "processes", "threads"):
+        # a cold numba cache: compile the simulator once, with a notice (flexarm.simulation.compilation),
+        # instead of letting every local worker compile it alone
+        from ...simulation.compilation import compile_simulator
+        from .runner import default_workers
+
+        # the paper's schemes' compositions (any arm, any gains); other registered controllers compile in the workers
+        compile_simulator(workers=min(2, args.workers or default_workers()), progress=not args.no_progress)
     try:
         summary = run_sweep(spec, args.out, workers=args.workers, scheduler=args.scheduler, engine=args.engine,
                             chunk_size=args.chunk_size, progress=not args.no_progress)
