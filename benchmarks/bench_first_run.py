@@ -49,7 +49,7 @@ def fresh_copy(dest: Path) -> Path:
 def run(src: Path, out: Path, quick: bool, workers: int | None) -> dict:
     """One ``flexarm reproduce`` in a new process; wall, CPU of the process tree (waited-for children), summary."""
     env = dict(os.environ, PYTHONPATH=str(src), MPLBACKEND="Agg")
-    cmd = [sys.executable, "-m", "flexarm.experiments.reproduce", "--out", str(out), "--no-progress"]
+    cmd = [sys.executable, "-m", "flexarm.report.reproduction", "--out", str(out), "--no-progress"]
     cmd += ["--quick"] if quick else []
     cmd += ["--workers", str(workers)] if workers else []
     before = resource.getrusage(resource.RUSAGE_CHILDREN)

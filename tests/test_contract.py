@@ -335,7 +335,7 @@ def test_cli_and_sweep_specs_accept_a_registered_controller(registered_weak_pd, 
 
 def test_reproduction_runs_a_registered_controller_next_to_the_paper_s(registered_weak_pd, tmp_path):
     from flexarm.experiments.reproduce import default_settings
-    from flexarm.experiments.reproduce.pipeline import run_reproduction
+    from flexarm.report.reproduction import run_reproduction
 
     s = default_settings(True).replace(speed_grid=(2.0, 50.0), payload_levels=(0.0,), payload_speed_grid=(2.0,),
                                        duration=1.0)

@@ -226,7 +226,8 @@ def _run(args, **kw):
 @pytest.mark.parametrize("args, token", [
     (["flexarm.cli", "simulate", "--set", "kp=abc"], "kp"),
     (["flexarm.experiments.sweep", "sweep", "--speed", "1:50", "--out", "x"], "grid.speed"),
-    (["flexarm.experiments.reproduce", "--workers", "0"], "--workers"),
+    (["flexarm.report.reproduction", "--workers", "0"], "--workers"),
+    (["flexarm.experiments.reproduce", "--workers", "0"], "--workers"),  # the former entry point, forwarded
 ])
 def test_real_processes_exit_2_without_a_traceback(args, token):
     proc = _run(args)

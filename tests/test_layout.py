@@ -2,9 +2,10 @@
 
 Stages, left to right: shared helpers -> model -> control -> simulation -> analysis -> experiments -> report
 -> cli -> the public API (``flexarm/__init__.py``).  Every import of a flexarm module, at module level or inside a
-function, is checked; the one deliberate exception is :meth:`flexarm.SimulationResult.plot`, which imports the
-plotting function of the report stage when called (results are data; plotting is kept apart from them, as in
-python-control).  Each module's docstring starts with its stage in brackets.
+function, is checked; the deliberate exceptions (:data:`ALLOWED`) are :meth:`flexarm.SimulationResult.plot`, which
+imports the plotting function of the report stage when called (results are data; plotting is kept apart from them,
+as in python-control), and the former ``python -m flexarm.experiments.reproduce`` entry point, which forwards to the
+command line.  Each module's docstring starts with its stage in brackets.
 """
 
 import ast
@@ -22,6 +23,8 @@ TAG = {0: "[shared by every stage]", 1: "[model]", 2: "[control]", 3: "[simulati
 # (importer, imported) pairs allowed against the direction, with the reason
 ALLOWED = {
     ("flexarm.simulation.results", "flexarm.report.plotting"): "SimulationResult.plot() delegates to the report stage",
+    ("flexarm.experiments.reproduce.__main__", "flexarm.cli"): "the former `python -m flexarm.experiments.reproduce` "
+                                                              "forwards to `flexarm reproduce` (nothing imports it)",
 }
 
 
@@ -66,8 +69,6 @@ def _imports(module: str, path: Path, is_pkg: bool):
                     yield alias.name, node.lineno
 
 
-@pytest.mark.xfail(strict=True, reason="pending: reproduce's report writers move to the report stage, "
-                   "the CLI runner helpers below both CLIs (issue 11, section 4)")
 def test_every_import_points_left():
     bad = []
     for module, path, is_pkg in _modules():

@@ -16,8 +16,8 @@ import pytest
 import flexarm
 from flexarm.experiments.reproduce import ReproductionSettings, default_settings, run_measures, slow_loop_bandwidth
 from flexarm.experiments.reproduce.claims import EVIDENCE_LINE_CHARS, NOT_TESTABLE, VERDICTS, evaluate_claims
-from flexarm.experiments.reproduce.cli import parse_overrides
-from flexarm.experiments.reproduce.figures import arm_shape
+from flexarm.report.reproduction.cli import parse_overrides
+from flexarm.report.reproduction.figures import arm_shape
 from flexarm.experiments.reproduce.measures import METRIC_KEYS, vibration_decay_time
 from flexarm.experiments.reproduce.pipeline import experiment_specs, normalise_overrides
 from flexarm.experiments.reproduce.runner import RunOutcome, RunSpec, deflection_runaway, truncate_result
@@ -73,7 +73,7 @@ def test_every_file_written(report):
 def test_figures_are_valid_images(report):
     from PIL import Image
 
-    from flexarm.experiments.reproduce.figures import LAYOUT_KEY
+    from flexarm.report.reproduction.figures import LAYOUT_KEY
 
     out, _, _ = report
     for fig in FIGURES + ["headline", "stated_arm"]:
@@ -340,7 +340,7 @@ def test_first_screen_holds_the_result(report, tmp_path, size):
 def test_first_screen_numbers(report):
     """The headline table holds the numbers of the runs, ours beside the paper's."""
     from flexarm.experiments.reproduce import paper
-    from flexarm.experiments.reproduce.report import headline_rows
+    from flexarm.report.reproduction.writer import headline_rows
 
     out, summary, _ = report
     rows = headline_rows(summary)
@@ -404,7 +404,7 @@ def test_layout_problems_detects_a_legend_over_data_and_a_clipped_label():
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
 
-    from flexarm.experiments.reproduce.figures import _figure_legend, layout_problems
+    from flexarm.report.reproduction.figures import _figure_legend, layout_problems
 
     fig, ax = plt.subplots(figsize=(4, 3), layout="constrained")
     ax.plot([0, 1], [0, 1], label="a line")
@@ -427,7 +427,7 @@ def test_layout_problems_detects_a_legend_over_data_and_a_clipped_label():
 def test_a_panel_without_values_says_so(tmp_path):
     from PIL import Image
 
-    from flexarm.experiments.reproduce.figures import LAYOUT_KEY, rms_sweep_figure
+    from flexarm.report.reproduction.figures import LAYOUT_KEY, rms_sweep_figure
 
     s = default_settings(True)
     rows = []
@@ -461,7 +461,7 @@ def test_a_panel_without_values_says_so(tmp_path):
 
 def test_animation_keeps_every_arm_inside_its_frame(report):
     """Every frame of every panel (finished runs and liu2018's diverging ones) lies inside the axes limits."""
-    from flexarm.experiments.reproduce.figures import animation_frames, animation_magnification
+    from flexarm.report.reproduction.figures import animation_frames, animation_magnification
 
     out, summary, _ = report
     s = default_settings(True)
@@ -531,7 +531,7 @@ def test_vibration_decay_time():
 def test_add_parser_hooks_into_an_argparse_cli():
     import argparse
 
-    from flexarm.experiments.reproduce.cli import add_parser, run_command
+    from flexarm.report.reproduction.cli import add_parser, run_command
 
     parser = argparse.ArgumentParser(prog="flexarm")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -542,8 +542,11 @@ def test_add_parser_hooks_into_an_argparse_cli():
     args = parser.parse_args(["reproduce"])
     assert args.out == "flexarm-report" and not args.quick and args.workers is None
     assert args.case == flexarm.cases.DEFAULT_CASE == "geared_two_link"
-    proc = subprocess.run([sys.executable, "-m", "flexarm.experiments.reproduce", "--help"], capture_output=True, text=True)
-    assert proc.returncode == 0 and "--quick" in proc.stdout and "--workers" in proc.stdout
+    # the report stage's entry point, and the former one (forwarded to `flexarm reproduce`)
+    for module in ("flexarm.report.reproduction", "flexarm.experiments.reproduce"):
+        proc = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True, text=True)
+        assert proc.returncode == 0 and "--quick" in proc.stdout and "--workers" in proc.stdout, module
+        assert "flexarm reproduce" in proc.stdout, module
 
 
 def test_overrides_parsing():
@@ -653,13 +656,13 @@ def test_custom_settings_overrides_torque_limits_and_compile_notice(tmp_path, mo
 
     tiny = _tiny_settings()
     monkeypatch.setattr(flexarm.cases, "torque_limits", lambda name: (900.0, 300.0))
-    monkeypatch.setattr(fc, "simulator_cache_is_warm", lambda: False)
-    summary = flexarm.experiments.reproduce.run_reproduction(tmp_path, workers=1, settings=tiny, progress=True,
+    monkeypatch.setattr(fc, "simulator_cache_is_warm", lambda *args, **kwargs: False)
+    summary = flexarm.reproduce(tmp_path, workers=1, settings=tiny, progress=True,
                                                  controller_overrides={"eso_omega0": 30.0,
                                                                        "adrc-npd": {"eso_omega0": 25.0}})
     err = capsys.readouterr().err
     assert re.search(r"compiling the simulator, first run only, about \d+ s", err), err[-2000:]
-    assert "compiling the simulator: 1/1 parts" in err  # the bar, with elapsed time
+    assert re.search(r"compiling the simulator: \d+/\d+ loop", err), err[-2000:]  # the bar, with elapsed time
     assert err.index("compiling the simulator, first run only") < err.index("figure runs")
     assert summary["compile"]["cold"] and summary["numba_cache"].startswith("cold")
     # drive limits: every finished run above a limit is named, with its peak, and no other
@@ -684,14 +687,34 @@ def test_custom_settings_overrides_torque_limits_and_compile_notice(tmp_path, mo
     for fig in FIGURES:
         assert (tmp_path / f"{fig}.png").is_file()
     with pytest.raises(ValueError):
-        flexarm.experiments.reproduce.run_reproduction(tmp_path, case="no-such-case", settings=tiny)
+        flexarm.reproduce(tmp_path, case="no-such-case", settings=tiny)
+
+
+def test_compute_reproduction_writes_the_data_and_no_report(tmp_path):
+    """The experiments stage alone: the same runs, tables and data files, no figure and no document; the report
+    stage's run on the same settings gives the same numbers."""
+    from flexarm.experiments.reproduce import compute_reproduction
+
+    tiny = _tiny_settings(speed_grid=(2.0,), payload_levels=(0.0,), payload_speed_grid=(2.0,))
+    data = compute_reproduction(tmp_path / "data", workers=1, settings=tiny, progress=False)
+    written = {p.name for p in (tmp_path / "data").iterdir()}
+    assert {"summary.json", "runs.csv", "sweep_speed.csv", "sweep_payload.csv", "claims.csv", "table_performance.csv",
+            "runs", "stated_arm"} <= written
+    assert not [n for n in written if n.endswith((".png", ".gif", ".html", ".md"))], written
+    assert all("file" not in f for f in data["figures"].values()) and "report_s" not in data["timings"]
+    full = flexarm.reproduce(tmp_path / "full", workers=1, settings=tiny, progress=False)
+    assert (tmp_path / "full" / "report.html").is_file()
+    assert [r["metrics"] for r in data["runs"]] == [r["metrics"] for r in full["runs"]]
+    assert [c["verdict"] for c in data["claims"]] == [c["verdict"] for c in full["claims"]]
+    with pytest.raises(AttributeError, match="flexarm.reproduce"):
+        flexarm.experiments.reproduce.run_reproduction  # noqa: B018 - moved to the report stage
 
 
 def test_case_liu2018_redoes_the_whole_case_study_on_it(tmp_path):
     """--case liu2018: every run on liu2018 (its loops diverge), claims resting on them not testable, and the
     stated-arm section reuses the case study's own runs (no extra maneuver runs)."""
     tiny = _tiny_settings(duration=0.5)  # PD diverges within 10 ms, the ADRC loops after ~1 s
-    summary = flexarm.experiments.reproduce.run_reproduction(tmp_path, workers=2, case="liu2018", settings=tiny, progress=False)
+    summary = flexarm.reproduce(tmp_path, workers=2, case="liu2018", settings=tiny, progress=False)
     assert summary["case"]["name"] == "liu2018"
     plan = experiment_specs(tiny)
     assert summary["counts"]["runs"] == len(plan["specs"])
@@ -723,7 +746,7 @@ def extended_report(tmp_path_factory):
     out = tmp_path_factory.mktemp("extended")
     tiny = ReproductionSettings(duration=0.2, speed_grid=(2.0, 50.0), payload_levels=(0.0,), payload_speed_grid=(2.0,),
                                 error_speed=10.0, animation_duration=0.1, animation_frame_step=0.05, figure_dpi=100)
-    returned = flexarm.experiments.reproduce.run_reproduction(out, workers=2, settings=tiny, progress=False, extended=True,
+    returned = flexarm.reproduce(out, workers=2, settings=tiny, progress=False, extended=True,
                                                   extended_settings=_tiny_extended())
     assert "extended" in returned
     summary = json.loads((out / "summary.json").read_text(),
@@ -764,7 +787,7 @@ def _direct(arm, row, ext):
 def test_extended_files_figures_and_report_sections(extended_report):
     from PIL import Image
 
-    from flexarm.experiments.reproduce.figures import LAYOUT_KEY
+    from flexarm.report.reproduction.figures import LAYOUT_KEY
 
     out, summary = extended_report
     ext = summary["extended"]
@@ -917,7 +940,7 @@ def test_extended_monte_carlo_counts(extended_report):
 
 
 def test_extended_settings_and_cli():
-    from flexarm.experiments.reproduce.cli import build_parser
+    from flexarm.report.reproduction.cli import build_parser
     from flexarm.experiments.reproduce.extended import ExtendedSettings, default_extended_settings
 
     full, quick = default_extended_settings(), default_extended_settings(True)
@@ -939,7 +962,7 @@ def test_extended_settings_and_cli():
     assert args.extended and args.draws == 30 and args.extended_case == "geared_two_link"
     args = build_parser().parse_args([])
     assert not args.extended and args.draws is None and args.extended_case is None
-    from flexarm.experiments.reproduce.cli import run_command
+    from flexarm.report.reproduction.cli import run_command
 
     with pytest.raises(ValueError, match="--draws and --extended-case need --extended"):  # exit status 2, one line
         run_command(build_parser().parse_args(["--draws", "30"]))

@@ -48,6 +48,19 @@ with _quiet_interrupt():  # Ctrl-C while the command line starts: exit 130, no t
 
 from ._version import __version__
 
+
+def reproduce(out_dir="flexarm-report", **kwargs) -> dict:
+    """Redo the case study of section 4 of the paper and write its report into ``out_dir`` (``flexarm reproduce``).
+
+    :func:`flexarm.report.reproduction.run_reproduction` (keywords ``quick``, ``workers``, ``case``,
+    ``controller_overrides``, ``settings``, ``progress``, ``command``, ``extended``, ``extended_settings``,
+    ``controllers``); :func:`flexarm.experiments.reproduce.compute_reproduction` computes the same data
+    without the figures and documents.  Returns the content of ``summary.json``.
+    """
+    from .report.reproduction import run_reproduction
+
+    return run_reproduction(out_dir, **kwargs)
+
 __all__ = [
     "Link",
     "FlexibleArm",
@@ -76,4 +89,5 @@ __all__ = [
     "SimulationDiverged",
     "SimulationResult",
     "load_result",
+    "reproduce",
 ]

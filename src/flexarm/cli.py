@@ -339,7 +339,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=_cmd_simulate)
 
-    from .experiments.reproduce.cli import add_parser as add_reproduce
+    from .report.reproduction.cli import add_parser as add_reproduce
     from .experiments.sweep.cli import add_parsers as add_sweep
 
     add_reproduce(sub)

@@ -1,6 +1,6 @@
 """[experiments] What every command line shares: exit codes, one-line errors, output-path checks, the runner.
 
-``flexarm`` (:mod:`flexarm.cli`), ``flexarm reproduce`` (:mod:`flexarm.experiments.reproduce.cli`) and
+``flexarm`` (:mod:`flexarm.cli`), ``flexarm reproduce`` (:mod:`flexarm.report.reproduction.cli`) and
 ``flexarm sweep`` / ``results`` (:mod:`flexarm.experiments.sweep.cli`) use these, so they sit below all three.
 """
 

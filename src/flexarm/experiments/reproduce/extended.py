@@ -1,7 +1,7 @@
-"""[experiments] Robustness studies of the three controllers (``flexarm reproduce --extended``, issue 6).
+"""[experiments] Robustness studies of the three controllers (``flexarm reproduce --extended``, issue 6): the data.
 
 Four studies on one arm (:class:`ExtendedSettings`, :func:`run_extended`), each with a setup, a table, a
-figure and a verdict computed from the numbers:
+figure (drawn by the report stage) and a verdict computed from the numbers:
 
 1. **sensors** — white noise on the joint angles (and, proportionally, on the measured modal coordinates),
    encoder quantisation, measurement delay, and a control period longer than the RK4 step (the controller run
@@ -24,6 +24,20 @@ liu2018 for the record.
 
 Runs go through joblib's loky pool (the one the reproduction already started); a worker returns a small dict
 of numbers per run (time series only for the few runs drawn as time responses, decimated).
+
+A study has two halves, one per pipeline stage:
+
+* here (experiments), its runs (:func:`plan_runs`: ``{study-key: ExtRun}``) and a function computing its data
+  from the outcomes, ``_<study>_study(settings, outcomes, runs, ...) -> dict`` with at least ``"rows"`` (one
+  plain-data row per run or condition) and ``"verdict"`` (sentences computed from the numbers); it becomes
+  ``summary["studies"][key]`` (:data:`STUDIES` gives the order) and, if its figure needs time series,
+  ``figure_inputs[key]`` in :func:`run_extended`;
+* at the report stage, ``figure(study, series, settings, path)`` in
+  :data:`flexarm.report.reproduction.extended_figures.STUDY_FIGURES` and ``section(doc, ext, number)`` in
+  :data:`flexarm.report.reproduction.extended_writer.STUDY_SECTIONS`, under the same key.
+
+A new study (in a module of its own, called from :func:`run_extended`) adds its key to :data:`STUDIES`, its
+data to ``studies`` and its two renderers to those tables (docs/robustness.md, "Adding a study").
 """
 
 from __future__ import annotations
@@ -47,13 +61,13 @@ from ...simulation.loop import SimulationDiverged, simulate
 from ...control.trajectories import Maneuver
 from .config import CONTROLLER_LABELS as LBL
 from .config import CONTROLLERS, check_duration_dt
-from .extended_report import _n as _fmt
 from .measures import METRIC_KEYS
 from .runner import deflection_runaway, truncate_result, write_csv
 
+
 __all__ = ["ExtendedSettings", "default_extended_settings", "fallback_arm", "resolve_extended_case", "ExtRun",
            "run_case", "run_extended", "build_plant", "mc_draws", "settle_time_of", "settle_fraction",
-           "PREFERRED_CASE", "FALLBACK_NAME", "EXTENDED_FIGURES", "ADRC"]
+           "PREFERRED_CASE", "FALLBACK_NAME", "EXTENDED_FIGURES", "ADRC", "STUDIES", "number_text"]
 
 #: The built-in case the studies use when flexarm has it (a well-separated two-link arm).
 PREFERRED_CASE = "geared_two_link"
@@ -61,6 +75,8 @@ PREFERRED_CASE = "geared_two_link"
 FALLBACK_NAME = "stiff-geared-test-arm"
 #: The controllers with an extended state observer.
 ADRC = ("adrc-pd", "adrc-npd")
+#: The studies, in the order of the report (keys of ``summary["studies"]``)
+STUDIES = ("sensors", "torque", "modes", "montecarlo")
 #: figure file -> title
 EXTENDED_FIGURES = {
     "ext_sensors": "Robustness 1: sensor noise, encoder quantisation, measurement delay and control period",
@@ -73,6 +89,18 @@ STUDY_METRICS = ("overshoot", "settling_time", "rms_error", "residual_vibration"
 METRIC_LABELS = {"overshoot": "overshoot [%]", "settling_time": "settling time [s]", "rms_error": "RMS error [rad]",
                  "residual_vibration": "residual vibration [m]", "peak_torque": "peak torque [N m]",
                  "peak_deflection": "peak tip deflection [m]"}
+
+
+def number_text(v, digits=3) -> str:
+    """``digits`` significant digits; "—" for None / NaN, "not settled" for an infinite settling time."""
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "—"
+    if isinstance(v, float) and math.isinf(v):
+        return "not settled"
+    return f"{v:.{digits}g}"
+
+
+_fmt = number_text
 
 
 #: The paper's payload increase over its heaviest tip mass (24.75 kg / 10 kg).
@@ -109,7 +137,7 @@ def resolve_extended_case(case=None) -> tuple[FlexibleArm, str, str]:
     A built-in case name, :data:`FALLBACK_NAME`, an ``ARM.toml`` path or a FlexibleArm otherwise.
     """
     from ...model.cases import CASES
-    from .pipeline import resolve_case
+    from ..common import resolve_case
 
     if case is None:
         if PREFERRED_CASE in CASES:
@@ -1243,9 +1271,30 @@ def _unique(runs: dict) -> dict:
 
 
 def run_extended(out_dir, settings: ExtendedSettings | None = None, workers: int = 1, progress: bool = True,
-                 quick: bool = False) -> dict:
-    """Run the four robustness studies, write their figures (``ext_*.png``) and data (``ext_*.csv``,
-    ``ext_series.npz``) into ``out_dir`` and return their summary (plain data, for ``summary.json``)."""
+                 quick: bool = False, figures=None) -> dict:
+    """Run the robustness studies, write their data (``ext_*.csv``, ``ext_series.npz``) into ``out_dir`` and
+    return their summary (plain data, for ``summary.json``).
+
+    Parameters
+    ----------
+    out_dir : path
+        Output directory (created).
+    settings : ExtendedSettings, optional
+        Default :func:`default_extended_settings(quick) <default_extended_settings>`.
+    workers : int
+        Processes of joblib's loky pool (1: here).
+    progress : bool
+        Progress bars on stderr.
+    quick : bool
+        The quick settings (when ``settings`` is not given).
+    figures : callable, optional
+        ``figures(studies, figure_inputs, settings, out_dir) -> [(tag, fn, args), ...]``: the tasks drawing the
+        studies' figures, run in the same pool once the studies are computed.  The report stage passes
+        :func:`flexarm.report.reproduction.extended_figures.figure_tasks` (which writes ``ext_<study>.png``);
+        ``None``: data only.  ``studies`` is ``summary["studies"]`` (one entry per study, :data:`STUDIES`),
+        ``figure_inputs[study]`` what that study's figure needs beyond it (here the time series of the runs drawn
+        as time responses, for the torque and modes studies).
+    """
     t_start = time.perf_counter()
     s = settings if settings is not None else default_extended_settings(quick)
     out = Path(out_dir)
@@ -1333,24 +1382,20 @@ def run_extended(out_dir, settings: ExtendedSettings | None = None, workers: int
     np.savez_compressed(out / "ext_series.npz", **series)
     timings["data_s"] = time.perf_counter() - t0
 
-    # figures
-    t0 = time.perf_counter()
-    from . import extended_figures as EF
-
+    # the figure inputs: the series of the runs drawn as time responses
     series_runs = {k: o for k, o in outcomes.items() if o.get("series")}
     f_series = series_fraction(s)
-    sel = {"torque": {(c, ei): series_runs[all_runs["torque", c, ei, f_series].key] for c in CONTROLLERS
-                      for ei in (("applied", "commanded") if c in ADRC else ("applied",))} if f_series else {},
-           "modes": {(c, e): series_runs[all_runs["modes", c, e].key] for c in CONTROLLERS
-                     for e in (0,) + s.extra_modes}}
-    tasks = [("ext_sensors.png", EF.sensors_figure, (studies["sensors"], s, str(out / "ext_sensors.png"))),
-             ("ext_torque.png", EF.torque_figure, (studies["torque"], sel["torque"], s, str(out / "ext_torque.png"))),
-             ("ext_modes.png", EF.modes_figure, (studies["modes"], sel["modes"], s, str(out / "ext_modes.png"))),
-             ("ext_montecarlo.png", EF.montecarlo_figure, (studies["montecarlo"], s, str(out / "ext_montecarlo.png")))]
-    from .pipeline import _parallel_map
+    figure_inputs = {
+        "torque": {(c, ei): series_runs[all_runs["torque", c, ei, f_series].key] for c in CONTROLLERS
+                   for ei in (("applied", "commanded") if c in ADRC else ("applied",))} if f_series else {},
+        "modes": {(c, e): series_runs[all_runs["modes", c, e].key] for c in CONTROLLERS for e in (0,) + s.extra_modes}}
+    if figures is not None:
+        # the report stage's figures (flexarm.report.reproduction.extended_figures.figure_tasks)
+        from ..common import parallel_map
 
-    _parallel_map(tasks, workers, progress, "extended: figures")
-    timings["figures_s"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        parallel_map(figures(studies, figure_inputs, s, out), workers, progress, "extended: figures")
+        timings["figures_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - t_start
 
     n_runs = len({k for k in outcomes})
@@ -1374,7 +1419,9 @@ def run_extended(out_dir, settings: ExtendedSettings | None = None, workers: int
                                              "substeps", "control_every", "status", "diverged_at", "divergence_kind", "message",
                                              "n_samples", "wall_time_s")}
                  for o in outcomes.values() if o.get("draw") is None},
-        "figures": {f: {"file": f"{f}.png", "title": t} for f, t in EXTENDED_FIGURES.items()},
+        # the figure files exist when the report stage drew them (``figures``)
+        "figures": {f: {"title": t, **({"file": f"{f}.png"} if figures is not None else {})}
+                    for f, t in EXTENDED_FIGURES.items()},
         "data": {"sensors": "ext_sensors.csv", "torque": "ext_torque.csv", "modes": "ext_modes.csv",
                  "montecarlo": ["ext_montecarlo.csv", "ext_settle_fraction.csv"], "series": "ext_series.npz"},
         "counts": {"runs": n_runs, "diverged": n_div, "montecarlo_runs": len(mc)},

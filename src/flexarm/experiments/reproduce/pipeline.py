@@ -1,4 +1,13 @@
-"""[experiments] ``run_reproduction``: every simulation of section 4, the figures, tables, verdicts and the report."""
+"""[experiments] ``compute_reproduction``: every simulation of section 4, the tables, verdicts and data files.
+
+The computation of the reproduction; the report stage renders it.  :func:`compute_reproduction` runs the
+experiment set, the linear analyses and the section on the paper's stated arm, judges the claims and writes the
+data (``summary.json``, CSV tables, ``runs/*.nc``).  Given a :class:`Renderer` (the report stage's
+:class:`flexarm.report.reproduction.ReproductionRenderer`, which :func:`flexarm.reproduce` passes), it also
+runs the renderer's figure tasks in the same parallel maps as the runs -- the figures of the time responses
+start as soon as their runs are in, mixed with the sweep runs, so that no worker idles while another renders
+the animation -- and lets it write the documents before ``summary.json`` is written.
+"""
 
 from __future__ import annotations
 
@@ -6,29 +15,27 @@ import datetime as _dt
 import json
 import os
 import platform
-import sys
 import threading
 import time
 from collections.abc import Mapping
 from pathlib import Path
 
 from ..._version import __version__
-from ...model.arm import FlexibleArm
 from ...model import cases as _cases
 from ...simulation.compilation import compile_simulator
 from ...control.composite import PAPER_CONTROLLER_NAMES, build, from_paper
-from . import figures as F
+from ..common import parallel_map, resolve_case as _resolve_case
 from . import paper
 from .claims import evaluate_claims
 from .config import CONTROLLERS, ReproductionSettings, default_settings
 from .design import controller_settings, design_quantities, linear_stability
 from .measures import EXTRA_KEYS, METRIC_KEYS
-from .report import write_report
 from .runner import (RunSpec, cpu_seconds, execute, nan_to_none, run_all, simulator_cache_is_warm, start_workers, warm_up,
                      write_csv)
 from .stated_arm import STATED_CASE, growth_run, mechanism, mechanism_sentences
 
-__all__ = ["run_reproduction", "resolve_case", "normalise_overrides", "experiment_specs", "torque_check", "FIGURES"]
+__all__ = ["compute_reproduction", "Renderer", "resolve_case", "normalise_overrides", "experiment_specs", "torque_check",
+           "FIGURES"]
 
 #: figure file -> what it shows
 FIGURES = {
@@ -43,35 +50,9 @@ FIGURES = {
 }
 
 
-def resolve_case(case) -> tuple[FlexibleArm, str]:
-    """``(arm, description)`` from a built-in case name, an ``ARM.toml`` path, a FlexibleArm or a callable
-    (None: :data:`flexarm.cases.DEFAULT_CASE`)."""
-    from ...model.cases import CASES, DEFAULT_CASE, get_case
-    from ...model.io import load_arm
-
-    if case is None:
-        case = DEFAULT_CASE
-    if isinstance(case, FlexibleArm):
-        arm, name = case, "custom FlexibleArm"
-    elif isinstance(case, (str, os.PathLike)):
-        spec = os.fspath(case)
-        if spec in CASES:
-            arm, name = get_case(spec), spec
-        elif spec.endswith(".toml"):
-            if not Path(spec).is_file():
-                raise ValueError(f"case = {spec!r}: arm file does not exist")
-            arm, name = load_arm(spec), spec
-        else:
-            raise ValueError(f"case = {spec!r} is neither a built-in case ({', '.join(CASES)}) nor an ARM.toml file")
-    elif callable(case):
-        arm, name = case(), getattr(case, "__name__", repr(case))
-        if not isinstance(arm, FlexibleArm):
-            raise ValueError(f"case() must return a FlexibleArm, got {type(arm).__name__}")
-    else:
-        raise ValueError(f"case must be a case name, an ARM.toml path, a FlexibleArm or a callable; got {case!r}")
-    if arm.n_joints != 2:
-        raise ValueError(f"the paper's case study has 2 links; case {name!r} has {arm.n_joints}")
-    return arm, name
+def resolve_case(case):
+    """``(arm, description)`` of the case study's two-link arm (:func:`flexarm.experiments.common.resolve_case`)."""
+    return _resolve_case(case, n_joints=2, purpose="the paper's case study")
 
 
 def normalise_overrides(overrides, names=CONTROLLERS) -> dict:
@@ -172,55 +153,63 @@ def torque_check(outcomes: dict, case_name: str) -> dict:
             "runs_diverged": diverged}
 
 
-def _call(tag, fn, args):
-    """Run one task; ``(tag, result, wall s, CPU s of the process that ran it)``."""
-    t0, c0 = time.perf_counter(), cpu_seconds()
-    result = fn(*args)
-    return tag, result, time.perf_counter() - t0, cpu_seconds() - c0
+class Renderer:
+    """The report stage's part in :func:`compute_reproduction`: figure tasks in its parallel maps, and the documents.
+
+    Every method has a do-nothing default (the data-only computation); the report stage's
+    :class:`flexarm.report.reproduction.ReproductionRenderer` fills them in.  Tasks are ``(tag, fn, args)`` for
+    :func:`flexarm.experiments.common.parallel_map`; a tag naming a file (``"fig04.png"``) counts as a figure
+    in the profile.  ``compute_reproduction`` calls, in order:
+
+    1. :meth:`series_tasks` once the runs that keep their series are in; these tasks run in one map with the
+       sweep runs and the linear analyses (put the longest first);
+    2. :meth:`collect` with the result of each of those tasks;
+    3. :meth:`sweep_tasks` once every run is in (the figures over the sweeps);
+    4. :meth:`extended_tasks` as :func:`flexarm.experiments.reproduce.extended.run_extended`'s ``figures``;
+    5. :meth:`finish` with the summary before ``summary.json`` is written: write the documents, and add what
+       the rendering produced to the summary (figure files, the animation's facts).
+
+    The ``ctx`` dict holds ``out`` (Path), ``arm``, ``case``, ``settings``, ``lengths`` (link lengths),
+    ``figure_outcomes`` ``{fig: {controller: RunOutcome}}`` (stage 1); stage 3 adds ``speed_rows``,
+    ``payload_rows`` (the rows of ``sweep_speed.csv`` / ``sweep_payload.csv``), ``growth``
+    (:func:`.stated_arm.growth_run` per controller), ``stated_outcomes`` (the stated arm's maneuver runs) and
+    ``stated_case``.
+    """
+
+    #: progress-bar label of the map of stage 2
+    desc = "sweep runs and analysis"
+
+    def series_tasks(self, ctx: dict) -> list:
+        return []
+
+    def collect(self, tag: str, result) -> None:
+        return None
+
+    def sweep_tasks(self, ctx: dict) -> list:
+        return []
+
+    def extended_tasks(self, studies: dict, figure_inputs: dict, settings, out) -> list:
+        return []
+
+    def finish(self, out: Path, summary: dict, settings: ReproductionSettings) -> None:
+        return None
 
 
-def _parallel_map(tasks, workers, progress, desc, profile=None):
-    """Run ``(tag, fn, args)`` tasks (in the loky pool if ``workers > 1``); ``[(tag, result)]`` in completion order."""
-    from tqdm.auto import tqdm
+def compute_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int | None = None, case=None,
+                         controller_overrides=None, settings: ReproductionSettings | None = None, progress: bool = True,
+                         command: str | None = None, extended: bool = False, extended_settings=None,
+                         controllers=None, renderer: Renderer | None = None) -> dict:
+    """Run the whole reproduction of section 4 and write its data into ``out_dir`` (the report: ``renderer``).
 
-    if workers <= 1:
-        gen = (_call(*task) for task in tasks)
-    else:
-        from joblib import Parallel, delayed
-
-        gen = Parallel(n_jobs=workers, backend="loky", return_as="generator_unordered", batch_size=1)(
-            delayed(_call)(*task) for task in tasks)
-    out = []
-    bar = tqdm(gen, total=len(tasks), desc=desc, unit="task", file=sys.stderr, disable=not progress,
-               dynamic_ncols=True)
-    for tag, result, wall, cpu in bar:
-        out.append((tag, result))
-        if profile is not None:
-            kind = "runs" if tag == "run" or tag.startswith(("stated run", "growth")) else (
-                "figures" if tag.endswith((".png", ".gif")) else "analysis")
-            p = profile.setdefault(kind, {"tasks": 0, "wall_s": 0.0, "cpu_s": 0.0})
-            p["tasks"] += 1
-            p["wall_s"] += wall
-            p["cpu_s"] += cpu
-        if tag == "run":
-            status = "ok" if not result.diverged else f"diverged at {result.diverged_at:.3g} s"
-            bar.set_postfix_str(f"{result.spec.run_id}: {status}", refresh=False)
-        else:
-            bar.set_postfix_str(f"{tag} written", refresh=False)
-    return out
-
-
-def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int | None = None, case=None,
-                     controller_overrides=None, settings: ReproductionSettings | None = None, progress: bool = True,
-                     command: str | None = None, extended: bool = False, extended_settings=None,
-                     controllers=None) -> dict:
-    """Run the whole reproduction of section 4 and write the report into ``out_dir``.
+    :func:`flexarm.reproduce` (:func:`flexarm.report.reproduction.run_reproduction`) is this with the report
+    stage's renderer: figures, animation, ``report.html`` and ``report.md``.
 
     Parameters
     ----------
     out_dir : path
-        Output directory (created): ``report.html``, ``report.md``, ``fig04.png`` ... ``fig11.png``,
-        ``animation.gif``, ``summary.json``, CSV tables and ``runs/*.nc`` (time series of the figure runs).
+        Output directory (created): ``summary.json``, the CSV tables (``runs.csv``, ``sweep_speed.csv``,
+        ``sweep_payload.csv``, ``table_*.csv``, ``claims.csv``), ``runs/*.nc`` (time series of the figure runs),
+        ``stated_arm/runs/*.nc`` and, with ``extended``, the ``ext_*`` data files; and what ``renderer`` writes.
     quick : bool
         Coarse grids and 4 s runs (:func:`flexarm.experiments.reproduce.default_settings`); ignored if ``settings`` is given.
     workers : int, optional
@@ -245,6 +234,8 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
     controllers : sequence of str, optional
         Registered controller names to run (``flexarm.controllers.build``; default ``settings.controllers``,
         the paper's three).  The design table is always the paper's schemes' (section 2 of the report).
+    renderer : Renderer, optional
+        The report stage's figure tasks and documents (:class:`Renderer`); ``None``: data only.
 
     Returns
     -------
@@ -264,6 +255,7 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
     names = settings.controllers
     overrides = normalise_overrides(controller_overrides, names)
     timings = {}
+    render = renderer if renderer is not None else Renderer()
 
     t0 = time.perf_counter()
     controllers = {c: build(c, arm, **overrides[c]) for c in names}  # validates the overrides
@@ -327,50 +319,43 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
     profile = {"runs": {"tasks": len(outcomes), "wall_s": sum(o.wall_time for o in outcomes.values()),
                         "cpu_s": sum(o.cpu_time for o in outcomes.values())}}
 
-    # stage 2: the figures of those runs, the animation and the linear analysis, mixed with the sweep runs
-    # (so that no worker idles while another renders the animation)
+    # stage 2: the linear analysis, the stated arm's runs and the sweep runs, mixed with the renderer's figures of
+    # the series runs (so that no worker idles while another renders the animation)
     t0 = time.perf_counter()
     fig_outcomes = {fig: {c: outcomes[k] for c, k in keys.items()} for fig, keys in plan["figures"].items()}
-    titles = {
-        "fig04": f"Fig. 4 - tracking at omega = {settings.slow_speed:g} rad/s, initial payload",
-        "fig05": f"Fig. 5 - tracking at omega = {settings.slow_speed:g} rad/s, payload increase "
-                 f"{settings.payload_increase:g} kg",
-        "fig06": f"Fig. 6 - tracking at omega = {settings.fast_speed:g} rad/s, initial payload",
-        "fig07": f"Fig. 7 - tracking at omega = {settings.fast_speed:g} rad/s, payload increase "
-                 f"{settings.payload_increase:g} kg",
-    }
+    ctx = {"out": out, "arm": arm, "case": case_name, "settings": settings, "lengths": lengths,
+           "figure_outcomes": fig_outcomes}
     configs = {"initial (theta = 0)": (0.0,) * arm.n_joints, "target (theta = a)": settings.final}
-    tasks = [("animation.gif", F.animation, (arm, fig_outcomes["fig06"], settings, str(out / "animation.gif"))),
-             # the linear analysis runs in a worker, where python-control is imported already
-             ("linear analysis", linear_stability, (controllers, configs, settings.dt)),
-             ("headline.png", F.headline_figure, (fig_outcomes["fig04"], fig_outcomes["fig06"], settings,
-                                                  str(out / "headline.png")))]
+    # the figure tasks first (the animation is the longest task); the linear analysis runs in a worker, where
+    # python-control is imported already
+    tasks = list(render.series_tasks(ctx))
+    own = {"linear analysis"}
+    tasks.append(("linear analysis", linear_stability, (controllers, configs, settings.dt)))
     # the paper's stated arm: linear analysis, the growing mode, one maneuver run per controller
     s_dir = out / "stated_arm"
     (s_dir / "runs").mkdir(parents=True, exist_ok=True)
     growth_duration = float(max(settings.duration, 6.0))
     for c in CONTROLLERS:
         tasks.append((f"growth {c}", growth_run, (s_arm, s_controllers[c], settings.final, growth_duration, settings.dt)))
+        own.add(f"growth {c}")
     s_outcomes = {}
     if stated_is_main:
         s_outcomes = dict(fig_outcomes["fig04"])
     else:
         tasks.append(("stated linear", linear_stability, (s_controllers, configs, settings.dt)))
+        own.add("stated linear")
         for c in CONTROLLERS:
             tasks.append((f"stated run {c}", execute, (RunSpec(c, settings.slow_speed, 0.0, True), s_arm,
                                                        s_controllers[c], settings, str(s_dir))))
-    for fig in ("fig04", "fig05", "fig06", "fig07"):
-        tasks.append((f"{fig}.png", F.comparison_figure,
-                      (fig_outcomes[fig], settings, titles[fig], str(out / f"{fig}.png"), lengths)))
-    tasks.append(("fig10.png", F.error_figure, (fig_outcomes["fig10"], settings, str(out / "fig10.png"))))
+            own.add(f"stated run {c}")
     tasks += [("run", execute, (sp, arm, controllers[sp.controller], settings, str(out))) for sp in sweep_specs]
     growth = {}
     s_linear = None
-    for tag, result in _parallel_map(tasks, workers, progress, "sweep runs and figures", profile):
+    for tag, result in parallel_map(tasks, workers, progress, render.desc, profile):
         if tag == "run":
             outcomes[result.spec.key] = result
-        elif tag == "animation.gif":
-            anim = result
+        elif tag not in own:
+            render.collect(tag, result)
         elif tag == "linear analysis":
             design["linear_stability"] = result
         elif tag.startswith("growth "):
@@ -381,7 +366,6 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
             s_outcomes[tag.rsplit(" ", 1)[1]] = result
     if stated_is_main:
         s_linear = design["linear_stability"]
-    anim["path"] = "animation.gif"
     timings["sweeps_and_figures_s"] = time.perf_counter() - t0
 
     # ------------------------------------------------------------------ data files
@@ -423,15 +407,15 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
     write_csv(out / "table_kf.csv", kf_rows)
     timings["data_files_s"] = time.perf_counter() - t0
 
-    # stage 3: the sweep figures (they need every run)
+    # stage 3: the renderer's figures over the sweeps (they need every run)
     t0 = time.perf_counter()
-    tasks = [("fig08.png", F.speed_sweep_figure, (speed_rows, settings, str(out / "fig08.png"))),
-             ("fig09.png", F.rms_sweep_figure, (speed_rows, settings, str(out / "fig09.png"))),
-             ("fig11.png", F.payload_figure, (payload_rows, settings, str(out / "fig11.png"))),
-             ("stated_arm.png", F.stated_arm_figure, (growth, {c: s_outcomes[c] for c in CONTROLLERS if c in s_outcomes}, settings,
-                                                      str(out / "stated_arm.png"), STATED_CASE))]
-    _parallel_map(tasks, workers, progress, "sweep figures", profile)
-    timings["sweep_figures_s"] = time.perf_counter() - t0
+    ctx.update(speed_rows=speed_rows, payload_rows=payload_rows, growth=growth,
+               stated_outcomes={c: s_outcomes[c] for c in CONTROLLERS if c in s_outcomes}, stated_case=STATED_CASE)
+    tasks = list(render.sweep_tasks(ctx))
+    if tasks:
+        for tag, result in parallel_map(tasks, workers, progress, "sweep figures", profile):
+            render.collect(tag, result)
+        timings["sweep_figures_s"] = time.perf_counter() - t0
 
     # ------------------------------------------------------------------ claims
     claims = evaluate_claims(outcomes, settings, design)
@@ -452,7 +436,6 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
         "runs": {c: {"id": o.spec.run_id, "status": o.status, "diverged_at": o.diverged_at, "message": o.message,
                      "divergence_kind": o.divergence_kind, "file": s_files[c], "n_samples": o.n_samples}
                  for c, o in s_outcomes.items()},
-        "figure": "stated_arm.png",
     }
 
     # ------------------------------------------------------------------ robustness studies (--extended)
@@ -464,7 +447,8 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
         es = extended_settings if extended_settings is not None else default_extended_settings(quick)
         if not isinstance(es, ExtendedSettings):
             raise ValueError(f"extended_settings must be an ExtendedSettings, got {type(es).__name__}")
-        ext = run_extended(out, es, workers=workers, progress=progress)
+        ext = run_extended(out, es, workers=workers, progress=progress,
+                           figures=render.extended_tasks if renderer is not None else None)
         timings["extended_s"] = time.perf_counter() - t0
 
     # ------------------------------------------------------------------ summary
@@ -516,8 +500,9 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
         "torque": torque,
         "stated_arm": stated,
         "compile": nan_to_none(compiled) if compiled else {"cold": False},
-        "figures": {fig: {"file": f"{fig}.png", "title": FIGURES[fig], "data": fig_data[fig]} for fig in FIGURES},
-        "animation": {**anim, "data": fig_data["fig06"]},
+        # what each figure shows and the data behind it; the renderer adds the files it drew
+        "figures": {fig: {"title": FIGURES[fig], "data": fig_data[fig]} for fig in FIGURES},
+        "animation": {"data": fig_data["fig06"]},
         "runs": runs,
         "timings": timings,
         "profile": profile,
@@ -527,8 +512,9 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
     t0 = time.perf_counter()
     summary["timings"]["total_s"] = time.perf_counter() - t_start
     profile["main_cpu_s"] = cpu_seconds()  # this process (its threads included) since it started
-    write_report(out, summary, settings)
-    summary["timings"]["report_s"] = time.perf_counter() - t0
+    if renderer is not None:
+        renderer.finish(out, summary, settings)
+        summary["timings"]["report_s"] = time.perf_counter() - t0
     summary["timings"]["total_s"] = time.perf_counter() - t_start
     (out / "summary.json").write_text(json.dumps(nan_to_none(summary), indent=1, allow_nan=False))
     return summary

@@ -21,18 +21,11 @@ import numpy as np
 
 from ...simulation.loop import SimulationDiverged, simulate
 from ...control.trajectories import Maneuver
+from ..common import cpu_seconds
 from .measures import nan_measures, run_measures
 
 __all__ = ["RunSpec", "RunOutcome", "execute", "run_all", "warm_up", "prewarm", "start_workers", "simulator_cache_is_warm",
            "format_number", "cpu_seconds"]
-
-
-def cpu_seconds() -> float:
-    """User + system CPU time of this process so far (s)."""
-    import os
-
-    t = os.times()
-    return t.user + t.system
 
 
 def format_number(v: float) -> str:

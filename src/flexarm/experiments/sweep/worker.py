@@ -420,21 +420,25 @@ def run_chunk(core, cases):
 
 def warmup(core=None):
     """Load the compiled kernels (and, given a spec core, its controllers' shared pieces) in this process."""
-    import flexarm
     from math import pi
+
+    from ...control.composite import from_paper
+    from ...control.trajectories import Maneuver
+    from ...model.cases import liu2018
+    from ...simulation.loop import simulate
 
     if core is not None:
         try:
             _design_arm(core["arm"])
         except Exception:  # pragma: no cover - errors surface in the cases
             pass
-    arm = flexarm.cases.liu2018()
-    traj = flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(2.0, 2.0))
+    arm = liu2018()
+    traj = Maneuver(final=(pi / 3, pi / 4), speed=(2.0, 2.0))
     # the paper's schemes use two compiled loops (docs/controllers.md): load (or compile) both
     for name in ("adrc-pd", "pd"):
-        ctrl = flexarm.controllers.from_paper(name, arm, mu=0.0167, lqr_theta=(0.0, 0.0))
+        ctrl = from_paper(name, arm, mu=0.0167, lqr_theta=(0.0, 0.0))
         try:
-            flexarm.simulate(arm, ctrl, traj, duration=0.002, dt=5e-4).metrics()
+            simulate(arm, ctrl, traj, duration=0.002, dt=5e-4).metrics()
         except Exception:  # pragma: no cover
             pass
     return os.getpid()

@@ -1,9 +1,15 @@
-"""[experiments] Figures of the robustness studies (``flexarm reproduce --extended``); each function writes one PNG.
+"""[report] Figures of the robustness studies (``flexarm reproduce --extended``); each function writes one PNG.
 
 Inputs are the plain-data study summaries of :mod:`flexarm.experiments.reproduce.extended` (and, for the time-response
 panels, the decimated series of a few runs), so the functions run in worker processes.  Diverged runs have
 no metric value: they are marked x at the bottom of the axes; a settling time not reached within the record
 is marked ^ at the top.
+
+Every study's figure has the signature ``figure(study, series, settings, path) -> path`` (``study``: the
+study's entry of ``summary["extended"]["studies"]``; ``series``: the study's figure inputs that
+:func:`flexarm.experiments.reproduce.extended.run_extended` hands over, ``{}`` if it draws none) and is listed
+in :data:`STUDY_FIGURES` under the study's key; :func:`figure_tasks` turns that table into the tasks of the
+figure map.  A new study adds its function there (docs/robustness.md, "Adding a study").
 """
 
 from __future__ import annotations
@@ -12,11 +18,11 @@ import math
 
 import numpy as np
 
-from .config import CONTROLLER_LABELS as LBL
-from .config import CONTROLLERS
+from ...experiments.reproduce.config import CONTROLLER_LABELS as LBL
+from ...experiments.reproduce.config import CONTROLLERS
 from .figures import COLORS, FIGSIZE, _plt, finish_figure, legends_to_figure
 
-__all__ = ["sensors_figure", "torque_figure", "modes_figure", "montecarlo_figure"]
+__all__ = ["sensors_figure", "torque_figure", "modes_figure", "montecarlo_figure", "STUDY_FIGURES", "figure_tasks"]
 
 _MLAB = {"overshoot": "Overshoot [%]", "settling_time": "Settling time [s]", "rms_error": "RMS error [rad]",
          "residual_vibration": "Residual vibration (RMS tip deflection) [m]", "peak_torque": "Peak torque [N m]"}
@@ -96,7 +102,7 @@ def _metric_panel(ax, rows, key, xpos, xlabels, group_of):
     return any_div, any_uns
 
 
-def sensors_figure(study, settings, path) -> str:
+def sensors_figure(study, series, settings, path) -> str:
     """(a)-(e) the metrics vs angle-noise level (and the encoder rows, unjoined), (f) RMS error vs delay; with
     control-period rows a third row: (g) settling time, (h) RMS error, (i) residual vibration vs control period."""
     plt = _plt()
@@ -342,7 +348,7 @@ def modes_figure(study, series, settings, path) -> str:
     return finish_figure(fig, path, settings.figure_dpi)
 
 
-def montecarlo_figure(study, settings, path) -> str:
+def montecarlo_figure(study, series, settings, path) -> str:
     """(a) overshoot, (b) settling time, (c) RMS error as box plots per controller (stable runs; the counts of
     diverged and unsettled runs under each box), (d) fraction of draws settled by time t."""
     plt = _plt()
@@ -399,3 +405,17 @@ def montecarlo_figure(study, settings, path) -> str:
                  f"U({settings.rho_range[0]:g}, {settings.rho_range[1]:g}), payload + U({pr[0]:g}, {pr[1]:g}) kg")
     legends_to_figure(fig)  # one legend, below the panels: it covers no data
     return finish_figure(fig, path, settings.figure_dpi)
+
+
+#: study key -> ``figure(study, series, settings, path)``; the file is ``ext_<key>.png``
+STUDY_FIGURES = {"sensors": sensors_figure, "torque": torque_figure, "modes": modes_figure,
+                 "montecarlo": montecarlo_figure}
+
+
+def figure_tasks(studies: dict, series: dict, settings, out) -> list:
+    """The ``(tag, fn, args)`` tasks drawing the figure of every study in ``studies`` that has one in
+    :data:`STUDY_FIGURES` (``series[key]``: its figure inputs), for :func:`flexarm.experiments.common.parallel_map`."""
+    import os
+
+    return [(f"ext_{key}.png", fn, (studies[key], series.get(key) or {}, settings, os.path.join(str(out), f"ext_{key}.png")))
+            for key, fn in STUDY_FIGURES.items() if key in studies]

@@ -1,4 +1,4 @@
-"""[experiments] ``report.md`` and ``report.html`` from the summary (the same content in both).
+"""[report] ``report.md`` and ``report.html`` of the reproduction from its summary (the same content in both).
 
 The first screen (:func:`_top`) says what was run, gives the headline comparison (overshoot, settling time and
 RMS error of the three schemes at the slow and the fast speed, ours beside the paper's, with a small figure),
@@ -12,11 +12,11 @@ import math
 from pathlib import Path
 
 from ...model.cases import DEFAULT_CASE
-from .claims import MOSTLY, NOT_TESTABLE, SIMILAR_RATIO, SIMILAR_RMS, SIMILAR_RMS_RATIO, TREND_RHO
-from .config import CONTROLLER_LABELS as LBL
-from .config import CONTROLLERS
-from ...report.document import Document
-from .stated_arm import STATED_CASE, growth_summary_rows
+from ...experiments.reproduce.claims import MOSTLY, NOT_TESTABLE, SIMILAR_RATIO, SIMILAR_RMS, SIMILAR_RMS_RATIO, TREND_RHO
+from ...experiments.reproduce.config import CONTROLLER_LABELS as LBL
+from ...experiments.reproduce.config import CONTROLLERS
+from ...experiments.reproduce.stated_arm import STATED_CASE, growth_summary_rows
+from ..document import Document
 
 __all__ = ["write_report", "headline_rows", "SECTIONS"]
 
@@ -304,7 +304,7 @@ def write_report(out: Path, summary: dict, settings) -> None:
               "divergence, marked in every figure and table, and its metrics are NaN (`null` in summary.json); a claim "
               f"that needs such a run is judged \"{NOT_TESTABLE}\". Nothing was tuned toward the paper's "
               "numbers: the controllers use the settings of section 4.1 (overrides in section 10, if any).", "note")
-    cmd = summary.get("command") or "flexarm.experiments.reproduce.run_reproduction(...)"
+    cmd = summary.get("command") or "flexarm.reproduce(...)"
     doc.p(f"Generated {summary['generated']} by `{cmd}` in {summary['timings']['total_s']:.0f} s with "
           f"{summary['workers']} worker process(es) ({'quick' if s['quick'] else 'full'} experiment set; numba cache "
           f"{summary.get('numba_cache', 'unknown')}). Liu, Liu & Meng, *Active Disturbance Rejection Control for a "
@@ -436,7 +436,7 @@ def write_report(out: Path, summary: dict, settings) -> None:
     items += [
         "**Nothing was tuned.** Every number here comes from the settings stated in section 10; a different "
         "reconstruction of Table 1 or other controller settings can be evaluated by rerunning with `--case` / `--set` "
-        "(or run_reproduction's case and controller_overrides).",
+        "(or flexarm.reproduce's case and controller_overrides).",
     ]
     doc.ul(items)
 
@@ -491,7 +491,7 @@ def write_report(out: Path, summary: dict, settings) -> None:
     doc.p("Controller overrides: " + ("; ".join(f"{LBL[c]}: {v}" for c, v in ov.items()) if ov else
                                       "none (the paper's section 4.1 settings)."))
     doc.p("Rerun with other settings: `flexarm reproduce --set eso_omega0=30 --set adrc-npd.kp=[4,4]` or "
-          "`flexarm.experiments.reproduce.run_reproduction(out_dir, controller_overrides={...}, case=..., settings=...)`.")
+          "`flexarm.reproduce(out_dir, controller_overrides={...}, case=..., settings=...)`.")
 
 
     # ------------------------------------------------------------------ design
@@ -532,7 +532,7 @@ def write_report(out: Path, summary: dict, settings) -> None:
     # ------------------------------------------------------------------ robustness (--extended)
     ext = summary.get("extended")
     if ext:
-        from .extended_report import write_sections
+        from .extended_writer import write_sections
 
         write_sections(doc, ext, 12, summary)
 
@@ -550,7 +550,7 @@ def write_report(out: Path, summary: dict, settings) -> None:
              ["table_performance.csv", "overshoot / settling time table, ours and the paper's"],
              ["table_design.csv, table_kf.csv", "design quantities and K_f"], ["claims.csv", "claims, verdicts, the full evidence and every run used"]]
     if ext:
-        from .extended_report import EXTENDED_FILES
+        from .extended_writer import EXTENDED_FILES
 
         files += EXTENDED_FILES
     doc.table(["file", "content"], files)

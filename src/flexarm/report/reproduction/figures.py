@@ -1,4 +1,4 @@
-"""[experiments] Figures 4-11 and the animation of the reproduction.
+"""[report] Figures 4-11, the first screen's and the stated arm's figures and the animation of the reproduction.
 
 Every function writes one file and returns its path; inputs are run outcomes
 (:class:`flexarm.experiments.reproduce.runner.RunOutcome`) and the settings, so the
@@ -21,8 +21,8 @@ import math
 
 import numpy as np
 
-from .config import CONTROLLER_LABELS, CONTROLLERS
-from . import paper
+from ...experiments.reproduce import paper
+from ...experiments.reproduce.config import CONTROLLER_LABELS, CONTROLLERS
 
 __all__ = ["comparison_figure", "speed_sweep_figure", "rms_sweep_figure", "error_figure", "payload_figure",
            "headline_figure", "stated_arm_figure", "animation", "animation_frames", "arm_shape", "layout_problems",
@@ -251,7 +251,7 @@ def comparison_figure(outcomes: dict, settings, title: str, path: str, lengths=N
 
     ``lengths`` (link lengths, m) bound the deflection axes to +-1.1 link lengths."""
     plt = _plt()
-    from ...report.plotting import plot_comparison
+    from ..plotting import plot_comparison
 
     fig, grid = plt.subplots(2, 2, sharex=True, figsize=FIGSIZE, layout="constrained")
     axes = [grid[0, 0], grid[0, 1], grid[1, 0], grid[1, 1]]

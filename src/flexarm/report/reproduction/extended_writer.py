@@ -1,13 +1,20 @@
-"""[experiments] The robustness sections of report.md / report.html (``flexarm reproduce --extended``)."""
+"""[report] The robustness sections of report.md / report.html (``flexarm reproduce --extended``).
+
+:func:`write_sections` writes the common part (the arm, why not liu2018, the common setup, the nominal runs)
+and then, in the order of ``summary["extended"]["studies"]``, the section of every study that has a writer in
+:data:`STUDY_SECTIONS`: ``section(doc, ext, number)`` with ``number`` the section's number ("12.1"), the study's
+data in ``ext["studies"][key]`` (:mod:`flexarm.experiments.reproduce.extended`) and its figure
+``ext_<key>.png`` (:data:`flexarm.report.reproduction.extended_figures.STUDY_FIGURES`).
+"""
 
 from __future__ import annotations
 
 import math
 
-from .config import CONTROLLER_LABELS as LBL
-from .config import CONTROLLERS
+from ...experiments.reproduce.config import CONTROLLER_LABELS as LBL
+from ...experiments.reproduce.config import CONTROLLERS
 
-__all__ = ["write_sections", "EXTENDED_FILES"]
+__all__ = ["write_sections", "EXTENDED_FILES", "STUDY_SECTIONS"]
 
 EXTENDED_FILES = [
     ["ext_sensors.png, ext_torque.png, ext_modes.png, ext_montecarlo.png", "figures of the robustness studies"],
@@ -77,7 +84,7 @@ def _verdict(doc, sentences):
 
 
 def write_sections(doc, ext: dict, number: int, base_summary: dict | None = None) -> None:
-    """Append section ``number`` (the four studies) to the Document ``doc``."""
+    """Append section ``number`` (the common setup, then one subsection per study) to the Document ``doc``."""
     s = ext["settings"]
     case = ext["case"]
     facts = case["facts"]
@@ -128,7 +135,6 @@ def write_sections(doc, ext: dict, number: int, base_summary: dict | None = None
                          f"{LBL[c]} {two[c]['spectral_abscissa']:+.3g} 1/s at {two[c]['frequency']:.4g} rad/s"
                          for c in CONTROLLERS) + " — so the second and third modes appear only in the plant of study 3.")
     doc.ul(items)
-    pr = ext["payload_range"]
     doc.p("**Common setup.** " + (
         f"Maneuver of section 4.1, a = ({s['final'][0]:.4f}, {s['final'][1]:.4f}) rad at omega = {s['speed']:g} rad/s "
         f"(the desired motion ends at {math.pi / s['speed']:.3g} s); {s['duration']:g} s per run at dt = control "
@@ -145,16 +151,38 @@ def write_sections(doc, ext: dict, number: int, base_summary: dict | None = None
                                                                      "residual_vibration", "peak_torque")}})]
                for c in CONTROLLERS], caption="Nominal runs (ideal sensors and actuators, design plant): the reference "
                                               "of every study")
+    keys = [k for k in st if k in STUDY_SECTIONS]  # the studies written, in the order of the summary
     glance = []
-    for key, title in (("sensors", "1"), ("torque", "2"), ("modes", "3"), ("montecarlo", "4")):
-        glance += [f"Study {title}: {v}" for v in st[key]["verdict"] if "ADRC loses" in v or "Where ADRC loses" in v]
+    for k, key in enumerate(keys):
+        glance += [f"Study {k + 1}: {v}" for v in st[key]["verdict"] if "ADRC loses" in v or "Where ADRC loses" in v]
     if glance:
         doc.p("**Where ADRC loses, at a glance** (details in each study):")
         doc.ul(glance)
 
-    # ------------------------------------------------------------------ 1
+    for k, key in enumerate(keys):
+        STUDY_SECTIONS[key](doc, ext, f"{number}.{k + 1}")
+    if liu:
+        doc.h(2, f"{number}.{len(keys) + 1} liu2018, for the record")
+        rows = []
+        for r in liu:
+            p = r["plant"]
+            sens = r["sensors"]
+            cond = {"nominal": "nominal", "noise": f"angle noise {sens['angle_noise']:g} rad" if sens else "noise",
+                    "modes": f"plant {p['modes']} modes per link",
+                    "mc": f"Monte Carlo draw 0 (EI x {p['ei_scale']:.3g}, rho x {p['rho_scale']:.3g}, +{p['payload']:.3g} kg)"
+                    }[r["study"]]
+            rows.append([cond, LBL[r["controller"]], _status(r)])
+        doc.table(["condition", "controller", "run"], rows,
+                  caption="One row of studies 1, 3 and 4 on liu2018 (study 2 needs an unlimited run's peak torque, "
+                          "which a diverging run does not have)")
+
+
+def sensors_section(doc, ext: dict, number: str) -> None:
+    """Study 1: sensor noise, encoder quantisation, measurement delay, control period."""
+    s = ext["settings"]
+    st = ext["studies"]
     periods = s.get("control_periods") or [1]
-    doc.h(2, f"{number}.1 Sensor noise, encoder quantisation, measurement delay" + (" and control period"
+    doc.h(2, f"{number} Sensor noise, encoder quantisation, measurement delay" + (" and control period"
                                                                                    if len(periods) > 1 else ""))
     levels = s["noise_levels"]
     r0 = st["sensors"]["rows"]
@@ -193,8 +221,12 @@ def write_sections(doc, ext: dict, number: int, base_summary: dict | None = None
             + ". Data: `ext_sensors.csv`.")
     _verdict(doc, st["sensors"]["verdict"])
 
-    # ------------------------------------------------------------------ 2
-    doc.h(2, f"{number}.2 Torque limits and ESO wind-up")
+
+def torque_section(doc, ext: dict, number: str) -> None:
+    """Study 2: torque limits and ESO wind-up."""
+    s = ext["settings"]
+    st = ext["studies"]
+    doc.h(2, f"{number} Torque limits and ESO wind-up")
     tq = st["torque"]
     peaks = "; ".join(f"{LBL[c]} " + " / ".join(f"{v:.3g}" for v in tq["nominal_peak_torque"][c]) for c in CONTROLLERS)
     doc.p("**Setup.** Symmetric saturation |tau_i| <= f x (the controller's own unlimited peak torque of joint i), "
@@ -222,8 +254,11 @@ def write_sections(doc, ext: dict, number: int, base_summary: dict | None = None
             "disturbance of joint 1 at the middle limit. Data: `ext_torque.csv`, `ext_series.npz`.")
     _verdict(doc, tq["verdict"])
 
-    # ------------------------------------------------------------------ 3
-    doc.h(2, f"{number}.3 Unmodelled modes (spillover)")
+
+def modes_section(doc, ext: dict, number: str) -> None:
+    """Study 3: unmodelled modes (spillover)."""
+    st = ext["studies"]
+    doc.h(2, f"{number} Unmodelled modes (spillover)")
     md = st["modes"]
     m0 = md["design_modes"][0]
     plants = sorted({r["plant_modes"][0] for r in md["rows"]})
@@ -254,8 +289,13 @@ def write_sections(doc, ext: dict, number: int, base_summary: dict | None = None
             "`ext_modes.csv`, `ext_series.npz`.")
     _verdict(doc, md["verdict"])
 
-    # ------------------------------------------------------------------ 4
-    doc.h(2, f"{number}.4 Monte Carlo over EI, rho and payload")
+
+def montecarlo_section(doc, ext: dict, number: str) -> None:
+    """Study 4: Monte Carlo over EI, rho and payload."""
+    s = ext["settings"]
+    st = ext["studies"]
+    pr = ext["payload_range"]
+    doc.h(2, f"{number} Monte Carlo over EI, rho and payload")
     mc = st["montecarlo"]
     agg = mc["aggregate"]
     doc.p(f"**Setup.** {s['draws']} draws (numpy.random.default_rng({s['seed']})), each with EI of every link x "
@@ -284,17 +324,7 @@ def write_sections(doc, ext: dict, number: int, base_summary: dict | None = None
             f"`ext_montecarlo.csv`, `ext_settle_fraction.csv`.")
     _verdict(doc, mc["verdict"])
 
-    if liu:
-        doc.h(2, f"{number}.5 liu2018, for the record")
-        rows = []
-        for r in liu:
-            p = r["plant"]
-            sens = r["sensors"]
-            cond = {"nominal": "nominal", "noise": f"angle noise {sens['angle_noise']:g} rad" if sens else "noise",
-                    "modes": f"plant {p['modes']} modes per link",
-                    "mc": f"Monte Carlo draw 0 (EI x {p['ei_scale']:.3g}, rho x {p['rho_scale']:.3g}, +{p['payload']:.3g} kg)"
-                    }[r["study"]]
-            rows.append([cond, LBL[r["controller"]], _status(r)])
-        doc.table(["condition", "controller", "run"], rows,
-                  caption="One row of studies 1, 3 and 4 on liu2018 (study 2 needs an unlimited run's peak torque, "
-                          "which a diverging run does not have)")
+
+#: study key -> ``section(doc, ext, number)``, the report section of the study (a new study adds its writer)
+STUDY_SECTIONS = {"sensors": sensors_section, "torque": torque_section, "modes": modes_section,
+                  "montecarlo": montecarlo_section}

@@ -1,7 +1,8 @@
-"""[experiments] ``flexarm reproduce``: the command line of the reproduction (kept light: heavy imports happen on run).
+"""[report] ``flexarm reproduce``: the command line of the reproduction (kept light: heavy imports happen on run).
 
 ``add_parser(subparsers)`` adds the ``reproduce`` sub-command to flexarm's
-argparse parser; ``main(argv)`` is the stand-alone entry (``python -m flexarm.experiments.reproduce``).
+argparse parser; ``main(argv)`` is the stand-alone entry (``python -m flexarm.report.reproduction``; the
+former ``python -m flexarm.experiments.reproduce`` forwards to ``flexarm reproduce``).
 """
 
 from __future__ import annotations
@@ -82,14 +83,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .._cli import ArgumentParser
+    from ...experiments._cli import ArgumentParser
 
     return _configure(ArgumentParser(prog="flexarm reproduce", description=DESCRIPTION))
 
 
 def _check_arguments(args) -> None:
     """The command line's own checks, before any work (the pipeline checks the rest)."""
-    from .._cli import check_output_dir
+    from ...experiments._cli import check_output_dir
     from ..._validation import integer_at_least
 
     if args.workers is not None:
@@ -143,7 +144,7 @@ def run_command(args) -> int:
         raise ValueError("--draws and --extended-case need --extended")
     _check_arguments(args)
     if extended:
-        from .extended import default_extended_settings
+        from ...experiments.reproduce.extended import default_extended_settings
 
         argv.append("--extended")
         if draws is not None:
@@ -156,7 +157,7 @@ def run_command(args) -> int:
                                controller_overrides=overrides, progress=args.progress, command=shlex.join(argv),
                                controllers=names,
                                extended=extended, extended_settings=ext_settings)
-    from .claims import NOT_TESTABLE
+    from ...experiments.reproduce.claims import NOT_TESTABLE
 
     c = summary["counts"]
     v = c["verdicts"]
@@ -179,6 +180,6 @@ def run_command(args) -> int:
 
 def main(argv=None) -> int:
     from ..._startup import interrupted_exit
-    from .._cli import run_parser
+    from ...experiments._cli import run_parser
 
     return interrupted_exit(run_parser(build_parser, argv, name="reproduce"))
