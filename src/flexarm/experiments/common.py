@@ -81,20 +81,44 @@ def task_kind(tag: str) -> str:
     return "figures" if tag.endswith((".png", ".gif")) else "analysis"
 
 
-def parallel_map(tasks, workers: int, progress: bool, desc: str, profile: dict | None = None) -> list:
+def _forked(tasks, workers):
+    """``call_task`` results of ``tasks`` from a pool of processes forked from this one, in completion order."""
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    from .sweep.worker import _worker_init
+
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork"),
+                                initializer=_worker_init) as ex:
+        futures = [ex.submit(call_task, *task) for task in tasks]
+        for fut in cf.as_completed(futures):
+            yield fut.result()
+
+
+def parallel_map(tasks, workers: int, progress: bool, desc: str, profile: dict | None = None,
+                 start: str = "loky") -> list:
     """Run ``(tag, fn, args)`` tasks; ``[(tag, result)]`` in completion order.
 
-    ``workers > 1``: joblib's loky pool (the one the caller's earlier maps started, reused), one task at a time
-    per worker; otherwise in this process, in order.  A tqdm bar on stderr (``progress``) names the last task
-    done.  ``profile`` (a dict) accumulates ``{kind: {"tasks", "wall_s", "cpu_s"}}`` per :func:`task_kind`, the CPU
-    time measured in the process that ran the task.  A task whose tag is ``"run"`` returns an object with
+    ``workers > 1``: joblib's loky pool (``start="loky"``: the one the caller's earlier maps started, reused), or
+    (``start="fork"``, POSIX) a pool of processes forked from this one for this map -- they start at once with
+    everything this process has imported, which pays when the loky pool is not running yet (a fresh loky
+    worker imports flexarm, numba's kernels and the libraries the tasks need) -- one task at a time per worker;
+    otherwise in this process, in order.  A tqdm bar on stderr (``progress``) names the last task done.
+    ``profile`` (a dict) accumulates ``{kind: {"tasks", "wall_s", "cpu_s"}}`` per :func:`task_kind`, the CPU time
+    measured in the process that ran the task.  A task whose tag is ``"run"`` returns an object with
     ``spec.run_id``, ``diverged`` and ``diverged_at`` (a reproduction run); the bar shows its status.
     """
+    import multiprocessing as mp
+
     from tqdm.auto import tqdm
 
+    if start not in ("loky", "fork"):
+        raise ValueError(f"start = {start!r} is not allowed: must be 'loky' or 'fork'")
     tasks = list(tasks)
-    if workers <= 1:
+    if workers <= 1 or len(tasks) <= 1:
         gen = (call_task(*task) for task in tasks)
+    elif start == "fork" and "fork" in mp.get_all_start_methods():
+        gen = _forked(tasks, workers)
     else:
         from joblib import Parallel, delayed
 
