@@ -284,7 +284,7 @@ def compute_reproduction(out_dir="flexarm-report", quick: bool = False, workers:
     stated_is_main = case_name == STATED_CASE
     s_arm = arm if stated_is_main else _cases.get_case(STATED_CASE)
     s_controllers = (paper_ctrls if stated_is_main else
-                     {c: from_paper(c, s_arm, **overrides[c]) for c in PAPER_CONTROLLER_NAMES})
+                     {c: from_paper(c, s_arm, **overrides.get(c, {})) for c in PAPER_CONTROLLER_NAMES})
     s_mech = mechanism(s_arm, s_controllers, settings.final, settings.dt)
     if not stated_is_main:
         from ...model.timescale import perturbation_parameter

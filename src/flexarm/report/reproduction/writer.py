@@ -21,6 +21,11 @@ from ..document import Document
 __all__ = ["write_report", "headline_rows", "SECTIONS"]
 
 
+
+def _ran(summary) -> tuple:
+    """The controllers the reproduction ran (the paper's three unless ``controllers=`` chose others)."""
+    return tuple(summary["settings"].get("controllers", CONTROLLERS))
+
 def _num(v, digits=3, unit=""):
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "—"
@@ -69,7 +74,7 @@ def _figure_caption(summary, fig, base):
 def _sweep_caption(summary, fig, base, payload_sweep=False):
     runs = [r for r in summary["runs"] if fig in r["figures"]]
     parts = []
-    for c in summary["settings"].get("controllers", CONTROLLERS):
+    for c in _ran(summary):
         rc = [r for r in runs if r["controller"] == c]
         d = [r for r in rc if r["status"] == "diverged"]
         if d:
@@ -117,7 +122,7 @@ def headline_rows(summary) -> list[list[str]]:
     perf = summary["tables"]["performance"]
     rows = []
     for speed in (summary["settings"]["slow_speed"], summary["settings"]["fast_speed"]):
-        for c in CONTROLLERS:
+        for c in _ran(summary):
             r = {p["joint"]: p for p in perf if p["speed"] == speed and p["controller"] == c}
             if not r:
                 continue
@@ -173,9 +178,11 @@ def _top(doc, summary):
                     f"liu2018, is in section 7)")
     else:
         arm_text = f"the arm **{case}**"
-    per = [f"{LBL[c]} {counts['diverged_by_controller'][c]}" for c in CONTROLLERS]
-    doc.p(f"**What was run:** the three controllers of Liu, Liu & Meng (2018) — PD, ADRC-PD, ADRC-NPD with the "
-          f"section 4.1 settings — on {arm_text}; the maneuver to ({s['final'][0]:.3g}, {s['final'][1]:.3g}) rad at "
+    per = [f"{LBL[c]} {counts['diverged_by_controller'].get(c, 0)}" for c in _ran(summary)]
+    ran = _ran(summary)
+    what = ("the three controllers of Liu, Liu & Meng (2018) — PD, ADRC-PD, ADRC-NPD with the section 4.1 "
+            "settings —" if ran == CONTROLLERS else "the controllers " + ", ".join(LBL[c] for c in ran))
+    doc.p(f"**What was run:** {what} on {arm_text}; the maneuver to ({s['final'][0]:.3g}, {s['final'][1]:.3g}) rad at "
           f"omega = {min(speeds):g}..{max(speeds):g} rad/s ({len(speeds)} speeds) with payload increases "
           f"{min(s['payload_levels']):g}..{max(s['payload_levels']):g} kg: **{counts['runs']} closed-loop runs of "
           f"{s['duration']:g} s, {counts['diverged']} diverged**"
@@ -242,7 +249,7 @@ def _torque_section(doc, summary):
                        for e in tq["exceeding"]], caption="Runs whose peak torque exceeds the drive limit",
                       id="torque-exceeding")
     doc.table(["controller", "largest peak |tau_1| [N m]", "largest peak |tau_2| [N m]"],
-              [[LBL[c], *[f"{v:.4g}" for v in peak[c]]] for c in CONTROLLERS if c in peak],
+              [[LBL[c], *[f"{v:.4g}" for v in peak[c]]] for c in _ran(summary) if c in peak],
               caption="Largest peak torque over the finished runs")
     if tq["runs_diverged"]:
         doc.p(f"{len(tq['runs_diverged'])} diverged runs have no peak torque (their torque grows without bound).")
@@ -376,7 +383,7 @@ def write_report(out: Path, summary: dict, settings) -> None:
     else:
         doc.p("No figure run diverged.")
     sweep_rows = []
-    for c in CONTROLLERS:
+    for c in _ran(summary):
         for label, fig in (("speed sweep (Figs. 8-9)", "fig08"), ("payload sweep (Fig. 11)", "fig11")):
             rc = [r for r in summary["runs"] if r["controller"] == c and fig in r["figures"]]
             d = [r for r in rc if r["status"] == "diverged"]
@@ -422,7 +429,7 @@ def write_report(out: Path, summary: dict, settings) -> None:
     unstable = [r for r in ls["rows"] if not r["stable"]]
     if unstable:
         parts = []
-        for c in CONTROLLERS:
+        for c in _ran(summary):
             rc = [r for r in unstable if r["controller"] == c]
             if rc:
                 w = max(rc, key=lambda r: r["spectral_abscissa"])
@@ -483,9 +490,10 @@ def write_report(out: Path, summary: dict, settings) -> None:
         f"{s['animation_frame_step']:g} s at {s['animation_fps']} frames/s.",
     ])
     ctrl = summary["controllers"]
-    keys = list(dict.fromkeys(k for c in CONTROLLERS for k in ctrl[c] if k not in ("name", "K_f")))
-    doc.table(["parameter"] + [LBL[c] for c in CONTROLLERS],
-              [[k] + [_value(ctrl[c].get(k, "")) for c in CONTROLLERS] for k in keys],
+    shown = [c for c in _ran(summary) if c in ctrl]
+    keys = list(dict.fromkeys(k for c in shown for k in ctrl[c] if k not in ("name", "K_f")))
+    doc.table(["parameter"] + [LBL[c] for c in shown],
+              [[k] + [_value(ctrl[c].get(k, "")) for c in shown] for k in keys],
               caption="Controller settings (flexarm.controllers.from_paper; K_f in section 11)")
     ov = summary["controller_overrides"]
     doc.p("Controller overrides: " + ("; ".join(f"{LBL[c]}: {v}" for c, v in ov.items()) if ov else
