@@ -475,6 +475,8 @@ for _name, _text in (("pd", "the paper's PD baseline (independent joint PD) + fa
     register(_name, (lambda nm: lambda arm, **p: from_paper(nm, arm, **p))(_name), parameters=_OVERRIDABLE,
              description=_text)
 
+from . import bandwidth_adrc, computed_torque, full_lqr  # noqa: E402,F401  registers ct-lqr, adrc-bw, lqr-full
+
 #: Every built-in controller name (the paper's three first).  Names registered later by users are in
 #: :func:`controller_names`.
 CONTROLLER_NAMES = controller_names()
