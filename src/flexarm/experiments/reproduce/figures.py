@@ -323,7 +323,9 @@ def payload_figure(rows, settings, path) -> str:
     plt = _plt()
     import matplotlib as mpl
 
-    fig, grid = plt.subplots(2, 3, figsize=FIGSIZE, layout="constrained", sharex=True)
+    ncols = max(1, len(settings.controllers))  # one column per controller (the paper's three, or any set)
+    fig, grid = plt.subplots(2, ncols, figsize=(FIGSIZE[0] * max(3, ncols) / 3, FIGSIZE[1]), layout="constrained",
+                             sharex=True, squeeze=False)
     levels = settings.payload_levels
     cmap = mpl.colormaps["viridis"]
     colors = {p: cmap(0.9 * k / max(1, len(levels) - 1)) for k, p in enumerate(levels)}
@@ -343,7 +345,7 @@ def payload_figure(rows, settings, path) -> str:
                 any_div |= bool(np.any(div))
             _speed_axis(ax)
             ax.grid(True, which="both", alpha=0.3)
-            ax.set_title(f"({'abcdef'[row * 3 + col]}) {CONTROLLER_LABELS[c]}, " + (r"$\theta_1$" if j == 1 else r"$\theta_2$"))
+            ax.set_title(f"({'abcdefghijklmnopqrstuvwxyz'[(row * ncols + col) % 26]}) {CONTROLLER_LABELS[c]}, " + (r"$\theta_1$" if j == 1 else r"$\theta_2$"))
             if row == 1:
                 ax.set_xlabel(r"Maneuver speed $\omega$ [rad/s]")
             if col == 0:

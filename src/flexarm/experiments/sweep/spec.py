@@ -339,6 +339,17 @@ _OVERRIDE_PARAMS = {
     "lqr_R": ("list", _float_list),
     "lqr_theta": ("list", _float_list),
     "initial_theta": ("list", _float_list),
+    # the built-ins ct-lqr, adrc-bw, lqr-full (flexarm.control.computed_torque, bandwidth_adrc, full_lqr):
+    # typed, so that they can be grid axes and Monte Carlo draws; the builders check them again
+    **{k: ("float", _per_joint_or_scalar(_positive)) for k in ("omega_c", "omega_o", "max_torque")},
+    **{k: ("float", _positive) for k in (
+        "observer_ratio", "b0_scale", "observer_omega", "lqr_Q_scale", "lqr_R_scale", "max_angle_error",
+        "max_rate_error", "max_deflection", "max_deflection_rate", "max_integral_error", "max_acceleration")},
+    "extended_states": ("int", _int_at_least(1)),
+    "feedback": ("str", _choice(("pd", "npd"))),
+    "joint_rates": ("str", _choice(("measured", "observer"))),
+    "feedforward": ("str", _choice(("rigid", "none"))),
+    "integral": ("bool", _boolean),
 }
 
 
