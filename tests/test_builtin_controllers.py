@@ -275,6 +275,38 @@ def test_lqr_full_loop_is_the_designed_lqr(arm, integral):
     assert d.Q[0, 0] == pytest.approx(1 / 0.01**2) and d.Q[n, n] == pytest.approx(1 / 1e-3**2)
 
 
+@pytest.mark.parametrize("integral", [False, True])
+def test_lqr_full_sampled_data_design_is_the_sampled_loop_exactly(arm, integral):
+    # design_period = T: the LQR of the zero-order-hold model (control.dlqr); the loop the simulator runs,
+    # linearised from the parts' steps (true deflection rates, no prefilter), has exactly the design's poles z
+    T = 5e-4
+    ctrl = build("lqr-full", arm, integral=integral, design_period=T, rate_source="true", prefilter="none")
+    d = ctrl.design["lqr"]
+    assert d.period == T and d.z_poles.size == 2 * arm.n_coordinates + (arm.n_joints if integral else 0)
+    z = np.linalg.eigvals(sampled_loop_numerically(ctrl, d.theta, dt=T).matrix)
+    z = z[np.abs(z) > 1e-9]  # u_prev: overwritten at every instant (zero eigenvalues)
+    assert z.size == d.z_poles.size
+    for p in d.z_poles:
+        assert np.min(np.abs(z - p)) < 1e-8
+    np.testing.assert_allclose(np.log(d.z_poles.astype(complex)) / T, d.poles)
+    # the gains are for that period: a run at another one is refused before any work
+    with pytest.raises(ValueError, match="design_period"):
+        prepare(arm, ctrl, SLOW, duration=0.1, dt=T, control_every=2)
+
+
+def test_lqr_full_sampled_design_survives_sampling_where_the_continuous_one_does_not(liu):
+    # liu2018 has no hub inertia: the joints' high-frequency inertia is 0.05-0.17 kg m^2, so the continuous
+    # design's rate gains act like the paper's PD at 0.5 ms -- unstable at the Nyquist frequency (pi/T) --
+    # while the sampled-data design is stable (true deflection rates; the deflection TD's lag is not in the design)
+    th = (0.0, pi / 2)
+    cont = linearize_sampled(build("lqr-full", liu, rate_source="true"), th)
+    assert not cont.is_stable
+    top = cont.table()[0]
+    assert top["imag"] == pytest.approx(pi / 5e-4, rel=1e-6)
+    for th2 in (0.0, pi / 2, 3.0):
+        assert linearize_sampled(build("lqr-full", liu, rate_source="true", design_period=5e-4), (0.0, th2)).is_stable
+
+
 def test_lqr_full_integral_action_removes_the_steady_error_of_a_constant_disturbance(arm):
     # designed on the horizontal arm, run in a vertical plane: gravity is a disturbance torque the controller
     # does not model (833 and 125 N m at the held configuration).  Without integral action the arm settles

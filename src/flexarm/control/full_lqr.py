@@ -18,7 +18,9 @@ split into slow and fast parts).  With ``integral=True`` the state is augmented 
 ``z' = r - theta`` (the integral of the joint errors).  ``tau = -K_lqr x`` minimises
 ``int x^T Q x + tau^T R tau dt`` (:func:`control.lqr`, the continuous algebraic Riccati
 equation), ``Q``, ``R`` diagonal by Bryson's rule from stated largest errors
-(:func:`bryson_weights`).
+(:func:`bryson_weights`).  With ``design_period = T`` the LQR is instead designed for the
+sampled-data loop (zero-order-hold model, :func:`control.dlqr`), whose linearised loop then has
+exactly the design's poles.
 
 Law (:class:`FullStateLQR`, at every control instant)::
 
@@ -112,10 +114,17 @@ class FullLQRDesign:
     K : numpy.ndarray
         ``(n, 2 Nd [+ n])`` gain, ``tau = -K x``.
     poles : numpy.ndarray
-        Eigenvalues of ``A - B K`` (from :func:`control.lqr`).
+        Closed-loop poles of the design (1/s): eigenvalues of ``A - B K`` (continuous design,
+        from :func:`control.lqr`), or ``log(z) / T`` of the discrete design's ``z``.
     theta : numpy.ndarray
         The design configuration.
     integral : bool
+    period : float or None
+        ``None``: continuous-time design; else the control period ``T`` of the discrete design.
+    Ad, Bd : numpy.ndarray or None
+        The (augmented) model discretised with a zero-order hold at ``period``.
+    z_poles : numpy.ndarray or None
+        Eigenvalues of ``Ad - Bd K`` (from :func:`control.dlqr`).
     """
 
     A: np.ndarray
@@ -126,6 +135,10 @@ class FullLQRDesign:
     poles: np.ndarray
     theta: np.ndarray
     integral: bool
+    period: float | None = None
+    Ad: np.ndarray | None = None
+    Bd: np.ndarray | None = None
+    z_poles: np.ndarray | None = None
 
     @property
     def state_gain(self) -> np.ndarray:
@@ -139,25 +152,46 @@ class FullLQRDesign:
         return self.K[:, -n:] if self.integral else np.zeros((n, n))
 
 
-def full_lqr_design(arm, theta, Q, R, integral=False) -> FullLQRDesign:
+def full_lqr_design(arm, theta, Q, R, integral=False, period=None) -> FullLQRDesign:
     """LQR on Eq. (1) linearised at ``theta`` (:func:`linear_model`), augmented by ``z' = r - theta`` if ``integral``.
 
-    Solved by :func:`control.lqr` (python-control; the continuous algebraic Riccati equation
-    ``A^T P + P A - P B R^-1 B^T P + Q = 0``, ``K = R^-1 B^T P``).
+    ``period=None``: continuous time, :func:`control.lqr` (python-control; the algebraic
+    Riccati equation ``A^T P + P A - P B R^-1 B^T P + Q = 0``, ``K = R^-1 B^T P``).  A period
+    ``T``: the sampled-data design for the loop as the simulator runs it -- the model
+    discretised exactly with a zero-order hold (``Ad = e^(A T)``, ``Bd = int_0^T e^(A s) ds B``),
+    the integral as the part computes it (``z_{k+1} = z_k + T (r_k - theta_k)``), weights
+    ``Q T``, ``R T`` (the rectangle rule of the cost integral; only their ratio matters) and
+    :func:`control.dlqr` (the discrete Riccati equation).
     """
     import control
+    import scipy.linalg
 
     A, B, _ = linear_model(arm, theta)
     n = arm.n_joints
+    ns = A.shape[0]
+    C = np.zeros((n, ns))
+    C[:, :n] = np.eye(n)
+    Q = np.asarray(Q, float)
+    R = np.asarray(R, float)
+    if period is None:
+        if integral:
+            A = np.block([[A, np.zeros((ns, n))], [-C, np.zeros((n, n))]])
+            B = np.vstack([B, np.zeros((n, n))])
+        K, _, E = control.lqr(A, B, Q, R)
+        return FullLQRDesign(A=A, B=B, Q=Q, R=R, K=np.asarray(K, float), poles=np.asarray(E),
+                             theta=np.asarray(theta, float), integral=bool(integral))
+    T = positive("design_period", period)
+    E = scipy.linalg.expm(np.block([[A, B], [np.zeros((n, ns + n))]]) * T)
+    Ad, Bd = E[:ns, :ns], E[:ns, ns:]
     if integral:
-        ns = A.shape[0]
-        C = np.zeros((n, ns))
-        C[:, :n] = np.eye(n)
+        Ad = np.block([[Ad, np.zeros((ns, n))], [-T * C, np.eye(n)]])
+        Bd = np.vstack([Bd, np.zeros((n, n))])
         A = np.block([[A, np.zeros((ns, n))], [-C, np.zeros((n, n))]])
         B = np.vstack([B, np.zeros((n, n))])
-    K, _, E = control.lqr(A, B, Q, R)
-    return FullLQRDesign(A=A, B=B, Q=np.asarray(Q, float), R=np.asarray(R, float), K=np.asarray(K, float),
-                         poles=np.asarray(E), theta=np.asarray(theta, float), integral=bool(integral))
+    K, _, z = control.dlqr(Ad, Bd, Q * T, R * T)
+    z = np.asarray(z)
+    return FullLQRDesign(A=A, B=B, Q=Q, R=R, K=np.asarray(K, float), poles=np.log(z.astype(complex)) / T,
+                         theta=np.asarray(theta, float), integral=bool(integral), period=T, Ad=Ad, Bd=Bd, z_poles=z)
 
 
 # --------------------------------------------------------------------------------------------- the part
@@ -241,7 +275,8 @@ class FullStateLQR(SlowLaw):
     :func:`flexarm.model.timescale.quasi_static_deflection`) and ``z`` the integral of
     ``r - theta`` (forward Euler at the control period) when ``integral``; ``feedforward=False``:
     ``tau_ff = 0``, ``q_ref = 0``.  ``gains`` ``(n, 2 (n + nq))`` on ``[theta; q; dtheta; dq]``;
-    ``integral_gains`` ``(n, n)``.  Use with :class:`flexarm.controllers.NoDecoupling` and
+    ``integral_gains`` ``(n, n)``; ``design_period``: the control period a sampled-data design
+    is for (``None``: a continuous design, any period; else a run at another period is refused).  Use with :class:`flexarm.controllers.NoDecoupling` and
     :class:`flexarm.controllers.NoFastLaw` (it is the whole law).
     """
 
@@ -249,6 +284,7 @@ class FullStateLQR(SlowLaw):
     integral_gains: np.ndarray | None = field(default=None, repr=False)
     feedforward: bool = True
     integral: bool = False
+    design_period: float | None = None
     compiled_step = staticmethod(full_state_lqr_step_k)
     python_step = staticmethod(_full_state_lqr_py)
     needs_design_model = True
@@ -263,6 +299,8 @@ class FullStateLQR(SlowLaw):
         object.__setattr__(self, "gains", K)
         object.__setattr__(self, "feedforward", boolean("feedforward", self.feedforward))
         object.__setattr__(self, "integral", boolean("integral", self.integral))
+        if self.design_period is not None:
+            object.__setattr__(self, "design_period", positive("design_period", self.design_period))
         n = K.shape[0]
         if self.integral_gains is None:
             if self.integral:
@@ -283,11 +321,15 @@ class FullStateLQR(SlowLaw):
 
     def describe(self):
         return {"part": self.label, "feedforward": self.feedforward, "integral": self.integral,
-                "gains": self.gains.tolist(), "integral_gains": self.integral_gains.tolist()}
+                "design_period": self.design_period, "gains": self.gains.tolist(), "integral_gains": self.integral_gains.tolist()}
 
     def arrays(self, ctx):
         arm = ctx.design_arm
         n, nq = ctx.n_joints, ctx.n_modes
+        T = self.design_period
+        if T is not None and abs(ctx.control_period - T) > 1e-9 * T:
+            raise ValueError(f"design_period = {T!r} s: the gains were designed for that control period, the run's is "
+                             f"{ctx.control_period!r} s (dt * control_every); design for the run's period")
         return {"K": np.ascontiguousarray(self.gains), "Kz": np.ascontiguousarray(self.integral_gains),
                 "flags": np.array([int(self.feedforward), int(self.integral)], dtype=np.int64),
                 "par": np.array([ctx.control_period]), "K_inv": np.linalg.inv(arm.arrays.stiff[n:, n:]),
@@ -297,11 +339,11 @@ class FullStateLQR(SlowLaw):
 
 # --------------------------------------------------------------------------------------------- builder
 #: Parameters of :func:`lqr_full` (``build("lqr-full", arm, **params)``).
-LQR_FULL_PARAMETERS = ("integral", "feedforward", "lqr_theta", "mu_resolution", *BRYSON_DEFAULTS, "max_torque",
+LQR_FULL_PARAMETERS = ("integral", "feedforward", "design_period", "lqr_theta", "mu_resolution", *BRYSON_DEFAULTS, "max_torque",
                        "rate_source", "rate_td_r", "rate_td_h0", "eso_input", *PREFILTER_PARAMETERS)
 
 
-def lqr_full(arm, *, integral=False, feedforward="rigid", lqr_theta=None, mu_resolution=None,
+def lqr_full(arm, *, integral=False, feedforward="rigid", design_period=None, lqr_theta=None, mu_resolution=None,
              max_angle_error=BRYSON_DEFAULTS["max_angle_error"], max_rate_error=BRYSON_DEFAULTS["max_rate_error"],
              max_deflection=BRYSON_DEFAULTS["max_deflection"],
              max_deflection_rate=BRYSON_DEFAULTS["max_deflection_rate"],
@@ -320,6 +362,12 @@ def lqr_full(arm, *, integral=False, feedforward="rigid", lqr_theta=None, mu_res
     feedforward : {"rigid", "none"}
         ``"rigid"`` (default): ``tau_ff = M_thetatheta,s ddr + H_theta,s`` and the deflection
         reference ``q_ref`` it holds on the slow manifold; ``"none"``: regulate to ``[r; 0; dr; 0]``.
+    design_period : float, optional
+        ``None`` (default): continuous-time LQR (any control period).  A period ``T`` (s): the
+        LQR of the sampled-data loop at that control period (zero-order-hold model,
+        :func:`control.dlqr`); a run must then use ``dt * control_every = T``.  Needed where the
+        continuous design does not survive sampling (``liu2018``: hub-less joints whose
+        high-frequency inertia is 0.05-0.17 kg m^2).
     lqr_theta : sequence of float, optional
         Design configuration ``theta*`` (default: where the paper designs its fast LQR, the
         configuration at which the perturbation parameter ``mu`` is attained; ``mu_resolution``
@@ -374,11 +422,13 @@ def lqr_full(arm, *, integral=False, feedforward="rigid", lqr_theta=None, mu_res
         tau_max = _per_joint("max_torque", max_torque, n, positive)
     Q, R = bryson_weights(arm, M, integral=integral, max_torque=tau_max,
                           **{k: v for k, v in bry.items() if k != "max_acceleration"})
-    design = full_lqr_design(arm, theta, Q, R, integral)
+    if design_period is not None:
+        design_period = positive("design_period", design_period)
+    design = full_lqr_design(arm, theta, Q, R, integral, design_period)
     pre, pre_settings = reference_prefilter(arm, prefilter, td_r1, td_h10, td_r2, td_h20)
     law = FullStateLQR(gains=design.state_gain, integral_gains=design.integral_gain if integral else None,
-                       feedforward=feedforward == "rigid", integral=integral)
-    settings = {"integral": integral, "feedforward": feedforward, "lqr_theta": tuple(float(v) for v in theta), **bry,
+                       feedforward=feedforward == "rigid", integral=integral, design_period=design_period)
+    settings = {"integral": integral, "feedforward": feedforward, "design_period": design_period, "lqr_theta": tuple(float(v) for v in theta), **bry,
                 "max_torque": tau_max, "rate_source": rate_source, "rate_td_r": float(rate_td_r),
                 "rate_td_h0": rate_td_h0, "eso_input": eso_input, **pre_settings}
     return BuiltinController(name="lqr-full", design_arm=arm, prefilter=pre,

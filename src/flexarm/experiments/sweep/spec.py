@@ -344,7 +344,8 @@ _OVERRIDE_PARAMS = {
     **{k: ("float", _per_joint_or_scalar(_positive)) for k in ("omega_c", "omega_o", "max_torque")},
     **{k: ("float", _positive) for k in (
         "observer_ratio", "b0_scale", "observer_omega", "lqr_Q_scale", "lqr_R_scale", "max_angle_error",
-        "max_rate_error", "max_deflection", "max_deflection_rate", "max_integral_error", "max_acceleration")},
+        "max_rate_error", "max_deflection", "max_deflection_rate", "max_integral_error", "max_acceleration",
+        "design_period")},
     "extended_states": ("int", _int_at_least(1)),
     "feedback": ("str", _choice(("pd", "npd"))),
     "joint_rates": ("str", _choice(("measured", "observer"))),
