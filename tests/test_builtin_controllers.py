@@ -187,7 +187,7 @@ def test_computed_torque_on_the_rigid_limit_gives_the_designed_error_dynamics():
         closed = (e0 + p * e0 * res.t[:, None]) * np.exp(-p * res.t)[:, None]
         dev[dt] = np.abs(e - closed).max(axis=0) / np.abs(e0)
         assert np.abs(res.q).max() < 1e-5
-    assert np.all(dev[2.5e-4] < 2e-3)
+    assert np.all(dev[2.5e-4] < 1.5e-3)
     ratio = dev[2.5e-4] / dev[1.25e-4]
     assert np.all((ratio > 1.7) & (ratio < 2.3)), ratio
 
