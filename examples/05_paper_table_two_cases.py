@@ -23,7 +23,7 @@ PAPER = {  # (omega, controller): overshoot theta1, theta2 [%], settling theta1,
 # %%
 for case in ("liu2018", "geared_two_link"):
     arm = flexarm.cases.get_case(case)
-    controllers = {name: from_paper(name, arm) for name in flexarm.controllers.CONTROLLER_NAMES}
+    controllers = {name: from_paper(name, arm) for name in flexarm.controllers.PAPER_CONTROLLER_NAMES}
     print(f"\n{case}")
     for omega in (2.0, 50.0):
         for payload in (0.0, 24.75):

@@ -19,7 +19,7 @@ from flexarm.analysis import case_criteria as cc
 from flexarm.model.cases import (CASES, DEFAULT_CASE, GEARED_TWO_LINK_DRIVES, GEARED_TWO_LINK_TUBES, JointDrive, get_case,
                            joint_drives, torque_limits, tube_section)
 from flexarm.cli import main
-from flexarm.control.composite import CONTROLLER_NAMES, from_paper
+from flexarm.control.composite import PAPER_CONTROLLER_NAMES, from_paper
 from flexarm.model.io import load_arm
 from flexarm.control.trajectories import Maneuver
 
@@ -43,7 +43,7 @@ def payload_arm(arm):
 @pytest.fixture(scope="module")
 def controllers(arm):
     # designed on the nominal arm, as in the paper
-    return {name: from_paper(name, arm) for name in CONTROLLER_NAMES}
+    return {name: from_paper(name, arm) for name in PAPER_CONTROLLER_NAMES}
 
 
 @pytest.fixture(scope="module")

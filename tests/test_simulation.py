@@ -18,7 +18,7 @@ def arm():
 
 @pytest.fixture(scope="module")
 def controllers(arm):
-    return {name: from_paper(name, arm, mu_resolution=19) for name in flexarm.controllers.CONTROLLER_NAMES}
+    return {name: from_paper(name, arm, mu_resolution=19) for name in flexarm.controllers.PAPER_CONTROLLER_NAMES}
 
 
 def _run_both(setup, **ref_kwargs):

@@ -50,12 +50,13 @@ def theta2_grid(points: int) -> np.ndarray:
 
 
 def _controllers(arm, names):
-    from ..control.composite import CONTROLLER_NAMES, from_paper
+    from ..control.composite import PAPER_CONTROLLER_NAMES, from_paper
 
-    names = CONTROLLER_NAMES if names is None else tuple(names)
+    names = PAPER_CONTROLLER_NAMES if names is None else tuple(names)
     for name in names:
-        if name not in CONTROLLER_NAMES:
-            raise ValueError(f"controllers: {name!r} is not allowed: must be one of {', '.join(CONTROLLER_NAMES)}")
+        if name not in PAPER_CONTROLLER_NAMES:
+            raise ValueError(f"controllers: {name!r} is not allowed: must be one of "
+                             f"{', '.join(PAPER_CONTROLLER_NAMES)} (the paper's schemes)")
     return {name: from_paper(name, arm) for name in names}
 
 
@@ -82,7 +83,7 @@ def linear_stability(arm, theta2=None, payload_increase: float = PAPER_PAYLOAD_I
     payload_increase : float
         kg added to every lumped mass of the second plant (>= 0; 0 skips it).
     controllers : sequence of str, optional
-        Default all of ``flexarm.controllers.CONTROLLER_NAMES``.
+        Default the paper's three, ``flexarm.controllers.PAPER_CONTROLLER_NAMES``.
     dt : float
         Control period of the sampled loop (s), > 0 (controller every integration step).
     margins : bool

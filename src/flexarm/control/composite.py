@@ -260,7 +260,7 @@ def from_paper(name: str, arm, **overrides) -> CompositeController:
     Parameters
     ----------
     name : str
-        One of :data:`CONTROLLER_NAMES`.
+        One of :data:`PAPER_CONTROLLER_NAMES`.
     arm : FlexibleArm
         Design model.  Per-joint paper values (TD, NPD) are given for two
         joints; for other arms joint ``i > 2`` reuses joint 2's values.

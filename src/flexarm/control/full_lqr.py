@@ -45,7 +45,7 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from .._validation import boolean, choice, finite_vector, positive
+from .._validation import boolean, choice, finite_vector, integer_at_least, positive
 from .._validation import per_joint as _per_joint
 from ..model._kernels import quasi_static_deflection_k
 from ._builtin import BuiltinController, PREFILTER_PARAMETERS, deflection_rate_estimators, reference_prefilter
@@ -88,7 +88,7 @@ def linear_model(arm, theta):
     return A, B, M
 
 
-def bryson_weights(arm, M, *, integral=False, max_angle_error, max_rate_error, max_deflection, max_deflection_rate,
+def bryson_weights(arm, *, integral=False, max_angle_error, max_rate_error, max_deflection, max_deflection_rate,
                    max_integral_error, max_torque):
     """Diagonal ``Q`` and ``R`` by Bryson's rule: ``1 / (largest acceptable value)^2`` per state and input.
 
@@ -401,38 +401,35 @@ def lqr_full(arm, *, integral=False, feedforward="rigid", design_period=None, lq
     integral = boolean("integral", integral)
     choice("feedforward", feedforward, ("rigid", "none"))
     choice("eso_input", eso_input, ("applied", "commanded"))
+    estimators = deflection_rate_estimators(rate_source, rate_td_r, rate_td_h0)
+    if design_period is not None:
+        design_period = positive("design_period", design_period)
+    pre, pre_settings = reference_prefilter(arm, prefilter, td_r1, td_h10, td_r2, td_h20)
     bry = {}
     for key, value in (("max_angle_error", max_angle_error), ("max_rate_error", max_rate_error),
                        ("max_deflection", max_deflection), ("max_deflection_rate", max_deflection_rate),
                        ("max_integral_error", max_integral_error), ("max_acceleration", max_acceleration)):
         bry[key] = positive(key, value)
+    tau_given = None if max_torque is None else _per_joint("max_torque", max_torque, n, positive)
+    if any(g != 0.0 for g in arm.gravity):
+        raise ValueError(f"the design arm must have no gravity (a horizontal arm), got gravity = {arm.gravity}")
     if lqr_theta is None:
         if mu_resolution is not None:
-            from .._validation import integer_at_least
-
             mu_resolution = integer_at_least("mu_resolution", mu_resolution, 2)
         lqr_theta = perturbation_parameter(arm, resolution=mu_resolution).theta
     theta = np.array(finite_vector("lqr_theta", lqr_theta, n))
-    if any(g != 0.0 for g in arm.gravity):
-        raise ValueError(f"the design arm must have no gravity (a horizontal arm), got gravity = {arm.gravity}")
     M = arm.mass_matrix(arm.configuration(theta))
-    if max_torque is None:
-        tau_max = tuple(float(M[i, i]) * bry["max_acceleration"] for i in range(n))
-    else:
-        tau_max = _per_joint("max_torque", max_torque, n, positive)
-    Q, R = bryson_weights(arm, M, integral=integral, max_torque=tau_max,
+    tau_max = tau_given if tau_given is not None else tuple(float(M[i, i]) * bry["max_acceleration"] for i in range(n))
+    Q, R = bryson_weights(arm, integral=integral, max_torque=tau_max,
                           **{k: v for k, v in bry.items() if k != "max_acceleration"})
-    if design_period is not None:
-        design_period = positive("design_period", design_period)
     design = full_lqr_design(arm, theta, Q, R, integral, design_period)
-    pre, pre_settings = reference_prefilter(arm, prefilter, td_r1, td_h10, td_r2, td_h20)
     law = FullStateLQR(gains=design.state_gain, integral_gains=design.integral_gain if integral else None,
                        feedforward=feedforward == "rigid", integral=integral, design_period=design_period)
-    settings = {"integral": integral, "feedforward": feedforward, "design_period": design_period, "lqr_theta": tuple(float(v) for v in theta), **bry,
-                "max_torque": tau_max, "rate_source": rate_source, "rate_td_r": float(rate_td_r),
-                "rate_td_h0": rate_td_h0, "eso_input": eso_input, **pre_settings}
-    return BuiltinController(name="lqr-full", design_arm=arm, prefilter=pre,
-                             estimator=deflection_rate_estimators(rate_source, rate_td_r, rate_td_h0), slow_law=law,
+    settings = {"integral": integral, "feedforward": feedforward, "design_period": design_period,
+                "lqr_theta": tuple(float(v) for v in theta), **bry, "max_torque": tau_max, "rate_source": rate_source,
+                "rate_td_r": float(rate_td_r), "rate_td_h0": None if rate_td_h0 is None else float(rate_td_h0),
+                "eso_input": eso_input, **pre_settings}
+    return BuiltinController(name="lqr-full", design_arm=arm, prefilter=pre, estimator=estimators, slow_law=law,
                              decoupling=NoDecoupling(), fast_law=NoFastLaw(), eso_input=eso_input, settings=settings,
                              design={"lqr": design})
 

@@ -417,7 +417,7 @@ def _parameter_table(n_joints: int, names: tuple) -> dict[str, Param]:
 
 def _unknown(label: str, key: str, value, allowed) -> ValueError:
     allowed = sorted(allowed)
-    shown = ", ".join(allowed) if len(allowed) <= 40 else ", ".join(allowed[:40]) + ", ..."
+    shown = ", ".join(allowed) if len(allowed) <= 100 else ", ".join(allowed[:100]) + ", ..."
     return ValueError(f"unknown key {label}{key} = {_fmt(value)}: allowed keys are {shown}")
 
 
