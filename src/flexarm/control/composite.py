@@ -260,7 +260,7 @@ def from_paper(name: str, arm, **overrides) -> CompositeController:
     Parameters
     ----------
     name : str
-        One of :data:`CONTROLLER_NAMES`.
+        One of :data:`PAPER_CONTROLLER_NAMES`.
     arm : FlexibleArm
         Design model.  Per-joint paper values (TD, NPD) are given for two
         joints; for other arms joint ``i > 2`` reuses joint 2's values.
@@ -474,6 +474,8 @@ for _name, _text in (("pd", "the paper's PD baseline (independent joint PD) + fa
                      ("adrc-npd", "the paper's ADRC-NPD: as ADRC-PD with the nonlinear fal PD law")):
     register(_name, (lambda nm: lambda arm, **p: from_paper(nm, arm, **p))(_name), parameters=_OVERRIDABLE,
              description=_text)
+
+from . import bandwidth_adrc, computed_torque, full_lqr  # noqa: E402,F401  registers ct-lqr, adrc-bw, lqr-full
 
 #: Every built-in controller name (the paper's three first).  Names registered later by users are in
 #: :func:`controller_names`.
