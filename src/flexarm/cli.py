@@ -112,10 +112,10 @@ def _experiment_value(key: str, value):
         if not isinstance(value, str):
             raise ValueError(f"{label} = {value!r} is not allowed: must be a string")
         if key == "controller":
-            from .control.composite import CONTROLLER_NAMES
+            from .control.composite import controller_names
             from ._validation import choice
 
-            choice(label, value, CONTROLLER_NAMES)
+            choice(label, value, controller_names())
     elif key in ("speed", "final"):
         items = value if isinstance(value, list) else [value]
         if key == "final" and not isinstance(value, list):

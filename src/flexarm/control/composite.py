@@ -56,7 +56,7 @@ from .tracking_differentiator import PAPER_TD_PARAMETERS
 from ..model.timescale import fast_subsystem, inverse_mass_blocks, perturbation_parameter
 
 __all__ = ["CompositeController", "PaperController", "from_paper", "CONTROLLER_NAMES", "PAPER_CONTROLLER_NAMES",
-           "build", "register", "controller_names", "controller_parameters", "lqr_gain", "default_lqr_weights",
+           "build", "register", "register_wrapper", "controller_names", "controller_parameters", "lqr_gain", "default_lqr_weights",
            "scheduled_lqr_gains", "scheduled_gain",
            # the contract (flexarm.control.contract) and the built-in parts (flexarm.control.parts)
            "Controller", "Part", "Prefilter", "Estimator", "SlowLaw", "Decoupling", "FastLaw", "NoPrefilter",
@@ -405,6 +405,7 @@ class _Entry:
 
 
 _REGISTRY: dict[str, _Entry] = {}
+_WRAPPERS: dict[str, _Entry] = {}
 
 
 def register(name: str, builder, *, parameters=None, description: str = "", replace: bool = False) -> None:
@@ -433,19 +434,57 @@ def register(name: str, builder, *, parameters=None, description: str = "", repl
     _REGISTRY[name] = _Entry(name, builder, None if parameters is None else frozenset(parameters), str(description))
 
 
+def register_wrapper(prefix: str, builder, *, parameters=None, description: str = "", replace: bool = False) -> None:
+    """Register a wrapper: ``PREFIX+NAME`` is then a controller for every registered ``NAME``.
+
+    ``build("PREFIX+NAME", arm, **params)`` builds ``NAME`` with the parameters the wrapper
+    does not declare and calls ``builder(inner, name="PREFIX+NAME", **own)`` with the
+    wrapper's own ones; it returns the wrapped :class:`Controller` (e.g. an input shaper put
+    in front of the inner controller's prefilter, :mod:`flexarm.control.input_shaping`).
+    ``parameters`` must be declared (they are how the two sets are told apart).
+    """
+    if not isinstance(prefix, str) or not prefix or "+" in prefix or prefix != prefix.strip():
+        raise ValueError(f"prefix must be a non-empty string without '+' or surrounding spaces, got {prefix!r}")
+    if prefix in _WRAPPERS and not replace:
+        raise ValueError(f"wrapper {prefix!r} is already registered (pass replace=True to replace it)")
+    if not callable(builder):
+        raise TypeError(f"builder must be callable, got {type(builder).__name__}")
+    if parameters is None:
+        raise TypeError("parameters must name the wrapper's own parameters (an iterable of str)")
+    _WRAPPERS[prefix] = _Entry(prefix, builder, frozenset(parameters), str(description))
+
+
+def _wrapped(name: str):
+    """``(wrapper entry, inner name)`` if ``name`` is ``PREFIX+NAME`` of a registered wrapper and controller."""
+    if name in _REGISTRY or not isinstance(name, str) or "+" not in name:
+        return None
+    prefix, inner = name.split("+", 1)
+    if prefix in _WRAPPERS and inner in _REGISTRY:
+        return _WRAPPERS[prefix], inner
+    return None
+
+
 def controller_names() -> tuple:
-    """Every registered controller name (built-in first, in registration order)."""
-    return tuple(_REGISTRY)
+    """Every registered controller name (built-in first, in registration order), then every ``PREFIX+NAME``
+    of a registered wrapper (:func:`register_wrapper`) and a registered controller."""
+    return tuple(_REGISTRY) + tuple(f"{p}+{name}" for p in _WRAPPERS for name in _REGISTRY)
 
 
 def controller_parameters(name: str) -> frozenset | None:
     """The parameter names the builder of ``name`` accepts (``None``: not declared)."""
     choice("controller", name, controller_names())
+    w = _wrapped(name)
+    if w is not None:
+        inner = _REGISTRY[w[1]].parameters
+        return None if inner is None else inner | w[0].parameters
     return _REGISTRY[name].parameters
 
 
 def controller_description(name: str) -> str:
     choice("controller", name, controller_names())
+    w = _wrapped(name)
+    if w is not None:
+        return f"{w[0].description} in front of {w[1]} ({_REGISTRY[w[1]].description})"
     return _REGISTRY[name].description
 
 
@@ -453,10 +492,27 @@ def build(name: str, arm, **params) -> Controller:
     """Build the registered controller ``name`` on the design model ``arm`` with ``params``.
 
     The paper's schemes are :func:`from_paper` (``build("adrc-npd", arm, eso_omega0=30)``);
-    :func:`controller_names` lists every name.  Unknown parameters raise ``ValueError``
+    ``"PREFIX+NAME"`` wraps the registered ``NAME`` (:func:`register_wrapper`, e.g. the input
+    shapers ``"zvd+adrc-pd"``); :func:`controller_names` lists every name.  Unknown parameters raise ``ValueError``
     naming them and the allowed ones.
     """
     choice("controller", name, controller_names())
+    w = _wrapped(name)
+    if w is not None:
+        wrapper, inner_name = w
+        accepted = controller_parameters(name)
+        if accepted is not None:
+            unknown = set(params) - accepted
+            if unknown:
+                raise ValueError(f"unknown parameter(s) {sorted(unknown)} for controller {name!r}: allowed are "
+                                 f"{sorted(accepted)}")
+        own = {k: v for k, v in params.items() if k in wrapper.parameters}
+        inner = build(inner_name, arm, **{k: v for k, v in params.items() if k not in wrapper.parameters})
+        ctrl = wrapper.builder(inner, name=name, **own)
+        if not isinstance(ctrl, Controller):
+            raise TypeError(f"the wrapper {wrapper.name!r} returned {type(ctrl).__name__}, not a "
+                            "flexarm.controllers.Controller")
+        return ctrl
     entry = _REGISTRY[name]
     if entry.parameters is not None:
         unknown = set(params) - entry.parameters
@@ -478,3 +534,5 @@ for _name, _text in (("pd", "the paper's PD baseline (independent joint PD) + fa
 #: Every built-in controller name (the paper's three first).  Names registered later by users are in
 #: :func:`controller_names`.
 CONTROLLER_NAMES = controller_names()
+
+from . import input_shaping, strain_feedback  # noqa: E402,F401  the built-ins beyond the paper (they register)

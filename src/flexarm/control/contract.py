@@ -3,8 +3,10 @@
 A controller (:class:`Controller`) is five parts run in this order at every
 control instant (every ``control_every`` RK4 steps, torque held in between):
 
-1. **prefilter** (:class:`Prefilter`) -- shapes the reference: reads ``bus.ref``
-   (the trajectory's angle, rate, acceleration at the instant), writes ``bus.r``;
+1. **prefilter(s)** (:class:`Prefilter`, one or a tuple run in order) -- shapes the
+   reference: reads ``bus.ref`` (the trajectory's angle, rate, acceleration at the
+   instant), writes ``bus.r``; between two prefilters the loop copies ``bus.r`` into
+   ``bus.ref``, so each one shapes the previous one's output;
 2. **estimator(s)** (:class:`Estimator`, a tuple, run in order) -- read the
    measurements ``bus.theta_m, bus.dtheta_m, bus.q_m, bus.dq_m`` and the virtual
    control applied in the previous period ``bus.u_prev``; write the joint
@@ -114,6 +116,10 @@ class RunContext:
         Initial design-model modal coordinates (nq,), ``C_q q_plant(0)``.
     reference0 : numpy.ndarray
         Reference at ``t = 0`` (n, 3): angle, rate, acceleration.
+    reference : numpy.ndarray or None
+        The reference at every control instant of the run, ``(instants, n, 3)`` (read-only; ``None`` when
+        the loop is not driven by a known trajectory).  A part may design itself from it (e.g. an input
+        shaper designed at the final configuration); its step must still be causal.
     """
 
     design_arm: object
@@ -124,6 +130,7 @@ class RunContext:
     theta0: np.ndarray
     q0: np.ndarray
     reference0: np.ndarray
+    reference: np.ndarray | None = None
 
 
 class Part:
@@ -296,8 +303,12 @@ class Controller:
         Label in results and reports.
     design_arm : FlexibleArm
         The model the parts are designed on (and the loop's design-model evaluation).
-    prefilter : Prefilter
-        Default :class:`NoPrefilter`.
+    prefilter : Prefilter or tuple of Prefilter
+        Default :class:`NoPrefilter`.  Several prefilters run in order, each on the
+        previous one's output: between two of them the loop copies ``bus.r`` into
+        ``bus.ref`` (e.g. an input shaper in front of the ADRC's tracking
+        differentiators, :mod:`flexarm.control.input_shaping`).  A tuple of one part
+        is stored as that part, an empty one as :class:`NoPrefilter`.
     estimator : Estimator or tuple of Estimator
         Run in order; default none (measured angles and rates, true deflection rates).
     slow_law : SlowLaw
@@ -335,8 +346,15 @@ class Controller:
         if not isinstance(est, (tuple, list)):
             raise TypeError(f"estimator must be an Estimator or a tuple of them, got {type(est).__name__}")
         object.__setattr__(self, "estimator", tuple(est))
-        for role, cls in (("prefilter", Prefilter), ("slow_law", SlowLaw), ("decoupling", Decoupling),
-                          ("fast_law", FastLaw)):
+        pre = self.prefilter
+        if isinstance(pre, (tuple, list)):
+            for i, p in enumerate(pre):
+                if not isinstance(p, Prefilter):
+                    raise TypeError(f"prefilter[{i}] must be a flexarm.controllers.Prefilter, got {type(p).__name__}")
+            pre = NoPrefilter() if not pre else (pre[0] if len(pre) == 1 else tuple(pre))
+            object.__setattr__(self, "prefilter", pre)
+        for role, cls in (("slow_law", SlowLaw), ("decoupling", Decoupling), ("fast_law", FastLaw)) + (
+                (("prefilter", Prefilter),) if not isinstance(self.prefilter, tuple) else ()):
             part = getattr(self, role)
             if not isinstance(part, cls):
                 raise TypeError(f"{role} must be a flexarm.controllers.{cls.__name__}, got {type(part).__name__}")
@@ -350,9 +368,14 @@ class Controller:
             part.check(self.design_arm)
 
     @property
+    def prefilters(self) -> tuple:
+        """The prefilter(s) as a tuple, in execution order."""
+        return self.prefilter if isinstance(self.prefilter, tuple) else (self.prefilter,)
+
+    @property
     def parts(self) -> tuple:
-        """``(role, part)`` in execution order (estimators as ``"estimator"``, one entry each)."""
-        return (("prefilter", self.prefilter), *(("estimator", e) for e in self.estimator),
+        """``(role, part)`` in execution order (prefilters and estimators one entry each)."""
+        return (*(("prefilter", p) for p in self.prefilters), *(("estimator", e) for e in self.estimator),
                 ("slow_law", self.slow_law), ("decoupling", self.decoupling), ("fast_law", self.fast_law))
 
     @property
@@ -376,7 +399,9 @@ class Controller:
 
     def describe(self) -> dict:
         """Plain-data summary: name, eso_input and each part's configuration."""
-        parts = {"prefilter": self.prefilter.describe()}
+        pre = self.prefilters
+        parts = ({"prefilter": pre[0].describe()} if len(pre) == 1 else
+                 {f"prefilter[{i}]": p.describe() for i, p in enumerate(pre)})
         parts.update({f"estimator[{i}]": e.describe() for i, e in enumerate(self.estimator)})
         parts.update({role: getattr(self, role).describe() for role in ("slow_law", "decoupling", "fast_law")})
         return {"name": self.name, "eso_input": self.eso_input, "parts": parts}

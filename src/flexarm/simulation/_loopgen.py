@@ -153,7 +153,7 @@ _HEADER = '''def {name}(plant, p_stiff, design, Cq, ipar, fpar, ref, x, xd, limi
     xs_b, vs_b, dwork_b, dtau_b = _borrow(xs), _borrow(vs), _borrow(dwork), _borrow(dtau)
     outs_b = borrow_all(outs)
 {part_borrow}
-    b_ref, b_v, b_u = bus.ref, bus.v, bus.u_prev
+    b_ref, b_r, b_v, b_u = bus.ref, bus.r, bus.v, bus.u_prev
     k_ctrl = 0
     row = 0
     for k in range(n_steps + 1):
@@ -198,8 +198,12 @@ def loop_source(plan: LoopPlan, name: str) -> str:
 
     roles = [r for r, _, _ in plan.slots]
     j = 0
-    ctl.append(call(j))  # prefilter
-    j += 1
+    while roles[j] == "prefilter":  # prefilter(s): each one shapes the previous one's output
+        if j:
+            ctl.append(f"{ind}for i in range(n):\n{ind}    b_ref[i, 0] = b_r[i, 0]\n{ind}    b_ref[i, 1] = b_r[i, 1]\n"
+                       f"{ind}    b_ref[i, 2] = b_r[i, 2]")
+        ctl.append(call(j))
+        j += 1
     ctl.append(f"{ind}estimator_defaults_k(bus.theta_m, bus.dtheta_m, bus.dq_m, bus.xhat, bus.dq_hat)")
     while roles[j] == "estimator":
         ctl.append(call(j))

@@ -62,13 +62,16 @@ def controller_update(setup, bus, parts, k_ctrl, t):
         role, part = roles[j]
         return bool(part.python_step(k_ctrl, t, bus, *parts[j]))
 
-    if not run(0):
-        return 10
+    while roles[j][0] == "prefilter":  # prefilter(s): each one shapes the previous one's output
+        if j:
+            bus.ref[:] = bus.r
+        if not run(j):
+            return 10 + j
+        j += 1
     bus.xhat[:, 0] = bus.theta_m
     bus.xhat[:, 1] = bus.dtheta_m
     bus.xhat[:, 2] = 0.0
     bus.dq_hat[:] = bus.dq_m
-    j = 1
     while roles[j][0] == "estimator":
         if not run(j):
             return 10 + j

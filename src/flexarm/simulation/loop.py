@@ -269,8 +269,10 @@ def prepare(arm, controller, trajectory, duration, dt=5e-4, plant=None, control_
     ref = np.ascontiguousarray(np.stack(trajectory.evaluate(np.arange(n_ctrl) * Tc), axis=-1))
     Cq = measurement_matrix(design, plant)
     nqd = design.n_modes
+    ref_view = ref.view()
+    ref_view.flags.writeable = False
     ctx = RunContext(design_arm=design, control_period=Tc, dt=dt, n_joints=n, n_modes=nqd, theta0=x[:n].copy(),
-                     q0=Cq @ x[n:], reference0=ref[0].copy())
+                     q0=Cq @ x[n:], reference0=ref[0].copy(), reference=ref_view)
     part_arrays = tuple(_part_arrays(role, part, ctx) for role, part in controller.parts)
     signal_size = sum(arrs[key].size for (role, part), arrs in zip(controller.parts, part_arrays)
                       for key in part.signals.values())

@@ -339,6 +339,17 @@ _OVERRIDE_PARAMS = {
     "lqr_R": ("list", _float_list),
     "lqr_theta": ("list", _float_list),
     "initial_theta": ("list", _float_list),
+    # pd-strain and the input shapers "zv+NAME", "zvd+NAME", "ei+NAME" (docs/controllers.md)
+    "zeta": ("float", _band),
+    "strain_gain": ("float", _positive),
+    "strain_mode": ("int", _int_at_least(1)),
+    "shaper_frequency": ("float", _positive),
+    "shaper_damping": ("float", _damping),
+    "shaper_tolerance": ("float", _band),
+    "shaper_mode": ("int", _int_at_least(1)),
+    "shaper_configuration": ("str", _choice(("initial", "final", "mean", "scheduled"))),
+    "shaper_joints": ("str", _choice(("free", "locked"))),
+    "shaper_schedule_points": ("int", _int_at_least(4)),
 }
 
 

@@ -74,15 +74,14 @@ def _controller(core, name, overrides):
 
     def make():
         arm = _design_arm(core["arm"])
-        o = dict(overrides)
+        # the [controller] overrides the controller accepts (all if it declares none); grid axes and
+        # [controller.<name>] keys are passed as they are: the builder checks them
+        accepted = controller_parameters(name)
+        own = core["controller"]["per_controller"].get(name, {})
+        glob = core["controller"]["overrides"]
+        o = {k: v for k, v in overrides.items() if accepted is None or k in accepted or k in own or k not in glob}
         if name not in PAPER_CONTROLLER_NAMES:
-            # another registered controller: the [controller] overrides it accepts (all if it declares none)
-            # (grid axes and [controller.<name>] keys are passed as they are: the builder checks them)
-            accepted = controller_parameters(name)
-            own = core["controller"]["per_controller"].get(name, {})
-            glob = core["controller"]["overrides"]
-            return build(name, arm, **{k: v for k, v in o.items()
-                                       if accepted is None or k in accepted or k in own or k not in glob})
+            return build(name, arm, **o)
         if "mu" not in o or "lqr_theta" not in o:
             # the perturbation parameter depends on the design model only: compute it once per worker
             res = o.get("mu_resolution")
