@@ -351,9 +351,9 @@ def test_shaping_cuts_the_first_mode_of_the_linearised_arm_by_the_predicted_fact
         else:  # EI: Singer & Seering's V (relative to one impulse at t_m) is the tolerance, 5 %
             assert ratio * np.exp(s1.real * sh.duration) == pytest.approx(0.05, rel=1e-3)
     else:
-        # designed on the free-joint mode (1 % damping) while the PD loop damps it to 13 %: the damping
-        # mismatch leaves about a quarter (ZV) / a third less (ZVD)
-        assert 0.05 < ratio < 0.4
+        # designed on the free-joint mode (1 % damping) while the PD loop damps it to 12.7 %: the damping
+        # mismatch leaves 23 % (ZV), 5 % (ZVD, robust to it)
+        assert 0.02 < ratio < 0.25
 
 
 # --------------------------------------------------------------------------------------------- the part

@@ -33,9 +33,10 @@ matrix ``A(g) = A_0 + g A_1``.  The target mode's closed-loop eigenvalue is foll
 :func:`scipy.optimize.brentq` solves ``zeta(g) = zeta_target`` (``zeta = -Re(lambda) /
 |lambda|``) in the first bracket.  Default ``zeta = 0.3``: on ``geared_two_link`` the PD
 alone gives the first mode (91.5 rad/s) 0.098 and the paper's fast LQR 0.13; modal rate
-feedback raises it monotonically to critical damping (near ``g |b|^2 / (2 omega) = 0.6``)
-while the second mode keeps its 0.04, so 0.3 is well inside what the structure supports
-with a moderate gain (``docs/controllers.md``).
+feedback raises it monotonically to critical damping (at ``g |b|^2 / (2 omega) = 0.8``, the
+loop staying stable up to 28 times the design gain) while the second mode keeps its 0.04,
+so 0.3 (``g |b|^2 / (2 omega) = 0.19``) is well inside what the structure supports with a
+moderate gain (``docs/controllers.md``).
 
 Reference for deflection-rate (strain-rate) feedback of flexible arms: Z.-H. Luo,
 "Direct strain feedback control of flexible robot arms: new theoretical and experimental
