@@ -58,6 +58,7 @@ track the shaped reference): :func:`flexarm.controllers.register_wrapper`.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -159,6 +160,13 @@ def ei_shaper(omega, zeta=0.0, tolerance=0.05) -> Shaper:
     V = in_interval("tolerance", tolerance, 0.0, 0.25, closed_high=True)
     if V == 0.0:
         raise ValueError("tolerance = 0 is out of range: must be in (0, 0.25] (0 is the ZVD shaper)")
+    A, tn = _ei_normalised(zeta, V)
+    return Shaper(A, np.asarray(tn) / omega)
+
+
+@functools.lru_cache(maxsize=1024)
+def _ei_normalised(zeta, V):
+    """EI amplitudes and times ``omega t`` (they depend on zeta and V only): cached, immutable."""
     c = math.sqrt(1.0 - zeta * zeta)
     r = math.acos(-(1.0 - V) / (1.0 + V)) / math.pi  # undamped zero-vibration frequencies r and 2 - r
     if zeta == 0.0:
@@ -187,7 +195,7 @@ def ei_shaper(omega, zeta=0.0, tolerance=0.05) -> Shaper:
             raise ValueError(f"no EI shaper for zeta = {zeta!r}, tolerance = {V!r}: its design equations have no "
                              f"solution with positive impulses (residual {np.max(np.abs(eqs(x))):.2g})")
         A, t2 = x[:3], x[3]
-    return Shaper(A / A.sum(), np.array([0.0, t2, 2.0 * math.pi / c]) / omega)
+    return tuple(A / A.sum()), (0.0, float(t2), 2.0 * math.pi / c)
 
 
 def design_shaper(kind, omega, zeta=0.0, tolerance=0.05) -> Shaper:
