@@ -531,7 +531,8 @@ for _name, _text in (("pd", "the paper's PD baseline (independent joint PD) + fa
     register(_name, (lambda nm: lambda arm, **p: from_paper(nm, arm, **p))(_name), parameters=_OVERRIDABLE,
              description=_text)
 
-#: Every built-in controller name (the paper's three first).  Names registered later by users are in
+#: The names registered when the registry is first filled: the paper's three.  The controllers flexarm adds
+#: after them (``pd-strain``, the shapers ``zv+NAME`` ...) and names registered by users are in
 #: :func:`controller_names`.
 CONTROLLER_NAMES = controller_names()
 
