@@ -351,6 +351,17 @@ _OVERRIDE_PARAMS = {
     "joint_rates": ("str", _choice(("measured", "observer"))),
     "feedforward": ("str", _choice(("rigid", "none"))),
     "integral": ("bool", _boolean),
+    # pd-strain and the input shapers "zv+NAME", "zvd+NAME", "ei+NAME" (docs/controllers.md)
+    "zeta": ("float", _band),
+    "strain_gain": ("float", _positive),
+    "strain_mode": ("int", _int_at_least(1)),
+    "shaper_frequency": ("float", _positive),
+    "shaper_damping": ("float", _damping),
+    "shaper_tolerance": ("float", _band),
+    "shaper_mode": ("int", _int_at_least(1)),
+    "shaper_configuration": ("str", _choice(("initial", "final", "mean", "scheduled"))),
+    "shaper_joints": ("str", _choice(("free", "locked"))),
+    "shaper_schedule_points": ("int", _int_at_least(4)),
 }
 
 
