@@ -23,7 +23,8 @@ import numpy as np
 
 __all__ = [
     "real", "positive", "nonnegative", "finite_nonzero", "in_interval", "integer_at_least", "integer_in", "choice", "per_joint",
-    "boolean", "physical", "is_number", "real_array", "describe", "finite_vector", "RANGES",
+    "boolean", "physical", "is_number", "real_array", "describe", "finite_vector", "RANGES", "ranged", "per_entry",
+    "angles", "instance", "path_like", "time_step", "optional_integer",
 ]
 
 #: Physical ranges ``(low, high, unit, what)`` of the model's fields (SI units).
@@ -45,6 +46,32 @@ RANGES = {
     "deflection_noise": (0.0, 10.0, "m", "a noise standard deviation of at most 10 m"),
     "torque_limit": (1e-6, 1e9, "N m", "from a micro-motor to beyond the largest joint drives"),
     "torque_rate_limit": (1e-6, 1e12, "N m/s", "from a micro-motor to beyond the fastest drives"),
+    # --- controllers (flexarm.controllers: from_paper, the built-in parts); wide enough for any arm in the
+    # model's ranges, narrow enough that no gain, power or product in the laws overflows float64
+    "bandwidth": (1e-6, 1e6, "rad/s", "a pole or observer bandwidth from 1e-6 rad/s to 1e6 rad/s, beyond any "
+                                      "sampled mechanical loop"),
+    "virtual_kp": (1e-12, 1e12, "1/s^2", "the square of a slow pole of 1e-6 .. 1e6 rad/s"),
+    "virtual_kd": (1e-9, 1e7, "1/s", "a damping gain 2 zeta omega for poles up to 1e6 rad/s"),
+    "torque_kp": (1e-12, 1e20, "N m/rad", "a joint stiffness gain from a micro-drive to a 1 km, 1000 t arm"),
+    "torque_kd": (1e-12, 1e20, "N m s/rad", "a joint damping gain from a micro-drive to a 1 km, 1000 t arm"),
+    "fal_alpha": (0.0, 1.0, "", "the exponent of fal: 1 is the linear PD, smaller is more nonlinear"),
+    "fal_delta": (1e-6, 1e3, "rad (rad/s for the rate)", "the width of fal's linear zone"),
+    "td_speed": (1e-6, 1e12, "units/s^2", "the acceleration bound r of Han's tracking differentiator"),
+    "td_filter": (1e-9, 1e3, "s", "the filter factor h0 of Han's tracking differentiator"),
+    "eso_b0": (1e-12, 1e12, "", "the magnitude of the ESO's input gain b0 (its sign may be negative)"),
+    "perturbation": (1e-8, 1e4, "s", "the perturbation parameter mu, the inverse of a flexible frequency of "
+                                     "1e-4 .. 1e8 rad/s"),
+    "lqr_Q": (0.0, 1e12, "", "a diagonal LQR state weight"),
+    "lqr_R": (1e-12, 1e12, "", "a diagonal LQR input weight"),
+    "angle": (-1e3, 1e3, "rad", "a joint angle within simulate's divergence bound of 1000 rad"),
+    "divergence_limit": (0.0, 1e6, "rad or m", "a bound on every coordinate of at most 1e6"),
+    "dt": (1e-9, 1e-2, "s", "an RK4 step from 1 ns to 10 ms, as the arm's modes need"),
+    "control_period": (1e-9, 1.0, "s", "a control period dt * control_every of at most 1 s"),
+    "difference_step": (1e-12, 1e-2, "", "a relative central-difference step"),
+    "speed": (1e-6, 1e4, "rad/s", "a maneuver speed (flexarm.trajectories.Maneuver)"),
+    "joint_speed": (1e-6, 1e6, "rad/s", "a joint drive's speed limit"),
+    "run_duration": (0.0, 1e6, "s", "a simulated time of at most 1e6 s (11.6 days)"),
+    "deflection_multiple": (0.0, 100.0, "link lengths", "a tip deflection of at most 100 link lengths"),
 }
 
 
@@ -102,7 +129,7 @@ def finite_nonzero(name: str, value) -> float:
     """``value`` as float; must be finite and != 0."""
     v = _as_float(name, value)
     if not (math.isfinite(v) and v != 0.0):
-        raise ValueError(f"{name} = {value!r} is out of range: must be finite and nonzero")
+        raise ValueError(f"{name} = {describe(value)} is out of range: must be finite and nonzero")
     return v
 
 
@@ -128,7 +155,8 @@ def physical(name: str, value, field: str | None = None, *, low_open: bool = Fal
     ok = math.isfinite(v) and (v > low if low_open else v >= low) and v <= high
     if not ok:
         lb = "(" if low_open else "["
-        raise ValueError(f"{name} = {describe(value)} is out of range: must be in {lb}{low:g}, {high:g}] {unit} "
+        unit = f" {unit}" if unit else ""
+        raise ValueError(f"{name} = {describe(value)} is out of range: must be in {lb}{low:g}, {high:g}]{unit} "
                          f"({what})")
     return v
 
@@ -245,7 +273,7 @@ def boolean(name: str, value) -> bool:
 def finite_vector(name: str, value, n: int) -> tuple[float, ...]:
     """``n`` finite real numbers (a sequence; strings and booleans refused), as a tuple of floats."""
     if isinstance(value, (str, bytes)) or np.isscalar(value):
-        raise ValueError(f"{name} must be a sequence of {n} finite real numbers, got {value!r}")
+        raise ValueError(f"{name} must be a sequence of {n} finite real numbers, got {describe(value)}")
     items = list(np.asarray(value, dtype=object).ravel()) if not isinstance(value, Sequence) else list(value)
     if len(items) != n:
         raise ValueError(f"{name} must have {n} entries (one per joint), got {len(items)}")
@@ -253,6 +281,95 @@ def finite_vector(name: str, value, n: int) -> tuple[float, ...]:
     for i, v in enumerate(items):
         f = _as_float(f"{name}[{i}]", v)
         if not math.isfinite(f):
-            raise ValueError(f"{name}[{i}] = {v!r} is out of range: must be a finite real number")
+            raise ValueError(f"{name}[{i}] = {describe(v)} is out of range: must be a finite real number")
         out.append(f)
     return tuple(out)
+
+
+def ranged(field: str, *, low_open: bool = False):
+    """A check ``check(name, value)`` of the physical range ``RANGES[field]`` (for :func:`per_joint`)."""
+
+    def check(name, value):
+        return physical(name, value, field, low_open=low_open)
+
+    return check
+
+
+def _items(name: str, value, what: str) -> list:
+    """The items of a list, tuple or 1-D array; anything else is refused naming ``name``."""
+    if isinstance(value, np.ndarray):
+        if value.ndim != 1:
+            raise ValueError(f"{name} must be {what}, got an array of shape {value.shape}")
+        return list(value)
+    if isinstance(value, (list, tuple)):
+        return list(value)
+    raise ValueError(f"{name} must be {what}, got {describe(value)} of type {type(value).__name__}")
+
+
+def per_entry(name: str, value, check, n: int | None = None, *, scalar: bool = True, what: str = "entries") -> tuple:
+    """A scalar (``scalar=True``: one entry) or a non-empty sequence, each entry checked by ``check``.
+
+    ``n``: the required number of entries (``None``: any number >= 1, the caller
+    broadcasts or checks it against the design arm); ``what`` names them in the message.  A scalar here is a number or a
+    string (so that ``check`` names it); ``None``, dicts, sets, nested lists and arrays of
+    more than one dimension are refused with a message naming ``name``.
+    """
+    if scalar and (isinstance(value, (str, bytes, bool, np.bool_)) or is_number(value)):
+        items = [value]
+        out = (check(name, value),)
+    else:
+        kind = f"a sequence of {n} {what}" if n is not None else "a number or a non-empty sequence of numbers"
+        items = _items(name, value, kind)
+        if not items:
+            raise ValueError(f"{name} must be {kind}, got an empty sequence")
+        if n is not None and len(items) != n:
+            raise ValueError(f"{name} must have {n} {what}, got {len(items)}")
+        out = tuple(check(f"{name}[{i}]", v) for i, v in enumerate(items))
+    if n is not None and len(items) != n:
+        raise ValueError(f"{name} must have {n} {what}, got {len(items)}")
+    return out
+
+
+def angles(name: str, value, n: int) -> tuple[float, ...]:
+    """``n`` joint angles (a sequence of real numbers, rad) within ``RANGES["angle"]``, as a tuple of floats."""
+    items = _items(name, value, f"a sequence of {n} joint angles (rad)")
+    if len(items) != n:
+        raise ValueError(f"{name} must have {n} entries (one angle per joint), got {len(items)}")
+    return tuple(physical(f"{name}[{i}]", v, "angle") for i, v in enumerate(items))
+
+
+def instance(name: str, value, cls, what: str):
+    """``value`` itself if it is an instance of ``cls``; else ``TypeError`` naming ``name`` and ``what`` it must be."""
+    if not isinstance(value, cls):
+        raise TypeError(f"{name} must be {what}, got {describe(value)} of type {type(value).__name__}")
+    return value
+
+
+def path_like(name: str, value) -> str:
+    """A file-system path (``str`` or ``os.PathLike``, not empty, no NUL byte) as ``str``."""
+    import os
+
+    if not isinstance(value, (str, os.PathLike)) or isinstance(value, bytes):
+        raise TypeError(f"{name} must be a path (str or os.PathLike), got {describe(value)} of type "
+                        f"{type(value).__name__}")
+    text = os.fspath(value)
+    if not isinstance(text, str) or not text or "\x00" in text:
+        raise ValueError(f"{name} = {describe(value)} is not a usable path")
+    return text
+
+
+def time_step(name: str, value, control_every=None) -> float:
+    """An integration step within ``RANGES["dt"]``; with ``control_every``, the control period must lie in
+    ``RANGES["control_period"]`` too."""
+    dt = physical(name, value, "dt")
+    if control_every is not None:
+        low, high, unit, what = RANGES["control_period"]
+        if not low <= dt * control_every <= high:
+            raise ValueError(f"control_every = {control_every} with {name} = {dt!r} s gives a control period of "
+                             f"{dt * control_every:.6g} s: must be in [{low:g}, {high:g}] {unit} ({what})")
+    return dt
+
+
+def optional_integer(name: str, value, minimum: int, maximum: int, why: str = ""):
+    """``None`` or an integer in ``[minimum, maximum]``."""
+    return None if value is None else integer_in(name, value, minimum, maximum, why)

@@ -28,7 +28,8 @@ import numpy as np
 import pandas as pd
 import scipy.optimize
 
-from .._validation import in_interval, integer_at_least, nonnegative, positive
+from .._validation import (angles, boolean, describe, in_interval, integer_in, per_entry, physical, positive, ranged,
+                           real_array, time_step)
 
 __all__ = ["PAPER_PAYLOAD_INCREASE", "PAPER_FINAL", "PAPER_SPEEDS", "SMALL_DEFLECTION", "theta2_grid",
            "linear_stability", "stability_summary", "rk4_resolution", "maneuver_envelope"]
@@ -45,18 +46,38 @@ SMALL_DEFLECTION = 0.05
 
 def theta2_grid(points: int) -> np.ndarray:
     """``points`` equally spaced values of ``theta_2`` over ``[0, 2 pi)`` (rad)."""
-    points = integer_at_least("points", points, 1)
+    points = integer_in("points", points, 1, 1_000_000)
     return np.linspace(0.0, 2.0 * math.pi, points, endpoint=False)
 
 
-def _controllers(arm, names):
+def _controllers(arm, names, build=True):
     from ..control.composite import CONTROLLER_NAMES, from_paper
 
+    if isinstance(names, str):
+        names = (names,)
+    elif names is not None and not isinstance(names, (list, tuple)):
+        raise ValueError(f"controllers must be a sequence of controller names ({', '.join(CONTROLLER_NAMES)}) or None, "
+                         f"got {describe(names)} of type {type(names).__name__}")
     names = CONTROLLER_NAMES if names is None else tuple(names)
+    if not names:
+        raise ValueError("controllers must name at least one controller, got an empty sequence")
     for name in names:
         if name not in CONTROLLER_NAMES:
-            raise ValueError(f"controllers: {name!r} is not allowed: must be one of {', '.join(CONTROLLER_NAMES)}")
-    return {name: from_paper(name, arm) for name in names}
+            raise ValueError(f"controllers: {describe(name)} is not allowed: must be one of {', '.join(CONTROLLER_NAMES)}")
+    return {name: from_paper(name, arm) for name in names} if build else names
+
+
+def _theta2(value, default):
+    """A non-empty 1-D grid of theta_2 values (rad), each within the angle range."""
+    if value is None:
+        return default
+    arr = real_array("theta2", value)
+    arr = np.atleast_1d(arr)
+    if arr.ndim != 1 or arr.size == 0:
+        raise ValueError(f"theta2 must be a non-empty 1-D sequence of angles (rad), got shape {arr.shape}")
+    for i, v in enumerate(arr):
+        physical(f"theta2[{i}]", v, "angle")
+    return arr
 
 
 def _check_arm(arm):
@@ -101,13 +122,16 @@ def linear_stability(arm, theta2=None, payload_increase: float = PAPER_PAYLOAD_I
     """
     from .linearization import joint_loop_margins, linearize_closed_loop
 
+    from .linearization import MAX_POINTS
+
     _check_arm(arm)
-    theta2 = theta2_grid(36) if theta2 is None else np.atleast_1d(np.asarray(theta2, dtype=float))
-    if not np.all(np.isfinite(theta2)) or theta2.ndim != 1:
-        raise ValueError("theta2 must be a 1-D sequence of finite angles (rad)")
-    payload_increase = nonnegative("payload_increase", payload_increase)
-    dt = positive("dt", dt)
-    points = integer_at_least("points", points, 100)
+    theta2 = _theta2(theta2, None)
+    payload_increase = physical("payload_increase", payload_increase)
+    dt = time_step("dt", dt)
+    margins = boolean("margins", margins)
+    points = integer_in("points", points, 100, MAX_POINTS)
+    _controllers(arm, controllers, build=False)
+    theta2 = theta2_grid(36) if theta2 is None else theta2
     ctrls = _controllers(arm, controllers)
     plants = [("nominal", arm)]
     if payload_increase > 0.0:
@@ -170,8 +194,9 @@ def rk4_resolution(arm, theta2=None, dt: float = 5e-4) -> dict:
     (rad/s))``; the last two over the grid only.
     """
     _check_arm(arm)
-    dt = positive("dt", dt)
-    theta2 = theta2_grid(72) if theta2 is None else np.atleast_1d(np.asarray(theta2, dtype=float))
+    dt = time_step("dt", dt)
+    theta2 = _theta2(theta2, None)
+    theta2 = theta2_grid(72) if theta2 is None else theta2
     n = arm.n_joints
 
     def freqs(t2, joints="free"):
@@ -227,24 +252,23 @@ def maneuver_envelope(arm, speeds=PAPER_SPEEDS, final=PAPER_FINAL, payload_incre
 
     _check_arm(arm)
     n = arm.n_joints
-    speeds = tuple(positive("speeds", w) for w in np.atleast_1d(speeds))
-    final = tuple(float(a) for a in np.atleast_1d(final))
-    if len(final) != n:
-        raise ValueError(f"final must have {n} entries (one per joint), got {len(final)}")
-    payload_increase = nonnegative("payload_increase", payload_increase)
+    speeds = per_entry("speeds", speeds, ranged("speed"))
+    final = angles("final", final, n)
+    payload_increase = physical("payload_increase", payload_increase)
     duration = positive("duration", duration)
-    dt = positive("dt", dt)
+    dt = time_step("dt", dt)
     deflection_limit = in_interval("deflection_limit", deflection_limit, 0.0, 1.0)
+    if deflection_limit == 0.0:
+        raise ValueError("deflection_limit = 0.0 is out of range: must be in (0, 1) (a fraction of the link length)")
 
-    def limits(name, values):
+    def limits(name, values, field):
         if values is None:
             return np.full(n, np.nan)
-        values = np.atleast_1d(np.asarray(values, dtype=float))
-        if values.shape != (n,) or not np.all(values > 0):
-            raise ValueError(f"{name} must have {n} entries (one per joint), each > 0, got {values.tolist()}")
-        return values
+        return np.array(per_entry(name, values, ranged(field), n, scalar=False, what="entries (one per joint)"))
 
-    tmax, wmax = limits("torque_limits", torque_limits), limits("speed_limits", speed_limits)
+    tmax = limits("torque_limits", torque_limits, "torque_limit")
+    wmax = limits("speed_limits", speed_limits, "joint_speed")
+    _controllers(arm, controllers, build=False)
     ctrls = _controllers(arm, controllers)
     plants = [("nominal", arm)]
     if payload_increase > 0.0:

@@ -43,7 +43,8 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 
-from .._validation import choice, in_interval, integer_at_least, positive
+from .._validation import angles, boolean, choice, describe, in_interval, integer_at_least, integer_in, physical, \
+    positive, time_step
 from ..control import LinearESO, eso_gains
 from ..model.timescale import quasi_static_deflection_gain
 
@@ -264,6 +265,36 @@ def _closed_loop_parts(controller, theta0, plant, sampled, dt, control_every):
     return Phi, B_tau, G_tau, T, labels
 
 
+#: Most frequency-grid points of the margins (:func:`joint_loop_margins`).
+MAX_POINTS = 1_000_000
+
+
+def _check_loop(controller, theta0, plant, sampled, dt, control_every, paper_only=False):
+    """The checked inputs of the linearisations, before any work: ``(controller, theta0, plant, sampled, dt,
+    control_every)``; a ``ValueError``/``TypeError`` names the first bad one."""
+    from ..control.composite import PaperController
+    from ..control.contract import Controller
+    from ..model.arm import FlexibleArm
+
+    cls, what = (PaperController, "one of the paper's schemes (flexarm.controllers.from_paper)") if paper_only else (
+        Controller, "a flexarm.controllers.Controller")
+    if not isinstance(controller, cls):
+        hint = "; other controllers: linearize_sampled or method='numerical'" if isinstance(controller, Controller) else ""
+        raise TypeError(f"controller must be {what}, got {describe(controller)} of type "
+                        f"{type(controller).__name__}{hint}")
+    if plant is not None and not isinstance(plant, FlexibleArm):
+        raise TypeError(f"plant must be a flexarm.FlexibleArm or None (the design model), got {describe(plant)} of "
+                        f"type {type(plant).__name__}")
+    n = controller.design_arm.n_joints
+    if plant is not None and plant.n_joints != n:
+        raise ValueError(f"plant must have the controller's {n} joints, got {plant.n_joints}")
+    theta0 = angles("theta0", theta0, n)
+    sampled = boolean("sampled", sampled)
+    control_every = integer_at_least("control_every", control_every, 1)
+    dt = time_step("dt", dt, control_every)
+    return controller, theta0, plant, sampled, dt, control_every
+
+
 def _method(controller, method, sampled):
     from ..control.composite import PaperController
 
@@ -272,7 +303,7 @@ def _method(controller, method, sampled):
         method = "analytic" if isinstance(controller, PaperController) else "numerical"
     if method == "analytic" and not isinstance(controller, PaperController):
         raise ValueError(f"method='analytic' linearises the paper's schemes only (flexarm.controllers.from_paper); "
-                         f"controller {getattr(controller, 'name', controller)!r} needs method='numerical'")
+                         f"controller {describe(getattr(controller, 'name', controller))} needs method='numerical'")
     if method == "numerical" and not sampled:
         raise ValueError("method='numerical' linearises the sampled-data loop (the parts are discrete-time): "
                          "pass sampled=True")
@@ -293,6 +324,8 @@ def linearize_closed_loop(controller, theta0, plant=None, sampled=False, dt=5e-4
         ``False``: continuous-time controller.  ``True``: the sampled-data loop
         of :func:`flexarm.simulate` (ZOH at ``dt * control_every``).
     """
+    controller, theta0, plant, sampled, dt, control_every = _check_loop(controller, theta0, plant, sampled, dt,
+                                                                        control_every, paper_only=True)
     _method(controller, "analytic", sampled)
     M, _, _, T, labels = _closed_loop_parts(controller, theta0, plant, sampled, dt, control_every)
     if not sampled:
@@ -474,7 +507,7 @@ def loop_margins(L, w_min, w_max=None, points=2000):
     if not isinstance(L, control.StateSpace) or L.ninputs != 1 or L.noutputs != 1:
         raise ValueError(f"L must be a SISO control.StateSpace, got {L!r}")
     w_min = positive("w_min", w_min)
-    points = integer_at_least("points", points, 100)
+    points = integer_in("points", points, 100, MAX_POINTS)
     T = L.dt if L.isdtime(strict=True) else None
     if T is not None:
         nyquist = np.pi / T
@@ -677,13 +710,10 @@ def joint_loop_margins(controller, theta0, plant=None, sampled=False, dt=5e-4, c
         ``closed_loop_stable`` is ``False`` if the intact loop is unstable: the
         margins are then still reported but are not stability margins.
     """
-    dt = positive("dt", dt)
-    control_every = integer_at_least("control_every", control_every, 1)
-    points = integer_at_least("points", points, 100)
-    theta0 = tuple(float(t) for t in np.atleast_1d(np.asarray(theta0, float)))
-    n = controller.design_arm.n_joints if plant is None else plant.n_joints
-    if len(theta0) != n:
-        raise ValueError(f"theta0 must have {n} entries (one per joint), got {len(theta0)}")
+    controller, theta0, plant, sampled, dt, control_every = _check_loop(controller, theta0, plant, sampled, dt,
+                                                                        control_every)
+    points = integer_in("points", points, 100, MAX_POINTS)
+    n = controller.design_arm.n_joints
     method = _method(controller, method, sampled)
     if method == "analytic":
         Acl, B_tau, G_tau, T, _ = _closed_loop_parts(controller, theta0, plant, sampled, dt, control_every)
@@ -774,16 +804,11 @@ def sampled_loop_numerically(controller, theta0, plant=None, dt=5e-4, control_ev
     from ..simulation import _reference as ref_loop
     from ..simulation.loop import prepare
 
-    if not isinstance(controller, Controller):
-        raise TypeError(f"controller must be a flexarm.controllers.Controller, got {type(controller).__name__}")
-    dt = positive("dt", dt)
-    control_every = integer_at_least("control_every", control_every, 1)
-    step = positive("step", step)
+    controller, theta0, plant, _, dt, control_every = _check_loop(controller, theta0, plant, True, dt, control_every)
+    step = physical("step", step, "difference_step")
     plant = controller.design_arm if plant is None else plant
     n, Np = plant.n_joints, plant.n_coordinates
-    theta0 = np.asarray(theta0, float).ravel()
-    if theta0.shape != (n,) or not np.all(np.isfinite(theta0)):
-        raise ValueError(f"theta0 must be {n} finite angles, got {theta0!r}")
+    theta0 = np.array(theta0, dtype=float)
     T = dt * control_every
     setup = prepare(controller.design_arm if plant is None else plant, controller, Step(final=theta0, initial=theta0),
                     duration=T, dt=dt, plant=plant, control_every=control_every)

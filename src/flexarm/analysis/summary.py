@@ -23,6 +23,10 @@ def analyze_arm(arm, resolution: int | None = None) -> dict:
     configuration and at the straight configuration), ``fast_subsystem``
     (controllability at the mu configuration).
     """
+    from .._validation import instance
+    from ..model.arm import FlexibleArm
+
+    instance("arm", arm, FlexibleArm, "a flexarm.FlexibleArm")
     pp = perturbation_parameter(arm, resolution=resolution)
     straight = np.zeros(arm.n_joints)
     fast = fast_subsystem(arm, pp.theta, pp.mu)
@@ -127,10 +131,14 @@ def analyze_controller(controller, theta=None, dt: float = 5e-4) -> dict:
     actuator of joint ``i``, all others closed; ``margins_meaningful`` is
     ``False`` when the intact loop is unstable).
     """
+    from .._validation import angles, instance, time_step
     from ..control import eso_gains
-    from ..control.composite import PaperController
+    from ..control.composite import Controller, PaperController
     from .linearization import joint_loop_margins, linearize_closed_loop
 
+    instance("controller", controller, Controller, "a flexarm.controllers.Controller")
+    theta = None if theta is None else angles("theta", theta, controller.design_arm.n_joints)
+    dt = time_step("dt", dt)
     if not isinstance(controller, PaperController):
         return _analyze_contract_controller(controller, theta, dt)
     arm = controller.design_arm

@@ -45,13 +45,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
-from .._validation import boolean, choice, finite_vector, integer_at_least, nonnegative, positive
-from .._validation import per_joint as _per_joint
+from .._validation import (angles, boolean, choice, describe, integer_at_least, integer_in, per_entry,
+                           physical, ranged)
 from .contract import (BUS_FIELDS, ROLES, Bus, Controller, Decoupling, Estimator, FastLaw, NoDecoupling, NoFastLaw,
                        NoPrefilter, Part, Prefilter, RunContext, SlowLaw, SlowPathWarning)
 from .feedback import PAPER_NPD_PARAMETERS, pd_gains_from_poles
-from .parts import (ADRCFeedback, DeflectionRateTD, ExtendedStateObserver, JointPD, LQRFastLaw, MassDecoupling,
-                    TDPrefilter)
+from .parts import (MAX_EXTENDED_STATES, ADRCFeedback, DeflectionRateTD, ExtendedStateObserver, JointPD, LQRFastLaw,
+                    MassDecoupling, TDPrefilter)
 from .tracking_differentiator import PAPER_TD_PARAMETERS
 from ..model.timescale import fast_subsystem, inverse_mass_blocks, perturbation_parameter
 
@@ -87,11 +87,48 @@ def lqr_gain(A, B, Q, R) -> np.ndarray:
     return np.linalg.solve(R, B.T @ P)
 
 
-def _alpha(name, value):
-    v = positive(name, value)
-    if v > 1.0:
-        raise ValueError(f"{name} = {value!r} is out of range: must be in (0, 1]")
+_alpha = ranged("fal_alpha", low_open=True)
+
+#: Largest gain schedule (``lqr_schedule``): one LQR design per 0.1 degree of theta_2.
+MAX_SCHEDULE_POINTS = 3600
+
+
+def _per_joint(name, value, n, check, what="entries (one per joint)", scalar=True):
+    """A number (broadcast to all ``n`` joints, if ``scalar``) or a sequence of ``n`` entries, each checked."""
+    if scalar and not isinstance(value, (list, tuple, np.ndarray)):
+        return tuple(check(name, value) for _ in range(n))
+    if isinstance(value, np.ndarray) and value.ndim == 0 and scalar:
+        return tuple(check(name, value) for _ in range(n))
+    return per_entry(name, value, check, n, scalar=False, what=what)
+
+
+def check_resolution(name, value, n_joints):
+    """Grid points per joint of the perturbation-parameter search (:func:`perturbation_parameter`)."""
+    from ..model.timescale import MAX_GRID_POINTS
+
+    v = integer_at_least(name, value, 2)
+    points = v ** max(n_joints - 1, 1)
+    if points > MAX_GRID_POINTS:
+        raise ValueError(f"{name} = {describe(value)} is out of range: {v} points per joint give {points:.3g} grid "
+                         f"points on a {n_joints}-joint arm, more than {MAX_GRID_POINTS:,}")
     return v
+
+
+def _fast_lqr(where, fs, Q, R, mu, theta):
+    """The LQR gain of the fast subsystem, or a ``ValueError`` naming the settings if it has no stabilising one."""
+    try:
+        with np.errstate(all="ignore"):
+            K = lqr_gain(fs.A, fs.B, Q, R)
+        ok = np.all(np.isfinite(K)) and np.max(np.linalg.eigvals(fs.A - fs.B @ K).real) < 0.0
+    except (np.linalg.LinAlgError, ValueError):
+        ok = False
+    if not ok:
+        raise ValueError(
+            f"{where}the fast-subsystem LQR (section 3.2) has no accurate stabilising solution for mu = {mu:.6g} s, "
+            f"lqr_theta = {describe(tuple(float(t) for t in theta))}, lqr_Q = {describe(tuple(map(float, np.diag(Q))))}, "
+            f"lqr_R = {describe(tuple(map(float, np.diag(R))))}: keep mu near the arm's perturbation parameter "
+            f"(flexarm.perturbation_parameter) and the weights within a few decades of each other")
+    return K
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -271,6 +308,17 @@ def from_paper(name: str, arm, **overrides) -> CompositeController:
         (configuration of the PD baseline's inertia, default zeros) and
         ``mu_resolution`` (grid for mu, default 73).
 
+    Raises
+    ------
+    ValueError, TypeError
+        Before any design work, for any override that is not of its type (a number is
+        never a string, a boolean never ``"no"`` or ``0``), not of the arm's size (per-joint
+        tuples, ``2 sum m_i`` LQR state weights) or outside its range
+        (``flexarm._validation.RANGES``: bandwidths and poles 1e-6 .. 1e6 rad/s, ``mu``
+        1e-8 .. 1e4 s, angles within 1000 rad, ...; ``docs/reliability.md``); and when the
+        fast-subsystem Riccati equation has no accurate stabilising solution for the
+        given ``mu``, weights and configuration (the message names them).
+
     Examples
     --------
     >>> ctrl = from_paper("adrc-npd", flexarm.cases.liu2018(), eso_omega0=30.0)  # doctest: +SKIP
@@ -279,18 +327,19 @@ def from_paper(name: str, arm, **overrides) -> CompositeController:
     from ..model.arm import FlexibleArm
 
     if not isinstance(arm, FlexibleArm):
-        raise TypeError(f"arm must be a flexarm.FlexibleArm, got {type(arm).__name__}")
+        raise TypeError(f"arm must be a flexarm.FlexibleArm, got {describe(arm)} of type {type(arm).__name__}")
     unknown = set(overrides) - _OVERRIDABLE
     if unknown:
         raise ValueError(f"unknown controller parameter(s) {sorted(unknown)}: allowed are {sorted(_OVERRIDABLE)}")
     n = arm.n_joints
     o = dict(overrides)
 
+    # every override is checked here, before the (costly) perturbation parameter and LQR design
     poles = o.pop("poles", 2.5)
-    pk = _per_joint("poles", poles, n, positive)
+    pk = _per_joint("poles", poles, n, ranged("bandwidth"))
     gains = [pd_gains_from_poles(p) for p in pk]
-    kp = _per_joint("kp", o.pop("kp", [g[0] for g in gains]), n, positive)
-    kd = _per_joint("kd", o.pop("kd", [g[1] for g in gains]), n, positive)
+    kp = _per_joint("kp", o.pop("kp", [g[0] for g in gains]), n, ranged("virtual_kp"))
+    kd = _per_joint("kd", o.pop("kd", [g[1] for g in gains]), n, ranged("virtual_kd"))
 
     npd = PAPER_NPD_PARAMETERS
     tdp = PAPER_TD_PARAMETERS
@@ -300,57 +349,65 @@ def from_paper(name: str, arm, **overrides) -> CompositeController:
         return tuple(_lookup(table, key, min(i + 1, 2)) for i in range(n))
 
     alpha_p = _per_joint("alpha_p", o.pop("alpha_p", paper_joint(npd, "alpha_p")), n, _alpha)
-    delta_p = _per_joint("delta_p", o.pop("delta_p", paper_joint(npd, "delta_p")), n, positive)
+    delta_p = _per_joint("delta_p", o.pop("delta_p", paper_joint(npd, "delta_p")), n, ranged("fal_delta"))
     alpha_d = _per_joint("alpha_d", o.pop("alpha_d", paper_joint(npd, "alpha_d")), n, _alpha)
-    delta_d = _per_joint("delta_d", o.pop("delta_d", paper_joint(npd, "delta_d")), n, positive)
-    td_r1 = _per_joint("td_r1", o.pop("td_r1", paper_joint(tdp, "r1")), n, positive)
-    td_h10 = _per_joint("td_h10", o.pop("td_h10", paper_joint(tdp, "h10")), n, positive)
-    td_r2 = _per_joint("td_r2", o.pop("td_r2", paper_joint(tdp, "r2")), n, positive)
-    td_h20 = _per_joint("td_h20", o.pop("td_h20", paper_joint(tdp, "h20")), n, positive)
-    eso_omega0 = _per_joint("eso_omega0", o.pop("eso_omega0", 20.0), n, positive)
-    eso_ext = integer_at_least("eso_extended_states", o.pop("eso_extended_states", 1), 1)
+    delta_d = _per_joint("delta_d", o.pop("delta_d", paper_joint(npd, "delta_d")), n, ranged("fal_delta"))
+    td_r1 = _per_joint("td_r1", o.pop("td_r1", paper_joint(tdp, "r1")), n, ranged("td_speed"))
+    td_h10 = _per_joint("td_h10", o.pop("td_h10", paper_joint(tdp, "h10")), n, ranged("td_filter"))
+    td_r2 = _per_joint("td_r2", o.pop("td_r2", paper_joint(tdp, "r2")), n, ranged("td_speed"))
+    td_h20 = _per_joint("td_h20", o.pop("td_h20", paper_joint(tdp, "h20")), n, ranged("td_filter"))
+    eso_omega0 = _per_joint("eso_omega0", o.pop("eso_omega0", 20.0), n, ranged("bandwidth"))
+    eso_ext = integer_in("eso_extended_states", o.pop("eso_extended_states", 1), 1, MAX_EXTENDED_STATES,
+                         "an observer of at most 12 states per joint; higher orders cannot be placed accurately")
     eso_disc = choice("eso_discretization", o.pop("eso_discretization", "zoh"), ("zoh", "euler"))
-
-    theta0 = np.array(finite_vector("initial_theta", o.pop("initial_theta", np.zeros(n)), n))
-    Mdiag = np.diag(inverse_mass_blocks(arm, theta0).M_tt)
-    torque_kp = _per_joint("torque_kp", o.pop("torque_kp", tuple(np.array(kp) * Mdiag)), n, positive)
-    torque_kd = _per_joint("torque_kd", o.pop("torque_kd", tuple(np.array(kd) * Mdiag)), n, positive)
-
+    theta0 = np.array(angles("initial_theta", o.pop("initial_theta", (0.0,) * n), n))
+    user_torque_kp, user_torque_kd = o.pop("torque_kp", None), o.pop("torque_kd", None)
+    if user_torque_kp is not None:
+        user_torque_kp = _per_joint("torque_kp", user_torque_kp, n, ranged("torque_kp"))
+    if user_torque_kd is not None:
+        user_torque_kd = _per_joint("torque_kd", user_torque_kd, n, ranged("torque_kd"))
     fast = boolean("fast", o.pop("fast", True))
     blc = boolean("boundary_layer_correction", o.pop("boundary_layer_correction", True))
     Qd, Rd = default_lqr_weights(arm)
-    lqr_Q = o.pop("lqr_Q", Qd)
-    lqr_R = o.pop("lqr_R", Rd)
-    if np.isscalar(lqr_Q) or len(lqr_Q) != 2 * arm.n_modes:
-        raise ValueError(f"lqr_Q must have {2 * arm.n_modes} diagonal entries (2 x modal coordinates), got {lqr_Q!r}")
-    if np.isscalar(lqr_R) or len(lqr_R) != n:
-        raise ValueError(f"lqr_R must have {n} diagonal entries (one per joint), got {lqr_R!r}")
-    lqr_Q = tuple(nonnegative(f"lqr_Q[{i}]", v) for i, v in enumerate(lqr_Q))
-    lqr_R = tuple(positive(f"lqr_R[{i}]", v) for i, v in enumerate(lqr_R))
+    nz = 2 * arm.n_modes
+    lqr_Q = _per_joint("lqr_Q", o.pop("lqr_Q", Qd), nz, ranged("lqr_Q"), what="diagonal entries (2 x modal coordinates)",
+                       scalar=False)
+    lqr_R = _per_joint("lqr_R", o.pop("lqr_R", Rd), n, ranged("lqr_R"), what="diagonal entries (one per joint)",
+                       scalar=False)
     mu = o.pop("mu", None)
+    mu = None if mu is None else physical("mu", mu, "perturbation")
     lqr_theta = o.pop("lqr_theta", None)
+    lqr_theta = None if lqr_theta is None else angles("lqr_theta", lqr_theta, n)
     resolution = o.pop("mu_resolution", None)
-    if mu is None or lqr_theta is None:
-        pp = perturbation_parameter(arm, resolution=resolution)
-        mu = pp.mu if mu is None else mu
-        lqr_theta = pp.theta if lqr_theta is None else lqr_theta
-    mu = positive("mu", mu)
-    lqr_theta = finite_vector("lqr_theta", lqr_theta, n)
-    fs = fast_subsystem(arm, lqr_theta, mu)
-    K_f = lqr_gain(fs.A, fs.B, np.diag(lqr_Q), np.diag(lqr_R))
+    resolution = None if resolution is None else check_resolution("mu_resolution", resolution, n)
     rate_source = choice("rate_source", o.pop("rate_source", "td"), ("td", "true"))
-    rate_td_r = positive("rate_td_r", o.pop("rate_td_r", 1.0e6))
+    rate_td_r = physical("rate_td_r", o.pop("rate_td_r", 1.0e6), "td_speed")
     h0 = o.pop("rate_td_h0", None)
-    rate_td_h0 = None if h0 is None else positive("rate_td_h0", h0)
+    rate_td_h0 = None if h0 is None else physical("rate_td_h0", h0, "td_filter")
     eso_input = choice("eso_input", o.pop("eso_input", "applied"), ("applied", "commanded"))
     schedule = o.pop("lqr_schedule", None)
-    if schedule is None:
-        K_sched = K_f[None, :, :].copy()
-    else:
-        schedule = integer_at_least("lqr_schedule", schedule, 2)
+    if schedule is not None:
+        schedule = integer_in("lqr_schedule", schedule, 2, MAX_SCHEDULE_POINTS,
+                              "gain points over theta_2 in [0, 2 pi), at most one per 0.1 degree")
         if n != 2:
             raise ValueError(f"lqr_schedule is available for two-link arms (the fast subsystem then depends on "
                              f"theta_2 only), got an arm with {n} joints; use lqr_schedule=None")
+
+    # the design: PD torque gains at the initial configuration, mu, the fast LQR
+    Mdiag = np.diag(inverse_mass_blocks(arm, theta0).M_tt)
+    torque_kp = user_torque_kp if user_torque_kp is not None else _per_joint(
+        "torque_kp (kp M_ii at initial_theta)", tuple(np.array(kp) * Mdiag), n, ranged("torque_kp"))
+    torque_kd = user_torque_kd if user_torque_kd is not None else _per_joint(
+        "torque_kd (kd M_ii at initial_theta)", tuple(np.array(kd) * Mdiag), n, ranged("torque_kd"))
+    if mu is None or lqr_theta is None:
+        pp = perturbation_parameter(arm, resolution=resolution)
+        mu = physical("mu (the arm's perturbation parameter)", pp.mu, "perturbation") if mu is None else mu
+        lqr_theta = tuple(float(t) for t in pp.theta) if lqr_theta is None else lqr_theta
+    fs = fast_subsystem(arm, lqr_theta, mu)
+    K_f = _fast_lqr("", fs, np.diag(lqr_Q), np.diag(lqr_R), mu, lqr_theta)
+    if schedule is None:
+        K_sched = K_f[None, :, :].copy()
+    else:
         K_sched = scheduled_lqr_gains(arm, mu, schedule, np.diag(lqr_Q), np.diag(lqr_R))
     return PaperController(
         name=name, design_arm=arm, slow_kind="pd" if name == "pd" else "adrc",
@@ -374,7 +431,7 @@ def scheduled_lqr_gains(arm, mu, count, Q, R) -> np.ndarray:
     for g in range(count):
         th = np.array([0.0, 2.0 * np.pi * g / count])
         fs = fast_subsystem(arm, th, mu)
-        out.append(lqr_gain(fs.A, fs.B, Q, R))
+        out.append(_fast_lqr(f"lqr_schedule = {count}: at theta_2 = {th[1]:.4g} rad ", fs, Q, R, mu, th))
     return np.ascontiguousarray(np.array(out))
 
 
@@ -456,7 +513,12 @@ def build(name: str, arm, **params) -> Controller:
     :func:`controller_names` lists every name.  Unknown parameters raise ``ValueError``
     naming them and the allowed ones.
     """
+    from ..model.arm import FlexibleArm
+
     choice("controller", name, controller_names())
+    if not isinstance(arm, FlexibleArm):
+        raise TypeError(f"arm must be a flexarm.FlexibleArm (the design model), got {describe(arm)} of type "
+                        f"{type(arm).__name__}")
     entry = _REGISTRY[name]
     if entry.parameters is not None:
         unknown = set(params) - entry.parameters

@@ -28,12 +28,13 @@ here (plain NumPy, written from the equations and the reference blocks of
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._validation import boolean, choice, integer_at_least, positive
-from .._validation import per_joint as _per_joint
+from .._validation import RANGES, boolean, choice, describe, integer_in, is_number, per_entry, physical, ranged, \
+    real_array
 from . import _kernels as ck
 from . import _reference as cref
 from .contract import Decoupling, Estimator, FastLaw, Prefilter, SlowLaw
@@ -42,14 +43,15 @@ __all__ = ["TDPrefilter", "ExtendedStateObserver", "DeflectionRateTD", "ADRCFeed
            "MassDecoupling", "LQRFastLaw"]
 
 
+#: Largest number of extended states of the ESO (an observer of 2 + 10 states per joint): the ZOH pole
+#: placement of higher orders is numerically meaningless at the bandwidths of RANGES["bandwidth"].
+MAX_EXTENDED_STATES = 10
+
+
 def _tuple(name, value, check):
-    """A per-joint tuple (length checked against the design arm by :meth:`check`)."""
-    if np.isscalar(value):
-        return (check(name, value),)
-    items = list(value)
-    if not items:
-        raise ValueError(f"{name} must have one entry per joint, got an empty sequence")
-    return tuple(check(f"{name}[{i}]", v) for i, v in enumerate(items))
+    """A per-joint tuple: a number (all joints) or a non-empty sequence (length checked against the design arm by
+    :meth:`check`); every entry checked by ``check(name, value)``."""
+    return per_entry(name, value, check)
 
 
 def _broadcast(name, values, n):
@@ -61,17 +63,18 @@ def _broadcast(name, values, n):
 
 
 def _nonzero(name, value):
-    if isinstance(value, (bool, str)):
-        raise ValueError(f"{name} must be a finite, non-zero real number, got {value!r}")
-    positive(name, abs(float(value)) if np.isscalar(value) else value)
-    return float(value)
-
-
-def _alpha(name, value):
-    v = positive(name, value)
-    if v > 1.0:
-        raise ValueError(f"{name} = {value!r} is out of range: must be in (0, 1]")
+    """The ESO's input gain: a real number whose magnitude lies in ``RANGES["eso_b0"]`` (either sign)."""
+    if not is_number(value):
+        physical(name, value, "eso_b0")  # raises, naming the type
+    v = float(value)
+    low, high, _, what = RANGES["eso_b0"]
+    if not (math.isfinite(v) and low <= abs(v) <= high):
+        raise ValueError(f"{name} = {describe(value)} is out of range: its magnitude must be in [{low:g}, {high:g}] "
+                         f"({what})")
     return v
+
+
+_alpha = ranged("fal_alpha", low_open=True)
 
 
 # --------------------------------------------------------------------------------------------- prefilter
@@ -104,8 +107,8 @@ class TDPrefilter(Prefilter):
     state_arrays = ("state",)
 
     def __post_init__(self):
-        for name in ("r1", "h10", "r2", "h20"):
-            object.__setattr__(self, name, _tuple(name, getattr(self, name), positive))
+        for name, rng in (("r1", "td_speed"), ("h10", "td_filter"), ("r2", "td_speed"), ("h20", "td_filter")):
+            object.__setattr__(self, name, _tuple(name, getattr(self, name), ranged(rng)))
 
     def check(self, arm):
         for name in ("r1", "h10", "r2", "h20"):
@@ -154,8 +157,10 @@ class ExtendedStateObserver(Estimator):
     is_eso = True
 
     def __post_init__(self):
-        object.__setattr__(self, "omega0", _tuple("omega0", self.omega0, positive))
-        object.__setattr__(self, "extended_states", integer_at_least("extended_states", self.extended_states, 1))
+        object.__setattr__(self, "omega0", _tuple("omega0", self.omega0, ranged("bandwidth")))
+        object.__setattr__(self, "extended_states", integer_in(
+            "extended_states", self.extended_states, 1, MAX_EXTENDED_STATES,
+            "an observer of at most 12 states per joint; higher orders cannot be placed accurately"))
         choice("discretization", self.discretization, ("zoh", "euler"))
 
         object.__setattr__(self, "b0", _tuple("b0", self.b0, _nonzero))
@@ -219,9 +224,9 @@ class DeflectionRateTD(Estimator):
     state_arrays = ("state",)
 
     def __post_init__(self):
-        object.__setattr__(self, "r", positive("r", self.r))
+        object.__setattr__(self, "r", physical("r", self.r, "td_speed"))
         if self.h0 is not None:
-            object.__setattr__(self, "h0", positive("h0", self.h0))
+            object.__setattr__(self, "h0", physical("h0", self.h0, "td_filter"))
 
     def filter_factor(self, period) -> float:
         return float(period if self.h0 is None else self.h0)
@@ -264,8 +269,8 @@ class ADRCFeedback(SlowLaw):
 
     def __post_init__(self):
         choice("law", self.law, ("pd", "npd"))
-        for name, check in (("kp", positive), ("kd", positive), ("alpha_p", _alpha), ("delta_p", positive),
-                            ("alpha_d", _alpha), ("delta_d", positive)):
+        for name, check in (("kp", ranged("virtual_kp")), ("kd", ranged("virtual_kd")), ("alpha_p", _alpha),
+                            ("delta_p", ranged("fal_delta")), ("alpha_d", _alpha), ("delta_d", ranged("fal_delta"))):
             object.__setattr__(self, name, _tuple(name, getattr(self, name), check))
 
     def check(self, arm):
@@ -307,8 +312,8 @@ class JointPD(SlowLaw):
     python_step = staticmethod(_joint_pd_py)
 
     def __post_init__(self):
-        object.__setattr__(self, "kp", _tuple("kp", self.kp, positive))
-        object.__setattr__(self, "kd", _tuple("kd", self.kd, positive))
+        object.__setattr__(self, "kp", _tuple("kp", self.kp, ranged("torque_kp")))
+        object.__setattr__(self, "kd", _tuple("kd", self.kd, ranged("torque_kd")))
 
     def check(self, arm):
         _broadcast("kp", self.kp, arm.n_joints)
@@ -403,14 +408,15 @@ class LQRFastLaw(FastLaw):
     failure = "the design-model mass matrix lost positive definiteness"
 
     def __post_init__(self):
-        K = np.array(self.gains, dtype=float)
+        K = real_array("gains", self.gains)
         if K.ndim == 2:
             K = K[None]
-        if K.ndim != 3 or K.shape[0] < 1 or not np.all(np.isfinite(K)):
-            raise ValueError(f"gains must be a finite (n, 2 nq) or (G, n, 2 nq) array, got shape {np.shape(self.gains)}")
+        if K.ndim != 3 or K.shape[0] < 1 or K.size == 0 or not np.all(np.isfinite(K)):
+            raise ValueError(f"gains must be a finite (n, 2 nq) or (G, n, 2 nq) array, got shape {K.shape}"
+                             + ("" if K.size == 0 or np.all(np.isfinite(K)) else " with non-finite entries"))
         K.flags.writeable = False
         object.__setattr__(self, "gains", K)
-        object.__setattr__(self, "mu", positive("mu", self.mu))
+        object.__setattr__(self, "mu", physical("mu", self.mu, "perturbation"))
         object.__setattr__(self, "boundary_layer_correction",
                            boolean("boundary_layer_correction", self.boundary_layer_correction))
 

@@ -94,6 +94,10 @@ def _lowest_free_frequency(arm, theta) -> float:
     return float(arm.natural_frequencies(theta, joints="free")[0])
 
 
+#: Largest grid of :func:`perturbation_parameter` (``resolution ** (n - 1)`` points, ~0.5 ms each: under a minute).
+MAX_GRID_POINTS = 100_000
+
+
 def perturbation_parameter(arm, ranges=None, resolution: int | None = None, refine: bool = True) -> PerturbationParameter:
     """Perturbation parameter ``mu`` of Eq. (2) over an operating range.
 
@@ -108,7 +112,8 @@ def perturbation_parameter(arm, ranges=None, resolution: int | None = None, refi
         Operating range of every joint (rad); default ``[0, 2 pi]`` each (section 4.1).
     resolution : int, optional
         Grid points per joint (>= 2).  Default: 73 (5 degree steps) for up to
-        three joints, fewer for larger arms so the grid stays under ~20,000 points.
+        three joints, fewer for larger arms so the grid stays under ~20,000 points;
+        at most :data:`MAX_GRID_POINTS` grid points in all.
     refine : bool
         Refine the grid minimum with a bounded local search (L-BFGS-B); the
         result is then never above the grid minimum.
@@ -132,6 +137,9 @@ def perturbation_parameter(arm, ranges=None, resolution: int | None = None, refi
     if resolution is None:
         resolution = 73 if n <= 3 else max(2, int(20000 ** (1.0 / (n - 1))))
     resolution = integer_at_least("resolution", resolution, 2)
+    if resolution ** max(n - 1, 1) > MAX_GRID_POINTS:
+        raise ValueError(f"resolution = {resolution} is out of range: it gives {resolution ** max(n - 1, 1):.3g} grid "
+                         f"points on a {n}-joint arm, more than {MAX_GRID_POINTS:,} (about 0.5 ms each)")
     axes = [np.array([ranges[0][0]])] + [np.linspace(lo, hi, resolution) for lo, hi in ranges[1:]]
     grid = np.array(list(itertools.product(*axes)), dtype=float)
     omega = np.array([_lowest_free_frequency(arm, th) for th in grid])

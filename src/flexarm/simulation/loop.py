@@ -24,7 +24,7 @@ from numba import njit
 
 from ..model import _kernels as _dk
 from . import _kernels as _sk
-from .._validation import integer_at_least, positive
+from .._validation import describe, integer_at_least, physical, positive, real_array
 from .actuation import Actuators
 from .sensing import Sensors
 from .results import SimulationResult
@@ -162,7 +162,7 @@ def check_run_settings(duration: float, dt: float, n_steps: int, control_every: 
     if memory_budget is None:
         budget = MEMORY_BUDGET
     elif not is_number(memory_budget) or not (float(memory_budget) > 0 and np.isfinite(float(memory_budget))):
-        raise ValueError(f"memory_budget = {memory_budget!r} is out of range: must be a finite number of bytes > 0")
+        raise ValueError(f"memory_budget = {describe(memory_budget)} is out of range: must be a finite number of bytes > 0")
     else:
         budget = float(memory_budget)
     if control_every > n_steps:
@@ -218,10 +218,11 @@ def prepare(arm, controller, trajectory, duration, dt=5e-4, plant=None, control_
     from ..model.arm import FlexibleArm
 
     if not isinstance(arm, FlexibleArm):
-        raise TypeError(f"arm must be a flexarm.FlexibleArm, got {type(arm).__name__}")
+        raise TypeError(f"arm must be a flexarm.FlexibleArm, got {describe(arm)} of type {type(arm).__name__}"
+                        + (": build it, e.g. flexarm.cases.liu2018()" if isinstance(arm, str) else ""))
     if plant is not None and not isinstance(plant, FlexibleArm):
         raise TypeError(f"plant must be a flexarm.FlexibleArm or None (the arm itself), got {type(plant).__name__} "
-                        f"{plant!r}" + (": build it, e.g. flexarm.cases.liu2018()" if isinstance(plant, str) else ""))
+                        f"{describe(plant)}" + (": build it, e.g. flexarm.cases.liu2018()" if isinstance(plant, str) else ""))
     sensors = Sensors() if sensors is None else sensors
     actuators = Actuators() if actuators is None else actuators
     if not isinstance(sensors, Sensors):
@@ -230,7 +231,8 @@ def prepare(arm, controller, trajectory, duration, dt=5e-4, plant=None, control_
         raise ValueError(f"actuators must be a flexarm.simulation.actuation.Actuators, got {type(actuators).__name__}")
     if not isinstance(controller, Controller):
         raise ValueError(f"controller must be a flexarm.controllers.Controller (from_paper, build or composed from "
-                         f"parts), got {type(controller).__name__}")
+                         f"parts), got {describe(controller)} of type {type(controller).__name__}"
+                         + (": build it, e.g. flexarm.controllers.build(name, arm)" if isinstance(controller, str) else ""))
     if not isinstance(trajectory, Trajectory):
         raise ValueError(f"trajectory must be a flexarm.trajectories.Trajectory, got {type(trajectory).__name__}")
     plant = arm if plant is None else plant
@@ -255,15 +257,30 @@ def prepare(arm, controller, trajectory, duration, dt=5e-4, plant=None, control_
     # the run's size, before anything large is built (the parts' recorded signals are counted below)
     check_run_settings(duration, dt, n_steps, control_every, save_every, sensors.delay, run_memory_bytes(
         n_steps, control_every, save_every, n, Np, design.n_modes, 0, noise=noisy), memory_budget)
+    tau_max, tau_rate = actuators.arrays(n)  # per-joint limits: one per joint
+    if divergence_limit is None:
+        lengths = np.array([link.length for link in plant.links])
+        limits = np.concatenate([np.full(n, 1.0e3), np.repeat(lengths, plant.modes)])
+    else:
+        limits = np.full(Np, physical("divergence_limit", divergence_limit, "divergence_limit", low_open=True))
     if x0 is None:
         x = plant.configuration(trajectory.initial)
     else:
-        x = np.array(x0, dtype=float)
+        x = real_array("x0", x0)
         if x.shape != (Np,) or not np.all(np.isfinite(x)):
-            raise ValueError(f"x0 must be {Np} finite numbers (shape ({Np},)), got shape {x.shape}")
-    xd = np.zeros(Np) if xd0 is None else np.array(xd0, dtype=float)
+            raise ValueError(f"x0 must be {Np} finite numbers (shape ({Np},): the plant's angles and modal "
+                             f"coordinates), got shape {x.shape}" + ("" if x.shape != (Np,) else " with non-finite entries"))
+    xd = np.zeros(Np) if xd0 is None else real_array("xd0", xd0)
     if xd.shape != (Np,) or not np.all(np.isfinite(xd)):
-        raise ValueError(f"xd0 must be {Np} finite numbers (shape ({Np},)), got shape {xd.shape}")
+        raise ValueError(f"xd0 must be {Np} finite numbers (shape ({Np},)), got shape {xd.shape}"
+                         + ("" if xd.shape != (Np,) else " with non-finite entries"))
+    outside = np.flatnonzero(np.abs(x) > limits)
+    if outside.size:
+        i = int(outside[0])
+        label = plant.coordinate_labels()[i]
+        raise ValueError(f"x0[{i}] ({label}) = {x[i]:.6g} is beyond the divergence bound {limits[i]:.6g} "
+                         f"(divergence_limit; default 1000 rad on angles, one link length on modal coordinates): "
+                         f"the run would stop at its first step")
     # reference at the control instants: (instants, n, [angle, rate, acceleration])
     n_ctrl = n_steps // control_every + 1
     ref = np.ascontiguousarray(np.stack(trajectory.evaluate(np.arange(n_ctrl) * Tc), axis=-1))
@@ -281,12 +298,6 @@ def prepare(arm, controller, trajectory, duration, dt=5e-4, plant=None, control_
     ipar = np.array([n_steps, control_every, save_every, int(act_on), int(aware), sensors.delay,
                      int(controller.needs_design_model)], dtype=np.int64)
     noise_theta, noise_q = sensors.noise(n_ctrl, n, nqd)
-    tau_max, tau_rate = actuators.arrays(n)
-    if divergence_limit is None:
-        lengths = np.array([link.length for link in plant.links])
-        limits = np.concatenate([np.full(n, 1.0e3), np.repeat(lengths, plant.modes)])
-    else:
-        limits = np.full(Np, positive("divergence_limit", divergence_limit))
     rate_limit = 1.0e7
     fpar = np.array([dt, Tc, sensors.angle_quantum, rate_limit])
     n_saved = n_steps // save_every + 1

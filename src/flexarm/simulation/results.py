@@ -125,6 +125,12 @@ def _default_mode_labels(n: int, nq: int) -> list[str]:
     return [f"q{j}" for j in range(1, nq + 1)]
 
 
+def _describe(value) -> str:
+    from .._validation import describe
+
+    return describe(value)
+
+
 def _read_only(a: FloatArray) -> FloatArray:
     a.flags.writeable = False
     return a
@@ -544,27 +550,57 @@ class SimulationResult:
         -------
         SimulationResult
         """
-        try:
-            t = np.asarray(ds["time"].values, dtype=np.float64)
-            n = int(ds.sizes["joint"])
-        except KeyError as exc:
-            raise ValueError(f"ds is not a flexarm result dataset (missing {exc})") from exc
+        import xarray as xr
+
+        if not isinstance(ds, xr.Dataset):
+            raise TypeError(f"ds must be an xarray.Dataset (SimulationResult.to_xarray), got {type(ds).__name__}")
+        for key in ("time", "joint"):
+            if key not in ds.variables:
+                raise ValueError(f"ds is not a flexarm result dataset (missing the coordinate {key!r})")
+        t = np.asarray(ds["time"].values, dtype=np.float64)
+        n = int(ds.sizes["joint"])
         T = t.size
         for key in ("controller", "dt", "control_period", "trajectory"):
             if key not in ds.attrs:
                 raise ValueError(f"ds is not a flexarm result dataset (missing attribute {key!r})")
 
-        def get(name: str, shape: tuple[int, ...]) -> FloatArray:
-            if name in ds.variables:
-                dims = VARIABLES[name][0]
-                return np.asarray(ds[name].transpose(*dims).values, dtype=np.float64)
-            return np.zeros(shape)
+        def number(key, kind=float):
+            try:
+                return kind(ds.attrs[key])
+            except (TypeError, ValueError, OverflowError):
+                raise ValueError(f"attribute {key!r} = {_describe(ds.attrs[key])} is not "
+                                 f"{'a number' if kind is float else 'an integer'}") from None
 
         labels = [str(s) for s in ds["mode"].values] if "mode" in ds.coords else []
         nq = len(labels)
         dlabels = [str(s) for s in ds["design_mode"].values] if "design_mode" in ds.coords else list(labels)
-        k = int(ds.attrs.get("n_eso_states", ds.sizes.get("eso_state", 0)))
-        traj = trajectory_from_dict(json.loads(str(ds.attrs["trajectory"])))
+        k = number("n_eso_states", int) if "n_eso_states" in ds.attrs else int(ds.sizes.get("eso_state", 0))
+        if k < 0 or ("eso" in ds.variables and k != int(ds.sizes.get("eso_state", -1))):
+            raise ValueError(f"attribute 'n_eso_states' = {k} does not match the variable eso "
+                             f"({int(ds.sizes.get('eso_state', 0))} states)")
+        # variables always written (NetCDF-3 omits only those with an empty dimension)
+        required = ["theta", "dtheta", "theta_d", "tau_s", "tip_deflection", "end_effector"]
+        required += ["q", "dq"] if nq else []
+        required += ["eso"] if k else []
+        missing = [v for v in required if v not in ds.variables]
+        if missing:
+            raise ValueError(f"ds is not a complete flexarm result dataset (missing the variable(s) "
+                             f"{', '.join(missing)})")
+
+        def get(name: str, shape: tuple[int, ...]) -> FloatArray:
+            if name in ds.variables:
+                dims = VARIABLES[name][0]
+                if tuple(sorted(ds[name].dims)) != tuple(sorted(dims)):
+                    raise ValueError(f"variable {name!r} has the dimensions {ds[name].dims}, expected {dims}")
+                return np.asarray(ds[name].transpose(*dims).values, dtype=np.float64)
+            return np.zeros(shape)
+
+        try:
+            traj = trajectory_from_dict(json.loads(str(ds.attrs["trajectory"])))
+        except ValueError as exc:
+            raise ValueError(f"attribute 'trajectory' is not a trajectory written by flexarm "
+                             f"({' '.join(str(exc).split())[:160]})") from None
+        dt, control_period = number("dt"), number("control_period")
         user_attrs = {}
         for key, val in ds.attrs.items():
             if key in _RESERVED_ATTRS:
@@ -591,8 +627,8 @@ class SimulationResult:
             end_effector=get("end_effector", (T, 2)),
             controller=str(ds.attrs["controller"]),
             trajectory=traj,
-            dt=float(ds.attrs["dt"]),
-            control_period=float(ds.attrs["control_period"]),
+            dt=dt,
+            control_period=control_period,
             mode_labels=labels,
             attrs=user_attrs,
             signals={str(v)[len("signal_"):]: np.asarray(ds[v].values, dtype=np.float64)

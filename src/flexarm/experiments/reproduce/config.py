@@ -102,31 +102,60 @@ class ReproductionSettings:
 
     def __post_init__(self):
         from ...control.composite import controller_names
+        from ..._validation import (angles, boolean, describe, in_interval, integer_in, per_entry, physical,
+                                    ranged)
 
-        names = (self.controllers,) if isinstance(self.controllers, str) else tuple(self.controllers)
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
+        set_("quick", boolean("quick", self.quick))
         known = controller_names()
-        bad = [c for c in names if c not in known]
+        if isinstance(self.controllers, str):
+            names = (self.controllers,)
+        elif isinstance(self.controllers, (list, tuple)):
+            names = tuple(self.controllers)
+        else:
+            raise ValueError(f"controllers must be a sequence of registered controller names ({', '.join(known)}), "
+                             f"got {describe(self.controllers)} of type {type(self.controllers).__name__}")
+        bad = [c for c in names if not isinstance(c, str) or c not in known]
         if not names or bad or len(set(names)) != len(names):
-            raise ValueError(f"controllers = {self.controllers!r} must be distinct registered controller names "
+            raise ValueError(f"controllers = {describe(self.controllers)} must be distinct registered controller names "
                              f"({', '.join(known)})")
-        object.__setattr__(self, "controllers", names)
+        set_("controllers", names)
+        set_("duration", physical("duration", self.duration, "run_duration", low_open=True))
+        set_("dt", physical("dt", self.dt, "dt"))
         check_duration_dt(self.duration, self.dt)
-        for name in ("speed_grid", "payload_levels", "payload_speed_grid"):
-            grid = _grid(getattr(self, name))
-            if not grid:
+        set_("final", angles("final", self.final, 2))
+        for name in ("slow_speed", "fast_speed", "error_speed"):
+            set_(name, physical(name, getattr(self, name), "speed"))
+        set_("payload_increase", physical("payload_increase", self.payload_increase))
+        for name, check in (("speed_grid", ranged("speed")), ("payload_levels", ranged("payload_increase")),
+                            ("payload_speed_grid", ranged("speed"))):
+            value = getattr(self, name)
+            if isinstance(value, (list, tuple, np.ndarray)) and len(value) == 0:
                 raise ValueError(f"{name} must not be empty")
-            object.__setattr__(self, name, grid)
-        if min(self.speed_grid) <= 0 or min(self.payload_speed_grid) <= 0:
-            raise ValueError("maneuver speeds must be > 0")
-        if min(self.payload_levels) < 0:
-            raise ValueError("payload levels must be >= 0")
-        if not 0 < self.band < 1:
-            raise ValueError(f"band = {self.band!r} must be in (0, 1)")
-        if self.deflection_limit is not None and not self.deflection_limit > 0:
-            raise ValueError(f"deflection_limit = {self.deflection_limit!r} must be > 0 or None")
-        if self.animation_frame_step <= 0 or self.animation_duration <= 0:
-            raise ValueError("animation_duration and animation_frame_step must be > 0")
-        object.__setattr__(self, "final", tuple(float(v) for v in self.final))
+            set_(name, _grid(per_entry(name, value, check, scalar=False)))
+        band = in_interval("band", self.band, 0.0, 1.0)
+        if band == 0.0:
+            raise ValueError("band = 0.0 is out of range: must be in (0, 1) (a fraction of the amplitude)")
+        set_("band", band)
+        fraction = in_interval("vibration_fraction", self.vibration_fraction, 0.0, 1.0)
+        if fraction == 0.0:
+            raise ValueError("vibration_fraction = 0.0 is out of range: must be in (0, 1) (a fraction of the peak)")
+        set_("vibration_fraction", fraction)
+        if self.deflection_limit is not None:
+            set_("deflection_limit", physical("deflection_limit", self.deflection_limit, "deflection_multiple",
+                                              low_open=True))
+        set_("animation_duration", physical("animation_duration", self.animation_duration, "run_duration",
+                                            low_open=True))
+        if self.animation_duration > self.duration:
+            raise ValueError(f"animation_duration = {self.animation_duration!r} s is out of range: must be at most "
+                             f"duration = {self.duration!r} s (the animation shows the runs)")
+        set_("animation_frame_step", physical("animation_frame_step", self.animation_frame_step, "run_duration",
+                                              low_open=True))
+        if not self.dt <= self.animation_frame_step <= self.animation_duration:
+            raise ValueError(f"animation_frame_step = {self.animation_frame_step!r} s is out of range: must be in "
+                             f"[dt, animation_duration] = [{self.dt!r}, {self.animation_duration!r}] s")
+        set_("animation_fps", integer_in("animation_fps", self.animation_fps, 1, 240))
+        set_("figure_dpi", integer_in("figure_dpi", self.figure_dpi, 10, 2400))
 
     def replace(self, **changes) -> "ReproductionSettings":
         """A copy with some fields changed (validated again)."""
@@ -159,8 +188,10 @@ def default_settings(quick: bool = False) -> ReproductionSettings:
 
 def check_duration_dt(duration, dt):
     """``duration`` and ``dt`` > 0, ``duration`` a whole number of steps ``dt``; ValueError naming them otherwise."""
-    if not (duration > 0 and dt > 0):
-        raise ValueError(f"duration and dt must be > 0, got {duration!r}, {dt!r}")
+    from ..._validation import positive
+
+    positive("duration", duration)
+    positive("dt", dt)
     n_steps = round(duration / dt)
     if abs(n_steps * dt - duration) > 1e-9 * duration:
         raise ValueError(f"duration = {duration!r} must be a whole number of steps dt = {dt!r}")

@@ -60,7 +60,10 @@ def resolve_case(case) -> tuple[FlexibleArm, str]:
         if not isinstance(arm, FlexibleArm):
             raise ValueError(f"case() must return a FlexibleArm, got {type(arm).__name__}")
     else:
-        raise ValueError(f"case must be a case name, an ARM.toml path, a FlexibleArm or a callable; got {case!r}")
+        from ..._validation import describe
+
+        raise ValueError(f"case must be a case name, an ARM.toml path, a FlexibleArm or a callable; got "
+                         f"{describe(case)} of type {type(case).__name__}")
     if arm.n_joints != 2:
         raise ValueError(f"the paper's case study has 2 links; case {name!r} has {arm.n_joints}")
     return arm, name
@@ -69,15 +72,22 @@ def resolve_case(case) -> tuple[FlexibleArm, str]:
 def normalise_overrides(overrides, names=CONTROLLERS) -> dict:
     """``{controller: {parameter: value}}`` from ``{parameter: value}`` (all controllers) and/or
     ``{controller: {parameter: value}}`` (one controller; wins over the general ones), for the controllers ``names``."""
+    from ..._validation import describe
     from ...control.composite import controller_names
 
     CONTROLLERS = tuple(names)
     known = controller_names()
     per = {c: {} for c in CONTROLLERS}
-    if not overrides:
+    if overrides is None:
         return per
     if not isinstance(overrides, Mapping):
-        raise ValueError(f"controller_overrides must be a dict, got {type(overrides).__name__}")
+        raise ValueError(f"controller_overrides must be a dict, got {describe(overrides)} of type "
+                         f"{type(overrides).__name__}")
+    for key, value in overrides.items():
+        if not isinstance(key, str):
+            raise ValueError(f"controller_overrides: keys must be parameter or controller names, got {describe(key)}")
+        if key in ("all", "*") and not isinstance(value, Mapping):
+            raise ValueError(f"controller_overrides[{key!r}] must be a dict of parameters, got {describe(value)}")
     for key, value in overrides.items():
         if key not in known and key not in ("all", "*"):
             for c in CONTROLLERS:
@@ -91,7 +101,7 @@ def normalise_overrides(overrides, names=CONTROLLERS) -> dict:
             raise ValueError(f"controller_overrides[{key!r}]: {key!r} is not among the controllers run ({', '.join(CONTROLLERS)})")
         if key in CONTROLLERS:
             if not isinstance(value, Mapping):
-                raise ValueError(f"controller_overrides[{key!r}] must be a dict of parameters, got {value!r}")
+                raise ValueError(f"controller_overrides[{key!r}] must be a dict of parameters, got {describe(value)}")
             per[key].update(value)
     return per
 
@@ -133,6 +143,17 @@ def _row(outcome) -> dict:
         for j, v in enumerate(outcome.extras[k]):
             row[f"{k}_{j + 1}"] = nan_to_none(v)
     return row
+
+
+def _check_run_size(arm, settings) -> None:
+    """Refuse, before any work, runs whose arrays would exceed flexarm.simulate's memory budget (as simulate
+    would, at the first run)."""
+    from ...simulation.loop import check_run_settings, run_memory_bytes
+
+    n_steps = int(round(settings.duration / settings.dt))
+    plant = arm.with_payload_increase(max(settings.payload_levels + (settings.payload_increase,)))
+    check_run_settings(settings.duration, settings.dt, n_steps, 1, 1, 0, run_memory_bytes(
+        n_steps, 1, 1, arm.n_joints, plant.n_coordinates, arm.n_modes, 3))
 
 
 def _call(tag, fn, args):
@@ -205,15 +226,35 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
         The content of ``summary.json``.
     """
     t_start = time.perf_counter()
+    # every argument is checked here, before the design, the workers and the first simulation
+    from ..._validation import boolean, describe, integer_in, path_like
+    from .._cli import check_output_dir
+
+    quick = boolean("quick", quick)
+    progress = boolean("progress", progress)
+    extended = boolean("extended", extended)
+    if command is not None and not isinstance(command, str):
+        raise TypeError(f"command must be a string (the command line recorded in the report) or None, got "
+                        f"{describe(command)} of type {type(command).__name__}")
+    out_dir = check_output_dir("out_dir", path_like("out_dir", out_dir))
     settings = settings if settings is not None else default_settings(quick)
     if not isinstance(settings, ReproductionSettings):
-        raise ValueError(f"settings must be a ReproductionSettings, got {type(settings).__name__}")
-    workers = int(workers) if workers is not None else (os.cpu_count() or 1)
-    if workers < 1:
-        raise ValueError(f"workers = {workers!r} must be >= 1")
+        raise ValueError(f"settings must be a ReproductionSettings, got {describe(settings)} of type "
+                         f"{type(settings).__name__}")
+    workers = (os.cpu_count() or 1) if workers is None else integer_in("workers", workers, 1, 4096)
     if controllers is not None:
+        if isinstance(controllers, str) or not isinstance(controllers, (list, tuple)):
+            raise ValueError(f"controllers must be a sequence of registered controller names, got "
+                             f"{describe(controllers)} of type {type(controllers).__name__}")
         settings = settings.replace(controllers=tuple(controllers))
+    if extended_settings is not None:
+        from .extended import ExtendedSettings
+
+        if not isinstance(extended_settings, ExtendedSettings):
+            raise ValueError(f"extended_settings must be an ExtendedSettings, got {describe(extended_settings)} of "
+                             f"type {type(extended_settings).__name__}")
     arm, case_name = resolve_case(case)
+    _check_run_size(arm, settings)
     names = settings.controllers
     overrides = normalise_overrides(controller_overrides, names)
     timings = {}

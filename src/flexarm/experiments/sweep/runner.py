@@ -463,6 +463,29 @@ class _DaskEngine:
                 pass
 
 
+def _check_scheduler(scheduler):
+    """``None``, a Dask scheduler address (``"tcp://HOST:PORT"``, ``"HOST:PORT"``) or a ``distributed.Client``."""
+    from ..._validation import describe
+
+    if scheduler is None:
+        return None
+    if isinstance(scheduler, str):
+        import re
+
+        if not re.fullmatch(r"(?:[a-z][a-z0-9+.-]*://)?(?:\[[0-9a-fA-F:]+\]|[^\s:/\[\]]+):\d{1,5}", scheduler):
+            raise ValueError(f"scheduler = {describe(scheduler)} is not allowed: must be the address of a Dask "
+                             f"scheduler, 'tcp://HOST:PORT' or 'HOST:PORT' (e.g. 'tcp://127.0.0.1:8786')")
+        return scheduler
+    try:
+        from distributed import Client
+    except ImportError:  # pragma: no cover - the dask extra is not installed
+        Client = ()
+    if not (Client and isinstance(scheduler, Client)):
+        raise TypeError(f"scheduler must be a Dask scheduler address (str) or a distributed.Client, got "
+                        f"{describe(scheduler)} of type {type(scheduler).__name__}")
+    return scheduler
+
+
 # ---------------------------------------------------------------------------
 def run_sweep(spec: SweepSpec, out, *, workers: int | None = None, scheduler=None, engine: str | None = None,
               chunk_size: int | None = None, progress: bool = True, compact: bool = True,
@@ -495,21 +518,31 @@ def run_sweep(spec: SweepSpec, out, *, workers: int | None = None, scheduler=Non
         On SIGINT/SIGTERM (a ``KeyboardInterrupt``), after the running chunks
         are dropped; finished chunks are in the store and a rerun resumes.
     """
+    from ..._validation import boolean, describe, path_like
+    from .._cli import check_output_dir
+
     t_start = time.perf_counter()
     if not isinstance(spec, SweepSpec):
-        raise ValueError(f"spec must be a flexarm.experiments.sweep.SweepSpec, got {type(spec).__name__}")
+        raise ValueError(f"spec must be a flexarm.experiments.sweep.SweepSpec, got {describe(spec)} of type "
+                         f"{type(spec).__name__}")
+    out = check_output_dir("out", path_like("out", out))
+    progress = boolean("progress", progress)
+    compact = boolean("compact", compact)
     ex = spec.execution
-    scheduler = scheduler if scheduler is not None else ex.get("scheduler")
-    engine = engine or ex.get("engine") or "auto"
-    if engine not in ENGINES:
-        raise ValueError(f"engine = {engine!r} is not allowed: must be one of {', '.join(map(repr, ENGINES))}")
+    scheduler = _check_scheduler(scheduler if scheduler is not None else ex.get("scheduler"))
+    engine = engine if engine is not None else (ex.get("engine") or "auto")
+    if not isinstance(engine, str) or engine not in ENGINES:
+        raise ValueError(f"engine = {describe(engine)} is not allowed: must be one of {', '.join(map(repr, ENGINES))}")
     if workers is None:
         workers = ex.get("workers") or default_workers()
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers = {workers!r} is not allowed: must be an integer >= 1")
+        raise ValueError(f"workers = {describe(workers)} is not allowed: must be an integer >= 1")
     chunk_size = chunk_size if chunk_size is not None else ex.get("chunk_size")
     if chunk_size is not None and (isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1):
-        raise ValueError(f"chunk_size = {chunk_size!r} is not allowed: must be an integer >= 1")
+        raise ValueError(f"chunk_size = {describe(chunk_size)} is not allowed: must be an integer >= 1")
+    if max_in_flight is not None and (isinstance(max_in_flight, bool) or not isinstance(max_in_flight, int)
+                                      or max_in_flight < 1):
+        raise ValueError(f"max_in_flight = {describe(max_in_flight)} is not allowed: must be an integer >= 1 or None")
     if engine == "auto":
         engine = "dask" if scheduler is not None else ("serial" if workers == 1 else "processes")
     if engine == "dask" and scheduler is None:

@@ -107,6 +107,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from ..._validation import integer_in, physical
 from ...model.io import read_toml
 
 __all__ = [
@@ -318,27 +319,60 @@ class Param:
         return self.kind == "float" and self.section in ("override", "plant", "trajectory", "actuators")
 
 
+def _ranged(field, low_open=False):
+    """The controller builder's own range check (``flexarm._validation.RANGES[field]``), so that a spec value
+    the builder would refuse is refused with the spec, before any case runs."""
+
+    def check(label, value):
+        return physical(label, value, field, low_open=low_open)
+
+    return check
+
+
+def _int_in(minimum, maximum):
+    def check(label, value):
+        return integer_in(label, value, minimum, maximum)
+
+    return check
+
+
+def _angle_list(label, value):
+    if not isinstance(value, (list, tuple)) or not value:
+        raise _err(label, value, "a non-empty list of angles (rad)")
+    return [physical(f"{label}[{i}]", v, "angle") for i, v in enumerate(value)]
+
+
+def _weight_list(field):
+    def check(label, value):
+        if not isinstance(value, (list, tuple)) or not value:
+            raise _err(label, value, "a non-empty list of numbers")
+        return [physical(f"{label}[{i}]", v, field) for i, v in enumerate(value)]
+
+    return check
+
+
 _OVERRIDE_PARAMS = {
-    **{k: ("float", _per_joint_or_scalar(_positive)) for k in (
-        "kp", "kd", "poles", "torque_kp", "torque_kd", "delta_p", "delta_d", "td_r1", "td_h10", "td_r2", "td_h20",
-        "eso_omega0")},
+    **{k: ("float", _per_joint_or_scalar(_ranged(rng))) for k, rng in (
+        ("kp", "virtual_kp"), ("kd", "virtual_kd"), ("poles", "bandwidth"), ("torque_kp", "torque_kp"),
+        ("torque_kd", "torque_kd"), ("delta_p", "fal_delta"), ("delta_d", "fal_delta"), ("td_r1", "td_speed"),
+        ("td_h10", "td_filter"), ("td_r2", "td_speed"), ("td_h20", "td_filter"), ("eso_omega0", "bandwidth"))},
     "alpha_p": ("float", _per_joint_or_scalar(_unit_open)),
     "alpha_d": ("float", _per_joint_or_scalar(_unit_open)),
-    "mu": ("float", _positive),
-    "rate_td_r": ("float", _positive),
-    "rate_td_h0": ("float", _positive),
-    "eso_extended_states": ("int", _int_at_least(1)),
+    "mu": ("float", _ranged("perturbation")),
+    "rate_td_r": ("float", _ranged("td_speed")),
+    "rate_td_h0": ("float", _ranged("td_filter")),
+    "eso_extended_states": ("int", _int_in(1, 10)),
     "mu_resolution": ("int", _int_at_least(2)),
     "eso_discretization": ("str", _choice(("zoh", "euler"))),
     "rate_source": ("str", _choice(("td", "true"))),
     "eso_input": ("str", _choice(("applied", "commanded"))),
-    "lqr_schedule": ("int", _int_at_least(2)),
+    "lqr_schedule": ("int", _int_in(2, 3600)),
     "fast": ("bool", _boolean),
     "boundary_layer_correction": ("bool", _boolean),
-    "lqr_Q": ("list", _float_list),
-    "lqr_R": ("list", _float_list),
-    "lqr_theta": ("list", _float_list),
-    "initial_theta": ("list", _float_list),
+    "lqr_Q": ("list", _weight_list("lqr_Q")),
+    "lqr_R": ("list", _weight_list("lqr_R")),
+    "lqr_theta": ("list", _angle_list),
+    "initial_theta": ("list", _angle_list),
 }
 
 
