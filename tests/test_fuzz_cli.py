@@ -65,6 +65,38 @@ def files(tmp_path_factory):
     w("spec_speed.toml", "[grid]\nspeed = [2.0, -1.0]\n")
     w("spec_mc.toml", '[montecarlo]\ndraws = 3\npayload = { dist = "gamma" }\n')
     w("a_file.txt", "not a directory\n")
+    # experiment files and sweep specs with bad controller sections
+    for name, text in {
+        "exp_ctrl_int.toml": "controller = 5\n",
+        "exp_ctrl_params_list.toml": "controller_parameters = [1, 2]\n",
+        "exp_kp_str.toml": '[controller_parameters]\nkp = "x"\n',
+        "exp_fast_str.toml": '[controller_parameters]\nfast = "no"\n',
+        "exp_blc_int.toml": "[controller_parameters]\nboundary_layer_correction = 0\n",
+        "exp_omega_neg.toml": "[controller_parameters]\neso_omega0 = -1.0\n",
+        "exp_omega_huge.toml": "[controller_parameters]\neso_omega0 = 1e60\n",
+        "exp_lqr_q_len.toml": "[controller_parameters]\nlqr_Q = [1.0, 2.0]\n",
+        "exp_lqr_theta_nan.toml": "[controller_parameters]\nlqr_theta = [nan, 0.0]\n",
+        "exp_unknown_param.toml": "[controller_parameters]\nkq = 1.0\n",
+        "exp_nested_param.toml": "[controller_parameters.kp]\nvalue = 1.0\n",
+        "exp_ext_states.toml": "[controller_parameters]\neso_extended_states = 11\n",
+        "spec_ctrl_int.toml": "controller = 5\n",
+        "spec_ctrl_name.toml": '[controller]\nname = "lqr"\n',
+        "spec_ctrl_names_dup.toml": '[controller]\nname = ["pd", 5]\n',
+        "spec_ctrl_kp.toml": '[controller]\nkp = "x"\n',
+        "spec_ctrl_fast.toml": '[controller]\nfast = "no"\n',
+        "spec_ctrl_omega.toml": "[controller]\neso_omega0 = [20.0, -1.0]\n",
+        "spec_ctrl_omega_huge.toml": "[controller]\neso_omega0 = 1e60\n",
+        "spec_ctrl_sub_bogus.toml": "[controller.pd]\nbogus = 1\n",
+        "spec_ctrl_sub_unknown.toml": "[controller.lqr]\nkp = 1.0\n",
+        "spec_ctrl_sub_int.toml": "[controller]\npd = 5\n",
+        "spec_ctrl_ext.toml": '[controller]\nname = "adrc-npd"\n[controller.adrc-npd]\neso_extended_states = 0\n',
+        "spec_ctrl_lqr_r.toml": "[controller]\nlqr_R = [1.0, 1.0, 1.0]\n",
+        "spec_ctrl_mu_res.toml": "[controller]\nmu_resolution = 1000000\n",
+        "spec_ctrl_mu.toml": "[controller]\nmu = 1e-7\nlqr_theta = [0.0, 1.57]\n",
+        "spec_grid_kp.toml": '[grid]\nkp = [1.0, "x"]\n',
+        "spec_grid_fast.toml": '[grid]\nfast = ["yes"]\n',
+    }.items():
+        w(name, text)
     store = d / "fake_store"
     store.mkdir()
     (store / "spec.json").write_text("garbage{")
@@ -190,8 +222,154 @@ def _cases(f):
     return c
 
 
+#: bad JSON values for any controller parameter (``--set NAME=VALUE``): a string where nothing takes "no", a
+#: table, NaN and -inf (JSON extensions Python reads), a nested list
+BAD_SET_VALUES = ['"no"', '{"__bogus__": 1}', "NaN", "-Infinity", '[[["x"]]]']
+
+
+def _controller_cases(f):
+    """The --controller / --set / --controllers paths, experiment files and specs with bad controller sections.
+
+    The registered controllers and their declared parameters are discovered
+    (``controller_names()``, ``controller_parameters(name)``): a controller registered by a
+    module imported with flexarm is fuzzed as soon as it is merged.
+    """
+    from flexarm.controllers import controller_names, controller_parameters
+
+    c = []
+    add = lambda argv, token: c.append((argv, token))  # noqa: E731
+    # --- flexarm itself
+    add(["--nonsense"], "--nonsense")
+    add(["--nonsense", "simulate"], "--nonsense")
+    add([], "command")
+    add(["--controller", "pd"], "--controller")
+    # --- simulate --controller / --set, for every registered controller and declared parameter
+    sim = ["simulate", "--duration", "0.01"]
+    for bad in ("lqr", "", "PD", "adrc_pd", "pd,adrc-pd"):
+        add(sim + ["--controller", bad], "--controller")
+    for name in controller_names():
+        declared = controller_parameters(name)
+        if declared is None:
+            continue
+        add(sim + ["--controller", name, "--set", "__bogus__=1"], "__bogus__")
+        for i, param in enumerate(sorted(declared)):  # three of the bad values each, in turn
+            for j in range(3):
+                value = BAD_SET_VALUES[(i + j) % len(BAD_SET_VALUES)]
+                add(sim + ["--controller", name, "--set", f"{param}={value}"], param)
+    for item, tok in [("kp=-1", "kp"), ("kp=[1, 2, 3]", "kp"), ("fast=0", "fast"), ("eso_omega0=1e60", "eso_omega0"),
+                      ("lqr_theta=[1e4, 0]", "lqr_theta"), ("mu=1e-7", "mu"), ("eso_extended_states=11",
+                                                                              "eso_extended_states"),
+                      ("lqr_schedule=100000", "lqr_schedule"), ("mu_resolution=1000000", "mu_resolution"),
+                      ("rate_source=\"measured\"", "rate_source")]:
+        add(sim + ["--controller", "adrc-npd", "--set", item], tok)
+    for name, tok in [("exp_ctrl_int.toml", "controller"), ("exp_ctrl_params_list.toml", "controller_parameters"),
+                      ("exp_kp_str.toml", "kp"), ("exp_fast_str.toml", "fast"),
+                      ("exp_blc_int.toml", "boundary_layer_correction"), ("exp_omega_neg.toml", "eso_omega0"),
+                      ("exp_omega_huge.toml", "eso_omega0"), ("exp_lqr_q_len.toml", "lqr_Q"),
+                      ("exp_lqr_theta_nan.toml", "lqr_theta"), ("exp_unknown_param.toml", "kq"),
+                      ("exp_nested_param.toml", "kp"), ("exp_ext_states.toml", "eso_extended_states")]:
+        add(sim + [f[name]], tok)
+    # --- analyze --controller
+    for bad in ("lqr", "", "Adrc-Pd"):
+        add(["analyze", "--controller", bad], "--controller")
+    for name in controller_names():
+        add(["analyze", "--controller", name, "--resolution", "1"], "resolution")
+        add(["analyze", "--controller", name, "--resolution", "1000000"], "resolution")
+    # --- reproduce --controllers / --set
+    rep = ["reproduce", "--quick", "--workers", "1", "--no-progress", "--out", f["dir"] + "/never-report"]
+    for bad, tok in [("lqr", "--controllers"), ("", "--controllers"), (",", "--controllers"), ("pd,pd", "controllers"),
+                     ("pd,lqr", "lqr"), ("PD", "--controllers")]:
+        add(rep + ["--controllers", bad], tok)
+    for name in controller_names():
+        declared = controller_parameters(name)
+        if declared is None:
+            continue
+        add(rep + ["--controllers", name, "--set", f"{name}.__bogus__=1"], "__bogus__")
+        for param in sorted(declared):
+            add(rep + ["--controllers", name, "--set", f"{name}.{param}={BAD_SET_VALUES[0]}"], param)
+            add(rep + ["--controllers", name, "--set", f"{param}={BAD_SET_VALUES[2]}"], param)
+    for item, tok in [("adrc-npd=5", "adrc-npd"), ("kp=abc", "kp"), ("fast=no", "fast"), ("lqr.kp=1", "lqr.kp")]:
+        add(rep + ["--set", item], tok)
+    # --- sweep --controller / --grid on controller parameters / specs with bad controller sections
+    sw = ["sweep", "--dry-run", "--duration", "0.01", "--out", f["dir"] + "/never"]
+    for bad, tok in [("lqr", "grid.controller"), ("pd,,adrc-pd", "grid.controller"), ("", "grid.controller"),
+                     ("pd,PD", "grid.controller")]:
+        add(sw + ["--controller", bad], tok)
+    for name in controller_names():
+        declared = controller_parameters(name)
+        if declared is None:
+            continue
+        add(sw + ["--controller", name, "--grid", "__bogus__=1"], "__bogus__")
+        for param in sorted(declared):
+            add(sw + ["--controller", name, "--grid", f"{param}=no"], param)
+    for item, tok in [("eso_omega0=1e60", "eso_omega0"), ("kp=0:1:3", "kp"), ("eso_extended_states=0,1", "eso_extended_states"),
+                      ("lqr_schedule=1", "lqr_schedule"), ("mu=1e-9", "mu"), ("alpha_p=0.5,1.5", "alpha_p")]:
+        add(sw + ["--controller", "adrc-npd", "--grid", item], tok)
+    for name, tok in [("spec_ctrl_int.toml", "controller"), ("spec_ctrl_name.toml", "controller.name"),
+                      ("spec_ctrl_names_dup.toml", "controller.name"), ("spec_ctrl_kp.toml", "controller.kp"),
+                      ("spec_ctrl_fast.toml", "controller.fast"), ("spec_ctrl_omega.toml", "controller.eso_omega0"),
+                      ("spec_ctrl_omega_huge.toml", "controller.eso_omega0"), ("spec_ctrl_sub_bogus.toml", "bogus"),
+                      ("spec_ctrl_sub_unknown.toml", "lqr"), ("spec_ctrl_sub_int.toml", "controller.pd"),
+                      ("spec_ctrl_ext.toml", "eso_extended_states"), ("spec_ctrl_lqr_r.toml", "lqr_R"),
+                      ("spec_ctrl_mu_res.toml", "mu_resolution"), ("spec_ctrl_mu.toml", "mu"),
+                      ("spec_grid_kp.toml", "grid.kp"), ("spec_grid_fast.toml", "grid.fast")]:
+        add(sw + [f[name]], tok)
+    return c
+
+
+#: the expensive steps no refused command line may reach
+_WORK = (("flexarm.simulation.loop", "run_compiled"), ("flexarm.simulation._reference", "run_reference"),
+         ("flexarm.analysis.summary", "analyze_arm"), ("flexarm.analysis.summary", "analyze_controller"),
+         ("flexarm.experiments.reproduce.pipeline", "design_quantities"),
+         ("flexarm.experiments.reproduce.pipeline", "start_workers"),
+         ("flexarm.experiments.reproduce.pipeline", "warm_up"),
+         ("flexarm.experiments.sweep.runner", "ResultStore"), ("flexarm.experiments.sweep.runner", "_run_locked"))
+
+
 def test_at_least_100_invalid_command_lines(files):
     assert len(_cases(files)) >= 100
+    assert len(_controller_cases(files)) >= 300
+
+
+def test_every_registered_controller_parameter_is_fuzzed_on_the_command_line(files):
+    from flexarm.controllers import controller_names, controller_parameters
+
+    argvs = [" ".join(argv) for argv, _ in _controller_cases(files)]
+    for name in controller_names():
+        for param in controller_parameters(name) or ():
+            for where in ("simulate", "reproduce", "sweep"):
+                assert any(a.startswith(where) and f" {name} " in a + " " and f"{param}=" in a for a in argvs), \
+                    (where, name, param)
+
+
+def test_controller_command_lines_exit_2_with_one_line_before_any_work(files, capsys):
+    from _fuzzing import WorkStarted, guarded
+
+    problems = []
+    cases = _controller_cases(files)
+    t_all = time.perf_counter()
+    for argv, token in cases:
+        try:
+            with guarded(_WORK):
+                code = main(argv)
+        except WorkStarted as exc:
+            capsys.readouterr()
+            problems.append(f"{argv}: not refused before the work started ({exc} was reached)")
+            continue
+        except BaseException as exc:  # main must not raise (SystemExit included)
+            problems.append(f"{argv}: raised {type(exc).__name__}: {exc}")
+            continue
+        out = capsys.readouterr()
+        lines = [line for line in out.err.splitlines() if line.strip()]
+        if code != EXIT_CODES["invalid input"]:
+            problems.append(f"{argv}: exit status {code}, stderr {out.err[-300:]!r}")
+        elif len(lines) != 1 or "Traceback" in out.err:
+            problems.append(f"{argv}: stderr is not one line: {out.err[-400:]!r}")
+        elif token.lower() not in lines[0].lower():
+            problems.append(f"{argv}: the error does not name {token!r}: {lines[0]}")
+    print(f"CLI controller fuzz: {len(cases)} invalid command lines tried, {len(cases) - len(problems)} clear, "
+          f"{time.perf_counter() - t_all:.1f} s")
+    assert not problems, f"{len(problems)} of {len(cases)}:\n" + "\n".join(problems[:80])
 
 
 def test_every_invalid_command_line_exits_2_with_one_line_naming_the_field(files, capsys):

@@ -193,7 +193,7 @@ def test_cli_errors(tmp_path, capsys):
     assert sweep_main(["sweep", "--controller", "lqr", "--out", str(tmp_path / "e")]) == 2
     assert "'lqr' is not allowed: must be one of 'pd', 'adrc-pd', 'adrc-npd'" in capsys.readouterr().err
     assert sweep_main(["sweep", "--grid", "eso_omega0=0,10", "--out", str(tmp_path / "e")]) == 2
-    assert "grid.eso_omega0[0] = 0 is not allowed: must be a finite number > 0" in capsys.readouterr().err
+    assert "grid.eso_omega0[0] = 0 is out of range: must be in [1e-06, 1e+06] rad/s" in capsys.readouterr().err
     assert sweep_main(["results", str(tmp_path / "nothing")]) == 2
     assert "must be a sweep output directory" in capsys.readouterr().err
     assert not (tmp_path / "e").exists()  # nothing ran, nothing written
@@ -206,8 +206,9 @@ def test_runner_argument_errors(tmp_path):
         run_sweep(small_spec(), tmp_path / "a", engine="gpu")
     with pytest.raises(ValueError, match=r"engine = 'dask' needs a scheduler"):
         run_sweep(small_spec(), tmp_path / "a", engine="dask")
-    with pytest.raises(ValueError, match=r"cannot be built: .*lqr_R"):
-        run_sweep(build_spec({"controller": {"lqr_R": [1.0, -1.0]}}, duration=0.1), tmp_path / "a")
+    # a setting only the controller builder can check (the grid of the perturbation parameter) fails before the run
+    with pytest.raises(ValueError, match=r"cannot be built: .*mu_resolution"):
+        run_sweep(build_spec({"controller": {"mu_resolution": 10**6}}, duration=0.1), tmp_path / "a")
 
 
 def test_worker_death_loses_chunks_but_not_the_store(tmp_path, monkeypatch):

@@ -25,8 +25,8 @@ with _quiet_interrupt():  # Ctrl-C while the command line loads: exit 130 (flexa
 
     import numpy as np
 
-from .experiments._cli import (EXIT_CODES, ArgumentParser, check_output_dir, check_output_file,  # noqa: E402
-                               run_parser)
+from .experiments._cli import (EXIT_CODES, ArgumentParser, CommandParser, check_output_dir,  # noqa: E402
+                               check_output_file, run_parser)
 
 __all__ = ["main", "run_parser", "ArgumentParser", "EXIT_CODES", "check_output_file", "check_output_dir"]
 
@@ -57,10 +57,8 @@ def _cmd_analyze(args) -> int:
     from .analysis.summary import analyze_arm, format_analysis
 
     arm = _load_arm(args.case, args.modes)
-    report = analyze_arm(arm, resolution=args.resolution)
-    text = format_analysis(report)
-    if args.controller:
-        from .analysis.summary import analyze_controller, format_controller_analysis
+    ctrl = None
+    if args.controller is not None:  # the controller is built (its settings checked) before the analysis starts
         from .control.composite import build, controller_names, controller_parameters
 
         if args.controller not in controller_names():
@@ -68,7 +66,14 @@ def _cmd_analyze(args) -> int:
                              f"{', '.join(controller_names())}")
         accepted = controller_parameters(args.controller)
         extra = {"mu_resolution": args.resolution} if accepted is None or "mu_resolution" in accepted else {}
-        report["controller"] = analyze_controller(build(args.controller, arm, **extra))
+        extra = {k: v for k, v in extra.items() if v is not None}
+        ctrl = build(args.controller, arm, **extra)
+    report = analyze_arm(arm, resolution=args.resolution)
+    text = format_analysis(report)
+    if ctrl is not None:
+        from .analysis.summary import analyze_controller, format_controller_analysis
+
+        report["controller"] = analyze_controller(ctrl)
         text += "\n" + format_controller_analysis(report["controller"])
     print(json.dumps(report, indent=2) if args.json else text)
     return 0
@@ -112,10 +117,10 @@ def _experiment_value(key: str, value):
         if not isinstance(value, str):
             raise ValueError(f"{label} = {value!r} is not allowed: must be a string")
         if key == "controller":
-            from .control.composite import CONTROLLER_NAMES
+            from .control.composite import controller_names
             from ._validation import choice
 
-            choice(label, value, CONTROLLER_NAMES)
+            choice(label, value, controller_names())
     elif key in ("speed", "final"):
         items = value if isinstance(value, list) else [value]
         if key == "final" and not isinstance(value, list):
@@ -272,10 +277,12 @@ def _controller_names():
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = ArgumentParser(prog="flexarm", description=__doc__.split("\n\n")[0],
+    parser = CommandParser(prog="flexarm", description=__doc__.split("\n\n")[0],
                             epilog="Exit status: 0 ok, 1 run diverged / chunks lost, 2 invalid input, 3 I/O error, "
                                    "4 sweep store locked, 130 Ctrl-C, 143 SIGTERM (docs/reliability.md).")
-    sub = parser.add_subparsers(dest="command", required=True)
+    # not required=True: argparse would then report a missing command before an unknown option ("flexarm --nonsense"
+    # said "the following arguments are required: command"); run_parser asks for the command itself
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=ArgumentParser)
     p = sub.add_parser("analyze", help="modes, natural frequencies, perturbation parameter mu, fast subsystem")
     p.add_argument("case", nargs="?", default="liu2018", help="built-in case name or ARM.toml (default liu2018)")
     p.add_argument("--modes", type=int, default=None, help="assumed modes per link (overrides the case)")

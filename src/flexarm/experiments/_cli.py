@@ -13,7 +13,7 @@ import tempfile
 import warnings
 from pathlib import Path
 
-__all__ = ["EXIT_CODES", "ArgumentParser", "check_output_file", "check_output_dir", "run_parser"]
+__all__ = ["EXIT_CODES", "ArgumentParser", "CommandParser", "check_output_file", "check_output_dir", "run_parser"]
 
 #: Exit status of every ``flexarm`` command.
 EXIT_CODES = {
@@ -26,6 +26,22 @@ class ArgumentParser(argparse.ArgumentParser):
 
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+class CommandParser(ArgumentParser):
+    """The top-level parser of a command set (``flexarm COMMAND ...``): an option given before the command is named
+    as unknown (argparse would take the next word for the command and report an invalid choice)."""
+
+    def parse_known_args(self, args=None, namespace=None):
+        argv = list(sys.argv[1:] if args is None else args)
+        own = {s for a in self._actions for s in a.option_strings}
+        for token in argv:
+            if not token.startswith("-") or token == "-":
+                break  # the command: what follows is its own
+            if token.split("=", 1)[0] not in own:
+                self.error(f"unrecognized arguments: {token} (options go after the command: {self.prog} COMMAND "
+                           f"{token} ...)")
+        return super().parse_known_args(argv, namespace)
 
 
 def _one_line(text) -> str:
@@ -107,6 +123,9 @@ def run_parser(parser, argv=None, name: str | None = None) -> int:
         if not isinstance(parser, argparse.ArgumentParser):
             parser = parser()
         args = parser.parse_args(argv)
+        if not hasattr(args, "func"):  # no command (the sub-commands are optional so that a bad option is named)
+            choices = next((a.choices for a in parser._actions if isinstance(a, argparse._SubParsersAction)), {})
+            parser.error(f"a command is required: one of {', '.join(choices)}")
         prog = f"flexarm {name or args.command}"
         with warnings.catch_warnings():
             warnings.showwarning = show

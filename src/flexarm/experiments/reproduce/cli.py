@@ -117,13 +117,14 @@ def run_command(args) -> int:
     if args.case != "liu2018":
         argv += ["--case", args.case]
     names = None
-    if getattr(args, "controllers", None):
+    if getattr(args, "controllers", None) is not None:
         from ...control.composite import controller_names
 
         names = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
         bad = [c for c in names if c not in controller_names()]
         if bad or not names:
-            raise ValueError(f"--controllers {args.controllers!r}: unknown name(s) {bad}; registered controllers: "
+            what = f"unknown name(s) {bad}" if bad else "no controller named"
+            raise ValueError(f"--controllers {args.controllers!r}: {what}; registered controllers: "
                              f"{', '.join(controller_names())}")
         argv += ["--controllers", ",".join(names)]
     for item in args.set or []:

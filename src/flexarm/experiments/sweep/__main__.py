@@ -9,10 +9,11 @@ from .cli import add_parsers
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .._cli import ArgumentParser
+    from .._cli import ArgumentParser, CommandParser
 
-    parser = ArgumentParser(prog="python -m flexarm.experiments.sweep", description="flexarm sweeps: sweep | results")
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = CommandParser(prog="python -m flexarm.experiments.sweep", description="flexarm sweeps: sweep | results")
+    # optional: run_parser asks for the command, after argparse has named an unknown option
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=ArgumentParser)
     add_parsers(sub)
     return parser
 

@@ -79,7 +79,9 @@ def add_parsers(subparsers) -> None:
     p.add_argument("--engine", choices=("auto", "serial", "processes", "threads", "dask"), help="execution engine")
     p.add_argument("--chunk-size", type=int, help="cases per chunk (default: automatic)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--dry-run", action="store_true", help="validate and print the number of cases, run nothing")
+    p.add_argument("--dry-run", action="store_true",
+                   help="validate (the first case of every controller is built, not run) and print the number of "
+                        "cases; run nothing")
     p.set_defaults(func=cmd_sweep)
 
     r = subparsers.add_parser("results", help="summarise (and export) the results of a sweep",
@@ -111,6 +113,9 @@ def cmd_sweep(args) -> int:
     if not args.dry_run:
         check_output_dir("--out", args.out)
     if args.dry_run:
+        from .runner import check_runnable
+
+        check_runnable(spec)  # the first case of every controller is built (settings only a builder can check)
         axes = ", ".join(f"{k} ({len(v)})" for k, v in spec.grid.items())
         mc = f" x {spec.draws} Monte Carlo draws ({', '.join(sorted(spec.distributions))})" if spec.draws else ""
         print(f"{spec.n_cases} cases: {axes}{mc}")

@@ -66,7 +66,8 @@ def _design_arm(arm_dict):
 
 
 def _controller(core, name, overrides):
-    from ...control.composite import PAPER_CONTROLLER_NAMES, build, controller_parameters, from_paper
+    from ...control.composite import (PAPER_CONTROLLER_NAMES, build, check_resolution, controller_parameters,
+                                      from_paper)
     from ...model.timescale import perturbation_parameter
 
     arm_key = _key(core["arm"])
@@ -86,6 +87,7 @@ def _controller(core, name, overrides):
         if "mu" not in o or "lqr_theta" not in o:
             # the perturbation parameter depends on the design model only: compute it once per worker
             res = o.get("mu_resolution")
+            res = None if res is None else check_resolution("mu_resolution", res, arm.n_joints)
             pp = _MU.get(_key([arm_key, res]), lambda: perturbation_parameter(arm, resolution=res))
             o.setdefault("mu", pp.mu)
             o.setdefault("lqr_theta", tuple(float(v) for v in np.asarray(pp.theta, dtype=float).ravel()))
