@@ -516,6 +516,33 @@ def _experiment_cases(add):
         for bad in bads:
             add(f"ReproductionSettings({fld}={bad!r:.30})", lambda f=fld, b=bad: q.replace(**{f: b}), fld)
 
+    # the robustness studies' settings (run_reproduction(extended_settings=...)), field by field
+    from flexarm.experiments.reproduce.extended import default_extended_settings
+
+    e = default_extended_settings(quick=True)
+    bad_int_lists = lambda low: [None, 5, "1,2", [], [low - 1], [1.5], ["2"], [True], [NAN], [[1]]]  # noqa: E731
+    extended_bad = {
+        "quick": BAD_BOOLEANS[:6], "liu2018_record": BAD_BOOLEANS[:6], "case": [5, 1.5, ["liu2018"], {"a": 1}],
+        "duration": _bad_reals("run_duration"), "dt": BAD_DT, "speed": _bad_reals("speed"),
+        "band": [0.0, 1.0, "0.02", None, NAN], "final": BAD_ANGLES,
+        "noise_levels": [None, 0.01, [], [-1e-3], [10.0], ["0"], [NAN], [True]],
+        "deflection_noise_ratio": _bad_reals("deflection_noise"),
+        "encoder_counts": bad_int_lists(4) + [[2**40]], "delays": bad_int_lists(0),
+        "control_periods": bad_int_lists(1) + [[100000]], "extra_modes": bad_int_lists(0) + [[51]],
+        "noise_seed": _bad_ints(0, 2**63 - 1), "seed": _bad_ints(0, 2**63 - 1),
+        "torque_fractions": [None, 0.5, [], [0.0], [1.5], [-0.5], ["0.5"], [NAN]],
+        "fine_substeps": _bad_ints(1, 1000), "draws": _bad_ints(1, 10**7), "mc_chunk": _bad_ints(1, 10**6),
+        "series_points": _bad_ints(2, 10**7), "figure_dpi": _bad_ints(10, 2400),
+        "ei_range": [None, 1.0, [1.0], [1.2, 0.8], [0.0, 1.0], [-1.0, 1.0], ["0.8", 1.2], [0.8, NAN], [0.8, 1e60]],
+        "rho_range": [None, [0.9], [1.1, 0.9], [0.0, 1.0], [0.9, INF]],
+        "payload_range": [5.0, [1.0], [2.0, 1.0], [-1.0, 1.0], ["0", 1.0], [0.0, 1e60]],
+        "settle_time": [0.0, -1.0, 1e3, "3", None, NAN, True],
+        "deflection_limit": [0.0, -1.0, 1e60, "1", NAN, True],
+    }
+    for fld, bads in extended_bad.items():
+        for bad in bads:
+            add(f"ExtendedSettings({fld}={bad!r:.30})", lambda f=fld, b=bad: e.replace(**{f: b}), fld)
+
     rdir = os.path.join(SCRATCH, "report-never-written")
     for arg, bads in {
         "out_dir": [None, 5, "", b"out", a_file, unwritable, ["out"]],
@@ -528,7 +555,8 @@ def _experiment_cases(add):
                                  {"adrc-npd": {"fast": "no"}}],
         "settings": [5, "quick", {"duration": 1.0}, default_settings],
         "command": [5, ["flexarm", "reproduce"], b"flexarm"],
-        "extended_settings": [5, "quick", {"draws": 3}, q],
+        "extended_settings": [5, "quick", {"draws": 3}, q, e.replace(case="liu2019"),
+                              e.replace(case=os.path.join(SCRATCH, "missing.toml"))],
         "controllers": [5, "pd", ("lqr",), ("pd", "pd"), (), [None], True, {"pd": 1}],
     }.items():
         for bad in bads:

@@ -72,6 +72,7 @@ RANGES = {
     "joint_speed": (1e-6, 1e6, "rad/s", "a joint drive's speed limit"),
     "run_duration": (0.0, 1e6, "s", "a simulated time of at most 1e6 s (11.6 days)"),
     "deflection_multiple": (0.0, 100.0, "link lengths", "a tip deflection of at most 100 link lengths"),
+    "scale_factor": (0.0, 1e3, "", "a factor on a physical parameter of at most 1000"),
 }
 
 

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import sys
 import time
 import warnings
@@ -220,66 +221,73 @@ class ExtendedSettings:
     figure_dpi: int = 120
 
     def __post_init__(self):
+        from ..._validation import (angles, boolean, describe, in_interval, integer_in, per_entry, physical,
+                                    ranged)
+
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
+
+        def ints(name, low, high, add=()):
+            values = per_entry(name, getattr(self, name), lambda nm, v: integer_in(nm, v, low, high), scalar=False)
+            return set(values) | set(add)
+
+        def fraction(name, value):  # (0, 1)
+            v = in_interval(name, value, 0.0, 1.0)
+            if v == 0.0:
+                raise ValueError(f"{name} = {describe(value)} is out of range: must be in (0, 1)")
+            return v
+
+        set_("quick", boolean("quick", self.quick))
+        set_("liu2018_record", boolean("liu2018_record", self.liu2018_record))
+        if self.case is not None and not isinstance(self.case, (str, os.PathLike, FlexibleArm)):
+            raise ValueError(f"case must be a built-in case name, an ARM.toml path, a FlexibleArm or None, got "
+                             f"{describe(self.case)} of type {type(self.case).__name__}")
+        set_("duration", physical("duration", self.duration, "run_duration", low_open=True))
+        set_("dt", physical("dt", self.dt, "dt"))
         check_duration_dt(self.duration, self.dt)
-        if not self.speed > 0:
-            raise ValueError(f"speed = {self.speed!r} must be > 0")
-        if not 0 < self.band < 1:
-            raise ValueError(f"band = {self.band!r} must be in (0, 1)")
-        levels = tuple(sorted(set(_tuple(self.noise_levels))))
-        if not levels or levels[0] < 0:
-            raise ValueError(f"noise_levels = {self.noise_levels!r} must be non-empty and >= 0")
-        if levels[0] != 0.0:
-            levels = (0.0,) + levels
-        object.__setattr__(self, "noise_levels", levels)
-        if self.deflection_noise_ratio < 0:
-            raise ValueError("deflection_noise_ratio must be >= 0")
-        counts = tuple(sorted(set(_tuple(self.encoder_counts, int)), reverse=True))
-        if any(c < 4 for c in counts):
-            raise ValueError(f"encoder_counts = {self.encoder_counts!r} must be >= 4")
-        object.__setattr__(self, "encoder_counts", counts)
-        delays = tuple(sorted(set(_tuple(self.delays, int)) | {0}))
-        if delays[0] < 0:
-            raise ValueError(f"delays = {self.delays!r} must be >= 0")
-        object.__setattr__(self, "delays", delays)
-        try:
-            raw = [float(k) for k in self.control_periods]
-        except (TypeError, ValueError):
-            raw = [math.nan]
-        if any(not (math.isfinite(k) and k.is_integer() and k >= 1) for k in raw):
-            raise ValueError(f"control_periods = {self.control_periods!r} must be whole numbers >= 1 of RK4 steps dt "
-                             f"(control_every of flexarm.simulate)")
-        periods = tuple(sorted({int(k) for k in raw} | {1}))
+        set_("speed", physical("speed", self.speed, "speed"))
+        set_("band", fraction("band", self.band))
+        set_("final", angles("final", self.final, 2))
+        levels = sorted(set(per_entry("noise_levels", self.noise_levels, ranged("angle_noise"), scalar=False)))
+        set_("noise_levels", tuple(levels) if levels[0] == 0.0 else (0.0, *levels))
+        set_("deflection_noise_ratio", physical("deflection_noise_ratio", self.deflection_noise_ratio,
+                                                "deflection_noise"))
+        set_("encoder_counts", tuple(sorted(ints("encoder_counts", 4, 2**32), reverse=True)))
+        set_("delays", tuple(sorted(ints("delays", 0, 10**6, {0}))))
+        periods = tuple(sorted(ints("control_periods", 1, 10**6, {1})))
         if periods[-1] * self.dt * 10 > self.duration * (1 + 1e-12):
-            raise ValueError(f"control_periods = {self.control_periods!r}: the longest control period "
+            raise ValueError(f"control_periods = {describe(self.control_periods)}: the longest control period "
                              f"({periods[-1] * self.dt:g} s) must be at most duration / 10")
-        object.__setattr__(self, "control_periods", periods)
-        fr = tuple(sorted({float(f) for f in self.torque_fractions if float(f) != 1.0}, reverse=True))
-        if any(not 0 < f < 1 for f in fr):
-            raise ValueError(f"torque_fractions = {self.torque_fractions!r} must be in (0, 1)")
-        object.__setattr__(self, "torque_fractions", fr)
-        extra = tuple(sorted(set(_tuple(self.extra_modes, int)) - {0}))
-        if any(e < 1 for e in extra):
-            raise ValueError(f"extra_modes = {self.extra_modes!r} must be >= 1")
-        object.__setattr__(self, "extra_modes", extra)
-        object.__setattr__(self, "fine_substeps", max(1, int(self.fine_substeps)))
-        if int(self.draws) < 1:
-            raise ValueError(f"draws = {self.draws!r} must be >= 1")
-        object.__setattr__(self, "draws", int(self.draws))
+        set_("control_periods", periods)
+        set_("noise_seed", integer_in("noise_seed", self.noise_seed, 0, 2**63 - 1))
+        fr = per_entry("torque_fractions", self.torque_fractions,
+                       lambda nm, v: in_interval(nm, v, 0.0, 1.0, closed_high=True), scalar=False)
+        if any(f == 0.0 for f in fr):
+            raise ValueError(f"torque_fractions = {describe(self.torque_fractions)} must be in (0, 1]")
+        set_("torque_fractions", tuple(sorted({f for f in fr if f != 1.0}, reverse=True)))
+        set_("extra_modes", tuple(sorted(ints("extra_modes", 0, 50) - {0})))
+        set_("fine_substeps", integer_in("fine_substeps", self.fine_substeps, 1, 1000))
+        set_("draws", integer_in("draws", self.draws, 1, 10**7))
+        set_("seed", integer_in("seed", self.seed, 0, 2**63 - 1))
         for name in ("ei_range", "rho_range", "payload_range"):
             v = getattr(self, name)
             if v is None and name == "payload_range":
                 continue
-            v = _tuple(v)
-            if len(v) != 2 or not v[0] <= v[1] or (name != "payload_range" and v[0] <= 0) or v[0] < 0:
-                raise ValueError(f"{name} = {getattr(self, name)!r} must be (low, high) with 0 <= low <= high"
-                                 + (" and low > 0" if name != "payload_range" else ""))
-            object.__setattr__(self, name, v)
-        if not 0 < self.settle_time <= self.duration:
-            raise ValueError(f"settle_time = {self.settle_time!r} must be in (0, duration]")
-        if self.deflection_limit is not None and not self.deflection_limit > 0:
-            raise ValueError("deflection_limit must be > 0 or None")
-        object.__setattr__(self, "final", _tuple(self.final))
-        object.__setattr__(self, "mc_chunk", max(1, int(self.mc_chunk)))
+            field = "payload_increase" if name == "payload_range" else "scale_factor"
+            v = per_entry(name, v, ranged(field, low_open=name != "payload_range"), 2, scalar=False,
+                          what="bounds (low, high)")
+            if not v[0] <= v[1]:
+                raise ValueError(f"{name} = {describe(getattr(self, name))} must be (low, high) with low <= high")
+            set_(name, v)
+        set_("settle_time", physical("settle_time", self.settle_time, "run_duration", low_open=True))
+        if self.settle_time > self.duration:
+            raise ValueError(f"settle_time = {self.settle_time!r} is out of range: must be in (0, duration = "
+                             f"{self.duration!r}] s")
+        if self.deflection_limit is not None:
+            set_("deflection_limit", physical("deflection_limit", self.deflection_limit, "deflection_multiple",
+                                              low_open=True))
+        set_("mc_chunk", integer_in("mc_chunk", self.mc_chunk, 1, 10**6))
+        set_("series_points", integer_in("series_points", self.series_points, 2, 10**7))
+        set_("figure_dpi", integer_in("figure_dpi", self.figure_dpi, 10, 2400))
 
     def replace(self, **changes) -> "ExtendedSettings":
         return dataclasses.replace(self, **changes)

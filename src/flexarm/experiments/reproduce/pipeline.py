@@ -247,12 +247,18 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
             raise ValueError(f"controllers must be a sequence of registered controller names, got "
                              f"{describe(controllers)} of type {type(controllers).__name__}")
         settings = settings.replace(controllers=tuple(controllers))
-    if extended_settings is not None:
-        from .extended import ExtendedSettings
+    if extended or extended_settings is not None:
+        from .extended import ExtendedSettings, default_extended_settings, resolve_extended_case
 
+        if extended_settings is None:
+            extended_settings = default_extended_settings(quick)
         if not isinstance(extended_settings, ExtendedSettings):
             raise ValueError(f"extended_settings must be an ExtendedSettings, got {describe(extended_settings)} of "
                              f"type {type(extended_settings).__name__}")
+        try:  # the studies' arm, before the reproduction's work (it runs after the whole reproduction)
+            resolve_extended_case(extended_settings.case)
+        except ValueError as exc:
+            raise ValueError(f"extended_settings.case: {exc}") from None
     arm, case_name = resolve_case(case)
     _check_run_size(arm, settings)
     names = settings.controllers
