@@ -8,9 +8,9 @@ run-size checks of the simulator and the result readers, the systematic bad valu
 dicts, complex and byte strings, absurd magnitudes such as 1e-60 and 1e60, wrong
 lengths and shapes) and a seeded random sample of multi-field mutations.  Each call
 must raise ``ValueError`` or ``TypeError`` whose message names the field, within a
-time limit (a hang or a silent acceptance is a failure).  The controller builder
-(``from_paper``) and ``simulate`` itself are fuzzed separately (their code is being
-rewritten); ``check_run_settings`` is the simulator's set-up check this covers.
+time limit (a hang or a silent acceptance is a failure).  The controllers, ``simulate``,
+the analysis, the sweep runner and the reproduction are fuzzed in
+``tests/test_fuzz_control.py``; ``check_run_settings`` is the simulator's set-up check this covers.
 """
 
 from __future__ import annotations

@@ -8,6 +8,15 @@ that cannot be written (a missing folder, an existing file, a directory, a path
 under ``/proc``).  They run in-process through ``flexarm.cli.main`` (cheap); a few
 run as real processes, where a traceback, Ctrl-C at start-up (exit 130) and the
 exit status of the installed module entry points are visible.
+
+The controller paths have their own generator (:func:`_controller_cases`): ``--controller``
+and ``--set`` of ``simulate``, ``analyze --controller``, ``reproduce --controllers / --set``,
+``sweep --controller / --grid`` on controller parameters, experiment files and sweep specs
+with bad controller sections, and options given before the command (``flexarm --nonsense``).
+It discovers the registered controllers and their declared parameters, so that a controller
+registered later is fuzzed once it is merged; the expensive steps (the compiled loop, the
+analysis, the reproduction's design and workers, the sweep's store) are trapped
+(``tests/_fuzzing.py``): reaching one is a failure ("not refused before the work started").
 """
 
 from __future__ import annotations
