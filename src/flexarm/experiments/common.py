@@ -61,7 +61,10 @@ def resolve_case(case, n_joints: int | None = None, purpose: str = "the paper's 
         if not isinstance(arm, FlexibleArm):
             raise ValueError(f"case() must return a FlexibleArm, got {type(arm).__name__}")
     else:
-        raise ValueError(f"case must be a case name, an ARM.toml path, a FlexibleArm or a callable; got {case!r}")
+        from .._validation import describe
+
+        raise ValueError(f"case must be a case name, an ARM.toml path, a FlexibleArm or a callable; got "
+                         f"{describe(case)} of type {type(case).__name__}")
     if n_joints is not None and arm.n_joints != n_joints:
         raise ValueError(f"{purpose} has {n_joints} links; case {name!r} has {arm.n_joints}")
     return arm, name
