@@ -478,3 +478,6 @@ for _name, _text in (("pd", "the paper's PD baseline (independent joint PD) + fa
 #: Every built-in controller name (the paper's three first).  Names registered later by users are in
 #: :func:`controller_names`.
 CONTROLLER_NAMES = controller_names()
+
+# controllers registered by their own modules, one import line each
+from . import payload as _payload  # noqa: E402,F401 - "adrc-payload" (flexarm.control.payload)
