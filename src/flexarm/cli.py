@@ -112,10 +112,10 @@ def _experiment_value(key: str, value):
         if not isinstance(value, str):
             raise ValueError(f"{label} = {value!r} is not allowed: must be a string")
         if key == "controller":
-            from .control.composite import CONTROLLER_NAMES
+            from .control.composite import controller_names
             from ._validation import choice
 
-            choice(label, value, CONTROLLER_NAMES)
+            choice(label, value, controller_names())
     elif key in ("speed", "final"):
         items = value if isinstance(value, list) else [value]
         if key == "final" and not isinstance(value, list):
@@ -134,10 +134,35 @@ def _experiment_value(key: str, value):
     return value
 
 
+def _design_layout(data: dict, path) -> dict:
+    """A design file (``[arm]`` case/file, ``[controller]`` name + parameters: ``flexarm tune``'s design.toml,
+    also a sweep spec) in the experiment-file keys (``case``/``arm``, ``controller``, ``[controller_parameters]``)."""
+    data = dict(data)
+    arm = data.get("arm")
+    if isinstance(arm, dict):
+        unknown = set(arm) - {"case", "file"}
+        if unknown or len(arm) != 1:
+            raise ValueError(f"[arm] in {path} must give one of case = NAME or file = ARM.toml, got {sorted(arm)}")
+        data.pop("arm")
+        if "case" in arm:
+            data["case"] = arm["case"]
+        else:
+            f = Path(arm["file"])
+            data["arm"] = str(f if f.is_absolute() else Path(path).parent / f)
+    ctrl = data.get("controller")
+    if isinstance(ctrl, dict):
+        ctrl = dict(ctrl)
+        if "name" not in ctrl:
+            raise ValueError(f"[controller] in {path} must give name = a registered controller")
+        data["controller"] = ctrl.pop("name")
+        data["controller_parameters"] = {**ctrl, **dict(data.get("controller_parameters", {}))}
+    return data
+
+
 def _experiment_from_toml(path: str) -> dict:
     from .model.io import read_toml
 
-    data = read_toml(path, "experiment file")
+    data = _design_layout(read_toml(path, "experiment file"), path)
     unknown = set(data) - _EXPERIMENT_KEYS
     if unknown:
         raise ValueError(f"unknown key(s) {sorted(unknown)} in {path}: allowed are {sorted(_EXPERIMENT_KEYS)}")
@@ -332,9 +357,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     from .experiments.reproduce.cli import add_parser as add_reproduce
     from .experiments.sweep.cli import add_parsers as add_sweep
+    from .experiments.tune.cli import add_parser as add_tune
+    from .report.tuning import write_tuning_report
 
     add_reproduce(sub)
     add_sweep(sub)
+    add_tune(sub, report_writer=write_tuning_report)
     return parser
 
 

@@ -47,7 +47,8 @@ from itertools import islice
 from .spec import ENGINES, SweepSpec
 from .store import ResultStore
 
-__all__ = ["run_sweep", "SweepSummary", "SweepInterrupted", "auto_chunk_size", "default_workers", "measure_case_seconds"]
+__all__ = ["run_sweep", "SweepSummary", "SweepInterrupted", "auto_chunk_size", "default_workers", "measure_case_seconds",
+           "open_engine"]
 
 #: Target worker time of one chunk (s), per engine.
 CHUNK_SECONDS = {"serial": 1.0, "processes": 1.0, "threads": 1.0, "dask": 2.0}
@@ -325,10 +326,11 @@ class _AdaptiveSize:
 class _SerialEngine:
     name = "serial"
 
-    def __init__(self, core):
+    def __init__(self, core, task=None):
         self.core = core
         self.queue = []
         self.slots = 1
+        self.task = task
 
     def submit(self, chunk):
         self.queue.append(chunk)
@@ -338,14 +340,14 @@ class _SerialEngine:
         from .worker import run_chunk
 
         chunk = self.queue.pop(0)
-        return chunk, run_chunk(self.core, chunk)
+        return chunk, (self.task or run_chunk)(self.core, chunk)
 
     def close(self, cancel=False):
         self.queue.clear()
 
 
 class _FuturesEngine:
-    def __init__(self, core, workers, kind):
+    def __init__(self, core, workers, kind, task=None):
         import concurrent.futures as cf
         import multiprocessing as mp
 
@@ -355,7 +357,7 @@ class _FuturesEngine:
         self.core = core
         self.slots = workers
         self.name = kind
-        self.run_chunk = run_chunk
+        self.run_chunk = task or run_chunk
         if kind == "threads":
             self.ex = cf.ThreadPoolExecutor(max_workers=workers)
         else:
@@ -403,7 +405,7 @@ class _FuturesEngine:
 class _DaskEngine:
     name = "dask"
 
-    def __init__(self, core, scheduler):
+    def __init__(self, core, scheduler, task=None):
         from distributed import Client, as_completed
 
         from .worker import run_chunk, warmup
@@ -418,7 +420,7 @@ class _DaskEngine:
         else:
             self.client = scheduler
             self.own = False
-        self.run_chunk = run_chunk
+        self.run_chunk = task or run_chunk
         self.core = core
         info = self.client.scheduler_info()
         workers = info.get("workers", {})
@@ -461,6 +463,32 @@ class _DaskEngine:
                 self.client.close(timeout=10)
             except Exception:  # pragma: no cover
                 pass
+
+
+def open_engine(core, *, workers: int = 1, scheduler=None, engine: str = "auto", task=None):
+    """An engine running ``task(core, chunk)`` (default :func:`~flexarm.experiments.sweep.worker.run_chunk`).
+
+    The sweep's engines for other experiments built on its workers (the tuner,
+    :mod:`flexarm.experiments.tune`): ``submit(chunk)``, ``next_done() -> (chunk, result or Exception)``,
+    ``close(cancel=False)``, ``slots`` (parallel workers), ``name``.  ``engine`` as in :func:`run_sweep`;
+    ``task`` must be a module-level function (it is pickled to the workers).  Local processes are forked from
+    this process: load the compiled kernels here first (:func:`~flexarm.experiments.sweep.worker.warmup`).
+    """
+    if engine not in ENGINES:
+        raise ValueError(f"engine = {engine!r} is not allowed: must be one of {', '.join(map(repr, ENGINES))}")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers = {workers!r} is not allowed: must be an integer >= 1")
+    if engine == "auto":
+        engine = "dask" if scheduler is not None else ("serial" if workers == 1 else "processes")
+    if engine == "dask":
+        if scheduler is None:
+            raise ValueError("engine = 'dask' needs a scheduler address (--scheduler tcp://HOST:PORT)")
+        return _DaskEngine(core, scheduler, task=task)
+    if scheduler is not None:
+        raise ValueError(f"engine = {engine!r} cannot use a scheduler: use engine 'dask' (or 'auto')")
+    if engine == "serial":
+        return _SerialEngine(core, task=task)
+    return _FuturesEngine(core, workers, engine, task=task)
 
 
 # ---------------------------------------------------------------------------
