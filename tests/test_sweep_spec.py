@@ -108,7 +108,8 @@ def test_arm_file_relative_to_spec(tmp_path):
 
 
 def test_example_specs_load():
-    files = sorted(EXAMPLES.glob("*.toml"))
+    # tune_*.toml are tuning specs of flexarm tune (tests/test_tune.py loads them)
+    files = sorted(f for f in EXAMPLES.glob("*.toml") if not f.name.startswith("tune_"))
     assert files, "examples/specs/*.toml missing"
     for f in files:
         s = load_spec(f)

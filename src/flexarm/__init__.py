@@ -48,6 +48,30 @@ with _quiet_interrupt():  # Ctrl-C while the command line starts: exit 130, no t
 
 from ._version import __version__
 
+
+def tune(spec, out, *, workers=None, scheduler=None, trials=None, report=True, progress=True):
+    """Tune a controller's parameters (``flexarm tune``): search, trial store, design file and report.
+
+    ``spec``: a tuning spec file (path), its table (dict) or a :class:`flexarm.experiments.tune.TuneSpec`;
+    ``out``: the tuning directory (an interrupted tuning resumes there).  Runs
+    :func:`flexarm.experiments.tune.run_tuning` and, with ``report``, writes ``pareto.png`` and ``report.html``
+    (:func:`flexarm.report.tuning.write_tuning_report`).  Returns the
+    :class:`~flexarm.experiments.tune.TuningResult`.  Needs Optuna (the ``tune`` extra); ``docs/tuning.md``.
+    """
+    from collections.abc import Mapping
+
+    from .experiments.tune import TuneSpec, load_tune_spec, run_tuning
+    from .report.tuning import write_tuning_report
+
+    if isinstance(spec, Mapping):
+        spec = TuneSpec.from_dict(spec)
+    elif not isinstance(spec, TuneSpec):
+        spec = load_tune_spec(spec)
+    result = run_tuning(spec, out, workers=workers, scheduler=scheduler, trials=trials, progress=progress)
+    if report:
+        write_tuning_report(result)
+    return result
+
 __all__ = [
     "Link",
     "FlexibleArm",
@@ -76,4 +100,5 @@ __all__ = [
     "SimulationDiverged",
     "SimulationResult",
     "load_result",
+    "tune",
 ]

@@ -346,6 +346,9 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
         if not isinstance(es, ExtendedSettings):
             raise ValueError(f"extended_settings must be an ExtendedSettings, got {type(es).__name__}")
         ext = run_extended(out, es, workers=workers, progress=progress)
+        from .study_tuning import run_tuning_study  # "Tuned and payload-aware designs" (issue 12)
+
+        ext["tuning"] = run_tuning_study(out, es, workers=workers, progress=progress)
         timings["extended_s"] = time.perf_counter() - t0
 
     # ------------------------------------------------------------------ summary

@@ -327,9 +327,13 @@ def write_report(out: Path, summary: dict, settings) -> None:
         from .extended_report import write_sections
 
         write_sections(doc, ext, 10, summary)
+        if ext.get("tuning"):
+            from .study_tuning import write_section as write_tuning_section
+
+            write_tuning_section(doc, ext["tuning"], 11)
 
     # ------------------------------------------------------------------ files
-    doc.h(1, "11. Files" if ext else "10. Files")
+    doc.h(1, f"{11 + bool(ext.get('tuning'))}. Files" if ext else "10. Files")
     files = [["report.html, report.md", "this report"], ["summary.json", "every number of the report (NaN as null)"],
              ["fig04.png ... fig11.png", "the figures"], ["animation.gif", "the omega = 50 rad/s animation"],
              ["runs/*.nc", "full-rate time series of the figure runs (flexarm.load_result; partial up to the "
@@ -343,6 +347,9 @@ def write_report(out: Path, summary: dict, settings) -> None:
         from .extended_report import EXTENDED_FILES
 
         files += EXTENDED_FILES
+        if ext.get("tuning"):
+            files.append([", ".join(ext["tuning"]["files"]), "tuned and payload-aware designs: figure, the paper's "
+                                                              "maneuvers, the Monte Carlo draws"])
     doc.table(["file", "content"], files)
     doc.p("Timings [s]: " + ", ".join(f"{k.removesuffix('_s')} {v:.1f}" for k, v in summary["timings"].items()) + ".")
 

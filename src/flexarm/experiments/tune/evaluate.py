@@ -53,46 +53,60 @@ def _controller(core, name, params):
 
 
 def linear_checks(controller, arm, constraints, dt, control_every) -> dict:
-    """Stability over the theta_2 grid and payloads, vector margins on the sub-grid (module docstring, step 1)."""
+    """Stability over the theta_2 grid and payloads, then vector margins on the sub-grid (module docstring, step 1).
+
+    The cheap part first: the eigenvalues at every grid point (an unstable point ends the check); then the
+    margins at every ``margin_every``-th point, heaviest payload first, stopping at the first point below
+    ``min_vector_margin`` (the candidate is pruned: the reported margin is then the smallest found so far).
+    """
     from ...analysis.case_criteria import theta2_grid
     from ...analysis.linearization import joint_loop_margins, linearize_sampled
 
     n = arm.n_joints
     grid = theta2_grid(constraints["theta2_points"])
     every = constraints["margin_every"]
+    plants = [(p, arm.with_payload_increase(p) if p else arm) for p in constraints["payloads"]]
     worst_abscissa, at = -math.inf, None
     sm = [math.inf] * n
     sm_at = [None] * n
     rows = []
-    for payload in constraints["payloads"]:
-        plant = arm.with_payload_increase(payload) if payload else arm
-        for g, t2 in enumerate(grid):
+
+    def result(stable):
+        return {"stable": stable, "spectral_abscissa": worst_abscissa, "at": at, "vector_margin": sm,
+                "vector_margin_at": sm_at, "rows": rows}
+
+    for payload, plant in plants:
+        for t2 in grid:
             theta0 = np.zeros(n)
             theta0[1] = t2
-            if every and g % every == 0:
-                m = joint_loop_margins(controller, theta0, plant=plant, sampled=True, dt=dt,
-                                       control_every=control_every, points=constraints["frequency_points"],
-                                       method="numerical")
-                abscissa = m.spectral_abscissa
-                for j in range(n):
-                    if m.sm[j] < sm[j]:
-                        sm[j], sm_at[j] = float(m.sm[j]), (payload, float(t2))
-                rows.append({"payload": payload, "theta2": float(t2), "spectral_abscissa": abscissa,
-                             **{f"sm_{j + 1}": float(m.sm[j]) for j in range(n)},
-                             **{f"pm_{j + 1}": float(m.pm[j]) for j in range(n)},
-                             **{f"gm_lower_{j + 1}": float(m.gm_lower[j]) for j in range(n)},
-                             **{f"gm_upper_{j + 1}": float(m.gm_upper[j]) for j in range(n)}})
-            else:
-                abscissa = float(linearize_sampled(controller, theta0, plant=plant, dt=dt,
-                                                   control_every=control_every).spectral_abscissa)
-                rows.append({"payload": payload, "theta2": float(t2), "spectral_abscissa": abscissa})
+            abscissa = float(linearize_sampled(controller, theta0, plant=plant, dt=dt,
+                                               control_every=control_every).spectral_abscissa)
+            rows.append({"payload": payload, "theta2": float(t2), "spectral_abscissa": abscissa})
             if abscissa > worst_abscissa:
                 worst_abscissa, at = abscissa, (payload, float(t2))
             if abscissa >= 0.0:  # unstable: the verdict is known, stop here
-                return {"stable": False, "spectral_abscissa": worst_abscissa, "at": at, "vector_margin": sm,
-                        "vector_margin_at": sm_at, "rows": rows}
-    return {"stable": True, "spectral_abscissa": worst_abscissa, "at": at, "vector_margin": sm,
-            "vector_margin_at": sm_at, "rows": rows}
+                return result(False)
+    if not every:
+        return result(True)
+    for payload, plant in sorted(plants, key=lambda pp: -pp[0]):
+        for g, t2 in enumerate(grid):
+            if g % every:
+                continue
+            theta0 = np.zeros(n)
+            theta0[1] = t2
+            m = joint_loop_margins(controller, theta0, plant=plant, sampled=True, dt=dt, control_every=control_every,
+                                   points=constraints["frequency_points"], method="numerical")
+            for j in range(n):
+                if m.sm[j] < sm[j]:
+                    sm[j], sm_at[j] = float(m.sm[j]), (payload, float(t2))
+            rows.append({"payload": payload, "theta2": float(t2), "spectral_abscissa": float(m.spectral_abscissa),
+                         **{f"sm_{j + 1}": float(m.sm[j]) for j in range(n)},
+                         **{f"pm_{j + 1}": float(m.pm[j]) for j in range(n)},
+                         **{f"gm_lower_{j + 1}": float(m.gm_lower[j]) for j in range(n)},
+                         **{f"gm_upper_{j + 1}": float(m.gm_upper[j]) for j in range(n)}})
+            if min(sm) < constraints["min_vector_margin"] and constraints.get("stop_early", True):
+                return result(True)
+    return result(True)
 
 
 def scenario_metrics(row, n, duration) -> dict:

@@ -196,7 +196,8 @@ def _baseline(spec, out, core, cases):
     if path.exists():
         return json.loads(path.read_text())
     job = _job(spec, cases, spec.baseline["params"], spec.baseline["name"], None, None)
-    job["prune"] = False  # the comparison is simulated whatever its margins
+    job["prune"] = False  # the comparison is simulated whatever its margins, and all of them computed
+    job["constraints"] = dict(spec.constraints, stop_early=False)
     res = _jsonable(evaluate({**job, "core": core}))
     path.write_text(json.dumps(res, indent=1))
     return res

@@ -1,0 +1,287 @@
+"""[experiments] ``flexarm reproduce --extended``: "Tuned and payload-aware designs" (the paper's two open problems).
+
+Three designs side by side on the arm of the robustness studies, every one designed on the nominal arm:
+
+* **paper** -- the paper's ADRC-NPD with its section 4.1 settings (``from_paper("adrc-npd", arm)``);
+* **tuned** -- the design ``flexarm tune`` chose for this arm (:data:`TUNED_DESIGNS`: a design file shipped with
+  flexarm, written by ``flexarm tune examples/specs/tune_default_arm_npd.toml``; its header says how);
+* **payload-aware** -- the paper's settings with the decoupling law updated from an online estimate of the payload
+  (``"adrc-payload"``, :mod:`flexarm.control.payload`).
+
+On (1) the paper's maneuvers (omega = 2 and 50 rad/s) with the paper's payloads (0 and +24.75 kg): worst-joint
+settling time (2 % band), overshoot, RMS error, peak torque, and the linearised sampled loop's stability and
+vector margins over a theta_2 grid for each plant; (2) the Monte Carlo of the robustness studies (the same
+draws of EI, rho and payload, :func:`flexarm.experiments.reproduce.extended.mc_draws`): the fraction of draws
+settled within the band by 3 s and by 6 s.  The verdicts are computed from the numbers, and say where a design
+does not help.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from math import pi
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["run_tuning_study", "write_section", "TUNED_DESIGNS", "DESIGNS", "tuned_design"]
+
+#: Shipped tuned designs, by case name (files in ``flexarm/experiments/reproduce/data``).
+TUNED_DESIGNS = {"geared_two_link": "tuned_geared_two_link.toml"}
+#: The designs compared, in table order.
+DESIGNS = ("paper", "tuned", "payload-aware")
+LABELS = {"paper": "paper's settings (ADRC-NPD)", "tuned": "tuned", "payload-aware": "payload-aware (RLS)"}
+SPEEDS = (2.0, 50.0)
+PAYLOADS = (0.0, 24.75)
+SETTLE_TIMES = (3.0, 6.0)
+THETA2_POINTS = 6
+
+
+def tuned_design(case_name: str):
+    """``(name, params, header)`` of the shipped tuned design of ``case_name``, or None."""
+    from ..tune.design import load_design
+
+    f = TUNED_DESIGNS.get(case_name)
+    if f is None:
+        return None
+    path = Path(__file__).parent / "data" / f
+    d = load_design(path)
+    header = " ".join(line[1:].strip() for line in path.read_text().splitlines() if line.startswith("#"))
+    return d["name"], d["params"], header
+
+
+def _controllers(arm, name):
+    from ...control.composite import build, from_paper
+
+    out = {"paper": from_paper("adrc-npd", arm)}
+    td = tuned_design(name)
+    if td is not None:
+        out["tuned"] = build(td[0], arm, **td[1])
+    out["payload-aware"] = build("adrc-payload", arm)
+    return out, td
+
+
+def _linear(ctrl, arm, payload, dt, initial_payload=None):
+    """Worst spectral abscissa over the theta_2 grid and min vector margin (at theta_2 = 0 and pi) for a plant."""
+    from ...analysis.case_criteria import theta2_grid
+    from ...analysis.linearization import joint_loop_margins, linearize_sampled
+
+    plant = arm.with_payload_increase(payload) if payload else arm
+    worst = -math.inf
+    for t2 in theta2_grid(THETA2_POINTS):
+        worst = max(worst, float(linearize_sampled(ctrl, (0.0, float(t2)), plant=plant, dt=dt).spectral_abscissa))
+    sm = [math.inf, math.inf]
+    for t2 in (0.0, pi):
+        m = joint_loop_margins(ctrl, (0.0, t2), plant=plant, sampled=True, dt=dt, points=600, method="numerical")
+        sm = [min(a, float(b)) for a, b in zip(sm, m.sm)]
+    return {"spectral_abscissa": worst, "stable": worst < 0, "vector_margin": sm}
+
+
+def run_tuning_study(out_dir, settings, workers: int = 1, progress: bool = True) -> dict:
+    """Run the section's runs and linear analyses; write ``ext_tuning*.csv`` and ``ext_tuning.png``; plain data."""
+    from ...control.composite import build
+    from .extended import ExtRun, _execute, default_payload_range, mc_draws, resolve_extended_case, settle_fraction
+    from .extended import settle_time_of, worst
+    from .runner import write_csv
+
+    t0 = time.perf_counter()
+    out = Path(out_dir)
+    arm, name, origin = resolve_extended_case(settings.case)
+    ctrls, td = _controllers(arm, name)
+    designs = [d for d in DESIGNS if d in ctrls]
+    s = settings
+    payload_range = s.payload_range if s.payload_range is not None else default_payload_range(arm)
+    draws = mc_draws(s, payload_range)
+    arms = {"study": arm}
+    controllers = {("study", d, "applied"): ctrls[d] for d in designs}
+    runs = {}
+    for d in designs:
+        for w in SPEEDS:
+            for p in PAYLOADS:
+                runs["man", d, w, p] = (ExtRun(controller=d, payload=p, modal=False), w)
+        for dr in draws:
+            runs["mc", d, dr["draw"]] = (ExtRun(controller=d, ei_scale=dr["ei_scale"], rho_scale=dr["rho_scale"],
+                                                payload=dr["payload"], draw=dr["draw"], modal=False), s.speed)
+    outcomes = {}
+    for w in sorted({v[1] for v in runs.values()}):
+        sub = [r for r, ww in runs.values() if ww == w]
+        chunks = [sub[i:i + s.mc_chunk] for i in range(0, len(sub), s.mc_chunk)]
+        res = _execute(chunks, arms, controllers, s.replace(speed=w), workers, progress,
+                       f"extended: tuned and payload-aware designs, omega {w:g}")
+        outcomes.update({(k, w): v for k, v in res.items()})
+
+    def get(key):
+        run, w = runs[key]
+        return outcomes[(run.key, w)]
+
+    # (1) maneuvers
+    rows = []
+    for w in SPEEDS:
+        for p in PAYLOADS:
+            for d in designs:
+                o = get(("man", d, w, p))
+                ts = settle_time_of(o)
+                rows.append({"speed": w, "payload": p, "design": d, "status": o["status"],
+                             "settling_time": ts, "settled": math.isfinite(ts),
+                             "overshoot": worst(o, "overshoot"), "rms_error": worst(o, "rms_error"),
+                             "peak_torque": [m["peak_torque"] for m in o["metrics"]],
+                             "settling_time_joints": [m["settling_time"] for m in o["metrics"]],
+                             "overshoot_joints": [m["overshoot"] for m in o["metrics"]]})
+    # linear analysis per design and plant (the payload-aware design also with its estimate converged)
+    linear = {}
+    for d in designs:
+        for p in PAYLOADS:
+            linear[d, p] = _linear(ctrls[d], arm, p, s.dt)
+    converged = _linear(build("adrc-payload", arm, initial_payload=PAYLOADS[-1]), arm, PAYLOADS[-1], s.dt)
+    for r in rows:
+        r.update({f"linear_{k}": v for k, v in linear[r["design"], r["payload"]].items()})
+    # (2) Monte Carlo
+    mc = {}
+    mc_rows = []
+    for d in designs:
+        outs = [get(("mc", d, dr["draw"])) for dr in draws]
+        mc[d] = {"draws": len(outs), "diverged": sum(o["status"] != "ok" for o in outs),
+                 **{f"settled_by_{t:g}": settle_fraction(outs, t) for t in SETTLE_TIMES},
+                 "curve": [settle_fraction(outs, float(t)) for t in np.linspace(0, s.duration, 61)]}
+        for dr, o in zip(draws, outs):
+            mc_rows.append({**dr, "design": d, "status": o["status"], "settle_time": settle_time_of(o),
+                            "overshoot": worst(o, "overshoot"), "rms_error": worst(o, "rms_error")})
+    write_csv(out / "ext_tuning_maneuvers.csv",
+              [{k: (", ".join(f"{x:.6g}" for x in v) if isinstance(v, list) else v) for k, v in r.items()}
+               for r in rows])
+    write_csv(out / "ext_tuning_montecarlo.csv", mc_rows)
+    _figure(out / "ext_tuning.png", mc, designs, s, rows)
+    verdict = _verdicts(rows, mc, designs, linear, converged, s)
+    return {"case": name, "origin": origin, "designs": designs, "labels": {d: LABELS[d] for d in designs},
+            "tuned_design": None if td is None else {"name": td[0], "params": td[1], "source": td[2]},
+            "payload_aware": ctrls["payload-aware"].decoupling.describe(), "speeds": list(SPEEDS),
+            "payloads": list(PAYLOADS), "maneuvers": rows, "linear": {f"{d}|{p:g}": v for (d, p), v in linear.items()},
+            "linear_payload_aware_converged": converged, "montecarlo": mc,
+            "mc_settings": {"draws": s.draws, "seed": s.seed, "ei_range": list(s.ei_range),
+                            "rho_range": list(s.rho_range), "payload_range": list(payload_range), "speed": s.speed},
+            "settle_times": list(SETTLE_TIMES), "verdict": verdict, "elapsed_s": time.perf_counter() - t0,
+            "files": ["ext_tuning.png", "ext_tuning_maneuvers.csv", "ext_tuning_montecarlo.csv"]}
+
+
+def _figure(path, mc, designs, s, rows):
+    from .figures import _plt
+
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
+    t = np.linspace(0, s.duration, 61)
+    for d in designs:
+        axes[0].plot(t, 100 * np.array(mc[d]["curve"]), label=LABELS[d])
+    axes[0].set_xlabel("t [s]")
+    axes[0].set_ylabel("draws settled within the band [%]")
+    axes[0].set_title(f"Monte Carlo, {mc[designs[0]]['draws']} draws of EI, rho, payload (omega = {s.speed:g} rad/s)")
+    axes[0].grid(True, alpha=0.3)
+    axes[0].legend()
+    labels = [f"omega {w:g}\n+{p:g} kg" for w in SPEEDS for p in PAYLOADS]
+    x = np.arange(len(labels))
+    width = 0.8 / len(designs)
+    for i, d in enumerate(designs):
+        vals = [next(r for r in rows if r["design"] == d and r["speed"] == w and r["payload"] == p) for w in SPEEDS
+                for p in PAYLOADS]
+        y = [r["settling_time"] if r["settled"] else s.duration for r in vals]
+        bars = axes[1].bar(x + (i - (len(designs) - 1) / 2) * width, y, width, label=LABELS[d])
+        for b, r in zip(bars, vals):
+            if not r["settled"]:
+                axes[1].text(b.get_x() + b.get_width() / 2, s.duration, "not\nsettled", ha="center", va="bottom",
+                             fontsize=7)
+    axes[1].set_xticks(x, labels)
+    axes[1].set_ylabel("settling time, worst joint [s]")
+    axes[1].set_ylim(0, s.duration * 1.25)
+    axes[1].set_title("The paper's maneuvers")
+    axes[1].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=s.figure_dpi)
+    plt.close(fig)
+
+
+def _verdicts(rows, mc, designs, linear, converged, s):
+    out = []
+    ref = {(r["speed"], r["payload"]): r for r in rows if r["design"] == "paper"}
+    for d in designs:
+        if d == "paper":
+            continue
+        better, worse, same = [], [], []
+        for r in rows:
+            if r["design"] != d:
+                continue
+            b = ref[r["speed"], r["payload"]]
+            tag = f"omega {r['speed']:g}, +{r['payload']:g} kg"
+            ts_r = r["settling_time"] if r["settled"] else math.inf
+            ts_b = b["settling_time"] if b["settled"] else math.inf
+            if ts_r < ts_b * 0.98 or (math.isfinite(ts_r) and not math.isfinite(ts_b)):
+                better.append(f"{tag} ({_t(ts_b)} -> {_t(ts_r)})")
+            elif ts_r > ts_b * 1.02 or (math.isfinite(ts_b) and not math.isfinite(ts_r)):
+                worse.append(f"{tag} ({_t(ts_b)} -> {_t(ts_r)})")
+            else:
+                same.append(tag)
+        text = f"{LABELS[d][0].upper() + LABELS[d][1:]} against the paper's settings, settling time (worst joint): "
+        text += ("faster at " + "; ".join(better) if better else "faster nowhere")
+        text += (". Slower at " + "; ".join(worse) if worse else "")
+        text += (". No change (within 2 %) at " + "; ".join(same) if same else "") + "."
+        out.append(text)
+        f = {t: (mc[d][f"settled_by_{t:g}"], mc["paper"][f"settled_by_{t:g}"]) for t in SETTLE_TIMES}
+        out.append(f"Monte Carlo ({mc[d]['draws']} draws): settled by " + ", ".join(
+            f"{t:g} s {100 * a:.1f} % vs {100 * b:.1f} %" for t, (a, b) in f.items())
+            + (" -- tuning does not help the Monte Carlo here" if d == "tuned" and all(a <= b for a, b in f.values())
+               else "") + f"; diverged {mc[d]['diverged']} vs {mc['paper']['diverged']}.")
+        lin = [(p, linear[d, p], linear["paper", p]) for p in PAYLOADS]
+        out.append("Linearised loop over theta_2: " + "; ".join(
+            f"+{p:g} kg: {'stable' if a['stable'] else 'UNSTABLE'}, min vector margin {min(a['vector_margin']):.3f} "
+            f"(paper's {min(b['vector_margin']):.3f})" for p, a, b in lin) + ".")
+    if "payload-aware" in designs:
+        out.append(f"Payload-aware design with its estimate converged (+{PAYLOADS[-1]:g} kg in the decoupling law, "
+                   f"payload plant): {'stable' if converged['stable'] else 'UNSTABLE'}, min vector margin "
+                   f"{min(converged['vector_margin']):.3f}; at omega = 50 rad/s the maneuver is nearly a step the "
+                   f"drives cannot follow, the flexible modes dominate the joint torques and the rigid-body "
+                   f"regression learns little of the payload (docs/payload.md).")
+    return out
+
+
+def _t(v):
+    return "not settled" if not math.isfinite(v) else f"{v:.2f} s"
+
+
+def write_section(doc, data: dict, number) -> None:
+    """Append the section to the report Document ``doc`` (heading ``number``)."""
+    designs = data["designs"]
+    doc.h(1, f"{number}. Tuned and payload-aware designs")
+    td = data.get("tuned_design")
+    intro = (f"The paper's two open problems (section 5): how to adjust the parameters, and how to handle the "
+             f"uncertain payload. On the arm **{data['case']}**: the paper's settings, ")
+    intro += (f"the design `flexarm tune` chose ({td['name']}: " + ", ".join(f"`{k} = {v}`" for k, v in td["params"].items())
+              + f"; {td['source']}), " if td else "(no tuned design is shipped for this arm), ")
+    intro += ("and the payload-aware scheme (`adrc-payload`: the paper's settings, the decoupling law updated from an "
+              "online recursive-least-squares estimate of the payload; docs/payload.md). All are designed on the "
+              "nominal arm.")
+    doc.p(intro)
+    hdr = ["omega [rad/s]", "payload [kg]", "design", "settling [s]", "overshoot [%]", "RMS error [rad]",
+           "peak torque [N m] j1 / j2", "stable (theta_2 grid)", "min vector margin"]
+    body = []
+    for r in data["maneuvers"]:
+        body.append([f"{r['speed']:g}", f"{r['payload']:g}", data["labels"][r["design"]],
+                     f"{r['settling_time']:.2f}" if r["settled"] else ("not settled" if r["status"] == "ok" else r["status"]),
+                     _f(r["overshoot"]), _f(r["rms_error"]), " / ".join(_f(v, 4) for v in r["peak_torque"]),
+                     str(r["linear_stable"]), _f(min(r["linear_vector_margin"]))])
+    doc.table(hdr, body, caption="The paper's maneuvers: worst joint; linearised sampled loop for that plant")
+    mc = data["montecarlo"]
+    ms = data["mc_settings"]
+    doc.table(["design"] + [f"settled by {t:g} s" for t in data["settle_times"]] + ["diverged"],
+              [[data["labels"][d]] + [f"{100 * mc[d][f'settled_by_{t:g}']:.1f} %" for t in data["settle_times"]]
+               + [mc[d]["diverged"]] for d in designs],
+              caption=f"Monte Carlo: {ms['draws']} draws (seed {ms['seed']}) of EI x U{tuple(ms['ei_range'])}, rho x "
+                      f"U{tuple(ms['rho_range'])}, payload U{tuple(ms['payload_range'])} kg at omega = {ms['speed']:g} "
+                      f"rad/s (the draws of the Monte Carlo study above)")
+    doc.img("ext_tuning.png", "tuned and payload-aware designs",
+            "Left: fraction of the Monte Carlo draws settled by time t. Right: settling time on the paper's maneuvers.")
+    doc.ul(data["verdict"])
+
+
+def _f(v, digits=3):
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "—"
+    return f"{v:.{digits}g}"
