@@ -144,3 +144,29 @@ def test_linearisation_at_rest_is_the_papers_loop():
 def test_bad_parameters_name_the_field(kw, field):
     with pytest.raises((ValueError, TypeError), match=field):
         flexarm.controllers.build("adrc-payload", ARM, **kw)
+
+
+def test_converged_estimate_destabilises_the_stretched_arm_as_the_linearisation_predicts():
+    """With the payload estimate converged (+24.75 kg in the decoupling law) and the paper's ESO bandwidth the
+    linearised loop is unstable at theta_2 = 0 (the heavier arm's flexible mode, ~86 rad/s); a tiny perturbation
+    of the nonlinear loop (estimate frozen there) grows at the predicted rate and frequency.  A lower observer
+    bandwidth is stable (the tuned payload-aware design of docs/tuning.md is checked this way by the tuner)."""
+    plant = ARM.with_payload_increase(PAYLOAD)
+    ctrl = flexarm.controllers.build("adrc-payload", ARM, initial_payload=PAYLOAD, adapt=False)
+    lin = linearize_sampled(ctrl, (0.0, 0.0), plant=plant)
+    lead = lin.eigenvalues[np.argmax(lin.eigenvalues.real)]
+    assert lead.real > 0.5 and 60 < abs(lead.imag) < 120
+    assert linearize_sampled(flexarm.controllers.from_paper("adrc-npd", ARM), (0.0, 0.0), plant=plant).is_stable
+    assert linearize_sampled(flexarm.controllers.build("adrc-payload", ARM, initial_payload=PAYLOAD, eso_omega0=10.0),
+                             (0.0, 0.0), plant=plant).is_stable
+    x0 = plant.configuration([0.0, 0.0])
+    x0[2] = 1e-7
+    res = flexarm.simulate(ARM, ctrl, flexarm.trajectories.Step(final=(0.0, 0.0)), duration=4.0, plant=plant, x0=x0)
+    q = np.abs(res.q[:, 0])
+    env = np.array([q[i * 1000:(i + 1) * 1000].max() for i in range(8)])  # 0.5 s windows
+    measured = np.log(env[7] / env[4]) / 1.5
+    assert abs(measured - lead.real) < 0.1 * lead.real, (measured, lead)
+    tail = res.q[-2000:, 0]
+    spec = np.abs(np.fft.rfft(tail * np.hanning(tail.size), n=1 << 16))
+    f = np.fft.rfftfreq(1 << 16, 5e-4) * 2 * np.pi
+    assert abs(f[spec.argmax()] - abs(lead.imag)) < 0.05 * abs(lead.imag)

@@ -494,7 +494,7 @@ def test_extended_files_figures_and_report_sections(extended_report):
     md = (out / "report.md").read_text()
     html_text = (out / "report.html").read_text()
     for head in ["10. Robustness studies", "10.1 Sensor noise", "10.2 Torque limits", "10.3 Unmodelled modes",
-                 "10.4 Monte Carlo", "11. Files", "Why not liu2018"]:
+                 "10.4 Monte Carlo", "11. Tuned and payload-aware designs", "12. Files", "Why not liu2018"]:
         assert head in md, head
     assert md.count("**Verdict.**") == 4 and md.count("**Setup.**") == 4
     for fig in EXT_FIGURES:
@@ -509,6 +509,40 @@ def test_extended_files_figures_and_report_sections(extended_report):
     mc = ext["studies"]["montecarlo"]
     for c in ("pd", "adrc-pd", "adrc-npd"):
         assert f"{100 * mc['aggregate'][c]['settled_by']['fraction']:.1f} %" in " ".join(mc["verdict"])
+
+
+def test_extended_tuned_and_payload_aware_section(extended_report):
+    """Section 11: the designs on the paper's maneuvers and the Monte Carlo; a row equals a direct simulation."""
+    from pathlib import Path
+
+    from flexarm.experiments.reproduce import study_tuning
+    from flexarm.experiments.tune import load_design
+    from PIL import Image
+
+    out, summary = extended_report
+    tun = summary["extended"]["tuning"]
+    designs = tun["designs"]
+    assert designs[:3] == ["paper", "tuned", "payload-aware"]
+    assert len(tun["maneuvers"]) == 4 * len(designs)
+    assert all(tun["montecarlo"][d]["draws"] == summary["extended"]["settings"]["draws"] for d in designs)
+    with Image.open(out / "ext_tuning.png") as im:
+        assert im.size[0] >= 1000
+    for f in ("ext_tuning_maneuvers.csv", "ext_tuning_montecarlo.csv"):
+        assert (out / f).stat().st_size > 0
+    assert tun["verdict"] and all(isinstance(v, str) and v for v in tun["verdict"])
+    md = (out / "report.md").read_text()
+    assert "payload-aware (RLS)" in md and "settled by" in md
+    # the tuned design at omega = 2 with the payload, from its shipped file, simulated directly
+    arm = _arm_of(summary["extended"])
+    d = load_design(Path(study_tuning.__file__).parent / "data" / "tuned_geared_two_link.toml")
+    s = summary["extended"]["settings"]
+    res = flexarm.simulate(arm, flexarm.controllers.build(d["name"], arm, **d["params"]),
+                           flexarm.trajectories.Maneuver(final=tuple(s["final"]), speed=(2.0, 2.0)),
+                           duration=s["duration"], plant=arm.with_payload_increase(24.75))
+    row = next(r for r in tun["maneuvers"] if r["design"] == "tuned" and r["speed"] == 2.0 and r["payload"] == 24.75)
+    m = res.metrics(band=s["band"])
+    assert row["overshoot"] == pytest.approx(max(j["overshoot"] for j in m), rel=1e-9)
+    assert row["rms_error"] == pytest.approx(max(j["rms_error"] for j in m), rel=1e-9)
 
 
 def test_extended_rows_equal_direct_simulations(extended_report):

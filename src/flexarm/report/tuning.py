@@ -32,6 +32,15 @@ def scenario_label(params: dict) -> str:
     return ", ".join(f"{k} {_n(params[k])}" if k != "draw" else f"draw {params[k]}" for k in keys) or "nominal"
 
 
+_UNITS = {"settling_time": "s", "overshoot": "%", "rms_error": "rad", "residual_vibration": "m", "peak_torque": "N m",
+          "peak_deflection": "m", "control_effort": "N^2 m^2 s"}
+
+
+def _axis_label(col: str) -> str:
+    how, _, metric = col.partition("_")
+    return f"{how} {metric.replace('_', ' ')} [{_UNITS.get(metric, '')}]"
+
+
 def pareto_figure(summary: dict, trials, path, dpi: int = 120) -> str:
     """Objective space of every simulated trial, the feasible front and the chosen design; returns ``path``."""
     import matplotlib
@@ -49,11 +58,11 @@ def pareto_figure(summary: dict, trials, path, dpi: int = 120) -> str:
     if len(cols) == 1:
         x, y = "trial", cols[0]
         ax.set_xlabel("trial")
-        ax.set_ylabel(cols[0].replace("_", " "))
+        ax.set_ylabel(_axis_label(cols[0]))
     else:
         x, y = cols[0], cols[1]
-        ax.set_xlabel(x.replace("_", " "))
-        ax.set_ylabel(y.replace("_", " "))
+        ax.set_xlabel(_axis_label(x))
+        ax.set_ylabel(_axis_label(y))
     if len(infeas):
         ax.scatter(infeas[x], infeas[y], marker="x", color="0.6", label="simulated, infeasible")
     if len(feas):
@@ -76,8 +85,9 @@ def pareto_figure(summary: dict, trials, path, dpi: int = 120) -> str:
         else:
             ax.plot([bv[x]], [bv[y]], "D", ms=8, color="k", label=f"baseline ({summary['baseline_controller']['name']})")
     pruned = int(summary["counts"].get("pruned", 0))
-    ax.set_title(f"{summary['controller']['name']}: {summary['counts']['finished']} trials "
-                 f"({pruned} pruned or infeasible before or after simulation)", fontsize=10)
+    ax.set_title(f"{summary['controller']['name']}: {summary['counts']['finished']} trials, {pruned} pruned "
+                 f"(a linear constraint failed, or a scenario diverged), {summary['counts']['feasible']} feasible",
+                 fontsize=10)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -141,7 +151,9 @@ def write_tuning_report(result, out=None) -> Path:
     cons = summary["constraints"]
     items = [f"linearised sampled loop stable at {cons['theta2_points']} values of theta_2 in [0, 2 pi) for payloads "
              f"{cons['payloads']} kg; vector margin min |1 + L_i| >= {cons['min_vector_margin']:g} at every "
-             f"{cons['margin_every']}-th of them (checked before any simulation: a failing candidate is pruned)"]
+             f"{cons['margin_every']}-th of them (checked before any simulation: a failing candidate is pruned)"
+             + (f"; each plant also with the controller's `{cons['converged_parameter']}` set to its payload (the "
+                f"loop after the payload estimate has converged)" if cons.get("converged_parameter") else "")]
     if cons.get("max_peak_torque_ratio"):
         items.append(f"peak torque <= {cons['max_peak_torque_ratio']:g} x the baseline's in every scenario, per joint")
     if cons.get("max_peak_torque"):
@@ -180,7 +192,8 @@ def write_tuning_report(result, out=None) -> Path:
         doc.table(["design", "stable on the grid", "largest real part [1/s]", "min vector margin per joint", "at (payload, theta_2)"],
                   [[nm, str(lin.get("stable")), _n(lin.get("spectral_abscissa")),
                     " / ".join(_n(v, 3) for v in lin.get("vector_margin") or []),
-                    "; ".join(f"({_n(a[0])} kg, {_n(a[1], 3)} rad)" for a in lin.get("vector_margin_at") or [] if a)]
+                    "; ".join(f"({_n(a[0])} kg, {_n(a[1], 3)} rad" + (f", {a[2]})" if len(a) > 2 else ")")
+                              for a in lin.get("vector_margin_at") or [] if a)]
                    for nm, lin in ((f"baseline ({base['name']})", bl), ("tuned", tl))],
                   caption="Linearised sampled loop over the theta_2 grid and the payloads")
         verdict = []

@@ -17,7 +17,8 @@ Modules: :mod:`.config` (settings), :mod:`.paper` (the paper's numbers),
 :mod:`.runner` (parallel runs), :mod:`.measures` (per-run numbers),
 :mod:`.design` (design quantities), :mod:`.claims` (criteria and verdicts),
 :mod:`.figures`, :mod:`.report`, :mod:`.pipeline`, :mod:`.cli`;
-:mod:`.extended`, :mod:`.extended_figures`, :mod:`.extended_report` (robustness studies).
+:mod:`.extended`, :mod:`.extended_figures`, :mod:`.extended_report` (robustness studies);
+:mod:`.study_tuning` (the tuned and payload-aware designs, section 11 of the extended report).
 """
 
 from .config import CONTROLLER_LABELS, CONTROLLERS, ReproductionSettings, default_settings

@@ -6,11 +6,15 @@ Three designs side by side on the arm of the robustness studies, every one desig
 * **tuned** -- the design ``flexarm tune`` chose for this arm (:data:`TUNED_DESIGNS`: a design file shipped with
   flexarm, written by ``flexarm tune examples/specs/tune_default_arm_npd.toml``; its header says how);
 * **payload-aware** -- the paper's settings with the decoupling law updated from an online estimate of the payload
-  (``"adrc-payload"``, :mod:`flexarm.control.payload`).
+  (``"adrc-payload"``, :mod:`flexarm.control.payload`);
+* **tuned payload-aware** -- ``"adrc-payload"`` with the parameters ``flexarm tune`` chose for it
+  (``examples/specs/tune_default_arm_payload.toml``: the linear checks include the loop with the estimate
+  converged), when a design is shipped for the arm.
 
 On (1) the paper's maneuvers (omega = 2 and 50 rad/s) with the paper's payloads (0 and +24.75 kg): worst-joint
 settling time (2 % band), overshoot, RMS error, peak torque, and the linearised sampled loop's stability and
-vector margins over a theta_2 grid for each plant; (2) the Monte Carlo of the robustness studies (the same
+vector margins over a theta_2 grid for each plant (for the payload-aware designs also with the estimate
+converged to the plant's payload: ``initial_payload`` = payload); (2) the Monte Carlo of the robustness studies (the same
 draws of EI, rho and payload, :func:`flexarm.experiments.reproduce.extended.mc_draws`): the fraction of draws
 settled within the band by 3 s and by 6 s.  The verdicts are computed from the numbers, and say where a design
 does not help.
@@ -27,39 +31,48 @@ import numpy as np
 
 __all__ = ["run_tuning_study", "write_section", "TUNED_DESIGNS", "DESIGNS", "tuned_design"]
 
-#: Shipped tuned designs, by case name (files in ``flexarm/experiments/reproduce/data``).
-TUNED_DESIGNS = {"geared_two_link": "tuned_geared_two_link.toml"}
+#: Shipped tuned designs, by case name and design (files in ``flexarm/experiments/reproduce/data``).
+TUNED_DESIGNS = {"geared_two_link": {"tuned": "tuned_geared_two_link.toml",
+                                     "tuned-payload-aware": "tuned_payload_geared_two_link.toml"}}
 #: The designs compared, in table order.
-DESIGNS = ("paper", "tuned", "payload-aware")
-LABELS = {"paper": "paper's settings (ADRC-NPD)", "tuned": "tuned", "payload-aware": "payload-aware (RLS)"}
+DESIGNS = ("paper", "tuned", "payload-aware", "tuned-payload-aware")
+LABELS = {"paper": "paper's settings (ADRC-NPD)", "tuned": "tuned ADRC-NPD", "payload-aware": "payload-aware (RLS)",
+          "tuned-payload-aware": "tuned payload-aware"}
+#: Designs with an online payload estimate (``initial_payload`` parameter).
+PAYLOAD_AWARE = ("payload-aware", "tuned-payload-aware")
 SPEEDS = (2.0, 50.0)
 PAYLOADS = (0.0, 24.75)
-SETTLE_TIMES = (3.0, 6.0)
+SETTLE_TIMES = (3.0, 6.0)  # the stated times; those beyond the record length are replaced by the record length
 THETA2_POINTS = 6
 
 
-def tuned_design(case_name: str):
-    """``(name, params, header)`` of the shipped tuned design of ``case_name``, or None."""
+def tuned_design(case_name: str, design: str = "tuned"):
+    """``(name, params, file)`` of the shipped tuned design of ``case_name``, or None."""
     from ..tune.design import load_design
 
-    f = TUNED_DESIGNS.get(case_name)
+    f = TUNED_DESIGNS.get(case_name, {}).get(design)
     if f is None:
         return None
     path = Path(__file__).parent / "data" / f
     d = load_design(path)
-    header = " ".join(line[1:].strip() for line in path.read_text().splitlines() if line.startswith("#"))
-    return d["name"], d["params"], header
+    return d["name"], d["params"], f"flexarm/experiments/reproduce/data/{f}"
 
 
 def _controllers(arm, name):
     from ...control.composite import build, from_paper
 
     out = {"paper": from_paper("adrc-npd", arm)}
-    td = tuned_design(name)
-    if td is not None:
-        out["tuned"] = build(td[0], arm, **td[1])
+    shipped = {}
+    for d in ("tuned", "tuned-payload-aware"):
+        td = tuned_design(name, d)
+        if td is not None:
+            shipped[d] = td
+    if "tuned" in shipped:
+        out["tuned"] = build(shipped["tuned"][0], arm, **shipped["tuned"][1])
     out["payload-aware"] = build("adrc-payload", arm)
-    return out, td
+    if "tuned-payload-aware" in shipped:
+        out["tuned-payload-aware"] = build(shipped["tuned-payload-aware"][0], arm, **shipped["tuned-payload-aware"][1])
+    return out, shipped
 
 
 def _linear(ctrl, arm, payload, dt, initial_payload=None):
@@ -88,9 +101,10 @@ def run_tuning_study(out_dir, settings, workers: int = 1, progress: bool = True)
     t0 = time.perf_counter()
     out = Path(out_dir)
     arm, name, origin = resolve_extended_case(settings.case)
-    ctrls, td = _controllers(arm, name)
+    ctrls, shipped = _controllers(arm, name)
     designs = [d for d in DESIGNS if d in ctrls]
     s = settings
+    settle_times = sorted({min(t, s.duration) for t in SETTLE_TIMES})
     payload_range = s.payload_range if s.payload_range is not None else default_payload_range(arm)
     draws = mc_draws(s, payload_range)
     arms = {"study": arm}
@@ -129,20 +143,26 @@ def run_tuning_study(out_dir, settings, workers: int = 1, progress: bool = True)
                              "settling_time_joints": [m["settling_time"] for m in o["metrics"]],
                              "overshoot_joints": [m["overshoot"] for m in o["metrics"]]})
     # linear analysis per design and plant (the payload-aware design also with its estimate converged)
-    linear = {}
+    linear, converged = {}, {}
     for d in designs:
         for p in PAYLOADS:
             linear[d, p] = _linear(ctrls[d], arm, p, s.dt)
-    converged = _linear(build("adrc-payload", arm, initial_payload=PAYLOADS[-1]), arm, PAYLOADS[-1], s.dt)
+            if d in PAYLOAD_AWARE and p:
+                params = shipped["tuned-payload-aware"][1] if d == "tuned-payload-aware" else {}
+                converged[d, p] = _linear(build("adrc-payload", arm, **{**params, "initial_payload": p}), arm, p, s.dt)
     for r in rows:
         r.update({f"linear_{k}": v for k, v in linear[r["design"], r["payload"]].items()})
+        c = converged.get((r["design"], r["payload"]))
+        r["converged_stable"] = None if c is None else c["stable"]
+        r["converged_vector_margin"] = None if c is None else min(c["vector_margin"])
+        r["converged_spectral_abscissa"] = None if c is None else c["spectral_abscissa"]
     # (2) Monte Carlo
     mc = {}
     mc_rows = []
     for d in designs:
         outs = [get(("mc", d, dr["draw"])) for dr in draws]
         mc[d] = {"draws": len(outs), "diverged": sum(o["status"] != "ok" for o in outs),
-                 **{f"settled_by_{t:g}": settle_fraction(outs, t) for t in SETTLE_TIMES},
+                 **{f"settled_by_{t:g}": settle_fraction(outs, t) for t in settle_times},
                  "curve": [settle_fraction(outs, float(t)) for t in np.linspace(0, s.duration, 61)]}
         for dr, o in zip(draws, outs):
             mc_rows.append({**dr, "design": d, "status": o["status"], "settle_time": settle_time_of(o),
@@ -152,15 +172,15 @@ def run_tuning_study(out_dir, settings, workers: int = 1, progress: bool = True)
                for r in rows])
     write_csv(out / "ext_tuning_montecarlo.csv", mc_rows)
     _figure(out / "ext_tuning.png", mc, designs, s, rows)
-    verdict = _verdicts(rows, mc, designs, linear, converged, s)
+    verdict = _verdicts(rows, mc, designs, linear, converged, s, settle_times)
     return {"case": name, "origin": origin, "designs": designs, "labels": {d: LABELS[d] for d in designs},
-            "tuned_design": None if td is None else {"name": td[0], "params": td[1], "source": td[2]},
+            "shipped": {d: {"name": v[0], "params": v[1], "file": v[2]} for d, v in shipped.items()},
             "payload_aware": ctrls["payload-aware"].decoupling.describe(), "speeds": list(SPEEDS),
             "payloads": list(PAYLOADS), "maneuvers": rows, "linear": {f"{d}|{p:g}": v for (d, p), v in linear.items()},
-            "linear_payload_aware_converged": converged, "montecarlo": mc,
+            "linear_converged": {f"{d}|{p:g}": v for (d, p), v in converged.items()}, "montecarlo": mc,
             "mc_settings": {"draws": s.draws, "seed": s.seed, "ei_range": list(s.ei_range),
                             "rho_range": list(s.rho_range), "payload_range": list(payload_range), "speed": s.speed},
-            "settle_times": list(SETTLE_TIMES), "verdict": verdict, "elapsed_s": time.perf_counter() - t0,
+            "settle_times": settle_times, "verdict": verdict, "elapsed_s": time.perf_counter() - t0,
             "files": ["ext_tuning.png", "ext_tuning_maneuvers.csv", "ext_tuning_montecarlo.csv"]}
 
 
@@ -199,7 +219,7 @@ def _figure(path, mc, designs, s, rows):
     plt.close(fig)
 
 
-def _verdicts(rows, mc, designs, linear, converged, s):
+def _verdicts(rows, mc, designs, linear, converged, s, settle_times):
     out = []
     ref = {(r["speed"], r["payload"]): r for r in rows if r["design"] == "paper"}
     for d in designs:
@@ -224,21 +244,34 @@ def _verdicts(rows, mc, designs, linear, converged, s):
         text += (". Slower at " + "; ".join(worse) if worse else "")
         text += (". No change (within 2 %) at " + "; ".join(same) if same else "") + "."
         out.append(text)
-        f = {t: (mc[d][f"settled_by_{t:g}"], mc["paper"][f"settled_by_{t:g}"]) for t in SETTLE_TIMES}
+        f = {t: (mc[d][f"settled_by_{t:g}"], mc["paper"][f"settled_by_{t:g}"]) for t in settle_times}
         out.append(f"Monte Carlo ({mc[d]['draws']} draws): settled by " + ", ".join(
             f"{t:g} s {100 * a:.1f} % vs {100 * b:.1f} %" for t, (a, b) in f.items())
-            + (" -- tuning does not help the Monte Carlo here" if d == "tuned" and all(a <= b for a, b in f.values())
-               else "") + f"; diverged {mc[d]['diverged']} vs {mc['paper']['diverged']}.")
+            + (" -- no better than the paper's settings here" if all(a <= b for a, b in f.values()) else "")
+            + f"; diverged {mc[d]['diverged']} vs {mc['paper']['diverged']}.")
         lin = [(p, linear[d, p], linear["paper", p]) for p in PAYLOADS]
         out.append("Linearised loop over theta_2: " + "; ".join(
             f"+{p:g} kg: {'stable' if a['stable'] else 'UNSTABLE'}, min vector margin {min(a['vector_margin']):.3f} "
             f"(paper's {min(b['vector_margin']):.3f})" for p, a, b in lin) + ".")
-    if "payload-aware" in designs:
-        out.append(f"Payload-aware design with its estimate converged (+{PAYLOADS[-1]:g} kg in the decoupling law, "
-                   f"payload plant): {'stable' if converged['stable'] else 'UNSTABLE'}, min vector margin "
-                   f"{min(converged['vector_margin']):.3f}; at omega = 50 rad/s the maneuver is nearly a step the "
-                   f"drives cannot follow, the flexible modes dominate the joint torques and the rigid-body "
-                   f"regression learns little of the payload (docs/payload.md).")
+    for (d, p), c in converged.items():
+        txt = (f"{LABELS[d][0].upper() + LABELS[d][1:]} with its estimate converged (+{p:g} kg in the decoupling law, "
+               f"+{p:g} kg plant), linearised over theta_2: ")
+        if c["stable"]:
+            txt += f"stable, min vector margin {min(c['vector_margin']):.3f}."
+        else:
+            txt += (f"UNSTABLE (largest real part {c['spectral_abscissa']:+.3g} 1/s): the heavier arm's flexible modes "
+                    f"come down towards the ESO bandwidth and the correct, larger inertia in the decoupling law raises "
+                    f"the loop gain there (with the estimate frozen there a small perturbation grows at that rate; "
+                    f"tests/test_payload.py).")
+            other = converged.get(("tuned-payload-aware", p)) if d == "payload-aware" else None
+            if other is not None:
+                txt += (" The tuned payload-aware design, whose tuning checked this loop, is "
+                        + ("stable there." if other["stable"] else "not stable there either."))
+        out.append(txt)
+    if any(d in designs for d in PAYLOAD_AWARE):
+        out.append("At omega = 50 rad/s the maneuver is nearly a step the drives cannot follow: the flexible modes "
+                   "dominate the joint torques and the rigid-body regression learns little of the payload "
+                   "(docs/payload.md).")
     return out
 
 
@@ -250,23 +283,29 @@ def write_section(doc, data: dict, number) -> None:
     """Append the section to the report Document ``doc`` (heading ``number``)."""
     designs = data["designs"]
     doc.h(1, f"{number}. Tuned and payload-aware designs")
-    td = data.get("tuned_design")
+    shipped = data.get("shipped") or {}
     intro = (f"The paper's two open problems (section 5): how to adjust the parameters, and how to handle the "
-             f"uncertain payload. On the arm **{data['case']}**: the paper's settings, ")
-    intro += (f"the design `flexarm tune` chose ({td['name']}: " + ", ".join(f"`{k} = {v}`" for k, v in td["params"].items())
-              + f"; {td['source']}), " if td else "(no tuned design is shipped for this arm), ")
-    intro += ("and the payload-aware scheme (`adrc-payload`: the paper's settings, the decoupling law updated from an "
-              "online recursive-least-squares estimate of the payload; docs/payload.md). All are designed on the "
-              "nominal arm.")
-    doc.p(intro)
+             f"uncertain payload. On the arm **{data['case']}**, all designed on the nominal arm: the paper's "
+             f"settings; the payload-aware scheme (`adrc-payload`: the paper's settings with the decoupling law "
+             f"updated from an online recursive-least-squares estimate of the payload, docs/payload.md)")
+    if shipped:
+        intro += "; and the designs `flexarm tune` chose (docs/tuning.md): " + "; ".join(
+            f"{LABELS[d]} ({v['name']}: " + ", ".join(f"`{k} = {_short(x)}`" for k, x in v["params"].items())
+            + f"; `{v['file']}`)" for d, v in shipped.items())
+    else:
+        intro += " (no tuned design is shipped for this arm)"
+    doc.p(intro + ".")
     hdr = ["omega [rad/s]", "payload [kg]", "design", "settling [s]", "overshoot [%]", "RMS error [rad]",
-           "peak torque [N m] j1 / j2", "stable (theta_2 grid)", "min vector margin"]
+           "peak torque [N m] j1 / j2", "stable (theta_2 grid)", "min vector margin",
+           "estimate converged: stable, min vector margin"]
     body = []
     for r in data["maneuvers"]:
         body.append([f"{r['speed']:g}", f"{r['payload']:g}", data["labels"][r["design"]],
                      f"{r['settling_time']:.2f}" if r["settled"] else ("not settled" if r["status"] == "ok" else r["status"]),
                      _f(r["overshoot"]), _f(r["rms_error"]), " / ".join(_f(v, 4) for v in r["peak_torque"]),
-                     str(r["linear_stable"]), _f(min(r["linear_vector_margin"]))])
+                     str(r["linear_stable"]), _f(min(r["linear_vector_margin"])),
+                     "—" if r.get("converged_stable") is None else
+                     f"{r['converged_stable']}, {_f(r['converged_vector_margin'])}"])
     doc.table(hdr, body, caption="The paper's maneuvers: worst joint; linearised sampled loop for that plant")
     mc = data["montecarlo"]
     ms = data["mc_settings"]
@@ -279,6 +318,12 @@ def write_section(doc, data: dict, number) -> None:
     doc.img("ext_tuning.png", "tuned and payload-aware designs",
             "Left: fraction of the Monte Carlo draws settled by time t. Right: settling time on the paper's maneuvers.")
     doc.ul(data["verdict"])
+
+
+def _short(v):
+    if isinstance(v, list):
+        return "[" + ", ".join(_short(x) for x in v) + "]"
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
 
 
 def _f(v, digits=3):

@@ -52,12 +52,14 @@ def _controller(core, name, params):
     return W._controller(trial_core, name, params), trial_core
 
 
-def linear_checks(controller, arm, constraints, dt, control_every) -> dict:
+def linear_checks(controller, arm, constraints, dt, control_every, converged=None) -> dict:
     """Stability over the theta_2 grid and payloads, then vector margins on the sub-grid (module docstring, step 1).
 
     The cheap part first: the eigenvalues at every grid point (an unstable point ends the check); then the
     margins at every ``margin_every``-th point, heaviest payload first, stopping at the first point below
     ``min_vector_margin`` (the candidate is pruned: the reported margin is then the smallest found so far).
+    ``converged(payload)``: the controller with its payload estimate converged to ``payload`` (constraint
+    ``converged_parameter``); each plant is then also checked with that loop.
     """
     from ...analysis.case_criteria import theta2_grid
     from ...analysis.linearization import joint_loop_margins, linearize_sampled
@@ -65,7 +67,14 @@ def linear_checks(controller, arm, constraints, dt, control_every) -> dict:
     n = arm.n_joints
     grid = theta2_grid(constraints["theta2_points"])
     every = constraints["margin_every"]
-    plants = [(p, arm.with_payload_increase(p) if p else arm) for p in constraints["payloads"]]
+    loops = []
+    for p in constraints["payloads"]:
+        plant = arm.with_payload_increase(p) if p else arm
+        loops.append((p, plant, controller, "as built"))
+        if converged is not None:
+            c = converged(p)
+            if c.describe() != controller.describe():
+                loops.append((p, plant, c, f"estimate at {p:g} kg"))
     worst_abscissa, at = -math.inf, None
     sm = [math.inf] * n
     sm_at = [None] * n
@@ -75,31 +84,32 @@ def linear_checks(controller, arm, constraints, dt, control_every) -> dict:
         return {"stable": stable, "spectral_abscissa": worst_abscissa, "at": at, "vector_margin": sm,
                 "vector_margin_at": sm_at, "rows": rows}
 
-    for payload, plant in plants:
+    for payload, plant, ctrl, label in loops:
         for t2 in grid:
             theta0 = np.zeros(n)
             theta0[1] = t2
-            abscissa = float(linearize_sampled(controller, theta0, plant=plant, dt=dt,
+            abscissa = float(linearize_sampled(ctrl, theta0, plant=plant, dt=dt,
                                                control_every=control_every).spectral_abscissa)
-            rows.append({"payload": payload, "theta2": float(t2), "spectral_abscissa": abscissa})
+            rows.append({"payload": payload, "loop": label, "theta2": float(t2), "spectral_abscissa": abscissa})
             if abscissa > worst_abscissa:
-                worst_abscissa, at = abscissa, (payload, float(t2))
+                worst_abscissa, at = abscissa, (payload, float(t2), label)
             if abscissa >= 0.0:  # unstable: the verdict is known, stop here
                 return result(False)
     if not every:
         return result(True)
-    for payload, plant in sorted(plants, key=lambda pp: -pp[0]):
+    for payload, plant, ctrl, label in sorted(loops, key=lambda lp: -lp[0]):
         for g, t2 in enumerate(grid):
             if g % every:
                 continue
             theta0 = np.zeros(n)
             theta0[1] = t2
-            m = joint_loop_margins(controller, theta0, plant=plant, sampled=True, dt=dt, control_every=control_every,
+            m = joint_loop_margins(ctrl, theta0, plant=plant, sampled=True, dt=dt, control_every=control_every,
                                    points=constraints["frequency_points"], method="numerical")
             for j in range(n):
                 if m.sm[j] < sm[j]:
-                    sm[j], sm_at[j] = float(m.sm[j]), (payload, float(t2))
-            rows.append({"payload": payload, "theta2": float(t2), "spectral_abscissa": float(m.spectral_abscissa),
+                    sm[j], sm_at[j] = float(m.sm[j]), (payload, float(t2), label)
+            rows.append({"payload": payload, "loop": label, "theta2": float(t2),
+                         "spectral_abscissa": float(m.spectral_abscissa),
                          **{f"sm_{j + 1}": float(m.sm[j]) for j in range(n)},
                          **{f"pm_{j + 1}": float(m.pm[j]) for j in range(n)},
                          **{f"gm_lower_{j + 1}": float(m.gm_lower[j]) for j in range(n)},
@@ -153,16 +163,22 @@ def evaluate(job: dict) -> dict:
         controller, trial_core = _controller(core, job["name"], job["params"])
         arm = _design_arm(core["arm"])
         if job.get("linear", True):
-            lin = linear_checks(controller, arm, cons, sim["dt"], sim["control_every"])
+            name = cons.get("converged_parameter")
+            converged = None
+            if name:
+                def converged(p):
+                    return _controller(core, job["name"], {**job["params"], name: p})[0]
+            lin = linear_checks(controller, arm, cons, sim["dt"], sim["control_every"], converged)
             out["linear"] = lin
             if not lin["stable"]:
                 out["violations"].append(f"linearised loop unstable (abscissa {lin['spectral_abscissa']:+.3g} 1/s at "
-                                         f"payload {lin['at'][0]:g} kg, theta_2 {lin['at'][1]:.3f} rad)")
+                                         f"payload {lin['at'][0]:g} kg, theta_2 {lin['at'][1]:.3f} rad, "
+                                         f"{lin['at'][2]})")
             elif min(lin["vector_margin"]) < cons["min_vector_margin"]:
                 j = int(np.argmin(lin["vector_margin"]))
                 out["violations"].append(f"vector margin {lin['vector_margin'][j]:.3f} < {cons['min_vector_margin']:g} "
                                          f"(joint {j + 1}, payload {lin['vector_margin_at'][j][0]:g} kg, theta_2 "
-                                         f"{lin['vector_margin_at'][j][1]:.3f} rad)")
+                                         f"{lin['vector_margin_at'][j][1]:.3f} rad, {lin['vector_margin_at'][j][2]})")
             if out["violations"] and job.get("prune", True):
                 out["status"] = "pruned"
                 out["constraints"] = _linear_constraint_values(lin, cons)
@@ -173,6 +189,7 @@ def evaluate(job: dict) -> dict:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             for case_id, params in job["cases"]:
+                params = {**params, "controller": job["name"]}  # the scenario spec's name is the tuned controller's
                 row, _ = run_case(trial_core, case_id, params)
                 m = scenario_metrics(row, n, float(params.get("duration", sim["duration"])))
                 out["cases"].append({"case_id": case_id, **{k: v for k, v in params.items()}, **m,

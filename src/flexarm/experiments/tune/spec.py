@@ -36,6 +36,8 @@ Layout (``docs/tuning.md``; ``examples/specs/tune_default_arm.toml``)::
     payloads = [0.0, 24.75]     # ... for every plant payload of this set (default: the scenarios' payloads)
     margin_every = 3            # vector margins at every 3rd grid point
     min_vector_margin = 0.25    # min over joints, theta_2 and payloads of |1 + L_i|
+    # converged_parameter = "initial_payload"   # a payload-aware controller: also check its loop with the
+                                # payload estimate converged to each payload of the set
     max_peak_torque_ratio = 1.25   # peak torque <= 1.25 x the baseline's, per scenario and joint
     # max_peak_torque = [3203.0, 1602.0]   # N m per joint
     max_tip_deflection = 0.05   # peak tip deflection / link length
@@ -75,6 +77,7 @@ _SECTIONS = ("arm", "controller", "baseline", "parameters", "scenarios", "object
              "execution")
 _SCENARIO_SECTIONS = ("plant", "trajectory", "simulation", "sensors", "actuators", "grid", "montecarlo")
 _CONSTRAINT_DEFAULTS = {"theta2_points": 6, "payloads": None, "margin_every": 3, "min_vector_margin": 0.0,
+                        "converged_parameter": None,
                         "max_peak_torque_ratio": None, "max_peak_torque": None, "max_tip_deflection": None,
                         "frequency_points": 400}
 _SEARCH_DEFAULTS = {"trials": 48, "batch": 4, "seed": 0, "sampler": "tpe", "startup_trials": 12, "choose": "balanced"}
@@ -355,6 +358,14 @@ class TuneSpec:
             cons["payloads"] = [_real(f"constraints.payloads[{i}]", v) for i, v in enumerate(cons["payloads"])]
             if any(v < 0 for v in cons["payloads"]):
                 raise _err("constraints.payloads", cons["payloads"], "payloads >= 0 kg")
+        cp = cons["converged_parameter"]
+        if cp is not None:
+            acc = controller_parameters(ctrl["name"])
+            if not isinstance(cp, str) or (acc is not None and cp not in acc):
+                raise _err("constraints.converged_parameter", cp, f"a parameter of {ctrl['name']!r} that holds the "
+                                                                  f"payload estimate (e.g. 'initial_payload')")
+            if cp in {p.name for p in params}:
+                raise ValueError(f"constraints.converged_parameter = {cp!r} is searched in [parameters]")
         if cons["max_peak_torque_ratio"] is not None:
             r = _real("constraints.max_peak_torque_ratio", cons["max_peak_torque_ratio"])
             if r <= 0:

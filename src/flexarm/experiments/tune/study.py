@@ -197,7 +197,13 @@ def _baseline(spec, out, core, cases):
         return json.loads(path.read_text())
     job = _job(spec, cases, spec.baseline["params"], spec.baseline["name"], None, None)
     job["prune"] = False  # the comparison is simulated whatever its margins, and all of them computed
-    job["constraints"] = dict(spec.constraints, stop_early=False)
+    from ...control.composite import controller_parameters
+
+    cp = spec.constraints.get("converged_parameter")
+    accepted = controller_parameters(spec.baseline["name"])
+    if cp and accepted is not None and cp not in accepted:
+        cp = None  # the baseline has no payload estimate: its loop is the one as built
+    job["constraints"] = dict(spec.constraints, stop_early=False, converged_parameter=cp)
     res = _jsonable(evaluate({**job, "core": core}))
     path.write_text(json.dumps(res, indent=1))
     return res
