@@ -218,3 +218,56 @@ def test_example_spec_for_adrc_bw(tmp_path):
     data["search"].update(trials=2, batch=2, startup_trials=2)
     res = run_tuning(TuneSpec.from_dict(data), tmp_path / "bw", workers=1, progress=False)
     assert len(res.trials) == 2
+
+
+def test_report_files(tuned):
+    from PIL import Image
+
+    from flexarm.report.tuning import write_tuning_report
+
+    html_path = write_tuning_report(tuned)
+    text = html_path.read_text()
+    assert f"Trial {tuned.chosen['trial']}" in text and "Every scenario" in text and 'src="pareto.png"' in text
+    with Image.open(tuned.out / "pareto.png") as im:
+        assert im.format == "PNG" and im.size[0] > 600
+    assert (tuned.out / "report.md").read_text().count("| baseline |") == 2  # one row per scenario
+
+
+def test_simulate_command_accepts_the_design_file(tuned, capsys):
+    from flexarm.cli import main
+
+    assert main(["simulate", str(tuned.design_file), "--duration", "1.0", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["controller"] == "adrc-npd"
+    nominal = next(c for c in tuned.chosen["cases"] if c["payload"] == 0.0)
+    assert max(m["rms_error"] for m in out["metrics"]) == pytest.approx(nominal["rms_error"], rel=1e-12)
+
+
+def test_dask_engine_gives_the_same_trials(tuned, tmp_path):
+    """The first two batches through a Dask cluster equal those of the local run (same draws, same numbers)."""
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cl, \
+            distributed.Client(cl) as client:
+        res = run_tuning(_spec(), tmp_path / "dask", scheduler=client, trials=4, progress=False)
+    a = _trials(tuned.trials).iloc[:4].reset_index(drop=True)
+    b = _trials(res.trials)
+    cols = [c for c in a.columns if c.startswith("param.")] + ["state"]
+    assert a[cols].equals(b[cols])
+    np.testing.assert_array_equal(a["max_rms_error"].to_numpy(), b["max_rms_error"].to_numpy())
+
+
+@pytest.mark.parametrize("argv, text", [
+    (["tune", "nope.toml", "--out", "o"], "SPEC"),
+    (["tune", "SPEC", "--out", "o", "--workers", "0"], "--workers"),
+    (["tune", "SPEC", "--out", "o", "--trials", "0"], "trials"),
+])
+def test_cli_bad_input_is_one_line_exit_2(argv, text, tmp_path, capsys, monkeypatch):
+    from flexarm.cli import main
+    from flexarm.experiments.tune.design import toml_value
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "SPEC").write_text('[controller]\nname = "adrc-npd"\n[parameters]\npoles = { low = 2.0, high = 3.0 }\n'
+                                   "[constraints]\ntheta2_points = " + toml_value(1) + "\n")
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "error" in err and text in err

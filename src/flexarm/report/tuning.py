@@ -179,7 +179,7 @@ def write_tuning_report(result, out=None) -> Path:
         doc.p("No feasible trial: no design was written. trials.csv gives every trial's violations.", cls="note")
     else:
         doc.p(f"Trial {ch['trial']}, rule '{ch['rule']}' (lowest " + ("balanced score" if ch["rule"] == "balanced"
-              else ch["rule"].replace("_", " ")) + f" on the front); written to `design.toml`. Parameters: "
+              else ch["rule"].replace("_", " ")) + " on the front); written to `design.toml`. Parameters: "
               + ", ".join(f"`{k} = {json.dumps(v)}`" for k, v in ch["params"].items()) + ".")
         bo = summary["baseline"].get("objectives") or [None] * len(cols)
         doc.table(["objective", f"baseline ({base['name']})", "tuned", "change"],

@@ -46,7 +46,7 @@ def cmd_tune(args) -> int:
         import sys
 
         print(f"flexarm tune: {exc}", file=sys.stderr)
-        return EXIT_CODES["SIGINT"]
+        return EXIT_CODES[exc.signal_name]
     if args.report_writer is not None and not args.no_report:
         args.report_writer(result)
     print(format_result(result))

@@ -164,10 +164,7 @@ def evaluate(job: dict) -> dict:
         arm = _design_arm(core["arm"])
         if job.get("linear", True):
             name = cons.get("converged_parameter")
-            converged = None
-            if name:
-                def converged(p):
-                    return _controller(core, job["name"], {**job["params"], name: p})[0]
+            converged = (lambda p: _controller(core, job["name"], {**job["params"], name: p})[0]) if name else None
             lin = linear_checks(controller, arm, cons, sim["dt"], sim["control_every"], converged)
             out["linear"] = lin
             if not lin["stable"]:

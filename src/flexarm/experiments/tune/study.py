@@ -28,8 +28,9 @@ import fcntl
 import hashlib
 import json
 import math
-import os
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -47,10 +48,11 @@ STUDY_NAME = "flexarm-tune"
 class TuningInterrupted(KeyboardInterrupt):
     """SIGINT / SIGTERM during :func:`run_tuning`; the journal is consistent and a rerun resumes."""
 
-    def __init__(self, message, done, total):
+    def __init__(self, message, done, total, signal_name="SIGINT"):
         super().__init__(message)
         self.done = done
         self.total = total
+        self.signal_name = signal_name
 
 
 @dataclass
@@ -241,7 +243,7 @@ def run_tuning(spec: TuneSpec, out, *, workers: int | None = None, scheduler=Non
     from optuna.storages.journal import JournalFileBackend
     from optuna.trial import TrialState
 
-    from ..sweep.runner import default_workers, open_engine
+    from ..sweep.runner import _Deferred, _Terminate, default_workers, open_engine
 
     if not isinstance(spec, TuneSpec):
         raise ValueError(f"spec must be a flexarm.experiments.tune.TuneSpec, got {type(spec).__name__}")
@@ -271,6 +273,12 @@ def run_tuning(spec: TuneSpec, out, *, workers: int | None = None, scheduler=Non
         eng = None
         bar = None
         n_run = 0
+        old_term = None
+        if threading.current_thread() is threading.main_thread():
+            def _on_term(signum, frame):
+                raise _Terminate()
+
+            old_term = signal.signal(signal.SIGTERM, _on_term)
         try:
             from tqdm import tqdm
 
@@ -282,7 +290,7 @@ def run_tuning(spec: TuneSpec, out, *, workers: int | None = None, scheduler=Non
                 pending = []
                 for t in all_trials:
                     if t.state == TrialState.RUNNING:
-                        if set(t.params) != set(dists):  # the ask itself was interrupted: draw it again
+                        if set(t.params) != set(dists):  # the ask was killed (SIGKILL) half-way: drop the trial
                             study.tell(t.number, state=TrialState.FAIL)
                             continue
                         pending.append(t.number)
@@ -293,10 +301,11 @@ def run_tuning(spec: TuneSpec, out, *, workers: int | None = None, scheduler=Non
                     break
                 else:
                     end = min((n_asked // B + 1) * B, total)
-                for number in range(n_asked, end):
-                    study.sampler = _sampler(spec, number)
-                    trial = study.ask(fixed_distributions=dists)
-                    pending.append(trial.number)
+                with _Deferred():  # a batch is asked whole (Ctrl-C is raised after): the draws stay reproducible
+                    for number in range(n_asked, end):
+                        study.sampler = _sampler(spec, number)
+                        trial = study.ask(fixed_distributions=dists)
+                        pending.append(trial.number)
                 if not pending:  # pragma: no cover - only failed asks at the end
                     break
                 frozen = {t.number: t for t in study.get_trials(deepcopy=False)}
@@ -312,17 +321,21 @@ def run_tuning(spec: TuneSpec, out, *, workers: int | None = None, scheduler=Non
                         res = {"number": job["number"], "status": "failed", "error": f"{type(res).__name__}: {res}",
                                "objectives": None, "constraints": None, "violations": [], "cases": [],
                                "linear": None, "params": job["params"]}
-                    _tell(study, frozen[res["number"]], res)
+                    with _Deferred():  # a finished evaluation is stored whole
+                        _tell(study, frozen[res["number"]], res)
                     n_run += 1
                     bar.update(1)
-        except KeyboardInterrupt:
+        except KeyboardInterrupt as exc:
             if eng is not None:
                 eng.close(cancel=True)
                 eng = None
             done = sum(t.state.is_finished() for t in study.get_trials(deepcopy=False))
-            raise TuningInterrupted(f"tuning interrupted after {done} of {total} trials; run the same command "
-                                    f"again to resume ({out})", done, total) from None
+            name = "SIGTERM" if isinstance(exc, _Terminate) else "SIGINT"
+            raise TuningInterrupted(f"tuning interrupted ({name}) after {done} of {total} trials; run the same "
+                                    f"command again to resume ({out})", done, total, name) from None
         finally:
+            if old_term is not None:
+                signal.signal(signal.SIGTERM, old_term)
             if bar is not None:
                 bar.close()
             if eng is not None:
