@@ -1,4 +1,4 @@
-"""[cli, on top of every stage] Command-line interface: ``flexarm analyze | simulate | reproduce | sweep | results``.
+"""[cli, on top of every stage] Command-line interface: ``flexarm analyze | simulate | reproduce | sweep | results | tune``.
 
 Exit status (:data:`EXIT_CODES`, also in ``docs/reliability.md``): 0 success; 1 the work ran but
 failed (``simulate``: the run diverged; ``sweep``: chunks lost to worker failures); 2

@@ -356,7 +356,7 @@ class PayloadAdaptiveDecoupling(Decoupling):
         object.__setattr__(self, "prior_std", positive("prior_std", self.prior_std))
         object.__setattr__(self, "filter_bandwidth", positive("filter_bandwidth", self.filter_bandwidth))
         ft = self.forgetting_time
-        if not (isinstance(ft, (int, float)) and not isinstance(ft, bool) and (math.isinf(ft) and ft > 0 or ft > 0)):
+        if not (isinstance(ft, (int, float)) and not isinstance(ft, bool) and ft > 0):  # inf: no forgetting
             raise ValueError(f"forgetting_time = {ft!r} is out of range: must be a number > 0 (s) or inf (none)")
         object.__setattr__(self, "forgetting_time", float(ft))
         object.__setattr__(self, "tip_weights", tuple(_weights("tip_weights", self.tip_weights, len(

@@ -35,6 +35,10 @@ def cmd_tune(args) -> int:
     from .spec import load_tune_spec
     from .study import TuningInterrupted, run_tuning
 
+    try:
+        import optuna  # noqa: F401
+    except ImportError:
+        raise ValueError("flexarm tune needs Optuna: pip install 'flexarm[tune]' (or pip install optuna)") from None
     check_output_dir("--out", args.out)
     if args.workers is not None and args.workers < 1:
         raise ValueError(f"--workers = {args.workers!r} is not allowed: must be an integer >= 1")

@@ -435,6 +435,9 @@ def _results(spec, study, baseline, out, total):
                   "linear": t.user_attrs.get("linear"), "cases": t.user_attrs.get("cases"),
                   "balanced_score": float(front["balanced_score"].iloc[0]), "rule": choose}
         arm = dict(spec.source.get("arm", {})) or {"case": spec.scenarios.arm_source}
+        if "file" in arm and not Path(arm["file"]).is_absolute():  # the design file lives elsewhere than the spec
+            base = Path(spec.path).parent if spec.path else Path.cwd()
+            arm["file"] = str((base / arm["file"]).resolve())
         write_design(out / "design.toml", arm, spec.controller["name"], params,
                      comment=f"flexarm tune: trial {best} of {out} (rule '{choose}' on the Pareto front of "
                              f"{len(front)} feasible non-dominated trials)\nobjectives: " + ", ".join(
