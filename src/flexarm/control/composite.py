@@ -601,3 +601,5 @@ from . import bandwidth_adrc, computed_torque, full_lqr, strain_feedback  # noqa
 CONTROLLER_NAMES = controller_names()
 
 from . import input_shaping  # noqa: E402,F401  registers the shaper wrappers
+# controllers registered by their own modules, one import line each
+from . import payload as _payload  # noqa: E402,F401 - "adrc-payload" (flexarm.control.payload)

@@ -19,7 +19,8 @@ computed verdict (docs/robustness.md).
 Modules: :mod:`.config` (settings), :mod:`.paper` (the paper's numbers), :mod:`.runner` (parallel runs),
 :mod:`.measures` (per-run numbers), :mod:`.design` (design quantities), :mod:`.claims` (criteria and
 verdicts), :mod:`.stated_arm` (the section on liu2018), :mod:`.pipeline` (:func:`compute_reproduction`,
-the :class:`~.pipeline.Renderer` hook of the report stage), :mod:`.extended` (robustness studies).
+the :class:`~.pipeline.Renderer` hook of the report stage), :mod:`.extended` (robustness studies),
+:mod:`.study_tuning` (the tuned and payload-aware designs, section 11 of the extended report).
 """
 
 from .config import CONTROLLER_LABELS, CONTROLLERS, ReproductionSettings, default_settings

@@ -207,6 +207,10 @@ class Renderer:
     def extended_tasks(self, studies: dict, figure_inputs: dict, settings, out) -> list:
         return []
 
+    def tuning_figure(self, path, mc, designs, settings, rows) -> None:
+        """Draw the figure of the study "Tuned and payload-aware designs" (:mod:`.study_tuning`) into ``path``."""
+        return None
+
     def finish(self, out: Path, summary: dict, settings: ReproductionSettings) -> None:
         return None
 
@@ -491,6 +495,10 @@ def compute_reproduction(out_dir="flexarm-report", quick: bool = False, workers:
             raise ValueError(f"extended_settings must be an ExtendedSettings, got {type(es).__name__}")
         ext = run_extended(out, es, workers=workers, progress=progress,
                            figures=render.extended_tasks if renderer is not None else None)
+        from .study_tuning import run_tuning_study  # "Tuned and payload-aware designs" (issue 12)
+
+        ext["tuning"] = run_tuning_study(out, es, workers=workers, progress=progress,
+                                         figure=render.tuning_figure if renderer is not None else None)
         timings["extended_s"] = time.perf_counter() - t0
 
     # ------------------------------------------------------------------ summary

@@ -59,6 +59,11 @@ class ReproductionRenderer(Renderer):
 
         return figure_tasks(studies, figure_inputs, settings, out)
 
+    def tuning_figure(self, path, mc, designs, settings, rows) -> None:
+        from .tuning_section import figure
+
+        figure(path, mc, designs, settings, rows)
+
     def finish(self, out: Path, summary: dict, settings) -> None:
         from .writer import write_report
 

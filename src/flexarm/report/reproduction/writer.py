@@ -206,7 +206,8 @@ def _top(doc, summary):
 
 
 def _files_heading(summary) -> str:
-    return "13. Files" if summary.get("extended") else "12. Files"
+    ext = summary.get("extended")
+    return (f"{13 + bool(ext.get('tuning'))}. Files" if ext else "12. Files")
 
 
 def _claims_section(doc, summary):
@@ -543,6 +544,10 @@ def write_report(out: Path, summary: dict, settings) -> None:
         from .extended_writer import write_sections
 
         write_sections(doc, ext, 12, summary)
+        if ext.get("tuning"):
+            from .tuning_section import write_section as write_tuning_section
+
+            write_tuning_section(doc, ext["tuning"], 13)
 
     # ------------------------------------------------------------------ files
     doc.h(1, _files_heading(summary))
@@ -561,6 +566,9 @@ def write_report(out: Path, summary: dict, settings) -> None:
         from .extended_writer import EXTENDED_FILES
 
         files += EXTENDED_FILES
+        if ext.get("tuning"):
+            files.append([", ".join(ext["tuning"]["files"]), "tuned and payload-aware designs: figure, the paper's "
+                                                              "maneuvers, the Monte Carlo draws"])
     doc.table(["file", "content"], files)
     doc.p("Timings [s]: " + ", ".join(f"{k.removesuffix('_s')} {v:.1f}" for k, v in summary["timings"].items()) + ".")
 
