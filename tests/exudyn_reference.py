@@ -66,7 +66,8 @@ except ImportError:  # pragma: no cover - exercised only without the extra
     exu = None
     ii = None
 
-__all__ = ["ArmSpec", "ExudynArm", "ModalFit", "SolverStopped", "available", "closed_loop", "flexarm_open_loop", "torque_pulse"]
+__all__ = ["ArmSpec", "ExudynArm", "ModalFit", "SolverStopped", "available", "closed_loop", "flexarm_open_loop",
+           "matched_bending_damping", "stiffness_proportional_plant", "torque_pulse"]
 
 
 class SolverStopped(RuntimeError):
@@ -96,7 +97,10 @@ class ArmSpec:
     """Physical parameters of a planar arm (SI units), one entry per link.
 
     ``rotor_inertia`` ``J_m`` and ``gear_ratio`` ``N`` describe a geared rotor on
-    each joint's carrier (zero inertia: no rotor).
+    each joint's carrier (zero inertia: no rotor).  ``bending_damping`` ``d_K``
+    (N m^2 s, default 0) is the cable's material damping: bending moment
+    ``EI kappa + d_K dkappa/dt``, i.e. damping proportional to the bending
+    stiffness with factor ``d_K / EI`` (:func:`matched_bending_damping`).
     """
 
     length: tuple
@@ -107,6 +111,7 @@ class ArmSpec:
     hub_inertia: tuple
     rotor_inertia: tuple = field(default=None)
     gear_ratio: tuple = field(default=None)
+    bending_damping: tuple = field(default=None)
 
     def __post_init__(self):
         n = len(self.length)
@@ -115,17 +120,22 @@ class ArmSpec:
                 raise ValueError(f"{name} must have one entry per link ({n}), got {len(getattr(self, name))}")
         object.__setattr__(self, "rotor_inertia", _per_link("rotor_inertia", self.rotor_inertia, n, 0.0))
         object.__setattr__(self, "gear_ratio", _per_link("gear_ratio", self.gear_ratio, n, 1.0))
+        object.__setattr__(self, "bending_damping", _per_link("bending_damping", self.bending_damping, n, 0.0))
+        if any(not (d >= 0.0 and math.isfinite(d)) for d in self.bending_damping):
+            raise ValueError(f"bending_damping must be finite and >= 0, got {self.bending_damping}")
 
     @property
     def n(self) -> int:
         return len(self.length)
 
     @classmethod
-    def from_flexarm(cls, arm, rotor_inertia=None, gear_ratio=None) -> "ArmSpec":
+    def from_flexarm(cls, arm, rotor_inertia=None, gear_ratio=None, bending_damping=None) -> "ArmSpec":
         """The parameters of a :class:`flexarm.FlexibleArm` (its public fields only).
 
         Rotors are read from ``arm.rotor_inertia`` / ``arm.gear_ratio`` when the arm
-        has them, unless given here.
+        has them, unless given here.  The cable is undamped unless
+        ``bending_damping`` is given (flexarm's modal damping has no ANCF
+        counterpart; :func:`matched_bending_damping` gives the closest one).
         """
         if rotor_inertia is None:
             rotor_inertia = getattr(arm, "rotor_inertia", None)
@@ -135,8 +145,48 @@ class ArmSpec:
             length=tuple(k.length for k in arm.links), density=tuple(k.density for k in arm.links),
             rigidity=tuple(k.rigidity for k in arm.links), tip_mass=tuple(k.tip_mass for k in arm.links),
             tip_inertia=tuple(k.tip_inertia for k in arm.links), hub_inertia=tuple(float(h) for h in arm.hub_inertia),
-            rotor_inertia=rotor_inertia, gear_ratio=gear_ratio,
+            rotor_inertia=rotor_inertia, gear_ratio=gear_ratio, bending_damping=bending_damping,
         )
+
+
+def matched_bending_damping(arm, zeta=None) -> tuple:
+    """Cable damping ``d_K`` per link that damps each link's first assumed mode as flexarm does.
+
+    flexarm damps mode ``j`` of link ``i`` by ``D_jj = 2 zeta omega_ij m_ij``
+    (its clamped-mass frequency and modal mass); the cable's bending damping
+    adds ``(d_K / EI) K``, i.e. ``D_jj = (d_K / EI) omega_ij^2 m_ij``.  Equal on
+    the first mode of every link: ``d_K,i = 2 zeta EI_i / omega_i1``; higher
+    modes then get ``zeta omega_ij / omega_i1`` (stiffness-proportional, more
+    than flexarm's constant ``zeta``).  ``zeta`` defaults to the arm's damping ratio.
+    """
+    zeta = arm.damping_ratio if zeta is None else float(zeta)
+    return tuple(2.0 * zeta * link.rigidity / w[0] for link, w in zip(arm.links, arm.mode_frequencies()))
+
+
+def stiffness_proportional_plant(arm, bending_damping):
+    """A copy of ``arm`` whose viscous damping is the cable's: ``D = (d_K,i / EI_i) K`` on link i's modes.
+
+    The damping model of :class:`ExudynArm` with ``bending_damping`` (to the order
+    of the assumed-modes model: the dissipated power ``d_K ∫ (w'')_t^2 ds``), in
+    place of flexarm's modal ``2 zeta omega m``.  ``K`` is diagonal for
+    clamped-mass and Ritz ("servo") shapes, so ``D`` fits flexarm's diagonal damping
+    array; built by replacing that array of the copy (flexarm has no such option).
+    """
+    import dataclasses
+
+    plant = arm.replace(damping_ratio=0.0)
+    a = plant.arrays
+    K = a.stiff
+    n = plant.n_joints
+    Kq = K[n:, n:]
+    if np.abs(Kq - np.diag(np.diag(Kq))).max() > 1e-9 * np.abs(Kq).max():
+        raise ValueError("the arm's stiffness matrix is not diagonal: D = beta K does not fit a diagonal damping")
+    damping = np.zeros_like(a.damping)
+    for i, (link, d) in enumerate(zip(plant.links, bending_damping)):
+        o, m = a.off[i], a.nmodes[i]
+        damping[o:o + m] = d / link.rigidity * np.diag(K)[o:o + m]
+    plant.__dict__["arrays"] = dataclasses.replace(a, damping=damping)  # the cached property's slot
+    return plant
 
 
 def torque_pulse(amplitude, duration):
@@ -244,7 +294,7 @@ class ExudynArm:
                                                               initialVelocities=[v[0], v[1], -omega * t[1], omega * t[0]])))
             cables = [mbs.AddObject(ii.ObjectANCFCable2D(nodeNumbers=[nodes[k], nodes[k + 1]], length=h,
                                                          massPerLength=sp.density[i], bendingStiffness=sp.rigidity[i],
-                                                         axialStiffness=EA))
+                                                         axialStiffness=EA, bendingDamping=sp.bending_damping[i]))
                       for k in range(ne)]
             m_root = mbs.AddMarker(ii.MarkerBodyRigid(bodyNumber=cables[0], localPosition=[0.0, 0.0, 0.0]))
             mbs.AddObject(ii.ObjectJointGeneric(markerNumbers=[m_h, m_root], constrainedAxes=[1, 1, 0, 0, 0, 1]))

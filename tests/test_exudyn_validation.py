@@ -87,17 +87,15 @@ def test_cable_interpolation_and_outputs_match_exudyn():
 
 
 # ------------------------------------------------------------------ frequencies
-@pytest.mark.xfail(reason="pending: re-validation on the rotor-driven geared_two_link (written for its former hub arm)", strict=False)
-@pytest.mark.parametrize("case", ["liu2018", "geared_two_link"])
-def test_natural_frequencies_against_exudyn(case):
+def test_natural_frequencies_against_exudyn_liu2018():
     """Free joints: payload shapes agree; locked: payload shapes converge slowly, "servo" shapes fast.
 
     EXUDYN 16 elements/link (its mesh error on these frequencies <= 3e-6, see the
     doc), theta = (0, 1.2).  Measured (w_flexarm / w_EXUDYN - 1), first two: free
     payload m=4 <= 1.2e-5, m=2 <= 8.5e-4; locked servo m=4 <= 1.1e-5; locked payload
-    m=4 on liu2018 4.7e-3 and 3.9e-2.
+    m=4 4.7e-3 and 3.9e-2.
     """
-    make = getattr(flexarm.cases, case)
+    make = flexarm.cases.liu2018
     spec = er.ArmSpec.from_flexarm(make())
     theta = (0.0, 1.2)
     ref = {j: er.ExudynArm(spec, theta, elements=16, joints=j).frequencies(2) for j in ("free", "locked")}
@@ -113,46 +111,81 @@ def test_natural_frequencies_against_exudyn(case):
     for boundary in ("payload", "servo"):
         for joints in ("free", "locked"):
             assert np.all(rel(2, boundary, joints) > -1e-5)
-    if case == "liu2018":
-        slow = rel(4, "payload", "locked")
-        assert np.all(slow > 3e-3) and np.all(slow > 100 * np.abs(rel(4, "servo", "locked")))
+    slow = rel(4, "payload", "locked")
+    assert np.all(slow > 3e-3) and np.all(slow > 100 * np.abs(rel(4, "servo", "locked")))
+
+
+def test_geared_elbow_rotor_loads_link1_tip_even_with_free_joints():
+    """geared_two_link: the elbow rotor sits on link 1's tip, so payload shapes converge slowly for *free* joints too.
+
+    The rotor turns at omega_carrier + N dtheta_2: with joint 2 free, a rotation of
+    link 1's tip cross-section spins it (J_m (N - 1)^2 ~ the reflected 25.6 kg m^2)
+    unless link 2 follows, so the rotor loads link 1's tip with a bending moment,
+    which payload shapes (phi''(l) = 0, J_1 = 0) cannot carry.  EXUDYN 16
+    elements (mesh error 3.3e-6), theta = (0, 1.2); measured, first four free
+    frequencies: payload m = 2/4/6 2.7e-2 / 1.1e-2 / 6.9e-3 (like the locked ones),
+    servo m = 4 2.6e-5, m = 6 9.5e-7; the same arm without the elbow rotor:
+    payload m = 4 5.6e-6 on the first two.  Agreement of the servo shapes also
+    validates flexarm's rotor model against EXUDYN's (a geared rotor body and a
+    coordinate constraint, built independently).
+    """
+    theta = (0.0, 1.2)
+
+    def errors(arm_changes, m, boundary, joints="free"):
+        make = lambda mm, b: flexarm.cases.geared_two_link(modes=mm, mode_boundary=b).replace(**arm_changes)  # noqa: E731
+        ref = er.ExudynArm(er.ArmSpec.from_flexarm(make(2, "payload")), theta, elements=16,
+                           joints=joints).frequencies(4)
+        return make(m, boundary).natural_frequencies(theta, joints)[:4] / ref - 1
+
+    payload = [np.abs(errors({}, m, "payload")) for m in (2, 4, 6)]
+    assert np.all(payload[1] > 3e-3) and np.all(payload[2] > 3e-3)  # slow, like 1/m
+    assert np.all(payload[0] > payload[1]) and np.all(payload[1] > payload[2])
+    assert np.all(np.abs(errors({}, 4, "servo")) < 1e-4)
+    assert np.all(np.abs(errors({}, 6, "servo")) < 1e-5)
+    assert np.all(np.abs(errors({}, 4, "servo", "locked")) < 1e-4)
+    # the cause: without the elbow rotor the payload shapes converge fast again (free joints)
+    no_elbow_rotor = {"rotor_inertia": (2e-3, 0.0)}
+    assert np.all(np.abs(errors(no_elbow_rotor, 4, "payload")[:2]) < 5e-5)
 
 
 # ------------------------------------------------------------------ rotors
-@pytest.mark.xfail(reason="pending: re-validation on the rotor-driven geared_two_link (written for its former hub arm)", strict=False)
 def test_geared_rotor_kinematics_and_equivalent_inertias():
     """A rotor on the carrier turning at omega_carrier + N dtheta.
 
     On joint 1 (carrier = ground) it is a hub inertia J_m N^2; on a locked joint 2
-    it turns with the weld, i.e. adds J_m; and in motion its rotation relative to
-    the carrier is N theta_2.
+    it turns with the weld, i.e. adds J_m; a free geared elbow is not a hub of
+    J_m N^2; and in motion its rotation relative to the carrier is N theta.
     """
     arm = flexarm.cases.geared_two_link()
     Jm, N = 1.0e-3, 100.0
     theta = (0.0, 1.2)
+    none = dict(rotor_inertia=(0.0, 0.0), gear_ratio=(1.0, 1.0))
     rotor1 = _spec(arm, hub_inertia=(0.0, 25.6), rotor_inertia=(Jm, 0.0), gear_ratio=(N, 1.0))
     np.testing.assert_allclose(er.ExudynArm(rotor1, theta, elements=4).frequencies(4),
-                               er.ExudynArm(_spec(arm, hub_inertia=(Jm * N**2, 25.6)), theta, elements=4).frequencies(4),
+                               er.ExudynArm(_spec(arm, hub_inertia=(Jm * N**2, 25.6), **none), theta,
+                                            elements=4).frequencies(4),
                                rtol=1e-6)  # round-off of the constraint projection: 3e-8
-    rotor2 = _spec(arm, rotor_inertia=(0.0, 0.2), gear_ratio=(1.0, 160.0))
+    rotor2 = _spec(arm, hub_inertia=(10.0, 25.6), rotor_inertia=(0.0, 0.2), gear_ratio=(1.0, 160.0))
     np.testing.assert_allclose(er.ExudynArm(rotor2, theta, elements=4, joints="locked").frequencies(4),
-                               er.ExudynArm(_spec(arm, hub_inertia=(10.0, 25.8)), theta, elements=4,
+                               er.ExudynArm(_spec(arm, hub_inertia=(10.0, 25.8), **none), theta, elements=4,
                                             joints="locked").frequencies(4), rtol=1e-6)
     # a free geared elbow differs from a hub of J_m N^2 (the rotor also turns with the carrier)
     rotor2f = er.ExudynArm(_spec(arm, hub_inertia=(10.0, 0.0), rotor_inertia=(0.0, 1e-3), gear_ratio=(1.0, 160.0)),
                            theta, elements=4).frequencies(2)
-    hub2f = er.ExudynArm(_spec(arm, hub_inertia=(10.0, 25.6)), theta, elements=4).frequencies(2)
+    hub2f = er.ExudynArm(_spec(arm, hub_inertia=(10.0, 25.6), **none), theta, elements=4).frequencies(2)
     assert np.all(np.abs(rotor2f / hub2f - 1) > 1e-4)
-    # kinematics in motion
-    model = er.ExudynArm(_spec(arm, rotor_inertia=(0.0, 1e-3), gear_ratio=(1.0, 160.0)), theta, elements=4)
+    # kinematics in motion, the default arm's own drives (J_m = 2e-3, 1e-3 kg m^2, N = 160)
+    model = er.ExudynArm(er.ArmSpec.from_flexarm(arm), theta, elements=4)
     model.simulate(0.1, 5e-4, torque=er.torque_pulse([2000.0, 500.0], 0.1))
     q, v = model.state()
     th, dth = model.joint_angles(q, v)
-    r = model.mbs.GetNodeODE2Index(model.rotor_nodes[1]) + 2
-    c = model.mbs.GetNodeODE2Index(model.carrier_nodes[1]) + 2
-    assert abs(dth[1]) > 0.1
-    assert abs((q[r] - q[c]) - 160.0 * (th[1] - theta[1])) < 1e-8 * 160.0
-    assert abs((v[r] - v[c]) - 160.0 * dth[1]) < 1e-6 * 160.0 * abs(dth[1])
+    assert np.all(np.abs(dth) > 0.1)
+    for i in range(2):
+        r = model.mbs.GetNodeODE2Index(model.rotor_nodes[i]) + 2
+        c = model.carrier_nodes[i]
+        qc, vc = (0.0, 0.0) if c is None else (q[model.mbs.GetNodeODE2Index(c) + 2], v[model.mbs.GetNodeODE2Index(c) + 2])
+        assert abs((q[r] - qc) - 160.0 * (th[i] - theta[i])) < 1e-8 * 160.0
+        assert abs((v[r] - vc) - 160.0 * dth[i]) < 1e-6 * 160.0 * abs(dth[i])
 
 
 # ------------------------------------------------------------------ open loop
@@ -218,49 +251,58 @@ def test_large_amplitude_residual_does_not_shrink_with_modes():
 
 
 # ------------------------------------------------------------------ closed loop
-def test_closed_loop_adrc_npd_on_the_default_arm():
-    """The same sampled-data controller on flexarm's plant and on EXUDYN's agrees to ~1e-4 in the joint angles.
+@pytest.mark.parametrize("name", ["pd", "adrc-pd", "adrc-npd"])
+def test_closed_loop_on_the_default_arm(name):
+    """The same sampled-data controller on flexarm's default arm and on EXUDYN's agrees to ~3e-5 rad.
 
-    geared_two_link, ADRC-NPD with the paper's settings, 0.5 ms, plant undamped;
-    EXUDYN 8 elements, step 0.5 ms.  Measured over the 1.6 s maneuver against
-    EXUDYN with 16 elements and 62.5 us: max |dtheta| 3.2e-5, 1.2e-4 rad (3e-5,
-    1e-4 relative), tip deflections 3e-3 relative.  The window is short because
-    the undamped loop is unstable through its ~2630 rad/s mode after ~2 s
-    (docs/validation_exudyn.md, "Closed loop").
+    geared_two_link as shipped (2 modes, 1 % modal damping) in flexarm; in EXUDYN
+    the cable's stiffness-proportional damping matched on each link's first mode
+    (:func:`exudyn_reference.matched_bending_damping`).  Paper's settings, 0.5 ms,
+    0.6 s of the maneuver; EXUDYN 8 elements, step 0.25 ms.  Measured max |dtheta|
+    (rad): 3.9e-5 (pd), 3.1e-5, 3.3e-5 against this EXUDYN run, 2.9e-5 against
+    EXUDYN with 32 elements and 62.5 us, whose difference to this run is itself
+    up to 4.1e-5; tip deflections 5.4e-3 relative (EXUDYN's own change 7.7e-4).
     """
     design = flexarm.cases.geared_two_link()
-    plant = flexarm.cases.geared_two_link(damping_ratio=0.0)
-    ctrl = flexarm.controllers.from_paper("adrc-npd", design)
+    ctrl = flexarm.controllers.from_paper(name, design)
     traj = flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(2.0, 2.0))
-    ex = er.closed_loop(design, ctrl, traj, 0.6, er.ArmSpec.from_flexarm(plant), elements=8)
-    fa = flexarm.simulate(design, ctrl, traj, duration=0.6, dt=5e-4, plant=plant)
+    spec = er.ArmSpec.from_flexarm(design, bending_damping=er.matched_bending_damping(design))
+    ex = er.closed_loop(design, ctrl, traj, 0.6, spec, elements=8, substeps=2)
+    fa = flexarm.simulate(design, ctrl, traj, duration=0.6, dt=5e-4, plant=design)
     th = np.asarray(fa.theta)
-    assert np.abs(th).max(axis=0).min() > 0.1  # the arm moved
-    assert np.abs(ex["theta"] - th).max() < 5e-4
+    assert np.abs(th - th[0]).max(axis=0).min() > 0.04  # both joints moved (pd lags: 0.2, 0.045 rad)
+    assert np.abs(ex["theta"] - th).max() < 1e-4
     d = np.asarray(fa.tip_deflection)
-    assert np.all(np.abs(ex["tip_deflection"] - d).max(axis=0) < 2e-2 * np.abs(d).max(axis=0))
+    assert np.all(np.abs(ex["tip_deflection"] - d).max(axis=0) < 1.5e-2 * np.abs(d).max(axis=0))
 
 
-@pytest.mark.xfail(reason="pending: re-validation on the rotor-driven geared_two_link (written for its former hub arm)", strict=False)
-def test_pd_with_joint_rate_feedback_is_unstable_on_the_continuum():
-    """The paper's PD (true joint rates, 0.5 ms) is stable on 2 modes but not on the converged arm.
+def test_pd_with_joint_rate_feedback_on_the_geared_arm():
+    """With geared drives the elbow's high-frequency inertia is the rotor's J_m N^2, not the link's continuum.
 
-    The elbow torque reacts on link 1's tip, which has no rotary inertia: the
-    high-frequency inertia 1/N_theta2theta2 seen by the elbow falls with the mode
-    count (1.6, 0.19, 0.056 kg m^2 for m = 2, 4, 6) towards 0, so the derivative
-    gain per sample K_D T / J grows without bound.  EXUDYN's cable (the continuum)
-    diverges within 0.2 s; flexarm's 6-mode plant too (docs/validation_exudyn.md).
+    On the hub-less liu2018-like arm 1/N_theta2theta2 fell with the mode count
+    towards 0 (1.6, 0.19, 0.056 kg m^2 for m = 2, 4, 6 on the former arm) and the
+    sampled PD diverged on EXUDYN.  With the elbow rotor it stays at the reflected
+    25.6 kg m^2 to 2 % for m <= 6 (K_D T / J = 0.005 per 0.5 ms sample); it
+    still falls in the limit (the carrier's tip rotation can let theta_2 move
+    while the rotor stands still; 19.4 kg m^2 at m = 16), but through modes far
+    above the sampling rate.  The sampled PD loop on the default (1 %-damped)
+    plant is linearly stable for every mode count; EXUDYN's undamped cable at
+    62.5 us runs it without diverging (it diverged within 0.02-0.16 s before).
     """
+    from flexarm.analysis.linearization import linearize_closed_loop
+
     design = flexarm.cases.geared_two_link()
-    inertia = []
-    for m in (2, 4, 6):
+    reflected = design.reflected_inertia()[1]
+    inertia = {}
+    for m in (2, 4, 6, 16):
         arm = flexarm.cases.geared_two_link(modes=m)
-        inertia.append(1.0 / np.linalg.inv(arm.mass_matrix(arm.configuration([0.0, 0.0])))[1, 1])
-    assert inertia[0] > 5 * inertia[1] > 5 * 2 * inertia[2]
+        inertia[m] = 1.0 / np.linalg.inv(arm.mass_matrix(arm.configuration([0.0, 0.0])))[1, 1]
+    assert all(abs(inertia[m] / reflected - 1) < 0.02 for m in (2, 4, 6))
+    assert inertia[16] < 0.8 * reflected
     ctrl = flexarm.controllers.from_paper("pd", design)
+    for m in (2, 6, 16):
+        lin = linearize_closed_loop(ctrl, (0.0, 0.0), plant=flexarm.cases.geared_two_link(modes=m), sampled=True)
+        assert lin.is_stable, (m, lin.spectral_abscissa)
     traj = flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(2.0, 2.0))
-    res = flexarm.simulate(design, ctrl, traj, duration=0.3, dt=5e-4, plant=design.replace(damping_ratio=0.0))
-    assert np.all(np.isfinite(np.asarray(res.theta)))
-    with pytest.raises(er.SolverStopped) as info:
-        er.closed_loop(design, ctrl, traj, 0.3, er.ArmSpec.from_flexarm(design), elements=8)
-    assert info.value.time < 0.2
+    ex = er.closed_loop(design, ctrl, traj, 0.3, er.ArmSpec.from_flexarm(design), elements=8, substeps=8)
+    assert np.all(np.isfinite(ex["theta"])) and np.abs(ex["tip_deflection"]).max() < 0.01
