@@ -33,7 +33,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
 import flexarm  # noqa: E402
-from exudyn_reference import ArmSpec, ExudynArm, SolverStopped, closed_loop, flexarm_open_loop, torque_pulse  # noqa: E402
+from exudyn_reference import (ArmSpec, ExudynArm, SolverStopped, closed_loop, flexarm_open_loop,  # noqa: E402
+                              matched_bending_damping, stiffness_proportional_plant, torque_pulse)
 
 DOC = ROOT / "docs" / "validation_exudyn.md"
 BASES = ("payload", "carried", "servo")
@@ -157,9 +158,8 @@ def open_loop_section(quick=False):
 
 
 # --------------------------------------------------------------------------- closed loop
-def _flexarm_closed(design, ctrl, traj, duration, modes, damping_ratio=0.0):
-    plant = flexarm.cases.geared_two_link(modes=modes, damping_ratio=damping_ratio)
-    every = {2: 1, 4: 4, 6: 8}[modes]
+def _flexarm_closed(design, ctrl, traj, duration, plant):
+    every = {2: 1, 4: 4, 6: 8}[plant.modes[0]]
     try:
         res = flexarm.simulate(design, ctrl, traj, duration=duration, dt=5e-4 / every, control_every=every,
                                plant=plant, save_every=every)
@@ -171,62 +171,74 @@ def _flexarm_closed(design, ctrl, traj, duration, modes, damping_ratio=0.0):
 CLOSED_LOOP_DURATION = 1.6  # the maneuver (pi / 2 s at 2 rad/s) and its settling
 
 
+def _cells(val, ref):
+    """max |val - ref| (rad, m) with the relative value (to max |ref|) in brackets, theta_1..n, d_1..n."""
+    n = ref["theta"].shape[0]
+    step = max(1, round((val["theta"].shape[0] - 1) / (n - 1)))  # EXUDYN rows are per EXUDYN step
+    val = {k: v[::step] for k, v in val.items()}
+    k = min(n, val["theta"].shape[0])
+    cells = []
+    for field in ("theta", "tip_deflection"):
+        d = np.abs(val[field][:k] - ref[field][:k]).max(axis=0)
+        s = np.abs(ref[field][:k]).max(axis=0)
+        cells += [f"{a:.1e} ({a / b:.0e})" for a, b in zip(d, s)]
+    return cells
+
+
 def closed_loop_section(quick=False):
     from math import pi
 
     duration = 0.5 if quick else CLOSED_LOOP_DURATION
     design = flexarm.cases.geared_two_link()
     traj = flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(2.0, 2.0))
-    spec = ArmSpec.from_flexarm(flexarm.cases.geared_two_link(damping_ratio=0.0))
-    # (elements, EXUDYN steps per 0.5 ms control period); the first is the reference
-    runs = [(16, 8), (8, 8), (16, 2)] if not quick else [(8, 1), (4, 1)]
-    ref_key = f"EXUDYN {runs[0][0]} el., step {0.5 / runs[0][1]:g} ms"
+    dk = matched_bending_damping(design)
+    spec = ArmSpec.from_flexarm(design, bending_damping=dk)
+    # (elements, EXUDYN steps per 0.5 ms control period): reference, half the elements, twice the step
+    runs = [(32, 8), (16, 8), (32, 4)] if not quick else [(8, 2), (4, 2), (8, 1)]
+    label = lambda el, sub: f"EXUDYN {el} el., step {0.5 / sub:g} ms"  # noqa: E731
+    ref_key = label(*runs[0])
+    plants = [(f"flexarm {m} modes, 1 % modal damping (the default arm)", flexarm.cases.geared_two_link(modes=m))
+              for m in (2, 4, 6)]
+    plants += [(f"flexarm {m} modes, EXUDYN's damping", stiffness_proportional_plant(
+        flexarm.cases.geared_two_link(modes=m), dk)) for m in (2, 4)]
     out = ["### Closed loop", "",
            "The paper's three controllers with the paper's settings (`flexarm.controllers.from_paper(name, arm)`), "
-           "designed on the default arm `geared_two_link()` (2 modes, \"payload\", 1 % damping), control period "
-           f"0.5 ms, maneuver to (pi/3, pi/4) rad at 2 rad/s, {duration:g} s.  Plant: the same arm *undamped* "
-           "(the ANCF cable has no modal damping) in flexarm (2, 4 or 6 modes, RK4 at 0.5, 0.125, 0.0625 ms) and in "
-           "EXUDYN, where the controller is flexarm's plain-Python loop "
-           "(`flexarm.simulation._reference.ReferenceController`) called from the pre-step user function, fed the "
-           "joint angles and rates and the design modes fitted to the cable's deflection.  Entries: max |dtheta_i| "
-           f"(rad) and max |d d_i| (m) against {ref_key}, relative in brackets (to max |theta_i|, max |d_i|); "
-           "the other EXUDYN rows are its own convergence.", "",
+           "designed on the default arm `geared_two_link()` (2 modes, \"payload\", 1 % modal damping), control period "
+           f"0.5 ms, maneuver to (pi/3, pi/4) rad at 2 rad/s, {duration:g} s.  Plants: the default arm with its 1 % "
+           "modal damping in flexarm (2, 4 or 6 modes, RK4 at 0.5, 0.125, 0.0625 ms); EXUDYN's cable with its "
+           "stiffness-proportional bending damping `d_K = 2 zeta EI_i / omega_i1` (the same damping as flexarm's on "
+           "each link's first clamped-mass mode, more on higher modes: "
+           f"d_K = {dk[0]:.1f}, {dk[1]:.1f} N m^2 s; `exudyn_reference.matched_bending_damping`), where the controller "
+           "is flexarm's plain-Python loop (`flexarm.simulation._reference.ReferenceController`) called from the "
+           "pre-step user function, fed the joint angles and rates and the design modes fitted to the cable's "
+           "deflection; and flexarm with EXUDYN's damping model, `D = (d_K / EI) K` "
+           "(`exudyn_reference.stiffness_proportional_plant`; 2 and 4 modes: with 6 the stiffly damped top modes "
+           "exceed RK4's stability bound).  Entries: max |dtheta_i| (rad) and max |d d_i| (m) against "
+           f"{ref_key}, relative in brackets (to max |theta_i|, max |d_i|); the first two rows of every controller are "
+           "EXUDYN's own convergence (half the elements, twice the step), to be read beside every difference.", "",
            "| controller | run | theta_1 | theta_2 | d_1 | d_2 |", "|---|---|---:|---:|---:|---:|"]
     for name in ("pd", "adrc-pd", "adrc-npd"):
         ctrl = flexarm.controllers.from_paper(name, design)
         ex = {}
         for elements, sub in runs:
-            key = f"EXUDYN {elements} el., step {0.5 / sub:g} ms"
             try:
-                ex[key] = closed_loop(design, ctrl, traj, duration, spec, elements=elements, substeps=sub,
-                                      record_every=1)
+                ex[label(elements, sub)] = closed_loop(design, ctrl, traj, duration, spec, elements=elements,
+                                                       substeps=sub, record_every=1)
             except SolverStopped as exc:  # the solver stops when the loop diverges
-                ex[key] = exc
+                ex[label(elements, sub)] = exc
         ref = ex.pop(ref_key)
         rows = list(ex.items())
-        for m in (2, 4, 6):
-            res, t_div = _flexarm_closed(design, ctrl, traj, duration, m)
-            rows.append((f"flexarm {m} modes", res if res is not None else f"diverged at t = {t_div:.3f} s"))
+        for key, plant in plants:
+            res, t_div = _flexarm_closed(design, ctrl, traj, duration, plant)
+            rows.append((key, res if res is not None else f"diverged at t = {t_div:.3f} s"))
         if isinstance(ref, Exception):
             out.append(f"| {name} | {ref_key} | {_stopped(ref)} | | | |")
-            for key, val in rows:
-                text = "ran to the end" if isinstance(val, dict) else val if isinstance(val, str) else _stopped(val)
-                out.append(f"| {name} | {key} | {text} | | | |")
             continue
-        n = ref["theta"].shape[0]
         for key, val in rows:
             if isinstance(val, (Exception, str)):
                 out.append(f"| {name} | {key} | {val if isinstance(val, str) else _stopped(val)} | | | |")
                 continue
-            step = max(1, round((val["theta"].shape[0] - 1) / (n - 1)))  # EXUDYN rows are per EXUDYN step
-            val = {k: v[::step] for k, v in val.items()}
-            k = min(n, val["theta"].shape[0])
-            cells = []
-            for field in ("theta", "tip_deflection"):
-                d = np.abs(val[field][:k] - ref[field][:k]).max(axis=0)
-                s = np.abs(ref[field][:k]).max(axis=0)
-                cells += [f"{a:.1e} ({a / b:.0e})" for a, b in zip(d, s)]
-            out.append(f"| {name} | {key} | " + " | ".join(cells) + " |")
+            out.append(f"| {name} | {key} | " + " | ".join(_cells(val, ref)) + " |")
     out.append("")
     if not quick:
         out += long_run_table(design, traj, spec)
@@ -236,36 +248,41 @@ def closed_loop_section(quick=False):
 LONG_RUN = 3.0
 
 
-def _late_deflection(rows):
+def _late(rows, t_end):
+    """'stable' or 'unstable' (d_1 in the last third > 10 x the first third) with max |d_1| in the last third."""
     d = np.abs(rows["tip_deflection"][:, 0])
-    k = d.size * 2 // 3  # the last third of the run
-    return f"stable: max |d_1| after {LONG_RUN * 2 / 3:g} s = {d[k:].max():.1e} m"
+    k = d.size * 2 // 3
+    grown = d[k:].max() > 10 * d[: d.size // 3].max()
+    return f"{'unstable' if grown else 'stable'}: max |d_1| after {t_end * 2 / 3:g} s = {d[k:].max():.1e} m"
 
 
 def long_run_table(design, traj, spec):
-    """The undamped arm over 3 s: a spillover instability that only a step resolving the ~2600 rad/s mode shows."""
-    out = [f"**Long run, {LONG_RUN:g} s, undamped plant** (and flexarm with the arm's 1 % modal damping).", "",
-           "| controller | EXUDYN 8 el., 0.0625 ms | EXUDYN 8 el., 0.5 ms | flexarm 2 modes | flexarm 4 modes | "
-           "flexarm 6 modes | flexarm 6 modes, 1 % damping |", "|---|---|---|---|---|---|---|"]
-    for name in ("adrc-pd", "adrc-npd"):
+    """3 s runs: damped plants stay stable; the undamped one carries a slowly growing spillover mode."""
+    from flexarm.analysis.linearization import linearize_closed_loop
+
+    out = [f"**Long run, {LONG_RUN:g} s.** Damped as above (EXUDYN 16 el., 62.5 us; flexarm 1 % modal), and flexarm's "
+           "6-mode plant undamped; last column: the spectral abscissa (1/s) of the linearised sampled loop at "
+           "theta = (0, 0), 6-mode plant, undamped / 1 % damped (`flexarm.analysis.linearize_closed_loop`, "
+           "`sampled=True`), with the frequency (rad/s) of its least stable eigenvalue.", "",
+           "| controller | EXUDYN damped | flexarm 2 modes | flexarm 4 modes | flexarm 6 modes | flexarm 6 modes, "
+           "undamped | linear: undamped / damped |", "|---|---|---|---|---|---|---|"]
+    for name in ("pd", "adrc-pd", "adrc-npd"):
         ctrl = flexarm.controllers.from_paper(name, design)
         cells = []
-        for sub in (8, 1):
-            try:
-                cells.append(_late_deflection(closed_loop(design, ctrl, traj, LONG_RUN, spec, elements=8,
-                                                          substeps=sub)))
-            except SolverStopped as exc:
-                cells.append(_stopped(exc))
-        for m, z in ((2, 0.0), (4, 0.0), (6, 0.0), (6, 0.01)):
-            res, t_div = _flexarm_closed(design, ctrl, traj, LONG_RUN, m, damping_ratio=z)
-            if res is None:
-                cells.append(f"diverged at t = {t_div:.3f} s")
-                continue
-            d = np.abs(res["tip_deflection"][:, 0])
-            k = d.size * 2 // 3
-            grown = d[k:].max() > 10 * d[: d.size // 3].max()
-            cells.append(f"{'unstable' if grown else 'stable'}: max |d_1| after {LONG_RUN * 2 / 3:g} s = "
-                         f"{d[k:].max():.1e} m")
+        try:
+            cells.append(_late(closed_loop(design, ctrl, traj, LONG_RUN, spec, elements=16, substeps=8), LONG_RUN))
+        except SolverStopped as exc:
+            cells.append(_stopped(exc))
+        for m, z in ((2, 0.01), (4, 0.01), (6, 0.01), (6, 0.0)):
+            res, t_div = _flexarm_closed(design, ctrl, traj, LONG_RUN, flexarm.cases.geared_two_link(modes=m,
+                                                                                                 damping_ratio=z))
+            cells.append(f"diverged at t = {t_div:.3f} s" if res is None else _late(res, LONG_RUN))
+        lin = []
+        for z in (0.0, 0.01):
+            lc = linearize_closed_loop(ctrl, (0.0, 0.0), plant=flexarm.cases.geared_two_link(modes=6, damping_ratio=z),
+                                       sampled=True)
+            lin.append(f"{lc.spectral_abscissa:+.2f} ({lc.table()[0]['frequency']:.0f})")
+        cells.append(" / ".join(lin))
         out.append(f"| {name} | " + " | ".join(cells) + " |")
     out.append("")
     return out
