@@ -30,6 +30,9 @@ SPECIALISED_ARMS = {
         [flexarm.Link(length=0.8, density=1.5, rigidity=20.0, tip_mass=0.4, tip_inertia=0.003)],
         modes=2, gravity=[0.3, -9.81], hub_inertia=[0.05]),
 }
+# the same with foreshortening (geometric_nonlinearity): the generated code's "if fsh:" blocks
+SPECIALISED_ARMS.update({f"{name}_fore": (lambda make: lambda: make().replace(geometric_nonlinearity=True))(make)
+                         for name, make in list(SPECIALISED_ARMS.items())})
 
 
 @pytest.fixture(scope="module")
@@ -88,9 +91,10 @@ def test_generated_code_keeps_general_tip_values(extra_kernel, generic_kernel):
     assert np.abs(a1 - call(generic_kernel, arm, x, xd, tau)[1]).max() > 1e-6 * np.abs(a2).max()
 
 
+@pytest.mark.parametrize("fore", [False, True])
 @pytest.mark.parametrize("fill", [0.0, np.nan, 1e300])
-def test_scratch_contents_do_not_matter(fill, extra_kernel, generic_kernel):
-    arm = three_link_arm(gravity=[0.0, -9.81], damping_ratio=0.02)
+def test_scratch_contents_do_not_matter(fill, fore, extra_kernel, generic_kernel):
+    arm = three_link_arm(gravity=[0.0, -9.81], damping_ratio=0.02).replace(geometric_nonlinearity=fore)
     rng = np.random.default_rng(13)
     x, xd = random_state(arm, rng)
     tau = rng.normal(size=arm.n_joints)
@@ -107,7 +111,7 @@ def test_scratch_contents_do_not_matter(fill, extra_kernel, generic_kernel):
     assert np.abs(H - Hr).max() <= 1e-12 * np.abs(Hr).max()
 
 
-@pytest.mark.parametrize("name", ["liu2018", "three_link"])
+@pytest.mark.parametrize("name", ["liu2018", "three_link", "liu2018_gravity_damped_hubs_fore", "three_link_fore"])
 @pytest.mark.parametrize("bad", [np.nan, np.inf])
 def test_non_finite_configuration_fails(name, bad, extra_kernel, generic_kernel):
     arm = SPECIALISED_ARMS[name]()
@@ -179,6 +183,14 @@ def test_generated_source_is_valid_python(modes):
     src = k._accelerations_source((modes,))
     compile(src, "<generated>", "exec")
     assert src.count("np.cos(") == len(modes)  # link 1's only under gravity
+    # foreshortening blocks (their scratch fits in work for these shapes), under a run-time test
+    assert sum(k._fs_size(m) for m in modes) <= (k.WORK_ROWS - 8) * (len(modes) + sum(modes))
+    assert src.count("_foreshortening_all(") == 1 and "fore2.shape[0] == 0 and" not in src
+    # a shape whose scratch would not fit gets a branch for arms without foreshortening only
+    big = ((12,),)
+    assert sum(k._fs_size(m) for m in big[0]) > (k.WORK_ROWS - 8) * 13
+    src = k._accelerations_source(big)
+    assert "_foreshortening_all(" not in src and "fore2.shape[0] == 0 and" in src
 
 
 @pytest.mark.parametrize("name", list(SPECIALISED_ARMS))

@@ -20,6 +20,11 @@ Model data ("arm arrays"), ``n`` links, ``m_i`` modes on link ``i`` (padded to
 ``tip, slope`` (n, mmax)               -- phi(l), phi'(l)
 ``gravity`` (2,)                       -- gravity vector in the base frame (m/s^2)
 ``damping`` (N,)                       -- viscous damping coefficients (zero on theta)
+``fore2`` (n, 3, mmax, mmax)           -- foreshortening: G(l), ∫G dm, ∫ s G dm (incl. the tip mass)
+``fore3`` (n, mmax, mmax, mmax)        -- [k, j, l] = ∫ phi_k G_jl dm
+``fore4`` (n, mmax, mmax, mmax, mmax)  -- [j, k, l, p] = ∫ G_jk G_lp dm
+                                          (the three fore arrays have first dimension 0 when the
+                                          arm has no foreshortening: ``geometric_nonlinearity=False``)
 ``stiff`` (N, N)                       -- K, zero theta rows and columns
 
 Derivation (all per link ``i``, body frame rotated by ``alpha_i = a_i . x``;
@@ -41,6 +46,33 @@ with the constant row ``r_i = a_i + (N_i - 1) e_i`` (``e_i`` the unit row of
 i.e. ``J_m`` joins the hub inertia in the ``a a^T`` term, row/column ``theta_i``
 gets ``J_m (N_i - 1) a_i`` (``a_i`` has a 1 at ``theta_i``), and the diagonal
 entry a further ``J_m (N_i - 1) N_i``; in total ``J_m N_i^2`` on the diagonal.
+
+Foreshortening (``geometric_nonlinearity=True``)
+------------------------------------------------
+A point of link ``i`` at arc length ``s`` sits at ``(s - u(s), w(s))`` in the link
+frame, ``u(s) = 1/2 ∫_0^s (w')^2 = 1/2 q^T G(s) q`` with ``G(s) = ∫_0^s phi' phi'^T``;
+the tip (its mass, and the next link's origin) at ``(l - u(l), w(l))``.  The
+frame angles are unchanged (the tip slope stays ``w'(l)``, correct to second
+order), so only the point Jacobian and bias acceleration change:
+``Jx += -(G(s) q)^T`` on ``q_i``, ``Jy``'s ``s a`` becomes ``(s - u) a``; the bias
+gains ``+dal^2 u - qd^T G qd`` (axial) and ``-2 dal du/dt`` (transverse).  The same
+``∫ J^T J dm`` and ``∫ J^T (Jdot xd) dm`` then give, with ``g0 = G0 q``,
+``G0 = ∫G dm``, ``G1 = ∫ s G dm``, ``L = ∫ (Gq)(Gq)^T dm`` (all incl. the tip mass):
+
+    c1 -> c1 - q^T G0 q / 2,   c2 -> c2 - q^T G1 q + q^T L q / 4,   l -> l - u(l)
+    P x Q:  + (e_j a - g0_j px),   e_j = ∫ w (Gq)_j dm - ∫ u phi_j dm
+    Q x Q:  + L
+    H_q:    + (-gx g0 + dal^2 (G1 q - L q / 2) + 2 dal (∫(Gq) dw/dt dm - ∫ phi du/dt dm) + ∫(Gq) qd^T G qd dm)
+    bx, by, ba:  - qd^T G0 qd;  - 2 dal g0 . qd;  + ∫ w qd^T G qd dm - 2 dal (q^T G1 qd - q^T L qd / 2)
+    next origin: X on q_i = -(G(l) q)^T;  bias x - qd^T G(l) qd, y - 2 dal du(l)/dt
+
+Every term of the exact equations of that kinematics is kept (they are polynomials
+in q of degree <= 4, through ``fore3`` and ``fore4``): with ``M`` and ``H`` exact for
+one kinematics, energy is conserved and ``H`` is the Christoffel form of ``M``.
+The centrifugal stiffening ``dal^2 G1 q`` and the stiffening by the axial loads of
+the tip mass and of everything outboard (through the origin Jacobians) and of
+gravity (``-gx g0``) follow from it; the elastic energy stays ``q^T K q / 2``
+(its next term, of the fourth order, is not kept).
 
 Implementation
 --------------
@@ -69,7 +101,13 @@ merged with the forward substitution, in the internal order, and scatters
 ``xdd`` back to the public order.  For the mode counts in
 :data:`SPECIALISED_MODES` it runs straight-line code generated at import by
 :func:`_accelerations_source` (sizes as constants, every intermediate a scalar,
-structural zeros and ones folded); other arms take the generic loops.
+structural zeros and ones folded); other arms take the generic loops.  The
+foreshortening terms are in both: in :func:`_assemble` under ``if fs:``, in the
+generated code as blocks under ``if fsh:`` after the unchanged expressions of the
+model without them, their sums computed by :func:`_foreshortening_all` (loops, in
+rows 8.. of ``work``) rather than unrolled, which kept the compile time of the
+generated function within ~30 % of what it was.  With the option off both compute
+bit for bit what they computed before it existed (tested against a stored pin).
 :func:`mass_bias_k` permutes its outputs to the public order.
 
 numba increments and decrements the reference count of every array argument
@@ -88,7 +126,7 @@ from numba import njit, types
 from numba.extending import intrinsic
 from numba.np.arrayobj import populate_array
 
-WORK_ROWS = 8
+WORK_ROWS = 24  # rows 8.. are the generated code's foreshortening scratch (rows 0-7: the generic assembly)
 
 # Shapes (modes per link) that get generated straight-line code in accelerations_k.
 # Each adds a few seconds to the (cached) first compilation.
@@ -129,9 +167,16 @@ def _borrow(typingctx, arr):
 
 
 @njit(inline="always", **_OPTS)
-def _assemble(x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v, sv, w, tip, slope, gravity, damping, M, H, work):
-    """Lower triangle of ``M`` and ``H`` in the internal (interleaved) order."""
+def _assemble(x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v, sv, w, tip, slope, gravity, damping,
+              fore2, fore3, fore4, M, H, work):
+    """Lower triangle of ``M`` and ``H`` in the internal (interleaved) order.
+
+    With foreshortening (``fore2.shape[0] > 0``) the ``if fs`` blocks add its terms
+    (module docstring, "Foreshortening"); without it the arithmetic is exactly that of
+    the model without the option.
+    """
     n = nmodes.shape[0]
+    fs = fore2.shape[0] > 0
     # origin of link 1: fixed; its Jacobian (in the frame of the previous link) is zero
     work[_A, 0] = 1.0
     work[_X, 0] = 0.0
@@ -190,12 +235,77 @@ def _assemble(x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v,
             qwq += wq * qj
             qwdq += wq * qdj
             H[p + j] = gyi * vj - dal2 * wq + damping[o + j] * qdj
-        caa = qwq + c2[i] + jhub[i] + jrot[i] + jt
+        c1e = c1i  # ∫(s - u) dm
+        c2e = c2[i]  # ∫(s - u)^2 dm
+        le = li  # l - u(l)
+        if fs:
+            # foreshortening u(s) = q^T G(s) q / 2: scalars of this link, H on q_i
+            ul = 0.0  # u(l)
+            uld = 0.0  # du(l)/dt
+            ull = 0.0  # qd^T G(l) qd
+            u0 = 0.0  # ∫u dm
+            u0d = 0.0  # ∫du/dt dm
+            u0dd = 0.0  # qd^T (∫G dm) qd
+            us = 0.0  # q^T (∫s G dm) q
+            usd = 0.0  # q^T (∫s G dm) qd
+            uu = 0.0  # q^T L q, L = ∫(Gq)(Gq)^T dm
+            uud = 0.0  # q^T L qd
+            wgd = 0.0  # ∫ w qd^T G qd dm
+            for j in range(mi):
+                qj = x[o + j]
+                qdj = xd[o + j]
+                glj = 0.0
+                gldj = 0.0
+                g0j = 0.0
+                g0dj = 0.0
+                g1j = 0.0
+                lqj = 0.0  # (L q)_j
+                haj = 0.0  # sum G3_jkl q_k qd_l  (∫phi_j du/dt dm)
+                hbj = 0.0  # sum G3_kjl qd_k q_l  (∫(Gq)_j dw/dt dm)
+                hdj = 0.0  # sum G3_jkl qd_k qd_l
+                hgj = 0.0  # sum G4_jklp q_k qd_l qd_p  (∫(Gq)_j qd^T G qd dm)
+                for k in range(mi):
+                    qk = x[o + k]
+                    qdk = xd[o + k]
+                    glj += fore2[i, 0, j, k] * qk
+                    gldj += fore2[i, 0, j, k] * qdk
+                    g0j += fore2[i, 1, j, k] * qk
+                    g0dj += fore2[i, 1, j, k] * qdk
+                    g1j += fore2[i, 2, j, k] * qk
+                    for l in range(mi):
+                        ql = x[o + l]
+                        qdl = xd[o + l]
+                        haj += fore3[i, j, k, l] * qk * qdl
+                        hbj += fore3[i, k, j, l] * qdk * ql
+                        hdj += fore3[i, j, k, l] * qdk * qdl
+                        for r in range(mi):
+                            lqj += fore4[i, j, k, l, r] * qk * ql * x[o + r]
+                            hgj += fore4[i, j, k, l, r] * qk * qdl * xd[o + r]
+                ul += 0.5 * qj * glj
+                uld += glj * qdj
+                ull += gldj * qdj
+                u0 += 0.5 * qj * g0j
+                u0d += g0j * qdj
+                u0dd += g0dj * qdj
+                us += qj * g1j
+                usd += g1j * qdj
+                uu += qj * lqj
+                uud += qdj * lqj
+                wgd += qj * hdj
+                H[p + j] += -gxi * g0j + dal2 * (g1j - 0.5 * lqj) + 2.0 * dal * (hbj - haj) + hgj
+            c1e = c1i - u0
+            c2e = c2[i] - us + 0.25 * uu
+            le = li - ul
+        caa = qwq + c2e + jhub[i] + jrot[i] + jt
         grot = jrot[i] * (gear[i] - 1.0)  # rotor's extra coupling of theta_i (see module docstring)
         # generalised forces of the bias acceleration on the P rows
-        bx = c0i * gxi - dal2 * c1i - 2.0 * dal * vdq
+        bx = c0i * gxi - dal2 * c1e - 2.0 * dal * vdq
         by = c0i * gyi - dal2 * vq
-        ba = c1i * gyi - vq * gxi + 2.0 * dal * qwdq
+        ba = c1e * gyi - vq * gxi + 2.0 * dal * qwdq
+        if fs:
+            bx -= u0dd
+            by -= 2.0 * dal * u0d
+            ba += wgd - 2.0 * dal * (usd - 0.5 * uud)
         # origin Jacobian in this frame, the f vectors, and the next origin's Jacobian
         for r in range(p):
             X = work[_X, r]
@@ -206,10 +316,10 @@ def _assemble(x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v,
             work[_PX, r] = pxr
             work[_PY, r] = pyr
             work[_FX, r] = c0i * pxr - vq * ar
-            work[_FY, r] = c0i * pyr + c1i * ar
-            work[_FA, r] = c1i * pyr - vq * pxr + caa * ar
+            work[_FY, r] = c0i * pyr + c1e * ar
+            work[_FA, r] = c1e * pyr - vq * pxr + caa * ar
             work[_X, r] = pxr - d * ar
-            work[_Y, r] = pyr + li * ar
+            work[_Y, r] = pyr + le * ar
         # P x P, rows before theta_i: accumulate
         for c in range(T):
             fxc = work[_FX, c]
@@ -240,14 +350,36 @@ def _assemble(x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v,
             work[_A, c] = slope[i, j]
             work[_X, c] = 0.0
             work[_Y, c] = tip[i, j]
+            if fs:
+                g0j = 0.0
+                glj = 0.0
+                ej = 0.0  # ∫ w (Gq)_j dm - ∫ u phi_j dm
+                for k in range(mi):
+                    qk = x[o + k]
+                    g0j += fore2[i, 1, j, k] * qk
+                    glj += fore2[i, 0, j, k] * qk
+                    for l in range(mi):
+                        ej += (fore3[i, k, j, l] - 0.5 * fore3[i, j, k, l]) * qk * x[o + l]
+                for r in range(p):
+                    M[c, r] += ej * work[_A, r] - g0j * work[_PX, r]
+                for k in range(j + 1):
+                    lam = 0.0  # L_jk = sum G4_jakb q_a q_b
+                    for a in range(mi):
+                        for b in range(mi):
+                            lam += fore4[i, j, a, k, b] * x[o + a] * x[o + b]
+                    M[c, p + k] += lam
+                work[_X, c] = -glj
         T = p + mi
         if T < work.shape[1]:
             work[_A, T] = 1.0
             work[_X, T] = 0.0
             work[_Y, T] = 0.0
         # bias acceleration of the next origin in this frame; next relative angle and rate
-        gx = gxi - dal2 * li - 2.0 * dal * dd
+        gx = gxi - dal2 * le - 2.0 * dal * dd
         gy = gyi - dal2 * d
+        if fs:
+            gx -= ull
+            gy -= 2.0 * dal * uld
         beta = sq
         dal += sqd
 
@@ -288,10 +420,12 @@ def _ldl_solve(A, b, L):
 
 @njit(inline="always", **_OPTS)
 def _accelerations_generic(
-    x, xd, tau, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v, sv, w, tip, slope, gravity, damping, stiff, M, H, rhs, L, work, xdd
+    x, xd, tau, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v, sv, w, tip, slope, gravity, damping,
+    fore2, fore3, fore4, stiff, M, H, rhs, L, work, xdd
 ):
     """:func:`accelerations_k` for any mode counts (loops)."""
-    _assemble(x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v, sv, w, tip, slope, gravity, damping, M, H, work)
+    _assemble(x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v, sv, w, tip, slope, gravity, damping,
+              fore2, fore3, fore4, M, H, work)
     n = nmodes.shape[0]
     N = x.shape[0]
     # right-hand side in the internal order (K has zero theta rows and columns)
@@ -317,7 +451,8 @@ def _accelerations_generic(
 
 
 @njit(**_OPTS)
-def mass_bias_k(x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v, sv, w, tip, slope, gravity, damping, M, H, work):
+def mass_bias_k(x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v, sv, w, tip, slope, gravity, damping,
+                fore2, fore3, fore4, M, H, work):
     """Mass matrix ``M(theta, q)`` and bias forces ``H(theta, dtheta, q, dq)`` of Eq. (1).
 
     Writes ``M`` (N, N) and ``H`` (N,); ``work`` is (WORK_ROWS, N) scratch.
@@ -329,7 +464,9 @@ def mass_bias_k(x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, 
     jrot, gear = _borrow(jrot), _borrow(gear)
     v, sv, w, tip, slope = _borrow(v), _borrow(sv), _borrow(w), _borrow(tip), _borrow(slope)
     gravity, damping, M, H, work = _borrow(gravity), _borrow(damping), _borrow(M), _borrow(H), _borrow(work)
-    _assemble(x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v, sv, w, tip, slope, gravity, damping, M, H, work)
+    fore2, fore3, fore4 = _borrow(fore2), _borrow(fore3), _borrow(fore4)
+    _assemble(x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v, sv, w, tip, slope, gravity, damping,
+              fore2, fore3, fore4, M, H, work)
     n = nmodes.shape[0]
     N = x.shape[0]
     # public index of every internal index (as float), work row 0
@@ -417,8 +554,8 @@ def cholesky_solve_k(A, b, L, out):
 
 # --------------------------------------------------------------------------- generated code
 _ARGS = (
-    "x, xd, tau, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v, sv, w, tip, slope, gravity, damping, stiff, "
-    "M, H, rhs, L, work, xdd"
+    "x, xd, tau, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v, sv, w, tip, slope, gravity, damping, "
+    "fore2, fore3, fore4, stiff, M, H, rhs, L, work, xdd"
 )
 
 _ACCELERATIONS_DOC = '''"""Generalised accelerations from Eq. (1): ``M xdd = [tau; 0] - H - K x``.
@@ -427,7 +564,8 @@ _ACCELERATIONS_DOC = '''"""Generalised accelerations from Eq. (1): ``M xdd = [ta
     not positive definite (a diverged state, also any non-finite ``x``).
     ``M``, ``H``, ``rhs``, ``L`` and ``work`` are scratch, distinct from ``xdd``;
     their contents on return are unspecified (the generic loops leave them in the
-    internal order, the generated code does not touch them).
+    internal order, the generated code writes only the foreshortening scratch, rows
+    8.. of ``work``, when the arm has foreshortening).
     """'''
 
 
@@ -457,13 +595,119 @@ def _sum(*terms):
     return out
 
 
-def _specialised_lines(modes, rigid=False):
+# layout of the scratch vector written by _foreshortening_link for one link with m modes
+_FS_SCALARS = ("ul", "uld", "ull", "u0", "u0d", "u0dd", "us", "usd", "uu", "uud", "wgd")
+_FS_VECTORS = ("gl", "g0", "g1l", "hab", "hg", "e")
+
+
+def _fs_size(m):
+    """Length of :func:`_foreshortening_link`'s output for a link with ``m`` modes."""
+    return len(_FS_SCALARS) + len(_FS_VECTORS) * m + m * m
+
+
+@njit(inline="always", **_OPTS)
+def _foreshortening_all(fore2, fore3, fore4, nmodes, off, x, xd, out):
+    """:func:`_foreshortening_link` of every link, link ``i``'s block at ``sum_{k<i} _fs_size(m_k)`` of ``out``."""
+    base = 0
+    for i in range(nmodes.shape[0]):
+        m = nmodes[i]
+        _foreshortening_link(fore2, fore3, fore4, i, x, xd, off[i], m, out[base:base + 11 + 6 * m + m * m])
+        base += 11 + 6 * m + m * m
+
+
+@njit(inline="always", **_OPTS)
+def _foreshortening_link(fore2, fore3, fore4, i, x, xd, o, m, out):
+    """Foreshortening terms of link ``i`` (modal coordinates ``x[o:o + m]``) into ``out``, for the generated code.
+
+    The quantities of the ``if fs`` blocks of :func:`_assemble`, by the same sums:
+    ``out[0:11]`` the scalars ``u(l), du(l)/dt, qd^T G(l) qd, ∫u dm, ∫du/dt dm,
+    qd^T G0 qd, q^T G1 q, q^T G1 qd, q^T L q, q^T L qd, ∫ w qd^T G qd dm``; then
+    the vectors (m each) ``G(l) q``, ``G0 q``, ``G1 q - L q / 2``, ``hb - ha``,
+    ``hg`` (the H terms on q_j) and ``e`` (the P x Q mass terms); then ``L`` (m x m,
+    row-major).  ``G0 = ∫G dm``, ``G1 = ∫ s G dm``, ``L = ∫(Gq)(Gq)^T dm``.
+    """
+    for t in range(11):
+        out[t] = 0.0
+    for j in range(m):
+        qj = x[o + j]
+        qdj = xd[o + j]
+        glj = 0.0
+        gldj = 0.0
+        g0j = 0.0
+        g0dj = 0.0
+        g1j = 0.0
+        lqj = 0.0
+        haj = 0.0
+        hbj = 0.0
+        hdj = 0.0
+        hgj = 0.0
+        ej = 0.0
+        for k in range(m):
+            qk = x[o + k]
+            qdk = xd[o + k]
+            glj += fore2[i, 0, j, k] * qk
+            gldj += fore2[i, 0, j, k] * qdk
+            g0j += fore2[i, 1, j, k] * qk
+            g0dj += fore2[i, 1, j, k] * qdk
+            g1j += fore2[i, 2, j, k] * qk
+            lam = 0.0
+            for l in range(m):
+                ql = x[o + l]
+                qdl = xd[o + l]
+                haj += fore3[i, j, k, l] * qk * qdl
+                hbj += fore3[i, k, j, l] * qdk * ql
+                hdj += fore3[i, j, k, l] * qdk * qdl
+                ej += (fore3[i, k, j, l] - 0.5 * fore3[i, j, k, l]) * qk * ql
+                for r in range(m):
+                    lqj += fore4[i, j, k, l, r] * qk * ql * x[o + r]
+                    hgj += fore4[i, j, k, l, r] * qk * qdl * xd[o + r]
+                    lam += fore4[i, j, l, k, r] * ql * x[o + r]
+            out[11 + 6 * m + j * m + k] = lam
+        out[0] += 0.5 * qj * glj
+        out[1] += glj * qdj
+        out[2] += gldj * qdj
+        out[3] += 0.5 * qj * g0j
+        out[4] += g0j * qdj
+        out[5] += g0dj * qdj
+        out[6] += qj * g1j
+        out[7] += g1j * qdj
+        out[8] += qj * lqj
+        out[9] += qdj * lqj
+        out[10] += qj * hdj
+        out[11 + j] = glj
+        out[11 + m + j] = g0j
+        out[11 + 2 * m + j] = g1j - 0.5 * lqj
+        out[11 + 3 * m + j] = hbj - haj
+        out[11 + 4 * m + j] = hgj
+        out[11 + 5 * m + j] = ej
+
+
+def _foreshortening_lines(i, m, start, let):
+    """Generated reads of link ``i``'s foreshortening terms (block at ``start`` of the scratch ``fw``,
+    filled by :func:`_foreshortening_all`) into locals; returns their names.
+
+    The terms are summed by the helper's loops (trip counts read at run time), not unrolled:
+    unrolled, the m^4 sums made the generated function several times slower to compile.
+    """
+    f = {name: let(f"{name}{i}", f"fw[{start + t}]") for t, name in enumerate(_FS_SCALARS)}
+    base = start + len(_FS_SCALARS)
+    for v, name in enumerate(_FS_VECTORS):
+        f[name] = [let(f"{name}{i}_{j}", f"fw[{base + v * m + j}]") for j in range(m)]
+    base += len(_FS_VECTORS) * m
+    f["lam"] = {(j, k): let(f"lam{i}_{j}{k}", f"fw[{base + j * m + k}]") for j in range(m) for k in range(j + 1)}
+    return f
+
+
+def _specialised_lines(modes, rigid=False, fore=False):
     """Straight-line body of accelerations_k for these mode counts (the algorithm of
     :func:`_assemble`, the right-hand side and :func:`_ldl_solve`, unrolled).
 
     Every intermediate is a local scalar; values known to be 0 or 1 (the origin
     Jacobian of link 1, the angle row, ...) are folded away.  Sets ``ok`` and
-    writes ``xdd``.
+    writes ``xdd``.  ``fore=True``: the foreshortening terms are added in blocks
+    under ``if fsh:`` (``fsh = fore2.shape[0] > 0``, evaluated at run time), after the
+    expressions of the model without them, which are left as they are: with the
+    option off the code computes exactly what ``fore=False`` code computes.
 
     ``rigid=True``: the body of :func:`slow_mass_bias_k` instead, ``M(theta, 0)`` and
     ``H(theta, dtheta, 0, 0)`` (undeformed links, the slow quantities of Eqs. 5-8)
@@ -473,12 +717,39 @@ def _specialised_lines(modes, rigid=False):
     off = [n + sum(modes[:i]) for i in range(n)]
     N = n + sum(modes)
     out = []
+    fore = fore and not rigid
+    if fore:
+        if sum(_fs_size(m) for m in modes) > (WORK_ROWS - 8) * N:
+            raise ValueError(f"modes {modes}: the foreshortening scratch does not fit in work (WORK_ROWS x N)")
+        out.append("fsh = fore2.shape[0] > 0  # foreshortening (geometric_nonlinearity)")
+        out.append("fw = work.reshape(work.size)  # scratch: rows 8.. of work")
+        out.append("if fsh:")
+        out.append(f"    _foreshortening_all(fore2, fore3, fore4, nmodes, off, x, xd, fw[{8 * N}:])")
+    fs_start = [8 * N + sum(_fs_size(m) for m in modes[:i]) for i in range(n)]
+    sink = [out]  # where let/add write: out, or the body of an "if fsh:" block
 
     def let(name, expr):
         if expr is None or expr.isidentifier():
             return expr  # zero, or an alias of another local
-        out.append(f"{name} = {expr}")
+        sink[-1].append(f"{name} = {expr}")
         return name
+
+    class _Guard:
+        """``with guard():`` collects lines into an ``if fsh:`` block."""
+
+        def __enter__(self):
+            sink.append([])
+
+        def __exit__(self, *exc):
+            body = sink.pop()
+            if body:
+                sink[-1].append("if fsh:")
+                sink[-1].extend("    " + line for line in body)
+
+    guard = _Guard
+
+    def emit(line):
+        sink[-1].append(line)
 
     pub = []  # internal index -> public index
     for i in range(n):
@@ -492,9 +763,9 @@ def _specialised_lines(modes, rigid=False):
         if expr is None:
             return
         if key in table:
-            out.append(f"{name} += {expr}")
+            sink[-1].append(f"{name} += {expr}")
         else:
-            out.append(f"{name} = {expr}")
+            sink[-1].append(f"{name} = {expr}")
             table[key] = name
 
     a = {0: "1.0"}  # angle row
@@ -505,6 +776,7 @@ def _specialised_lines(modes, rigid=False):
     T = 0
     sq_prev = sqd_prev = None
     gnext = None  # (x, y) of the next link's origin bias acceleration, set at the end of each link
+    Xf = {}  # foreshortening: the origin Jacobian's x entries on the previous link's modal columns
     for i in range(n):
         m = modes[i]
         o = off[i]
@@ -548,23 +820,53 @@ def _specialised_lines(modes, rigid=False):
         wq = [let(f"wq{i}_{j}", _sum(*[_mul(f"w[{i}, {j}, {k}]", q[k]) for k in range(m)])) for j in range(m)]
         qwq = let(f"qwq{i}", _sum(*[_mul(wq[j], q[j]) for j in range(m)]))
         qwdq = let(f"qwdq{i}", _sum(*[_mul(wq[j], qd[j]) for j in range(m)]))
+        fs = _foreshortening_lines(i, m, fs_start[i], let) if fore else None  # garbage when off: read, unused
         for j in range(m):
             add(Hv, p + j, f"h{p + j}", _sum(_mul(gyi, vv[j]), ("-", _mul(dal2, wq[j])), _mul(f"damping[{o + j}]", qd[j])))
-        caa = let(f"caa{i}", _sum(qwq, f"c2[{i}]", f"jhub[{i}]", f"jrot[{i}]", jt))
+        if fs:
+            with guard():
+                for j in range(m):
+                    add(Hv, p + j, f"h{p + j}", _sum(("-", _mul(gxi, fs["g0"][j])), _mul(dal2, fs["g1l"][j]),
+                                                     _mul("2.0", _mul(dal, fs["hab"][j])), fs["hg"][j]))
+        c1e, c2e, le = c1i, f"c2[{i}]", li
+        if fs:  # the model's c1, c2, l when off; their foreshortened values when on
+            c1e, c2e, le = f"c1e{i}", f"c2e{i}", f"le{i}"
+            emit(f"{c1e} = {c1i}")
+            emit(f"{c2e} = c2[{i}]")
+            emit(f"{le} = {li}")
+            with guard():
+                emit(f"{c1e} = {c1i} - {fs['u0']}")
+                emit(f"{c2e} = c2[{i}] - {fs['us']} + 0.25 * {fs['uu']}")
+                emit(f"{le} = {li} - {fs['ul']}")
+        caa = let(f"caa{i}", _sum(qwq, c2e, f"jhub[{i}]", f"jrot[{i}]", jt))
         grot = let(f"grot{i}", f"jrot[{i}] * (gear[{i}] - 1.0)")
-        bx = let(f"bx{i}", _sum(_mul(c0i, gxi), ("-", _mul(dal2, c1i)), ("-", _mul("2.0", _mul(dal, vdq)))))
+        bx = let(f"bx{i}", _sum(_mul(c0i, gxi), ("-", _mul(dal2, c1e)), ("-", _mul("2.0", _mul(dal, vdq)))))
         by = let(f"by{i}", _sum(_mul(c0i, gyi), ("-", _mul(dal2, vq))))
-        ba = let(f"ba{i}", _sum(_mul(c1i, gyi), ("-", _mul(vq, gxi)), _mul("2.0", _mul(dal, qwdq))))
+        ba = let(f"ba{i}", _sum(_mul(c1e, gyi), ("-", _mul(vq, gxi)), _mul("2.0", _mul(dal, qwdq))))
+        if fs:
+            assert (bx, by, ba) == (f"bx{i}", f"by{i}", f"ba{i}")  # locals, not aliases
+            with guard():
+                uuh = let(f"uuh{i}", f"{fs['usd']} - 0.5 * {fs['uud']}")
+                emit(f"{bx} = {bx} - {fs['u0dd']}")
+                emit(f"{by} = {by} - {_mul('2.0', _mul(dal, fs['u0d']))}")
+                emit(f"{ba} = {ba} + {fs['wgd']} - {_mul('2.0', _mul(dal, uuh))}")
         px, py, fx, fy, fa = {}, {}, {}, {}, {}
         Xn, Yn = {}, {}
         for r in range(p):
             px[r] = let(f"px{i}_{r}", _sum(_mul(cb, X[r]), _mul(sb, Y[r])))
             py[r] = let(f"py{i}_{r}", _sum(_mul(cb, Y[r]), ("-", _mul(sb, X[r]))))
+        if Xf:
+            with guard():  # the previous link's modal columns: the axial Jacobian -(G(l) q) of its tip
+                for r, xq in Xf.items():
+                    assert (px[r], py[r]) == (f"px{i}_{r}", f"py{i}_{r}") and X[r] is None
+                    emit(f"{px[r]} = {px[r]} - {cb} * {xq}")
+                    emit(f"{py[r]} = {py[r]} + {sb} * {xq}")
+        for r in range(p):
             fx[r] = let(f"fx{i}_{r}", _sum(_mul(c0i, px[r]), ("-", _mul(vq, a[r]))))
-            fy[r] = let(f"fy{i}_{r}", _sum(_mul(c0i, py[r]), _mul(c1i, a[r])))
-            fa[r] = let(f"fa{i}_{r}", _sum(_mul(c1i, py[r]), ("-", _mul(vq, px[r])), _mul(caa, a[r])))
+            fy[r] = let(f"fy{i}_{r}", _sum(_mul(c0i, py[r]), _mul(c1e, a[r])))
+            fa[r] = let(f"fa{i}_{r}", _sum(_mul(c1e, py[r]), ("-", _mul(vq, px[r])), _mul(caa, a[r])))
             Xn[r] = let(f"X{i}_{r}", _sum(px[r], ("-", _mul(d, a[r]))))
-            Yn[r] = let(f"Y{i}_{r}", _sum(py[r], _mul(li, a[r])))
+            Yn[r] = let(f"Y{i}_{r}", _sum(py[r], _mul(le, a[r])))
         faT = let(f"faT{i}", _sum(fa[T], grot))
         for c in range(p):
             fac = faT if c == T else fa[c]
@@ -580,19 +882,34 @@ def _specialised_lines(modes, rigid=False):
                 add(Mv, (c, r), f"m{c}_{r}", _sum(_mul(vv[j], py[r]), _mul(s, a[r])))
             for k in range(j + 1):
                 add(Mv, (c, p + k), f"m{c}_{p + k}", f"w[{i}, {j}, {k}] + {jt} * {sl[j]} * {sl[k]}")
+        if fs:
+            with guard():
+                for j in range(m):
+                    c = p + j
+                    for r in range(p):
+                        add(Mv, (c, r), f"m{c}_{r}", _sum(_mul(fs["e"][j], a[r]), ("-", _mul(fs["g0"][j], px[r]))))
+                    for k in range(j + 1):
+                        add(Mv, (c, p + k), f"m{c}_{p + k}", fs["lam"][(j, k)])
         for r in range(p):
             X[r] = Xn[r]
             Y[r] = Yn[r]
+        Xf = {}
         for j in range(m):
             a[p + j] = sl[j]
             X[p + j] = None
             Y[p + j] = tp[j]
+            if fs:
+                Xf[p + j] = fs["gl"][j]  # enters as -(G(l) q)_j
         T = p + m
         a[T] = "1.0"
         X[T] = None
         Y[T] = None
-        gnext = (let(f"gn{i}x", _sum(gxi, ("-", _mul(dal2, li)), ("-", _mul("2.0", _mul(dal, dd))))),
+        gnext = (let(f"gn{i}x", _sum(gxi, ("-", _mul(dal2, le)), ("-", _mul("2.0", _mul(dal, dd))))),
                  let(f"gn{i}y", _sum(gyi, ("-", _mul(dal2, d)))))
+        if fs:
+            with guard():
+                emit(f"{gnext[0]} = {gnext[0]} - {fs['ull']}")
+                emit(f"{gnext[1]} = {gnext[1]} - {_mul('2.0', _mul(dal, fs['uld']))}")
         sq_prev, sqd_prev = sq, sqd
     if rigid:
         out.append("# M(theta, 0) and H(theta, dtheta, 0, 0) in the public order")
@@ -636,9 +953,12 @@ def _specialised_lines(modes, rigid=False):
     return out
 
 
-def _accelerations_source(shapes=SPECIALISED_MODES, name="accelerations_k") -> str:
+def _accelerations_source(shapes=SPECIALISED_MODES, name="accelerations_k", fore_shapes=None) -> str:
     """Source of :func:`accelerations_k` (as function ``name``): a branch of generated
-    code per shape in ``shapes`` (tuples of mode counts), the generic loops otherwise."""
+    code per shape in ``shapes`` (tuples of mode counts), the generic loops otherwise.  The
+    branches of the shapes in ``fore_shapes`` (default: all) also hold the foreshortening
+    terms, under a run-time test; the others serve arms without it only."""
+    fore_shapes = shapes if fore_shapes is None else tuple(tuple(m) for m in fore_shapes)
     src = ["@njit(**_OPTS)", f"def {name}({_ARGS}):", "    " + _ACCELERATIONS_DOC]
     names = _ARGS.split(", ")
     src += [f"    {name} = _borrow({name})" for name in names]
@@ -646,12 +966,14 @@ def _accelerations_source(shapes=SPECIALISED_MODES, name="accelerations_k") -> s
     kw = "if"
     for modes in shapes:
         n = len(modes)
-        cond = [f"n == {n}"]
+        fore = modes in fore_shapes and sum(_fs_size(m) for m in modes) <= (WORK_ROWS - 8) * (n + sum(modes))
+        cond = [] if fore else ["fore2.shape[0] == 0"]  # without foreshortening code: the generic loops for it
+        cond += [f"n == {n}"]
         cond += [f"nmodes[{i}] == {m}" for i, m in enumerate(modes)]
         cond += [f"off[{i}] == {n + sum(modes[:i])}" for i in range(n)]
         cond.append(f"x.shape[0] == {n + sum(modes)}")
         src.append(f"    {kw} " + " and ".join(cond) + ":")
-        src += ["        " + line for line in _specialised_lines(tuple(modes))]
+        src += ["        " + line for line in _specialised_lines(tuple(modes), fore=fore)]
         kw = "elif"
     call = f"_accelerations_generic({_ARGS})"
     src += ["    else:", f"        ok = {call}"] if shapes else [f"    ok = {call}"]
@@ -659,7 +981,7 @@ def _accelerations_source(shapes=SPECIALISED_MODES, name="accelerations_k") -> s
     return "\n".join(src)
 
 
-def _accelerations_kernel(shapes=SPECIALISED_MODES, cache=True):
+def _accelerations_kernel(shapes=SPECIALISED_MODES, cache=True, fore_shapes=None):
     """A new ``accelerations_k`` dispatcher specialised for ``shapes`` (see :func:`_accelerations_source`).
 
     The generated code is attributed to this file, past its last line, so that
@@ -670,19 +992,23 @@ def _accelerations_kernel(shapes=SPECIALISED_MODES, cache=True):
     cached kernels of one name could collide when loaded into one process.
     """
     shapes = tuple(tuple(int(m) for m in modes) for modes in shapes)
-    if cache and shapes == SPECIALISED_MODES:
+    fore_shapes = shapes if fore_shapes is None else tuple(tuple(int(m) for m in modes) for modes in fore_shapes)
+    if cache and shapes == SPECIALISED_MODES and fore_shapes == shapes:
         name = "accelerations_k"
     else:
         tag = "_".join("x".join(map(str, modes)) for modes in shapes) or "generic"
+        if fore_shapes != shapes:
+            tag += "_fore_" + ("_".join("x".join(map(str, modes)) for modes in fore_shapes) or "generic")
         name = f"_accelerations_k_{tag}" + ("" if cache else "_uncached")
     ns = dict(globals(), _OPTS=dict(_OPTS, cache=cache))
-    exec(compile("\n" * 100_000 + _accelerations_source(shapes, name), __file__, "exec"), ns)
+    exec(compile("\n" * 100_000 + _accelerations_source(shapes, name, fore_shapes), __file__, "exec"), ns)
     return ns[name]
 
 
 accelerations_k = _accelerations_kernel(SPECIALISED_MODES, cache=True)
 
-_SLOW_ARGS = "x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v, sv, w, tip, slope, gravity, damping, M, H, work"
+_SLOW_ARGS = ("x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v, sv, w, tip, slope, gravity, damping, "
+              "fore2, fore3, fore4, M, H, work")
 
 
 def _slow_mass_bias_source(shapes=SPECIALISED_MODES) -> str:
@@ -720,13 +1046,27 @@ def _slow_mass_bias_kernel():
 slow_mass_bias_k = _slow_mass_bias_kernel()
 
 
+@njit(inline="always", **_OPTS)
+def _foreshortening(fore, i, t, x, o, m):
+    """``q^T fore[i, t] q / 2`` with ``q = x[o:o + m]`` (``t = 0``: the tip's u(l); ``t = 1``: ∫u dm)."""
+    u = 0.0
+    for j in range(m):
+        g = 0.0
+        for k in range(m):
+            g += fore[i, t, j, k] * x[o + k]
+        u += 0.5 * x[o + j] * g
+    return u
+
+
 @njit(cache=True)
-def tip_positions_k(x, nmodes, off, length, tip, slope, out):
+def tip_positions_k(x, nmodes, off, length, tip, slope, fore2, out):
     """World positions of the tip of every link (n, 2) at configuration ``x``.
 
-    ``o_{i+1} = o_i + R(alpha_i) [l_i, w_i(l_i)]`` with ``alpha_i`` the link-frame angle.
+    ``o_{i+1} = o_i + R(alpha_i) [l_i - u_i(l_i), w_i(l_i)]`` with ``alpha_i`` the
+    link-frame angle and the foreshortening ``u_i`` (zero unless ``fore2`` is non-empty).
     """
     n = nmodes.shape[0]
+    fs = fore2.shape[0] > 0
     ox = 0.0
     oy = 0.0
     alpha = 0.0
@@ -739,17 +1079,21 @@ def tip_positions_k(x, nmodes, off, length, tip, slope, out):
             ds += slope[i, j] * x[off[i] + j]
         ca = np.cos(alpha)
         sa = np.sin(alpha)
-        ox += ca * length[i] - sa * d
-        oy += sa * length[i] + ca * d
+        le = length[i]
+        if fs:
+            le = le - _foreshortening(fore2, i, 0, x, off[i], nmodes[i])
+        ox += ca * le - sa * d
+        oy += sa * le + ca * d
         out[i, 0] = ox
         out[i, 1] = oy
         alpha += ds
 
 
 @njit(cache=True)
-def potential_gravity_k(x, nmodes, off, length, c0, c1, v, tip, slope, gravity):
-    """Gravitational potential energy ``-g . sum_i ∫ p dm`` of the whole arm."""
+def potential_gravity_k(x, nmodes, off, length, c0, c1, v, tip, slope, gravity, fore2):
+    """Gravitational potential energy ``-g . sum_i ∫ p dm`` of the whole arm (foreshortened if ``fore2`` is non-empty)."""
     n = nmodes.shape[0]
+    fs = fore2.shape[0] > 0
     ox = 0.0
     oy = 0.0
     alpha = 0.0
@@ -766,10 +1110,15 @@ def potential_gravity_k(x, nmodes, off, length, c0, c1, v, tip, slope, gravity):
             vq += v[i, j] * qj
         ca = np.cos(alpha)
         sa = np.sin(alpha)
-        cmx = c0[i] * ox + ca * c1[i] - sa * vq
-        cmy = c0[i] * oy + sa * c1[i] + ca * vq
+        c1e = c1[i]
+        le = length[i]
+        if fs:
+            c1e = c1e - _foreshortening(fore2, i, 1, x, off[i], nmodes[i])
+            le = le - _foreshortening(fore2, i, 0, x, off[i], nmodes[i])
+        cmx = c0[i] * ox + ca * c1e - sa * vq
+        cmy = c0[i] * oy + sa * c1e + ca * vq
         vg -= gravity[0] * cmx + gravity[1] * cmy
-        ox += ca * length[i] - sa * d
-        oy += sa * length[i] + ca * d
+        ox += ca * le - sa * d
+        oy += sa * le + ca * d
         alpha += ds
     return vg

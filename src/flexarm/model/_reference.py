@@ -14,8 +14,16 @@ with ``a^b = Jdot xd`` the acceleration of the point when ``xdd = 0`` and
 ``i`` (inertia ``Jm_i``, gear ratio ``N_i``) turns with its carrier, the tip
 cross-section of link ``i-1`` (row ``b_{i-1}``, zero for the ground), plus
 ``N_i`` times the joint angle: ``r_i = b_{i-1} + N_i e_i`` with ``e_i`` the unit
-row of ``theta_i``.  Used by the tests and as readable documentation of the
-model; not for speed.
+row of ``theta_i``.
+
+Foreshortening (``arm.geometric_nonlinearity``): a point at arc length ``s``
+sits at ``(s - u(s), w(s))`` in its link frame, ``u(s) = q^T G(s) q / 2`` with
+``G(s) = ∫_0^s phi' phi'^T``, computed here at every point by its own
+64-point Gauss-Legendre rule on ``[0, s]``; the point's Jacobian gains
+``-(G(s) q)^T`` on the link's modal columns (axial row) and its bias acceleration
+``dal^2 u`` and ``-qd^T G qd`` (axial), ``-2 dal du/dt`` (transverse).  The next
+link's origin is the foreshortened tip.  Used by the tests and as readable
+documentation of the model; not for speed.
 """
 
 from __future__ import annotations
@@ -31,6 +39,16 @@ def _rot(alpha: float) -> np.ndarray:
 
 
 _S = np.array([[0.0, -1.0], [1.0, 0.0]])  # rotation by +90 degrees
+_GAUSS = np.polynomial.legendre.leggauss(64)
+
+
+def _slope_products(modes, s):
+    """``G(s) = ∫_0^s phi' phi'^T dt`` at points ``s``, (len(s), m, m), by a 64-point Gauss rule on each [0, s]."""
+    xg, wg = _GAUSS
+    s = np.atleast_1d(np.asarray(s, dtype=float))
+    t = 0.5 * s[:, None] * (xg[None, :] + 1.0)
+    d1 = modes.shape(t.ravel(), 1).reshape(modes.count, s.size, xg.size)
+    return np.einsum("jkr,lkr,r,k->kjl", d1, d1, wg, 0.5 * s)
 
 
 def _walk(arm, x, xd):
@@ -53,29 +71,46 @@ def _walk(arm, x, xd):
         modes = arm.mode_shapes[i]
         yield i, a, E, origin, jo, acc_o, R, dal, modes
         link = arm.links[i]
-        phi_l = modes.shape(np.array([link.length]))[:, 0]
-        slope_l = modes.shape(np.array([link.length]), 1)[:, 0]
+        sl = np.array([link.length])
+        phi_l = modes.shape(sl)[:, 0]
+        slope_l = modes.shape(sl, 1)[:, 0]
         q, dq = E @ x, E @ xd
-        r = np.array([link.length, phi_l @ q])
-        dr = np.array([0.0, phi_l @ dq])
-        jtip = jo + R @ (np.outer(_S @ r, a) + np.outer([0.0, 1.0], phi_l @ E))
-        acc_o = acc_o + R @ (-dal**2 * r + 2.0 * dal * (_S @ dr))
-        origin = origin + R @ r
+        J, bias, r = _point_terms(R, jo, acc_o, a, E, dal, modes.shape(sl), sl, q, dq, _fore(arm, modes, sl))
+        jtip, acc_o = J[0], bias[0]
+        origin = origin + R @ r[0]
         jo = jtip
         a = a + slope_l @ E
 
 
-def _point_terms(R, jo, acc_o, a, E, dal, phi, s, q, dq):
-    """Jacobians (k, 2, N) and bias accelerations (k, 2) of points at ``s`` on a link."""
+def _fore(arm, modes, s):
+    """``G(s)`` at the points ``s`` if the arm has foreshortening, else None."""
+    return _slope_products(modes, s) if arm.geometric_nonlinearity else None
+
+
+def _point_terms(R, jo, acc_o, a, E, dal, phi, s, q, dq, G=None):
+    """Jacobians (k, 2, N), bias accelerations (k, 2) and link-frame positions (k, 2) of points at ``s``.
+
+    ``G`` (k, m, m): ``G(s)`` at the points for a foreshortened link (None: none).
+    """
     w = phi.T @ q
     dw = phi.T @ dq
-    r = np.stack([s, w], axis=1)
-    dr = np.stack([np.zeros_like(s), dw], axis=1)
+    if G is None:
+        u = du = qgq = np.zeros_like(s)
+        gq = np.zeros((s.size, q.size))
+    else:
+        gq = G @ q  # (k, m): du/dq
+        u = 0.5 * gq @ q
+        du = gq @ dq
+        qgq = np.einsum("j,kjl,l->k", dq, G, dq)
+    r = np.stack([s - u, w], axis=1)
+    dr = np.stack([-du, dw], axis=1)
     Sr = r @ _S.T
-    local = Sr[:, :, None] * a[None, None, :] + np.array([0.0, 1.0])[None, :, None] * (phi.T @ E)[:, None, :]
+    local = (Sr[:, :, None] * a[None, None, :] + np.array([0.0, 1.0])[None, :, None] * (phi.T @ E)[:, None, :]
+             - np.array([1.0, 0.0])[None, :, None] * (gq @ E)[:, None, :])
     J = jo[None] + np.einsum("ab,kbn->kan", R, local)
-    bias = acc_o[None] + (-dal**2 * r + 2.0 * dal * (dr @ _S.T)) @ R.T
-    return J, bias
+    acc = -dal**2 * r + 2.0 * dal * (dr @ _S.T) - qgq[:, None] * np.array([1.0, 0.0])[None, :]
+    bias = acc_o[None] + acc @ R.T
+    return J, bias, r
 
 
 def mass_bias(arm, x, xd):
@@ -90,11 +125,11 @@ def mass_bias(arm, x, xd):
         link = arm.links[i]
         q, dq = E @ x, E @ xd
         s, wq = modes.quadrature()
-        J, bias = _point_terms(R, jo, acc_o, a, E, dal, modes.shape(s), s, q, dq)
+        J, bias, _ = _point_terms(R, jo, acc_o, a, E, dal, modes.shape(s), s, q, dq, _fore(arm, modes, s))
         M += link.density * np.einsum("k,kan,kam->nm", wq, J, J)
         H += link.density * np.einsum("k,kan,ka->n", wq, J, bias)
         sl = np.array([link.length])
-        Jt, bt = _point_terms(R, jo, acc_o, a, E, dal, modes.shape(sl), sl, q, dq)
+        Jt, bt, _ = _point_terms(R, jo, acc_o, a, E, dal, modes.shape(sl), sl, q, dq, _fore(arm, modes, sl))
         M += link.tip_mass * Jt[0].T @ Jt[0]
         H += link.tip_mass * Jt[0].T @ bt[0]
         b = a + modes.shape(sl, 1)[:, 0] @ E
@@ -119,10 +154,11 @@ def tip_positions(arm, x):
     """Tip position of every link, (n, 2)."""
     x = np.asarray(x, dtype=float)
     out = []
-    for i, a, E, origin, jo, acc_o, R, dal, modes in _walk(arm, x, np.zeros_like(x)):
-        link = arm.links[i]
-        d = modes.shape(np.array([link.length]))[:, 0] @ (E @ x)
-        out.append(origin + R @ np.array([link.length, d]))
+    zero = np.zeros_like(x)
+    for i, a, E, origin, jo, acc_o, R, dal, modes in _walk(arm, x, zero):
+        sl = np.array([arm.links[i].length])
+        _, _, r = _point_terms(R, jo, acc_o, a, E, dal, modes.shape(sl), sl, E @ x, E @ zero, _fore(arm, modes, sl))
+        out.append(origin + R @ r[0])
     return np.array(out)
 
 
@@ -135,9 +171,12 @@ def energy(arm, x, xd):
     vg = 0.0
     for i, a, E, origin, jo, acc_o, R, dal, modes in _walk(arm, x, xd):
         link = arm.links[i]
-        q = E @ x
+        q, dq = E @ x, E @ xd
         s, wq = modes.quadrature()
-        pts = origin[None] + np.stack([s, modes.shape(s).T @ q], axis=1) @ R.T
-        tip = origin + R @ np.array([link.length, modes.shape(np.array([link.length]))[:, 0] @ q])
+        sl = np.array([link.length])
+        _, _, r = _point_terms(R, jo, acc_o, a, E, dal, modes.shape(s), s, q, dq, _fore(arm, modes, s))
+        _, _, rt = _point_terms(R, jo, acc_o, a, E, dal, modes.shape(sl), sl, q, dq, _fore(arm, modes, sl))
+        pts = origin[None] + r @ R.T
+        tip = origin + R @ rt[0]
         vg -= link.density * (wq @ pts) @ g + link.tip_mass * tip @ g
     return 0.5 * xd @ M @ xd + 0.5 * x @ arm.stiffness_matrix() @ x + vg

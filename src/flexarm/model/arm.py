@@ -108,12 +108,20 @@ class ArmArrays:
     gravity: np.ndarray
     damping: np.ndarray
     stiff: np.ndarray
+    fore2: np.ndarray
+    fore3: np.ndarray
+    fore4: np.ndarray
 
     def dynamics_args(self) -> tuple:
-        """Arguments of :func:`mass_bias_k` after ``x, xd`` and before the outputs."""
+        """Arguments of :func:`mass_bias_k` after ``x, xd`` and before the outputs.
+
+        The last three, ``fore2, fore3, fore4``, are the foreshortening integrals
+        of ``geometric_nonlinearity=True`` (empty, first dimension 0, when it is off).
+        """
         return (
             self.nmodes, self.off, self.length, self.c0, self.c1, self.c2, self.jtip, self.jhub,
             self.jrot, self.gear, self.v, self.sv, self.w, self.tip, self.slope, self.gravity, self.damping,
+            self.fore2, self.fore3, self.fore4,
         )
 
 
@@ -155,6 +163,13 @@ class FlexibleArm:
     gravity : sequence of 2 floats, optional
         Gravity vector in the base frame (m/s^2) for an arm in a vertical plane.
         Default: horizontal plane, no gravity (the paper's case).
+    geometric_nonlinearity : bool
+        Second-order foreshortening of every link (default False, the paper's
+        model): a point at arc length ``s`` sits at ``(s - u(s), w(s))`` in its
+        link frame with ``u(s) = 1/2 ∫_0^s (w')^2 ds``, for the link's own mass,
+        its tip mass and everything outboard.  ``M`` and ``H`` are exact for that
+        kinematics, so the centrifugal and axial-load (geometric) stiffening
+        follow from it; energy is conserved.  ``docs/model.md``, "Foreshortening".
 
     Notes
     -----
@@ -173,6 +188,7 @@ class FlexibleArm:
         gravity: Sequence[float] | None = None,
         rotor_inertia: Sequence[float] | None = None,
         gear_ratio: Sequence[float] | None = None,
+        geometric_nonlinearity: bool = False,
     ):
         links = tuple(links)
         if len(links) < 1:
@@ -191,6 +207,9 @@ class FlexibleArm:
             (0.0,) * n if rotor_inertia is None else per_joint("rotor_inertia", rotor_inertia, n, nonnegative)
         )
         self.gear_ratio = (1.0,) * n if gear_ratio is None else per_joint("gear_ratio", gear_ratio, n, finite_nonzero)
+        if not isinstance(geometric_nonlinearity, (bool, np.bool_)):
+            raise TypeError(f"geometric_nonlinearity must be True or False, got {geometric_nonlinearity!r}")
+        self.geometric_nonlinearity = bool(geometric_nonlinearity)
         if gravity is None:
             grav = (0.0, 0.0)
         else:
@@ -209,7 +228,8 @@ class FlexibleArm:
         return (
             f"FlexibleArm(links={list(self.links)!r}, modes={list(self.modes)!r}, damping_ratio={self.damping_ratio!r}, "
             f"mode_boundary={self.mode_boundary!r}, hub_inertia={list(self.hub_inertia)!r}, gravity={list(self.gravity)!r}, "
-            f"rotor_inertia={list(self.rotor_inertia)!r}, gear_ratio={list(self.gear_ratio)!r})"
+            f"rotor_inertia={list(self.rotor_inertia)!r}, gear_ratio={list(self.gear_ratio)!r}, "
+            f"geometric_nonlinearity={self.geometric_nonlinearity!r})"
         )
 
     @property
@@ -240,6 +260,7 @@ class FlexibleArm:
             links=self.links, modes=self.modes, damping_ratio=self.damping_ratio,
             mode_boundary=self.mode_boundary, hub_inertia=self.hub_inertia, gravity=self.gravity,
             rotor_inertia=self.rotor_inertia, gear_ratio=self.gear_ratio,
+            geometric_nonlinearity=self.geometric_nonlinearity,
         )
         kwargs.update(changes)
         return FlexibleArm(**kwargs)
@@ -253,8 +274,9 @@ class FlexibleArm:
         """Plain-data description (the TOML layout of :func:`flexarm.model.io.load_arm`).
 
         ``rotor_inertia`` and ``gear_ratio`` are written only for an arm with geared drives (any
-        rotor inertia > 0 or ratio != 1), so that arms without them keep the description (and the
-        sweep-store identities derived from it) they had before drives existed.
+        rotor inertia > 0 or ratio != 1), and ``geometric_nonlinearity`` only when it is on, so that
+        other arms keep the description (and the sweep-store identities derived from it) they had
+        before these options existed.
         """
         arm = {
             "modes": list(self.modes), "damping_ratio": self.damping_ratio, "mode_boundary": self.mode_boundary,
@@ -262,6 +284,8 @@ class FlexibleArm:
         }
         if any(j != 0.0 for j in self.rotor_inertia) or any(g != 1.0 for g in self.gear_ratio):
             arm.update(rotor_inertia=list(self.rotor_inertia), gear_ratio=list(self.gear_ratio))
+        if self.geometric_nonlinearity:
+            arm["geometric_nonlinearity"] = True
         return {
             "arm": arm,
             "link": [
@@ -345,6 +369,10 @@ class FlexibleArm:
         slope = np.zeros((n, mmax))
         damping = np.zeros(N)
         stiff = np.zeros((N, N))
+        nf = n if self.geometric_nonlinearity else 0
+        fore2 = np.zeros((nf, 3, mmax, mmax))
+        fore3 = np.zeros((nf, mmax, mmax, mmax))
+        fore4 = np.zeros((nf, mmax, mmax, mmax, mmax))
         for i, (modes, link) in enumerate(zip(self.mode_shapes, self.links)):
             m = modes.count
             g = modes.integrals()
@@ -356,11 +384,19 @@ class FlexibleArm:
             o = off[i]
             stiff[o:o + m, o:o + m] = link.rigidity * g["int_dd_dd"]
             damping[o:o + m] = 2.0 * self.damping_ratio * modes.frequencies * modes.modal_masses()
+            if nf:
+                f = modes.foreshortening_integrals()
+                rho, mt, Gl = link.density, link.tip_mass, f["G_tip"]
+                fore2[i, 0, :m, :m] = Gl
+                fore2[i, 1, :m, :m] = rho * f["int_G"] + mt * Gl
+                fore2[i, 2, :m, :m] = rho * f["int_s_G"] + mt * link.length * Gl
+                fore3[i, :m, :m, :m] = rho * f["int_phi_G"] + mt * np.einsum("k,jl->kjl", g["tip"], Gl)
+                fore4[i, :m, :m, :m, :m] = rho * f["int_G_G"] + mt * np.einsum("jk,lp->jklp", Gl, Gl)
         return ArmArrays(
             nmodes=nmodes, off=off, length=length, c0=c0, c1=c1, c2=c2,
             jtip=np.array([k.tip_inertia for k in self.links]), jhub=np.array(self.hub_inertia, dtype=float),
             jrot=np.array(self.rotor_inertia, dtype=float), gear=np.array(self.gear_ratio, dtype=float), v=v, sv=sv, w=w, tip=tip, slope=slope, gravity=np.array(self.gravity, dtype=float),
-            damping=damping, stiff=stiff,
+            damping=damping, stiff=stiff, fore2=fore2, fore3=fore3, fore4=fore4,
         )
 
     # ------------------------------------------------------------------ dynamics
@@ -424,7 +460,7 @@ class FlexibleArm:
         """Elastic plus gravitational potential ``V = q^T K q / 2 - g . sum ∫ p dm`` (J)."""
         x = self._state(x)
         a = self.arrays
-        vg = _k.potential_gravity_k(x, a.nmodes, a.off, a.length, a.c0, a.c1, a.v, a.tip, a.slope, a.gravity)
+        vg = _k.potential_gravity_k(x, a.nmodes, a.off, a.length, a.c0, a.c1, a.v, a.tip, a.slope, a.gravity, a.fore2)
         return 0.5 * float(x @ a.stiff @ x) + vg
 
     def energy(self, x, xd) -> float:
@@ -436,7 +472,7 @@ class FlexibleArm:
         x = self._state(x)
         a = self.arrays
         out = np.empty((self.n_joints, 2))
-        _k.tip_positions_k(x, a.nmodes, a.off, a.length, a.tip, a.slope, out)
+        _k.tip_positions_k(x, a.nmodes, a.off, a.length, a.tip, a.slope, a.fore2, out)
         return out
 
     def end_effector(self, x) -> np.ndarray:

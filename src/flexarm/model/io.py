@@ -10,6 +10,7 @@ Layout::
     rotor_inertia = [0.0, 0.0]  # kg m^2, motor rotor J_m of each joint's drive (on the carrier)
     gear_ratio = [1.0, 1.0]     # N of each joint's gearbox (J_m N^2 reflected to the joint)
     gravity = [0.0, -9.81]      # m/s^2, omit for a horizontal arm
+    geometric_nonlinearity = false  # foreshortening and geometric stiffening (docs/model.md)
 
     [[link]]                    # one table per link, base outwards
     length = 2.0                # m
@@ -30,7 +31,8 @@ from .arm import FlexibleArm, Link
 
 __all__ = ["load_arm", "arm_from_dict", "arm_to_toml", "save_arm", "read_toml"]
 
-_ARM_KEYS = {"modes", "damping_ratio", "mode_boundary", "hub_inertia", "gravity", "rotor_inertia", "gear_ratio"}
+_ARM_KEYS = {"modes", "damping_ratio", "mode_boundary", "hub_inertia", "gravity", "rotor_inertia", "gear_ratio",
+             "geometric_nonlinearity"}
 _LINK_KEYS = {"length", "density", "rigidity", "tip_mass", "tip_inertia"}
 
 
@@ -79,6 +81,8 @@ def load_arm(path) -> FlexibleArm:
 
 
 def _fmt(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
     if isinstance(value, str):
         return f'"{value}"'
     if isinstance(value, (list, tuple)):

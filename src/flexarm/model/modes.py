@@ -147,6 +147,53 @@ class _ModeSet:
             "tip_slope": self.shape(np.array([self.length]), 1)[:, 0],
         }
 
+    def slope_products(self, s: np.ndarray) -> np.ndarray:
+        """``G(s) = ∫_0^s phi'(t) phi'(t)^T dt`` at the quadrature nodes ``s`` of :meth:`quadrature`, (m, m, len(s)).
+
+        The foreshortening of the link is ``u(s) = q^T G(s) q / 2`` (``docs/model.md``,
+        "Foreshortening").  Composite rule: the whole panels before the node, plus
+        the panel's 24-point Gauss rule mapped onto ``[panel start, s]``.
+        """
+        s = np.asarray(s, dtype=float)
+        nodes, w = self.quadrature()
+        if s.shape != nodes.shape or np.any(s != nodes):
+            raise ValueError("slope_products is defined at the nodes of quadrature() only")
+        m = self.count
+        h = self.length / _QUAD_PANELS
+        panel = np.minimum((s / h).astype(int), _QUAD_PANELS - 1)
+        start = panel * h
+        d1 = self.shape(s, 1)
+        whole = np.einsum("jn,kn,n->jkn", d1, d1, w).reshape(m, m, _QUAD_PANELS, _QUAD_POINTS).sum(axis=3)
+        before = np.concatenate([np.zeros((m, m, 1)), np.cumsum(whole, axis=2)[:, :, :-1]], axis=2)
+        xg, wg = np.polynomial.legendre.leggauss(_QUAD_POINTS)
+        sub = start[:, None] + (s - start)[:, None] * 0.5 * (xg[None, :] + 1.0)
+        wsub = (s - start)[:, None] * 0.5 * wg[None, :]
+        d1s = self.shape(sub.ravel(), 1).reshape(m, s.size, _QUAD_POINTS)
+        return before[:, :, panel] + np.einsum("jnr,knr,nr->jkn", d1s, d1s, wsub)
+
+    def foreshortening_integrals(self) -> dict[str, np.ndarray]:
+        """Integrals of the foreshortening ``u(s) = q^T G(s) q / 2`` over the beam alone (no tip mass).
+
+        ``G_tip`` = ``G(l)`` (m, m); ``int_G`` = ∫ G ds = ∫ (l - t) phi' phi'^T dt and
+        ``int_s_G`` = ∫ s G ds = ∫ (l^2 - t^2)/2 phi' phi'^T dt (orders of
+        integration swapped: single integrals); ``int_phi_G`` (m, m, m), entry
+        ``[k, j, l]`` = ∫ phi_k G_jl ds; ``int_G_G`` (m, m, m, m), entry ``[j, k, l, p]``
+        = ∫ G_jk G_lp ds (with :meth:`slope_products`).  Used by
+        :attr:`flexarm.FlexibleArm.arrays` for ``geometric_nonlinearity=True``.
+        """
+        s, w = self.quadrature()
+        length = self.length
+        d1 = self.shape(s, 1)
+        phi = self.shape(s)
+        G = self.slope_products(s)
+        return {
+            "G_tip": (d1 * w) @ d1.T,
+            "int_G": (d1 * (w * (length - s))) @ d1.T,
+            "int_s_G": (d1 * (w * 0.5 * (length**2 - s**2))) @ d1.T,
+            "int_phi_G": np.einsum("kn,jln,n->kjl", phi, G, w),
+            "int_G_G": np.einsum("jkn,lpn,n->jklp", G, G, w),
+        }
+
     def modal_masses(self) -> np.ndarray:
         """Modal masses of the boundary-value problem the modes solve (kg).
 

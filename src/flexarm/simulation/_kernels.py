@@ -35,10 +35,11 @@ STATUS_MESSAGES = {
 
 @njit(inline="always")
 def _borrow_arm(a):
-    """The 17 arm arrays of ``ArmArrays.dynamics_args()`` as borrowed views (no reference counting)."""
+    """The 20 arm arrays of ``ArmArrays.dynamics_args()`` as borrowed views (no reference counting)."""
     return (_borrow(a[0]), _borrow(a[1]), _borrow(a[2]), _borrow(a[3]), _borrow(a[4]), _borrow(a[5]), _borrow(a[6]),
             _borrow(a[7]), _borrow(a[8]), _borrow(a[9]), _borrow(a[10]), _borrow(a[11]), _borrow(a[12]),
-            _borrow(a[13]), _borrow(a[14]), _borrow(a[15]), _borrow(a[16]))
+            _borrow(a[13]), _borrow(a[14]), _borrow(a[15]), _borrow(a[16]), _borrow(a[17]), _borrow(a[18]),
+            _borrow(a[19]))
 
 
 @njit(inline="always")
@@ -56,7 +57,7 @@ def rk4_step_k(x, xd, tau, dt, plant, stiff, bufs, stage):
     positive definite at a stage.
     """
     # borrowed views (no reference counting) of everything passed on 4 times per step
-    (nm, off, ln, c0, c1, c2, jt, jh, jr, gr, v, sv, w, tip, sl, g, damp) = _borrow_arm(plant)
+    (nm, off, ln, c0, c1, c2, jt, jh, jr, gr, v, sv, w, tip, sl, g, damp, f2, f3, f4) = _borrow_arm(plant)
     M, H, rhs, L, work = _borrow_bufs(bufs)
     x, xd, tau, stiff = _borrow(x), _borrow(xd), _borrow(tau), _borrow(stiff)
     N = x.shape[0]
@@ -66,21 +67,21 @@ def rk4_step_k(x, xd, tau, dt, plant, stiff, bufs, stage):
     a2 = _borrow(stage[3])
     a3 = _borrow(stage[4])
     a4 = _borrow(stage[5])
-    ok = accelerations_k(x, xd, tau, nm, off, ln, c0, c1, c2, jt, jh, jr, gr, v, sv, w, tip, sl, g, damp, stiff, M, H, rhs, L, work, a1)
+    ok = accelerations_k(x, xd, tau, nm, off, ln, c0, c1, c2, jt, jh, jr, gr, v, sv, w, tip, sl, g, damp, f2, f3, f4, stiff, M, H, rhs, L, work, a1)
     h2 = 0.5 * dt
     for r in range(N):
         xs[r] = x[r] + h2 * xd[r]
         vs[r] = xd[r] + h2 * a1[r]
-    ok &= accelerations_k(xs, vs, tau, nm, off, ln, c0, c1, c2, jt, jh, jr, gr, v, sv, w, tip, sl, g, damp, stiff, M, H, rhs, L, work, a2)
+    ok &= accelerations_k(xs, vs, tau, nm, off, ln, c0, c1, c2, jt, jh, jr, gr, v, sv, w, tip, sl, g, damp, f2, f3, f4, stiff, M, H, rhs, L, work, a2)
     # velocities at stages: k1 = xd, k2 = xd + h/2 a1, k3 = xd + h/2 a2, k4 = xd + h a3
     for r in range(N):
         xs[r] = x[r] + h2 * (xd[r] + h2 * a1[r])
         vs[r] = xd[r] + h2 * a2[r]
-    ok &= accelerations_k(xs, vs, tau, nm, off, ln, c0, c1, c2, jt, jh, jr, gr, v, sv, w, tip, sl, g, damp, stiff, M, H, rhs, L, work, a3)
+    ok &= accelerations_k(xs, vs, tau, nm, off, ln, c0, c1, c2, jt, jh, jr, gr, v, sv, w, tip, sl, g, damp, f2, f3, f4, stiff, M, H, rhs, L, work, a3)
     for r in range(N):
         xs[r] = x[r] + dt * (xd[r] + h2 * a2[r])
         vs[r] = xd[r] + dt * a3[r]
-    ok &= accelerations_k(xs, vs, tau, nm, off, ln, c0, c1, c2, jt, jh, jr, gr, v, sv, w, tip, sl, g, damp, stiff, M, H, rhs, L, work, a4)
+    ok &= accelerations_k(xs, vs, tau, nm, off, ln, c0, c1, c2, jt, jh, jr, gr, v, sv, w, tip, sl, g, damp, f2, f3, f4, stiff, M, H, rhs, L, work, a4)
     h6 = dt / 6.0
     for r in range(N):
         v1 = xd[r]
@@ -115,7 +116,7 @@ def controller_step_k(
     use_fast, use_blc, rate_kind (0 TD, 1 true)]; ``fpar`` = [Tc, mu, rate_td_r, rate_td_h0].
     Returns False if the design model's mass matrix is not positive definite.
     """
-    (nm, off, ln, c0, c1, c2, jt, jh, jr, gr, v, sv, w, tip, sl, g, damp) = _borrow_arm(design)
+    (nm, off, ln, c0, c1, c2, jt, jh, jr, gr, v, sv, w, tip, sl, g, damp, f2, f3, f4) = _borrow_arm(design)
     M, H, rhs, L, work = _borrow_bufs(dbufs)
     theta_m, dtheta_m, qd_m, dqd_true = _borrow(theta_m), _borrow(dtheta_m), _borrow(qd_m), _borrow(dqd_true)
     ref_pos, ref_vel, ref_acc, d_stiff_inv = _borrow(ref_pos), _borrow(ref_vel), _borrow(ref_acc), _borrow(d_stiff_inv)
@@ -172,7 +173,7 @@ def controller_step_k(
     for i in range(n):
         xs[i] = theta_m[i]
         vs[i] = rate_est[i]
-    slow_mass_bias_k(xs, vs, nm, off, ln, c0, c1, c2, jt, jh, jr, gr, v, sv, w, tip, sl, g, damp, M, H, work)
+    slow_mass_bias_k(xs, vs, nm, off, ln, c0, c1, c2, jt, jh, jr, gr, v, sv, w, tip, sl, g, damp, f2, f3, f4, M, H, work)
     if slow_kind == 0:
         for i in range(n):
             x3 = eso_state[i, 2]

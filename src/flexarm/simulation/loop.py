@@ -211,10 +211,10 @@ def prepare(arm, controller, trajectory, duration, dt=5e-4, plant=None, control_
 
 
 @njit(cache=True)
-def _kinematics_rows(X, nmodes, off, length, tip, slope, tips_out, defl_out):
+def _kinematics_rows(X, nmodes, off, length, tip, slope, fore2, tips_out, defl_out):
     tmp = np.empty((nmodes.shape[0], 2))
     for r in range(X.shape[0]):
-        _dk.tip_positions_k(X[r], nmodes, off, length, tip, slope, tmp)
+        _dk.tip_positions_k(X[r], nmodes, off, length, tip, slope, fore2, tmp)
         for i in range(nmodes.shape[0]):
             tips_out[r, i, 0] = tmp[i, 0]
             tips_out[r, i, 1] = tmp[i, 1]
@@ -234,7 +234,7 @@ def _build_result(setup: LoopSetup, rows: int) -> SimulationResult:
     a = plant.arrays
     tips = np.empty((rows, n, 2))
     defl = np.empty((rows, n))
-    _kinematics_rows(X, a.nmodes, a.off, a.length, a.tip, a.slope, tips, defl)
+    _kinematics_rows(X, a.nmodes, a.off, a.length, a.tip, a.slope, a.fore2, tips, defl)
     t = out_t[sl].copy()
     theta_d = setup.trajectory.evaluate(t)[0]
     ctrl = setup.controller
