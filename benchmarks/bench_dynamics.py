@@ -7,9 +7,13 @@ generated straight-line code (``SPECIALISED_MODES``) are marked ``*``; for
 liu2018 the generic loops are timed as well.
 
 Each time is the best over many short batches, so that other processes on the
-machine disturb it little.
+machine disturb it little.  ``--geometric-nonlinearity`` times instead the
+foreshortening option (``geometric_nonlinearity=True``) against the same arms
+without it, in one process: per call of the accelerations (generated code for
+(2, 2) and (3, 3) modes, the generic loops otherwise) and per step of the compiled
+closed loop (``flexarm.simulate``, RK4, four calls per step, plus the controller).
 
-    python benchmarks/bench_dynamics.py [--quick]
+    python benchmarks/bench_dynamics.py [--quick] [--geometric-nonlinearity]
 """
 
 from __future__ import annotations
@@ -28,12 +32,12 @@ from flexarm.model import _reference as ref
 def _make_loop(kernel):
     @njit
     def loop(reps, x, xd, tau, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v, sv, w, tip, slope, gravity, damping,
-             stiff, M, H, rhs, L, work, xdd):
+             fore2, fore3, fore4, stiff, M, H, rhs, L, work, xdd):
         acc = 0.0
         for r in range(reps):
             x[0] += 1e-9  # defeat hoisting
             kernel(x, xd, tau, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v, sv, w, tip, slope, gravity, damping,
-                   stiff, M, H, rhs, L, work, xdd)
+                   fore2, fore3, fore4, stiff, M, H, rhs, L, work, xdd)
             acc += xdd[0]
         return acc
 
@@ -84,11 +88,59 @@ def chain(n, m):
     return flexarm.FlexibleArm(links, modes=m)
 
 
+def closed_loop_step_cost(plant, duration=1.0, repeat=3) -> float:
+    """Best seconds per 0.5 ms step of ``flexarm.simulate`` (ADRC-NPD on the default arm's design model)."""
+    from math import pi
+
+    design = flexarm.cases.geared_two_link()
+    ctrl = flexarm.controllers.from_paper("adrc-npd", design)
+    traj = flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(2.0, 2.0))
+    every = max(1, max(plant.modes) // 2) ** 2  # 1, 4 (m = 4): steps small enough for the plant's modes
+    run = lambda: flexarm.simulate(design, ctrl, traj, duration=duration, dt=5e-4 / every,  # noqa: E731
+                                   control_every=every, plant=plant, save_every=every)
+    run()
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        run()
+        best = min(best, (time.perf_counter() - t0) / (duration / 5e-4 * every))
+    return best
+
+
+def geometric_nonlinearity_table(reps):
+    """ns per call of the accelerations and us per closed-loop step, option off / on, and the ratio."""
+    arms = {
+        "liu2018 (2, 2), generated": flexarm.cases.liu2018(),
+        "geared_two_link (2, 2), generated": flexarm.cases.geared_two_link(),
+        "deluca_siciliano1991 (3, 3), generated": flexarm.cases.deluca_siciliano1991(modes=3),
+        "geared_two_link servo (4, 4), generic": flexarm.cases.geared_two_link(modes=4, mode_boundary="servo"),
+        "geared_two_link servo (6, 6), generic": flexarm.cases.geared_two_link(modes=6, mode_boundary="servo"),
+        "chain n=3 (2, 2, 2), generic": chain(3, 2),
+    }
+    print("geometric_nonlinearity: compiled accelerations, ns/call (off -> on, ratio)")
+    for name, arm in arms.items():
+        off = compiled_cost(arm, reps)
+        on = compiled_cost(arm.replace(geometric_nonlinearity=True), reps)
+        print(f"  {name:42s} {off * 1e9:7.0f} -> {on * 1e9:7.0f}   x {on / off:.2f}")
+    print("geometric_nonlinearity: closed-loop step (flexarm.simulate, ADRC-NPD, RK4), us/step (off -> on, ratio)")
+    for name, plant in (("geared_two_link (2, 2) plant, 0.5 ms", flexarm.cases.geared_two_link()),
+                        ("geared_two_link servo (4, 4) plant, 0.125 ms", flexarm.cases.geared_two_link(
+                            modes=4, mode_boundary="servo"))):
+        off = closed_loop_step_cost(plant)
+        on = closed_loop_step_cost(plant.replace(geometric_nonlinearity=True))
+        print(f"  {name:42s} {off * 1e6:7.2f} -> {on * 1e6:7.2f}   x {on / off:.2f}")
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--quick", action="store_true", help="fewer repetitions")
+    p.add_argument("--geometric-nonlinearity", action="store_true",
+                   help="time the foreshortening option against the arms without it")
     args = p.parse_args()
     reps = 100_000 if args.quick else 1_000_000
+    if args.geometric_nonlinearity:
+        geometric_nonlinearity_table(reps // 5)
+        return
     arm = flexarm.cases.liu2018()
     c = compiled_cost(arm, reps)
     generic = compiled_cost(arm, reps, _make_loop(k._accelerations_kernel(())))

@@ -122,7 +122,9 @@ def open_loop_section(quick=False):
            "step 2.5e-5 s (from 1e-4 s to 5e-5 s the entries change by <= 1 % of themselves).  EXUDYN: generalized-alpha "
            "(rho_inf = 0.98), index-3 constraints.  Entries: `max|x_flexarm - x_EXUDYN| / max|x_EXUDYN - x(0)|`, "
            "sampled every 1 ms, for theta_1, theta_2 and the tip deflections d_1, d_2; \"EXUDYN conv.\" rows are "
-           "EXUDYN with half the elements (mesh) or twice the step (step) against its reference.", ""]
+           "EXUDYN with half the elements (mesh) or twice the step (step) against its reference.  \"+ fs\" rows: "
+           "flexarm with `geometric_nonlinearity=True` (foreshortening and geometric stiffening), the others "
+           "without it (the paper's model).", ""]
     for name, make in _arms().items():
         amp, elements, step = OPEN_LOOP[name]
         if quick:
@@ -148,10 +150,12 @@ def open_loop_section(quick=False):
                     "| EXUDYN conv. (mesh) | - | " + " | ".join(_e(v) for v in _rel_response(mesh, ref)) + " |",
                     "| EXUDYN conv. (step) | - | " + " | ".join(_e(v) for v in _rel_response(coarse, ref)) + " |"]
             for basis in ("payload", "servo"):
-                for m in MODES:
-                    fa = flexarm_open_loop(make(modes=m, mode_boundary=basis), tau, DURATION, 2.5e-5, record_every=40,
-                                           theta0=THETA0)
-                    out.append(f"| flexarm {basis} | {m} | " + " | ".join(_e(v) for v in _rel_response(fa, ref)) + " |")
+                for fs in (False, True):
+                    for m in MODES:
+                        arm = make(modes=m, mode_boundary=basis).replace(geometric_nonlinearity=fs)
+                        fa = flexarm_open_loop(arm, tau, DURATION, 2.5e-5, record_every=40, theta0=THETA0)
+                        label = f"flexarm {basis}" + (" + fs" if fs else "")
+                        out.append(f"| {label} | {m} | " + " | ".join(_e(v) for v in _rel_response(fa, ref)) + " |")
             out.append("")
             print(f"  open loop {name} scale {scale:g}: EXUDYN {cost:.0f} s", file=sys.stderr)
     return "\n".join(out)

@@ -228,26 +228,29 @@ def test_joint_torque_loads_the_inner_link_tip_with_a_moment():
     assert th_p[1] > 2e-2 and th_s[1] < 0.5 * th_p[1], (th_p, th_s)
 
 
-def test_large_amplitude_residual_does_not_shrink_with_modes():
-    """Large motion (theta ~ 1.6-2 rad, d / l ~ 1 %): a tip-deflection residual of ~1 % that more modes do not cure.
+def test_large_amplitude_residual_falls_with_foreshortening():
+    """Large motion (theta ~ 1.6-2 rad, d / l ~ 1 %): foreshortening cuts the residual by more than 10.
 
-    The assumed-modes model has no foreshortening (the chord of a bent link keeps
-    its length), EXUDYN's geometrically exact cable has.  A regression pin of a
-    known limitation (issue 15, section 2): once foreshortening is modelled this
-    residual should drop to the small-amplitude level, and this test be turned
-    into a convergence check.  Measured against EXUDYN with 16 elements, 5e-5 s:
-    d_1, d_2 1.0e-2, 8.8e-3 for m = 4 and 6 in either basis (EXUDYN's own mesh
-    and step changes <= 4.7e-4); theta 9.8e-5 (small amplitude 4e-6).
+    Without ``geometric_nonlinearity`` the chord of a bent link keeps its length, as
+    it does not in EXUDYN's geometrically exact cable, and a residual appears that
+    more modes do not cure; with it the residual falls to the level of the small
+    amplitudes.  Before / after, servo shapes, m = 3 (EXUDYN 8 elements, 1e-4 s;
+    measured, theta_1, theta_2, d_1, d_2): 6.1e-5, 6.0e-5, 7.4e-3, 1.6e-2 ->
+    1.9e-6, 2.2e-6, 2.4e-4, 4.6e-4 (m = 4 the same to two digits; against EXUDYN
+    with 16 elements, 5e-5 s: 7.5e-3, 1.6e-2 -> 2.4e-4, 4.7e-4 in d, its own mesh
+    and step changes <= 5e-4, docs/validation_exudyn.md).
     """
-    mk = lambda m: flexarm.cases.geared_two_link(modes=m, damping_ratio=0.0, mode_boundary="servo")  # noqa: E731
+    mk = lambda fs: flexarm.cases.geared_two_link(modes=3, damping_ratio=0.0, mode_boundary="servo").replace(  # noqa: E731
+        geometric_nonlinearity=fs)
     tau = er.torque_pulse([6000.0, 1500.0], 0.5)
-    ref = er.ExudynArm(er.ArmSpec.from_flexarm(mk(2)), (0.0, 1.2), elements=8).simulate(1.0, 1e-4, torque=tau,
-                                                                                      record_every=10)
+    ref = er.ExudynArm(er.ArmSpec.from_flexarm(mk(False)), (0.0, 1.2), elements=8).simulate(1.0, 1e-4, torque=tau,
+                                                                                           record_every=10)
     assert np.abs(ref["theta"] - ref["theta"][0]).max() > 1.5
-    res = [_rel(er.flexarm_open_loop(mk(m), tau, 1.0, 5e-5, record_every=20, theta0=(0.0, 1.2)), ref)[1]
-           for m in (3, 5)]
-    assert np.all(res[0] > 5e-3) and np.all(res[1] > 5e-3), res
-    np.testing.assert_allclose(res[1], res[0], rtol=0.1)
+    before, after = (np.concatenate(_rel(er.flexarm_open_loop(mk(fs), tau, 1.0, 1e-4, record_every=10,
+                                                              theta0=(0.0, 1.2)), ref)) for fs in (False, True))
+    assert np.all(before[2:] > 5e-3) and np.all(before[:2] > 3e-5), before
+    assert np.all(after < 0.1 * before), (before, after)
+    assert np.all(after[2:] < 1e-3) and np.all(after[:2] < 1e-5), after
 
 
 # ------------------------------------------------------------------ closed loop

@@ -69,6 +69,43 @@ def test_integrals_accurate_to_1e12():
     np.testing.assert_allclose(g["int_phi"], (d3[:, 0] - d3[:, 1]) / beta4, rtol=1e-12)
 
 
+def test_foreshortening_integrals():
+    """G(s) = ∫_0^s phi' phi'^T and its integrals (geometric_nonlinearity), by identities and closed forms."""
+    from scipy.integrate import quad
+    from flexarm.model.modes import servo_modes
+
+    l = 1.6
+    modes = clamped_mass_modes(5, l, 8.0, 3110.0, 5.0, 0.02)
+    f = modes.foreshortening_integrals()
+    s, w = modes.quadrature()
+    G = modes.slope_products(s)
+    # G(s) at a node against adaptive quadrature; G(l) = ∫ phi' phi'^T
+    for k in (0, 77, s.size - 1):
+        for a, b in ((0, 0), (1, 3), (4, 4)):
+            ref = quad(lambda t: float(modes.shape(np.array([t]), 1)[a, 0] * modes.shape(np.array([t]), 1)[b, 0]),
+                       0.0, s[k], epsabs=1e-13, epsrel=1e-11, limit=200)[0]
+            assert abs(G[a, b, k] - ref) <= 1e-12 * abs(f["G_tip"][a, a])
+    # the swapped single integrals equal the integrals of G(s), and the contractions are consistent
+    np.testing.assert_allclose(f["int_G"], G @ w, rtol=0, atol=1e-13 * np.abs(f["int_G"]).max())
+    np.testing.assert_allclose(f["int_s_G"], G @ (w * s), rtol=0, atol=1e-13 * np.abs(f["int_s_G"]).max())
+    g22 = (G * G[2, 2][None, None, :]) @ w  # ∫ G_jk G_22 ds
+    np.testing.assert_allclose(f["int_G_G"][:, :, 2, 2], g22, rtol=0, atol=1e-13 * np.abs(g22).max())
+    gp = np.einsum("kn,jln,n->kjl", modes.shape(s), G, w)
+    np.testing.assert_allclose(f["int_phi_G"], gp, rtol=0, atol=1e-13 * np.abs(gp).max())
+    # symmetries: G symmetric, ∫ G_jk G_lp symmetric in (jk), (lp) and under the pair swap
+    assert np.abs(f["int_phi_G"] - f["int_phi_G"].transpose(0, 2, 1)).max() < 1e-15 * np.abs(f["int_phi_G"]).max()
+    g4 = f["int_G_G"]
+    for perm in ((1, 0, 2, 3), (0, 1, 3, 2), (2, 3, 0, 1)):
+        assert np.abs(g4 - g4.transpose(perm)).max() < 1e-15 * np.abs(g4).max()
+    # closed form: the tip-moment shape (s/l)^2 of the servo basis has G(l) = 4 / (3 l) along it
+    servo = servo_modes(3, l, 8.0, 3110.0, 5.0, 0.0)
+    phi = servo.shape(s)
+    c = np.linalg.solve((phi * w) @ phi.T, (phi * w) @ (s / l) ** 2)  # (s/l)^2 = c . phi (in the span)
+    assert c @ servo.foreshortening_integrals()["G_tip"] @ c == pytest.approx(4.0 / (3.0 * l), rel=1e-12)
+    with pytest.raises(ValueError, match="nodes of quadrature"):
+        modes.slope_products(np.array([0.5]))
+
+
 def test_invalid_inputs():
     with pytest.raises(ValueError, match="count"):
         clamped_mass_roots(0)
