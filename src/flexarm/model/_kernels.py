@@ -694,7 +694,7 @@ def _foreshortening_lines(i, m, start, let):
     for v, name in enumerate(_FS_VECTORS):
         f[name] = [let(f"{name}{i}_{j}", f"fw[{base + v * m + j}]") for j in range(m)]
     base += len(_FS_VECTORS) * m
-    f["lam"] = {(j, k): let(f"lam{i}_{j}{k}", f"fw[{base + j * m + k}]") for j in range(m) for k in range(j + 1)}
+    f["lam"] = {(j, k): let(f"lam{i}_{j}_{k}", f"fw[{base + j * m + k}]") for j in range(m) for k in range(j + 1)}
     return f
 
 
