@@ -406,7 +406,7 @@ def test_sweep_specs_take_them_and_their_parameters_as_grid_axes():
 
 def test_reproduction_runs_them_next_to_the_paper_s(tmp_path):
     from flexarm.experiments.reproduce import default_settings
-    from flexarm.experiments.reproduce.pipeline import run_reproduction
+    from flexarm.report.reproduction import run_reproduction
 
     s = default_settings(True).replace(speed_grid=(2.0,), payload_levels=(0.0,), payload_speed_grid=(2.0,),
                                        duration=1.0)

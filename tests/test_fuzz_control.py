@@ -17,7 +17,7 @@ actuators, trajectories and sweep specs).  A seeded generator builds invalid inp
   ``sampled_loop_numerically``, ``linearize_sampled``, ``analyze_arm``,
   ``analyze_controller``) and ``case_criteria``;
 * :func:`flexarm.experiments.sweep.run_sweep` (every argument) and
-  :func:`flexarm.experiments.reproduce.run_reproduction` with its
+  :func:`flexarm.report.reproduction.run_reproduction` with its
   :class:`ReproductionSettings`.
 
 Each must raise ``ValueError`` or ``TypeError`` with a one-line message naming the field,
@@ -464,7 +464,8 @@ def _analysis_cases(add):
 
 
 def _experiment_cases(add):
-    from flexarm.experiments.reproduce import default_settings, run_reproduction
+    from flexarm.experiments.reproduce import default_settings
+    from flexarm.report.reproduction import run_reproduction
     from flexarm.experiments.reproduce.config import ReproductionSettings
     from flexarm.experiments.sweep import build_spec, run_sweep
 
