@@ -1,4 +1,9 @@
-"""A real Dask cluster (scheduler + 2 workers as separate processes on 127.0.0.1) gives the local numbers."""
+"""A real Dask cluster (scheduler + 2 workers as separate processes on 127.0.0.1) gives the local numbers.
+
+``distributed`` is in the ``test`` extra (pyproject.toml): without it these tests skip, except under CI (``CI`` set,
+as ``.ci/run`` does), where a missing ``distributed`` fails them -- the pattern of the browser test in
+tests/test_reproduce.py.
+"""
 
 import os
 import signal
@@ -10,7 +15,15 @@ import time
 import pandas as pd
 import pytest
 
-pytest.importorskip("distributed")
+try:
+    import distributed  # noqa: F401
+
+    MISSING = None
+except ImportError as exc:
+    MISSING = (f"dask.distributed is missing ({exc}): install the test extra, pip install -e \".[test]\" "
+               "(it pulls dask[distributed])")
+    if not os.environ.get("CI"):
+        pytest.skip(MISSING, allow_module_level=True)
 
 from flexarm.experiments.sweep import build_spec, load_results, run_sweep  # noqa: E402
 from flexarm.experiments.sweep.__main__ import main as sweep_main  # noqa: E402
@@ -39,6 +52,8 @@ def _stop(procs):
 
 @pytest.fixture(scope="module")
 def dask_cluster(tmp_path_factory):
+    if MISSING:  # under CI: fail, not skip
+        pytest.fail(MISSING, pytrace=False)
     from distributed import Client
 
     tmp = tmp_path_factory.mktemp("dask")
