@@ -27,6 +27,9 @@ for name in ("pd", "adrc-pd", "adrc-npd"):
     except flexarm.SimulationDiverged as exc:
         results[f"{name} (diverged at t = {exc.time:.3g} s)"] = exc.partial
         print(f"{name}: diverged at t = {exc.time:.4g} s")
+for name, res in results.items():
+    if "diverged" not in name:
+        print(f"{name}: theta(3 s) = {res.theta[-1, 0]:.4f}, {res.theta[-1, 1]:.4f} rad")
 
 # %%
 fig = plot_comparison(results)

@@ -27,7 +27,12 @@ def three_link_arm(gravity=None, damping_ratio=0.0, boundary="payload"):
 @pytest.fixture(scope="session", autouse=True)
 def _compiled_simulator():
     """From a cold numba cache, compile the closed-loop simulator of the paper's schemes once for the session, its
-    compositions in two processes at once (flexarm.simulation.compilation), instead of serially in the first test."""
+    compositions in two processes at once (flexarm.simulation.compilation), instead of serially in the first test.
+
+    ``FLEXARM_TEST_PRECOMPILE=0`` skips it (tests/mutation/run_mutations.py: a mutated copy compiles only the loops
+    its selected tests use)."""
+    if os.environ.get("FLEXARM_TEST_PRECOMPILE", "1") == "0":
+        return
     from flexarm.simulation.compilation import compile_simulator
 
     compile_simulator(workers=2, progress=False)

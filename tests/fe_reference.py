@@ -68,6 +68,7 @@ __all__ = [
     "fe_convergence_table",
     "summary_table",
     "flexarm_arm",
+    "arm_fe_frequencies",
     "ARM3",
     "ARMS",
     "CONFIGS",
@@ -408,6 +409,23 @@ def elastic_frequencies(arm, theta, joints):
     """
     w = np.sort(np.asarray(arm.natural_frequencies(np.asarray(theta, float), joints=joints), float))
     return w[w > 1e-6 * w.max()]
+
+
+def arm_fe_frequencies(arm, theta, joints="free", elements_per_link=10, n_modes=None):
+    """:func:`fe_frequencies` of the physical parameters of a flexarm arm (links, hubs, rotors, gears).
+
+    Only the arm's attributes are read (``links[i].length`` ..., ``hub_inertia``, ``rotor_inertia``,
+    ``gear_ratio``); no flexarm code runs.  Ten elements per link give the first frequencies of the
+    arms of the tests to ~1e-8 (O(h^4) convergence).
+    """
+    links = arm.links
+    return fe_frequencies(
+        [k.length for k in links], [k.density for k in links], [k.rigidity for k in links],
+        tip_masses=[k.tip_mass for k in links], tip_inertias=[k.tip_inertia for k in links],
+        hub_inertias=list(arm.hub_inertia), theta=np.asarray(theta, float), joints=joints,
+        elements_per_link=elements_per_link, n_modes=n_modes, rotor_inertias=list(arm.rotor_inertia),
+        gear_ratios=list(arm.gear_ratio),
+    )
 
 
 def validation_table(theta=(0.0, 0.0), max_modes=5, elements_per_link=80):

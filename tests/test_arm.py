@@ -168,10 +168,78 @@ def test_stiffness_matrix_layout(liu):
 
 
 def test_deluca_siciliano_published_mode_frequencies():
+    # De Luca & Siciliano (1991), "carried" convention: 0.48, 1.80 Hz (link 1) and 2.18, 15.91 Hz (link 2).
+    # flexarm's frequencies rounded to the published digits are the published numbers (0.4797, 1.7966, 2.1783,
+    # 15.9145 Hz): dropping the outboard rod's inertia from link 1's load gives 0.49, 1.82 Hz
     arm = flexarm.cases.deluca_siciliano1991()
     hz = [f / (2 * np.pi) for f in arm.mode_frequencies()]
-    np.testing.assert_allclose(hz[0], [0.48, 1.80], atol=0.005)
-    np.testing.assert_allclose(hz[1], [2.18, 15.91], atol=0.005)
+    assert [round(float(f), 2) for f in hz[0]] == [0.48, 1.80]
+    assert [round(float(f), 2) for f in hz[1]] == [2.18, 15.91]
+
+
+def _tip_loads_from_the_mass_matrix(arm):
+    """Each link's "carried" tip load, (mass, rotary inertia about the tip), from the rigid-body mass matrix.
+
+    Independent of :meth:`FlexibleArm.boundary_conditions`: with the gear ratios set to 1 (a locked joint's rotor
+    turns with its carrier) and the arm straight at rest, ``e_(i+1)^T M e_(i+1)`` is the inertia about joint i+1
+    of everything outboard of link i turning rigidly with it; with ``u = e_i - e_(i+1)`` link i turns about joint i
+    while the outboard arm translates, so ``u^T M u = I_i + m_out l_i^2`` with ``I_i`` the inertia of link i alone
+    (a one-link arm of link i).  Plus the link's own tip mass and inertia.
+    """
+    unit = arm.replace(gear_ratio=None)
+    n, N = arm.n_joints, arm.n_coordinates
+    M = unit.mass_matrix(np.zeros(N))
+    loads = []
+    for i, link in enumerate(arm.links):
+        mass, inertia = link.tip_mass, link.tip_inertia
+        if i < n - 1:
+            inertia += M[i + 1, i + 1]
+            u = np.zeros(N)
+            u[i], u[i + 1] = 1.0, -1.0
+            alone = flexarm.FlexibleArm([link], modes=1, hub_inertia=[arm.hub_inertia[i]],
+                                        rotor_inertia=[arm.rotor_inertia[i]])
+            mass += (u @ M @ u - alone.mass_matrix(np.zeros(2))[0, 0]) / link.length**2
+        loads.append((mass, inertia))
+    return loads
+
+
+BASES = {
+    "payload_three_link": lambda: three_link_arm(),
+    "carried_three_link": lambda: three_link_arm(boundary="carried"),
+    "carried_three_link_geared": lambda: three_link_arm(boundary="carried").replace(
+        rotor_inertia=[2e-3, 1e-3, 5e-4], gear_ratio=[50.0, -30.0, 20.0]),
+    "carried_deluca": lambda: flexarm.cases.deluca_siciliano1991(modes=3),
+    "payload_geared_two_link": lambda: flexarm.cases.geared_two_link(modes=3),
+    "servo_three_link": lambda: three_link_arm(boundary="servo").replace(modes=[3, 4, 2]),
+}
+
+
+@pytest.mark.parametrize("name", list(BASES))
+def test_each_basis_satisfies_the_boundary_conditions_of_its_tip_load(name):
+    # clamped at the root; at the tip EI phi''(l) = omega^2 J phi'(l) (the moment of the rotary inertia) and
+    # EI phi'''(l) = -omega^2 M phi(l) (the shear of the tip mass), with (M, J) derived here from the physics of
+    # the convention: the link's own tip mass and inertia ("payload"; "servo", whose first m - 1 shapes are the
+    # payload eigenfunctions), everything outboard rigid and locked ("carried", from the mass matrix above)
+    arm = BASES[name]()
+    kind = arm.mode_boundary
+    loads = (_tip_loads_from_the_mass_matrix(arm) if kind == "carried"
+             else [(k.tip_mass, k.tip_inertia) for k in arm.links])
+    for i, (modes, link, (mass, inertia)) in enumerate(zip(arm.mode_shapes, arm.links, loads)):
+        m = modes.count - 1 if kind == "servo" and i < arm.n_joints - 1 else modes.count
+        root, tip = np.array([0.0]), np.array([link.length])
+        d = [modes.shape(tip, k)[:m, 0] for k in range(4)]
+        w2 = modes.frequencies[:m] ** 2
+        EI = link.rigidity
+        moment_scale = EI * np.abs(modes.shape(root, 2)[:m, 0])  # the root moment and shear of each shape
+        shear_scale = EI * np.abs(modes.shape(root, 3)[:m, 0])
+        tol = 1e-10 if kind != "servo" else 1e-7  # servo: Ritz vectors of the payload problem (eigh)
+        assert np.all(np.abs(modes.shape(root)[:m, 0]) < 1e-12)
+        assert np.all(np.abs(modes.shape(root, 1)[:m, 0]) < 1e-10 / link.length)
+        assert np.all(np.abs(EI * d[2] - w2 * inertia * d[1]) < tol * moment_scale), (name, i)
+        assert np.all(np.abs(EI * d[3] + w2 * mass * d[0]) < tol * shear_scale), (name, i)
+        np.testing.assert_allclose(d[0], 1.0, rtol=1e-12)  # normalised to unit tip deflection
+    if kind == "carried":  # the load is not the link's own: the check above saw the outboard arm
+        assert loads[0][1] > 10 * arm.links[0].tip_inertia + 1e-3
 
 
 def test_payload_boundary_is_default_and_differs_from_carried():

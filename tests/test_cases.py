@@ -5,6 +5,11 @@ arm, linearly stable at every theta_2 of a grid, continuous and sampled at 0.5 m
 +24.75 kg payload; RK4 at 0.5 ms resolves the design model's modes; the paper's maneuvers against the stated
 drive limits and the small-deflection range.  Numbers quoted in comments were measured with
 ``python scripts/case_criteria.py`` (36 values of theta_2); the tests use coarser grids.
+
+Two kinds of thresholds: the criteria themselves (stable, omega_max dt < 0.5, locked frequencies above the
+ESO bandwidth, within the drive limits) and *regression pins* of the default arm's measured margins, set with
+room below the measured value (each says so and quotes it): they guard the design of ``geared_two_link`` against
+a change that erodes it, not a law of physics.
 """
 
 import json
@@ -148,6 +153,7 @@ def test_three_loops_linearly_stable_over_theta2_nominal_and_payload(arm):
     assert len(table) == 3 * 2 * 2 * GRID.size
     summary = cc.stability_summary(table)
     assert summary["stable"].all()
+    # regression pin: the least stable loop at -0.278 1/s (36-point grid); -0.2 leaves room for the coarser grid
     assert (summary["max_abscissa"] < -0.2).all(), summary
     # and liu2018 (no drives) with the same settings is not: its ADRC loops are unstable even in continuous time
     liu = cc.stability_summary(cc.linear_stability(flexarm.cases.liu2018(), [0.0], payload_increase=0.0,
@@ -160,6 +166,8 @@ def test_loop_margins_at_the_least_stable_configuration(arm):
     # gain intervals (0.61, 2.5) / (0.74, 8.4) (continuous; sampled within 0.01)
     table = cc.linear_stability(arm, [0.0], controllers=["adrc-npd"], margins=True, points=400)
     worst = table[(table.plant == "payload")]
+    # regression pins of the measured margins above, with room (docs/case_studies.md lists them as the case's
+    # criterion 1; they are the default arm's values, not a textbook target)
     assert (worst[["sm_1", "sm_2"]].to_numpy() > 0.15).all()
     assert (worst[["pm_1", "pm_2"]].to_numpy() > 10.0).all()
     assert (worst[["gm_lower_1", "gm_lower_2"]].to_numpy() < 0.85).all()
@@ -201,6 +209,7 @@ def test_free_frequencies_resolved_by_rk4_at_the_paper_step(arm, payload_arm):
 def test_locked_frequencies_above_eso_bandwidth(arm, payload_arm):
     # lowest locked-joint frequency over theta_2: 39.1 rad/s nominal, 21.5 rad/s with the payload
     # (liu2018: 4.95 rad/s, inside the slow-loop and ESO bandwidths: its ADRC loops are unstable)
+    # criterion: above the ESO bandwidth, with the payload too; nominal: regression pin of 39.1 rad/s (> 35)
     assert cc.rk4_resolution(arm, cc.theta2_grid(12))["lowest_locked_frequency"] > 1.75 * OMEGA0
     assert cc.rk4_resolution(payload_arm, cc.theta2_grid(12))["lowest_locked_frequency"] > OMEGA0
     assert cc.rk4_resolution(flexarm.cases.liu2018(), cc.theta2_grid(12))["lowest_locked_frequency"] < 0.5 * OMEGA0
@@ -222,7 +231,7 @@ def test_slow_maneuvers_stay_within_drive_limits_and_small_deflections(envelope)
     slow = envelope[envelope.speed == 2.0]
     assert len(slow) == 6 and (slow.status == "finished").all()
     assert slow.within_torque.all() and slow.within_speed.all() and slow.small_deflection.all()
-    assert (slow[["deflection_ratio_1", "deflection_ratio_2"]].to_numpy() < 0.01).all()
+    assert (slow[["deflection_ratio_1", "deflection_ratio_2"]].to_numpy() < 0.01).all()  # regression pin (0.65 %)
 
 
 def test_fast_maneuvers_exceed_the_drives_and_the_small_deflection_range(envelope):
@@ -232,7 +241,7 @@ def test_fast_maneuvers_exceed_the_drives_and_the_small_deflection_range(envelop
     fast = envelope[envelope.speed == 50.0]
     assert len(fast) == 6 and (fast.status == "finished").all()
     assert not fast.within_torque.any() and not fast.within_speed.any() and not fast.small_deflection.any()
-    assert (fast.torque_ratio_1 > 5.0).all()
+    assert (fast.torque_ratio_1 > 5.0).all()  # regression pin (9-10x)
     # yet far below what following the reference would take (M_11 a w^2 / 2 ~ 3.9e5 N m): the loops lag it
     assert (fast.peak_torque_1 < 300.0 * FINAL[0] * 50.0**2 / 2).all()
 
@@ -241,16 +250,18 @@ def test_nominal_runs_settle_and_payload_runs_stay_bounded(envelope):
     # the design works on the nominal arm: all 6 nominal runs settle (2 %) within 6 s, slowest PD at omega = 2
     # (3.20 / 3.46 s); with the payload (controllers designed on the nominal arm) every run stays bounded
     nominal = envelope[envelope.plant == "nominal"]
+    # settled (finite) within the 6 s runs: the criterion; < 4.5 s: regression pin of the slowest (3.46 s)
     assert (nominal[["settling_time_1", "settling_time_2"]].to_numpy() < 4.5).all()
     payload = envelope[envelope.plant == "payload"]
     assert (payload.status == "finished").all()
-    assert (payload[["deflection_ratio_1", "deflection_ratio_2"]].to_numpy() < 0.15).all()
+    assert (payload[["deflection_ratio_1", "deflection_ratio_2"]].to_numpy() < 0.15).all()  # bounded: regression pin
 
 
 def test_adrc_npd_short_run_settles_at_the_reference(arm, controllers):
     res = flexarm.simulate(arm, controllers["adrc-npd"], Maneuver(final=FINAL, speed=(2.0, 2.0)), duration=3.0, dt=DT)
-    for joint in res.metrics():
+    for joint in res.metrics():  # regression pins of 1.48 / 1.46 s and 0.26 / 1.91 % (docs/case_studies.md)
         assert joint["settling_time"] < 2.5 and joint["overshoot"] < 5.0
+    # no steady-state error: the ESO estimates and cancels the (here vanishing) total disturbance at rest
     np.testing.assert_allclose(res.theta[-1], FINAL, atol=1e-3)
     assert np.abs(res.tip_deflection[-1]).max() < 1e-4
 

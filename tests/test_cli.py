@@ -1,10 +1,12 @@
 """Command line: flexarm analyze."""
 
 import json
+import re
 import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from flexarm.cli import main
 
@@ -27,7 +29,12 @@ def test_analyze_text_and_toml(tmp_path, capsys):
     save_arm(flexarm.cases.deluca_siciliano1991(), path)
     assert main(["analyze", str(path), "--modes", "3", "--resolution", "9"]) == 0
     out = capsys.readouterr().out
-    assert "mu =" in out and "link 2" in out and "controllable" in out
+    assert "mu =" in out and "controllable" in out
+    # the arm's clamped-mass modes through TOML and the command line: De Luca & Siciliano's published 0.48, 1.80 Hz
+    # (link 1) and 2.18, 15.91 Hz (link 2), to their digits ("carried" convention kept by the file)
+    hz = {int(k): [float(v) for v in vals.split(", ")] for k, vals in
+          re.findall(r"link (\d): [0-9., ]+ rad/s\s+\(([0-9., ]+) Hz\)", out)}
+    assert [round(v, 2) for v in hz[1][:2]] == [0.48, 1.80] and [round(v, 2) for v in hz[2][:2]] == [2.18, 15.91]
 
 
 def test_analyze_bad_input(capsys):
@@ -40,6 +47,18 @@ def test_analyze_bad_input(capsys):
 def test_console_script_runs():
     out = subprocess.run([sys.executable, "-m", "flexarm.cli", "analyze", "--resolution", "9"], capture_output=True, text=True)
     assert out.returncode == 0 and "Perturbation parameter" in out.stdout
+    # the default arm's mu: 1 / its lowest free-joint frequency at the configuration printed, which the independent
+    # finite-element model (tests/fe_reference.py) gives from below (the assumed modes are a Ritz basis: above it,
+    # by 1.9 % for the 2-mode payload basis of the geared arm)
+    import flexarm
+    from fe_reference import arm_fe_frequencies
+
+    mu, w, t1, t2 = (float(v) for v in re.search(
+        r"mu = ([0-9.]+) s, smallest free natural frequency ([0-9.]+) rad/s at theta = \[([-0-9.]+), ([-0-9.]+)\]",
+        out.stdout).groups())
+    assert w == pytest.approx(1.0 / mu, rel=1e-3)  # (printed to 4 digits)
+    w_fe = arm_fe_frequencies(flexarm.cases.geared_two_link(), [t1, t2], "free", n_modes=1)[0]
+    assert w_fe <= w <= 1.03 * w_fe, (w, w_fe)
 
 
 def test_simulate_json_and_output(tmp_path, capsys):
@@ -50,8 +69,11 @@ def test_simulate_json_and_output(tmp_path, capsys):
     import flexarm
     res = flexarm.load_result(out)
     assert res.t[-1] == 0.2 and res.controller == "adrc-npd"
-    # the metrics printed are those of the saved series
-    np.testing.assert_allclose(res.metrics()[0]["rms_error"], report["metrics"][0]["rms_error"])
+    assert res.t.size == round(0.2 / 5e-4) + 1  # every 0.5 ms step saved, both ends included
+    # the RMS error printed is Eq. (16) of the saved series, computed here from the samples
+    for j in range(2):
+        rms = np.sqrt(np.mean((res.theta_d[:, j] - res.theta[:, j]) ** 2))
+        np.testing.assert_allclose(report["metrics"][j]["rms_error"], rms, rtol=1e-12)
 
 
 def test_simulate_divergence_exit_code_and_experiment_file(tmp_path, capsys):
@@ -60,6 +82,10 @@ def test_simulate_divergence_exit_code_and_experiment_file(tmp_path, capsys):
     assert main(["simulate", str(exp), "--json"]) == 1
     report = json.loads(capsys.readouterr().out)
     assert report["status"] == "diverged" and "t = " in report["error"]
+    # the sampled PD's unstable pole sits at the Nyquist frequency (docs/control.md): the state grows by a fixed
+    # factor every 0.5 ms sample, a divergence within a few hundred samples, not a slow drift
+    t_div = float(re.search(r"t = ([0-9.e-]+)", report["error"]).group(1))
+    assert 0.0 < t_div < 0.05
     bad = tmp_path / "bad.toml"
     bad.write_text('controler = "pd"\n')
     assert main(["simulate", str(bad)]) == 2
@@ -103,4 +129,7 @@ def test_simulate_as_the_issue_tried_it_tracks_on_the_default_arm(capsys):
     assert main(["simulate", "--controller", "adrc-npd", "--speed", "2", "--duration", "3", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["status"] == "ok" and report["error"] is None
+    # a stable loop whose ESO removes the steady-state error: both joints inside the 2 % band of their step before
+    # the end of the 3 s run (the reference arrives at 0.52 s), with an overshoot (%) and a finite settling time
     assert all(m["overshoot"] is not None for m in report["metrics"])
+    assert all(m["settling_time"] is not None and 0.5 < m["settling_time"] < 3.0 for m in report["metrics"])

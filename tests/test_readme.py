@@ -80,8 +80,22 @@ except flexarm.SimulationDiverged as exc:
     assert (tmp_path / "run.nc").is_file()
     t_div = float(re.search(r"liu2018: diverged at ([0-9.]+)", proc.stdout).group(1))
     assert 0.5 < t_div < 2.0  # "after about a second"
-    assert "0.00957" in text and "0.0167" in text
     assert '"case": "geared_two_link"' in proc.stdout
+    # the README's "print(...mu)  # 0.0109 s" is what the line prints, and that mu is 1 / the lowest free-joint
+    # frequency of the default arm, checked with the independent finite-element model at the configuration it
+    # reports: the 2-mode assumed-modes value lies above the FE one (Ritz) by less than 3 % (1.9 %: the geared
+    # joints are nearly locked for the flexible motion, where the payload modes converge slowly)
+    import flexarm
+    from fe_reference import arm_fe_frequencies
+
+    said = float(re.search(r"print\(flexarm\.perturbation_parameter\(arm\)\.mu\)\s+# ([0-9.]+) s", text).group(1))
+    printed = [float(line) for line in proc.stdout.splitlines() if re.fullmatch(r"[0-9.]+(e-?\d+)?", line.strip())]
+    assert len(printed) == 1 and round(printed[0], 4) == said, (printed, said)
+    arm = flexarm.cases.get_case(flexarm.cases.DEFAULT_CASE)
+    theta = flexarm.perturbation_parameter(arm, resolution=25).theta
+    w_fe = arm_fe_frequencies(arm, theta, "free", n_modes=1)[0]
+    assert w_fe <= 1.0 / printed[0] <= 1.03 * w_fe, (1.0 / printed[0], w_fe)
+    assert "0.0167" in text  # liu2018's, the paper's stated value (tests/test_timescale.py)
 
 
 @pytest.mark.slow

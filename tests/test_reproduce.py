@@ -92,6 +92,24 @@ def test_figures_are_valid_images(report):
         assert im.format == "GIF" and im.n_frames > 5
 
 
+def _check_metrics_from_the_definitions(res, metrics, band):
+    """Overshoot, settling time and RMS error of a saved run, written out here from their definitions (section 4;
+    Eq. 16), sample by sample, without flexarm.simulation.metrics."""
+    theta0, final = res.theta_d[0], res.theta_d[-1]
+    for j, m in enumerate(metrics):
+        amp = final[j] - theta0[j]
+        beyond = max(0.0, max(float(np.sign(amp) * (th - final[j])) for th in res.theta[:, j]))
+        assert math.isclose(m["overshoot"], 100.0 * beyond / abs(amp), rel_tol=1e-12, abs_tol=1e-12), m
+        rms = math.sqrt(sum((a - b) ** 2 for a, b in zip(res.theta_d[:, j], res.theta[:, j])) / res.t.size)
+        assert math.isclose(m["rms_error"], rms, rel_tol=1e-9), m
+        outside = [k for k in range(res.t.size) if abs(res.theta[k, j] - final[j]) > band * abs(amp)]
+        if m["settling_time"] is None:  # still outside the band at the end
+            assert outside and outside[-1] == res.t.size - 1
+        else:  # the band is crossed, for the last time, between the last sample outside and the next one
+            k = outside[-1]
+            assert res.t[k] <= m["settling_time"] <= res.t[k + 1], (m, res.t[k])
+
+
 def test_summary_equals_metrics_recomputed_from_saved_series(report):
     out, summary, _ = report
     s = summary["settings"]
@@ -104,6 +122,7 @@ def test_summary_equals_metrics_recomputed_from_saved_series(report):
         assert res.n_samples == run["n_samples"]
         assert math.isclose(float(res.trajectory.speed[0]), run["speed"])
         if run["status"] == "ok":
+            _check_metrics_from_the_definitions(res, run["metrics"], s["band"])
             metrics, extras = run_measures(res, s["band"], s["vibration_fraction"])
             for mine, theirs in zip(metrics, run["metrics"]):
                 for key in METRIC_KEYS:
@@ -186,7 +205,12 @@ def test_report_states_settings_design_and_divergence(report):
     design = {r["quantity"]: r for r in summary["design"]["rows"]}
     bw = design["slow-loop bandwidth"]
     assert bw["paper_value"] == 6.20
-    assert math.isclose(np.atleast_1d(bw["value"])[0], 6.2059838, rel_tol=1e-6)
+    # by its definition, the -3 dB point of the slow loop T(s) = (kd s + kp) / (s^2 + kd s + kp) with the paper's
+    # gains (both poles at -2.5: kp = 6.25, kd = 5)
+    kp, kd = summary["controllers"]["adrc-pd"]["kp"][0], summary["controllers"]["adrc-pd"]["kd"][0]
+    assert (kp, kd) == (6.25, 5.0)
+    jw = 1j * np.atleast_1d(bw["value"])[0]
+    assert math.isclose(abs((kd * jw + kp) / (jw**2 + kd * jw + kp)), 1 / math.sqrt(2), rel_tol=1e-9)
     assert summary["design"]["K_f"]["paper"][0][0] == -0.0342 and len(summary["design"]["K_f"]["ours"]) == 2
     assert summary["animation"]["magnification"] >= 1
 

@@ -18,8 +18,16 @@ def test_liu2018_design_quantities():
     assert pp.omega_min <= pp.grid_omega.min() + 1e-12
     # mu is 1 / the smallest free frequency at the reported configuration
     arm = flexarm.cases.liu2018()
-    np.testing.assert_allclose(arm.natural_frequencies(pp.theta)[0], pp.omega_min, rtol=1e-10)
-    np.testing.assert_allclose(pp.mu * pp.omega_min, 1.0)
+    np.testing.assert_allclose(arm.natural_frequencies(pp.theta)[0], 1.0 / pp.mu, rtol=1e-10)
+    # ... which the independent finite-element model (tests/fe_reference.py) confirms: at the reported configuration
+    # its lowest free-joint frequency lies just below (the 2 assumed modes are a Ritz basis: 59.812 vs 59.795 rad/s),
+    # and no configuration of a theta_2 grid has a lower one (the minimum is where mu says)
+    from fe_reference import arm_fe_frequencies
+
+    w_fe = arm_fe_frequencies(arm, pp.theta, "free", n_modes=1)[0]
+    assert w_fe <= 1.0 / pp.mu <= (1 + 1e-3) * w_fe
+    grid = [arm_fe_frequencies(arm, (0.0, t2), "free", n_modes=1)[0] for t2 in np.linspace(0.0, 2 * np.pi, 13)]
+    assert min(grid) >= w_fe * (1 - 1e-9)
 
 
 def test_perturbation_parameter_depends_on_range_and_is_a_minimum():
