@@ -145,6 +145,23 @@ def test_damping_dissipates_at_modal_rate():
     np.testing.assert_allclose(arm.damping_matrix()[n, n], 2 * 0.02 * modes.frequencies[0] * modes.modal_masses()[0])
 
 
+def test_modal_damping_gives_each_mode_the_requested_damping_ratio():
+    # joint locked (theta rows dropped): M_qq xdd + D xd + K x = 0 on the payload modes, which are orthogonal in
+    # M_qq and K, so each mode is an independent damped oscillator: eigenvalues -zeta w +- i w sqrt(1 - zeta^2)
+    # with w the clamped-mass frequency
+    zeta = 0.03
+    arm = flexarm.FlexibleArm([flexarm.Link(length=1.2, density=2.0, rigidity=40.0, tip_mass=0.4, tip_inertia=0.01)],
+                              modes=3, damping_ratio=zeta)
+    M = arm.mass_matrix(np.zeros(4))[1:, 1:]
+    K, D = arm.stiffness_matrix()[1:, 1:], arm.damping_matrix()[1:, 1:]
+    Minv = np.linalg.inv(M)
+    A = np.block([[np.zeros((3, 3)), np.eye(3)], [-Minv @ K, -Minv @ D]])
+    lam = np.linalg.eigvals(A)
+    lam = np.sort_complex(lam[lam.imag > 0])
+    np.testing.assert_allclose(np.abs(lam), arm.mode_frequencies()[0], rtol=1e-10)
+    np.testing.assert_allclose(-lam.real / np.abs(lam), zeta, rtol=1e-9)
+
+
 def test_kinematics_tip_deflection_and_end_effector():
     arm = flexarm.cases.liu2018()
     x = arm.configuration([np.pi / 2, 0.0])

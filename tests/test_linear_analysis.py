@@ -28,6 +28,19 @@ def test_plant_linearization_matches_finite_differences(arm):
     np.testing.assert_allclose(B[N:, 0], arm.accelerations(x0, np.zeros(N), tau), rtol=1e-10)
 
 
+def test_plant_linearization_keeps_the_modal_damping():
+    # one damped link on a hub a million times its own inertia: the joint is practically locked, and each flexible
+    # eigenvalue of the linearised plant is the clamped-mass mode with the requested damping ratio
+    zeta = 0.02
+    link = flexarm.Link(length=1.0, density=2.0, rigidity=50.0, tip_mass=0.5)
+    heavy = flexarm.FlexibleArm([link], modes=2, damping_ratio=zeta, hub_inertia=[1e6 * (2.0 / 3 + 0.5)])
+    A, _, _ = plant_linearization(heavy, [0.0])
+    lam = np.linalg.eigvals(A)
+    lam = np.sort_complex(lam[lam.imag > 1e-6])
+    np.testing.assert_allclose(np.abs(lam), heavy.mode_frequencies()[0], rtol=1e-5)
+    np.testing.assert_allclose(-lam.real / np.abs(lam), zeta, rtol=1e-4)
+
+
 def test_sampled_linearization_predicts_the_simulated_growth_rate(arm):
     # ADRC-PD with the paper's settings on the substitute arm: the linearisation predicts a
     # growing oscillation; a tiny perturbation in the nonlinear simulation grows at that rate

@@ -310,3 +310,42 @@ def test_first_chunk_is_sized_from_the_measured_case_cost(tmp_path, monkeypatch)
     monkeypatch.setattr(ResultStore, "write_chunk", record)
     run_sweep(sp, tmp_path / "s", workers=1, progress=False)
     assert written[0] == 4
+
+
+# ---------------------------------------------------------------------------
+# compaction: one row per case
+# ---------------------------------------------------------------------------
+def _duplicate_a_part(root):
+    """Copy the first part under another name: its 2 cases are now stored twice (10 rows for 8 cases)."""
+    first = parts(root)[0]
+    shutil.copy2(first, first.with_name("part-copy-000001.parquet"))
+    assert sum(pq.ParquetFile(p).metadata.num_rows for p in parts(root)) == 10
+
+
+def _single_part_ids(root):
+    (merged,) = parts(root)
+    return pq.read_table(merged).column("case_id").to_pylist()
+
+
+def test_compaction_keeps_each_case_once(reference, tmp_path):
+    from flexarm.experiments.sweep.store import compact_store
+
+    clean, four = reference
+    root = tmp_path / "store"
+    shutil.copytree(four, root)
+    _duplicate_a_part(root)
+    assert compact_store(root) == 8  # rows kept: one per case
+    ids = _single_part_ids(root)
+    assert len(ids) == len(set(ids)) == 8
+    pd.testing.assert_frame_equal(table(root), table(clean))
+
+
+def test_a_resumed_sweep_compacts_a_store_holding_a_case_twice(reference, tmp_path):
+    clean, four = reference
+    root = tmp_path / "store"
+    shutil.copytree(four, root)
+    _duplicate_a_part(root)
+    s = run_sweep(spec(), root, workers=1, progress=False)  # nothing to run; the store is compacted at the end
+    assert (s.skipped, s.ran) == (8, 0)
+    ids = _single_part_ids(root)
+    assert sorted(ids) == sorted(set(ids)) and len(ids) == 8
