@@ -185,6 +185,11 @@ def run_tuning_study(out_dir, settings, workers: int = 1, progress: bool = True,
             "files": ["ext_tuning.png"] * (figure is not None) + ["ext_tuning_maneuvers.csv", "ext_tuning_montecarlo.csv"]}
 
 
+def _t(v):
+    """A settling time as text (``"not settled"`` when infinite)."""
+    return "not settled" if not math.isfinite(v) else f"{v:.2f} s"
+
+
 def _verdicts(rows, mc, designs, linear, converged, s, settle_times):
     out = []
     ref = {(r["speed"], r["payload"]): r for r in rows if r["design"] == "paper"}

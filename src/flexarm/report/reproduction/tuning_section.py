@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from ...experiments.reproduce.study_tuning import LABELS, PAYLOADS, SPEEDS
+from ...experiments.reproduce.study_tuning import LABELS, PAYLOADS, SPEEDS, _t
 
 __all__ = ["figure", "write_section"]
 
@@ -49,10 +49,6 @@ def figure(path, mc, designs, s, rows):
     fig.tight_layout()
     fig.savefig(path, dpi=s.figure_dpi)
     plt.close(fig)
-
-
-def _t(v):
-    return "not settled" if not math.isfinite(v) else f"{v:.2f} s"
 
 
 def write_section(doc, data: dict, number) -> None:
