@@ -60,6 +60,19 @@ def reproduce(out_dir="flexarm-report", **kwargs) -> dict:
     from .report.reproduction import run_reproduction
 
     return run_reproduction(out_dir, **kwargs)
+def compare(out_dir="flexarm-compare", **kwargs) -> dict:
+    """Compare registered controllers on one arm and write the report into ``out_dir`` (``flexarm compare``).
+
+    :func:`flexarm.report.compare.run_comparison` (keywords ``controllers``, ``case``, ``speeds``, ``payloads``,
+    ``duration``, ``quick``, ``settings``, ``workers``, ``scheduler``, ``progress``, ``command``);
+    :func:`flexarm.experiments.compare.compute_comparison` computes the same data without the figures and
+    documents.  Returns the content of ``summary.json`` (``docs/compare.md``).
+    """
+    from .report.compare import run_comparison
+
+    return run_comparison(out_dir, **kwargs)
+
+
 def tune(spec, out, *, workers=None, scheduler=None, trials=None, report=True, progress=True):
     """Tune a controller's parameters (``flexarm tune``): search, trial store, design file and report.
 
@@ -112,5 +125,6 @@ __all__ = [
     "SimulationResult",
     "load_result",
     "reproduce",
+    "compare",
     "tune",
 ]

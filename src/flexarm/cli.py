@@ -1,4 +1,4 @@
-"""[cli, on top of every stage] Command-line interface: ``flexarm analyze | simulate | reproduce | sweep | results | tune``.
+"""[cli, on top of every stage] Command-line interface: ``flexarm analyze | simulate | reproduce | compare | sweep | results | tune``.
 
 Exit status (:data:`EXIT_CODES`, also in ``docs/reliability.md``): 0 success; 1 the work ran but
 failed (``simulate``: the run diverged; ``sweep``: chunks lost to worker failures); 2
@@ -371,12 +371,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=_cmd_simulate)
 
+    from .report.compare.cli import add_parser as add_compare
     from .report.reproduction.cli import add_parser as add_reproduce
     from .experiments.sweep.cli import add_parsers as add_sweep
     from .experiments.tune.cli import add_parser as add_tune
     from .report.tuning import write_tuning_report
 
     add_reproduce(sub)
+    add_compare(sub)
     add_sweep(sub)
     add_tune(sub, report_writer=write_tuning_report)
     return parser
