@@ -174,15 +174,24 @@ def _notes(summary, settings) -> list[str]:
                      "checked against a drive.")
     elif tq["exceeding"]:
         runs = sorted({(e["controller"], e["speed"], e["payload"]) for e in tq["exceeding"]})
+        total = {}
+        for r in rows:
+            if r["status"] == "ok":
+                total[r["controller"]] = total.get(r["controller"], 0) + 1
         by = {}
         for c, w, p in runs:
-            by.setdefault(c, []).append(f"omega = {w:g} rad/s, +{p:g} kg")
+            by.setdefault(c, []).append((w, p))
+        per = []
+        for c, v in by.items():
+            nominal = [w for w, p in v if p == settings.nominal_payload]
+            per.append(f"{c} in {len(v)} of {total[c]} " + (f"(at the nominal payload from omega = {min(nominal):g} "
+                                                             "rad/s)" if nominal else "(only with a payload increase)"))
         notes.append(f"{len(runs)} of {sum(r['status'] == 'ok' for r in rows)} finished runs exceed the drive torque "
                      f"limits of {summary['case']['name']} (" + ", ".join(f"joint {j + 1}: {v:.4g} N m" for j, v in
                                                                            enumerate(tq["limits"]))
-                     + "; flexarm.cases.torque_limits): " + "; ".join(f"{c} at {' and '.join(v)}"
-                                                                      for c, v in by.items())
-                     + ". The runs are ideal (no torque limit in the simulation): a real drive would saturate there.")
+                     + "; flexarm.cases.torque_limits): " + "; ".join(per)
+                     + "; every run beyond a limit is listed in summary.json (torque.exceeding). The runs are ideal "
+                       "(no torque limit in the simulation): a real drive would saturate there.")
     else:
         notes.append(f"No run exceeds the drive torque limits of {summary['case']['name']} ("
                      + ", ".join(f"joint {j + 1}: {v:.4g} N m" for j, v in enumerate(tq["limits"])) + ").")
