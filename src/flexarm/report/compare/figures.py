@@ -25,6 +25,12 @@ def color(names, name) -> str:
     return f"C{list(names).index(name) % 10}"
 
 
+def style(names, name) -> str:
+    """The line style of controller ``name``: controllers whose curves coincide (``adrc-bw`` with its defaults is
+    ``adrc-pd``) stay visible under one another."""
+    return ("-", "--", "-.", ":")[list(names).index(name) % 4]
+
+
 def response_figure(series: dict, controllers, final, title: str, path: str, dpi: int = 110) -> str:
     """Joint angles (with the reference), tip deflections and joint torques of every controller at one condition.
 
@@ -57,9 +63,10 @@ def response_figure(series: dict, controllers, final, title: str, path: str, dpi
             dfl = np.asarray(s["tip_deflection"])[keep, j]
             tau = np.asarray(s["tau"])[keep, j]
             ok = np.isfinite(th) & (np.abs(th) < 50)  # a diverging run is drawn while it is on the axes' scale
-            axes[0, j].plot(t[keep][ok], th[ok], color=col, lw=1.1, label=label if j == 0 else "_")
-            axes[1, j].plot(t[keep][ok], 1e3 * dfl[ok], color=col, lw=0.9)
-            axes[2, j].plot(t[keep][ok], tau[ok], color=col, lw=0.9)
+            ls = style(controllers, c)
+            axes[0, j].plot(t[keep][ok], th[ok], color=col, ls=ls, lw=1.1, label=label if j == 0 else "_")
+            axes[1, j].plot(t[keep][ok], 1e3 * dfl[ok], color=col, ls=ls, lw=0.9)
+            axes[2, j].plot(t[keep][ok], tau[ok], color=col, ls=ls, lw=0.9)
             if div is not None and ok.any():
                 k = np.flatnonzero(ok)[-1]
                 axes[0, j].plot([t[keep][k]], [th[k]], "x", color="tab:red", ms=9, mew=2,
@@ -106,7 +113,8 @@ def _metric_panel(ax, rows, controllers, metric, n, x_key, log_x):
         x = np.array([r[x_key] for r in rs], dtype=float)
         y = np.array([worst_joint(r, metric, n) for r in rs], dtype=float)
         good = np.isfinite(y)
-        ax.plot(x[good], y[good], "-o", ms=3.5, lw=1.1, color=color(controllers, c), label=c)
+        ax.plot(x[good], y[good], marker="o", ls=style(controllers, c), ms=3.5, lw=1.1, color=color(controllers, c),
+                label=c)
         finite += list(y[good])
         for xi, yi, r in zip(x, y, rs):
             if not math.isfinite(yi):
@@ -121,7 +129,13 @@ def _metric_panel(ax, rows, controllers, metric, n, x_key, log_x):
                 label="diverged / failed" if m == "x" else "not settled")
     ax.set_ylim(top=top)
     if log_x:
+        from matplotlib.ticker import NullFormatter
+
+        xs = sorted({r[x_key] for r in rows})
         ax.set_xscale("log")
+        ticks = [v for v in xs if v in (1, 2, 5, 10, 20, 50, 100, 200, 500)] or [xs[0], xs[-1]]
+        ax.set_xticks(ticks, [f"{v:g}" for v in ticks])
+        ax.xaxis.set_minor_formatter(NullFormatter())
     ax.set_ylabel(f"{METRIC_LABELS[metric]} [{METRIC_UNITS[metric]}]")
     ax.grid(alpha=0.3, which="both")
 
