@@ -213,3 +213,20 @@ def test_report_opens_in_headless_chromium(small, tmp_path):
     assert all(i[1] and i[2] > 0 for i in result["images"]), result["images"]
     assert result["errors"] == []
     assert "Ranking per condition" in proc.stdout and "Linear stability margins" in proc.stdout
+
+
+def test_margins_of_a_shaped_controller_equal_those_of_the_controller_it_shapes():
+    """An input shaper filters the reference, outside the feedback loop: the loop, hence its margins and its
+    eigenvalues, must be those of the controller behind it (here computed by two independent linearisations)."""
+    from flexarm.experiments.compare import controller_margins
+
+    arm = flexarm.cases.get_case(flexarm.cases.DEFAULT_CASE)
+    a = controller_margins(flexarm.controllers.build("adrc-pd", arm), (pi / 3, pi / 4), 5e-4, (), 100)
+    b = controller_margins(flexarm.controllers.build("zvd+adrc-pd", arm), (pi / 3, pi / 4), 5e-4, (), 100)
+    assert a["error"] is None and b["error"] is None and a["closed_loop_stable"] and b["closed_loop_stable"]
+    assert b["spectral_abscissa"] == pytest.approx(a["spectral_abscissa"], rel=1e-8)
+    for x, y in zip(a["joints"], b["joints"]):
+        for k in ("gain_margin", "phase_margin_deg", "vector_margin"):
+            assert y[k] == pytest.approx(x[k], rel=1e-8), k
+    # and a loop with a margin: a finite gain range around 1 (ADRC-PD's ESO makes it bounded on both sides)
+    assert all(0 < j["gain_margin_lower"] < 1 < j["gain_margin_upper"] for j in a["joints"])

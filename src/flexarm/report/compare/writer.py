@@ -54,22 +54,26 @@ def _ranking_table(doc, cond, runs_by_id, caption):
 
 
 def _margins_table(doc, margins):
-    headers = ["controller", "joint", "closed loop", "gain margin [dB]", "phase margin [deg]",
+    headers = ["controller", "joint", "closed loop", "stable gain range", "gain margin [dB]", "phase margin [deg]",
                "gain crossover [rad/s]", "vector margin", "at [rad/s]"]
     body = []
     for c, m in margins.items():
         if m.get("error"):
-            body.append([c, "—", "not computed", m["error"][:120], "", "", "", ""])
+            body.append([c, "—", "not computed", m["error"][:120], "", "", "", "", ""])
             continue
         stable = "stable" if m["closed_loop_stable"] else "UNSTABLE"
         stable += f" (max Re = {_n(m['spectral_abscissa'], 3)} 1/s)"
         for j in m["joints"]:
             gm = j.get("gain_margin_db")
-            body.append([c, j["joint"], stable, "inf" if gm is None else _n(gm, 3), _n(j.get("phase_margin_deg"), 3),
+            lo, hi = j.get("gain_margin_lower"), j.get("gain_margin_upper")
+            rng = f"{_n(lo, 3)} to {'inf' if hi is None else _n(hi, 3)}"
+            body.append([c, j["joint"], stable, rng, "inf" if gm is None else _n(gm, 3), _n(j.get("phase_margin_deg"), 3),
                          _n(j.get("gain_crossover_rad_s"), 3), _n(j.get("vector_margin"), 3),
                          _n(j.get("vector_margin_rad_s"), 3)])
     doc.table(headers, body, caption="Loop-at-a-time margins (loop broken at one actuator, the others closed) of the "
-                                     "linearised sampled-data loop at the target configuration")
+                                     "linearised sampled-data loop at the target configuration; stable gain range: the "
+                                     "factors k on the loop gain that keep it stable; gain margin: the nearer end, "
+                                     "negative dB when it is a gain reduction")
 
 
 def _scan_table(doc, margins):
