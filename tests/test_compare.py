@@ -102,14 +102,22 @@ def test_divergence_time_read_from_a_real_divergence():
     (["--workers", "0"], "--workers"),
     (["--case", "no-such-arm"], "--case"),
 ])
-def test_cli_bad_input_is_one_line_naming_the_option(tmp_path, argv, option):
+def test_cli_bad_input_is_one_line_naming_the_option(tmp_path, capsys, argv, option):
+    from flexarm.cli import main
+
     out = tmp_path / "cmp"
-    proc = subprocess.run([sys.executable, "-m", "flexarm.cli", "compare", *argv, "--out", str(out)],
-                          capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2, proc.stderr
-    lines = proc.stderr.strip().splitlines()
+    assert main(["compare", *argv, "--out", str(out)]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("flexarm compare: error: ") and option in lines[0], lines
     assert not out.exists()  # nothing was done
+
+
+def test_cli_bad_input_from_the_shell(tmp_path):
+    out = tmp_path / "cmp"
+    proc = subprocess.run([sys.executable, "-m", "flexarm.cli", "compare", "--controllers", "nope", "--out", str(out)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "--controllers" in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr and not out.exists()
 
 
 @pytest.mark.parametrize("kwargs, field", [
