@@ -238,3 +238,18 @@ def test_margins_of_a_shaped_controller_equal_those_of_the_controller_it_shapes(
             assert y[k] == pytest.approx(x[k], rel=1e-8), k
     # and a loop with a margin: a finite gain range around 1 (ADRC-PD's ESO makes it bounded on both sides)
     assert all(0 < j["gain_margin_lower"] < 1 < j["gain_margin_upper"] for j in a["joints"])
+
+
+def test_cli_lost_runs_exit_1_with_one_line(tmp_path, capsys, monkeypatch):
+    """Runs lost to worker failures: the work ran but failed -> status 1 (as ``flexarm sweep``), one line."""
+    import flexarm.report.compare as report_compare
+    from flexarm.cli import main
+    from flexarm.experiments.compare.pipeline import ComparisonIncomplete
+
+    def lost(*args, **kwargs):
+        raise ComparisonIncomplete("2 runs of the speeds sweep were lost to worker failures (killed)")
+
+    monkeypatch.setattr(report_compare, "run_comparison", lost)
+    assert main(["compare", "--controllers", "pd", "--out", str(tmp_path / "cmp")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["flexarm compare: error: 2 runs of the speeds sweep were lost to worker failures (killed)"]

@@ -36,10 +36,15 @@ from .config import METRICS, CompareSettings, default_compare_settings
 from .margins import controller_margins
 from .ranking import overall_ranking, rank_table
 
-__all__ = ["compute_comparison", "ComparisonRenderer", "SERIES_VARIABLES", "run_key"]
+__all__ = ["compute_comparison", "ComparisonRenderer", "ComparisonIncomplete", "SERIES_VARIABLES", "run_key",
+           "diverged_at"]
 
 #: variables kept in the responses store (full rate): enough to recompute every metric and draw the responses
 SERIES_VARIABLES = ("theta", "theta_d", "tip_deflection", "tau_s", "tau_f")
+
+
+class ComparisonIncomplete(RuntimeError):
+    """Runs of a sweep were lost to worker failures (the stores keep the others: run the same command again)."""
 
 
 _DIVERGED = re.compile(r"diverged at t = ([0-9.eE+-]+) s")
@@ -338,7 +343,7 @@ def compute_comparison(out_dir="flexarm-compare", controllers=None, case=None, s
         sm = run_sweep(_spec(arm_t, s, names, ws, ps, series), stores[name], workers=workers, scheduler=scheduler,
                        progress=progress)
         if sm.lost:
-            raise RuntimeError(f"{sm.lost} runs of the {name} sweep were lost to worker failures "
+            raise ComparisonIncomplete(f"{sm.lost} runs of the {name} sweep were lost to worker failures "
                                f"({'; '.join(sm.extra.get('errors', []))}); run the same command again to retry them")
         sweeps[name] = {"store": str(stores[name].relative_to(out)), "cases": sm.total, "ran": sm.ran,
                         "failed": sm.failed, "resumed": sm.skipped, "engine": sm.engine, "workers": sm.workers,

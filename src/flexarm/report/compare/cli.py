@@ -1,7 +1,8 @@
 """[report] ``flexarm compare``: the command line of the controller comparison (kept light: heavy imports on run).
 
 ``add_parser(subparsers)`` adds the ``compare`` sub-command to flexarm's argparse parser.  Every option is
-checked before any work (a bad one: exit status 2, one line naming it; :mod:`flexarm.experiments._cli`).
+checked before any work (a bad one: exit status 2, one line naming it; :mod:`flexarm.experiments._cli`); runs
+lost to worker failures give status 1 (run the command again: the stores resume).
 """
 
 from __future__ import annotations
@@ -121,10 +122,19 @@ def run_command(args) -> int:
     if args.quick:
         argv.append("--quick")
     argv += ["--out", str(args.out)]
+    import sys
+
+    from ...experiments._cli import EXIT_CODES
+    from ...experiments.compare.pipeline import ComparisonIncomplete
+
     t0 = time.perf_counter()
-    summary = run_comparison(args.out, controllers=names, case=args.case, speeds=speeds, payloads=payloads,
-                             duration=args.duration, quick=args.quick, workers=args.workers, scheduler=args.scheduler,
-                             progress=args.progress, command=shlex.join(argv))
+    try:
+        summary = run_comparison(args.out, controllers=names, case=args.case, speeds=speeds, payloads=payloads,
+                                 duration=args.duration, quick=args.quick, workers=args.workers,
+                                 scheduler=args.scheduler, progress=args.progress, command=shlex.join(argv))
+    except ComparisonIncomplete as exc:  # the work ran but failed: status 1, as a sweep with lost chunks
+        print(f"flexarm compare: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return EXIT_CODES["failed"]
     c = summary["counts"]
     ov = summary["overall"]
     print(f"report: {Path(args.out) / 'report.html'} ({c['controllers']} controllers, {c['runs']} runs, {c['failed']} "
