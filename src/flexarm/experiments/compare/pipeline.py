@@ -245,8 +245,9 @@ def compute_comparison(out_dir="flexarm-compare", controllers=None, case=None, s
         ``stability_scan.csv``, the sweep stores ``store/{responses,speeds,payloads}`` (rerunning resumes them);
         and what ``renderer`` writes.
     controllers : sequence of str, optional
-        Registered controller names; default every built-in one (:func:`.config.default_controllers`; one that
-        cannot be built on the arm is skipped with a note).  A controller registered at run time reaches the
+        Registered controller names (non-empty); default :func:`.config.default_controllers`.  One that cannot be
+        built on the arm is not run and is reported with its error (``summary["controllers"]["skipped"]``, the
+        notes, the report); if none can be built, ``ValueError``.  A controller registered at run time reaches the
         local sweep workers (forked), not a Dask cluster's.
     case : str, path, FlexibleArm or callable, optional
         The arm (default :data:`flexarm.cases.DEFAULT_CASE`); the plant of a payload increase dM is
@@ -276,6 +277,13 @@ def compute_comparison(out_dir="flexarm-compare", controllers=None, case=None, s
     -------
     dict
         The content of ``summary.json``.
+
+    Raises
+    ------
+    ValueError
+        Bad input (unknown or no controller, a speed <= 0, a negative payload, ...), before any work.
+    ComparisonIncomplete
+        Runs lost to worker failures (the stores keep the others; call again to run the missing ones).
     """
     from ...control.composite import build, controller_description
     from ...simulation.compilation import compile_simulator, simulator_cache_is_warm
