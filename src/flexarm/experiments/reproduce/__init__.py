@@ -20,7 +20,7 @@ Modules: :mod:`.config` (settings), :mod:`.paper` (the paper's numbers), :mod:`.
 :mod:`.measures` (per-run numbers), :mod:`.design` (design quantities), :mod:`.claims` (criteria and
 verdicts), :mod:`.stated_arm` (the section on liu2018), :mod:`.pipeline` (:func:`compute_reproduction`,
 the :class:`~.pipeline.Renderer` hook of the report stage), :mod:`.extended` (robustness studies),
-:mod:`.study_tuning` (the tuned and payload-aware designs, section 11 of the extended report).
+:mod:`.study_tuning` (the tuned and payload-aware designs, section 13 of the report with --extended).
 """
 
 from .config import CONTROLLER_LABELS, CONTROLLERS, ReproductionSettings, default_settings
