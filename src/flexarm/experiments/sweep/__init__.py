@@ -10,18 +10,10 @@ See ``docs/sweeps.md`` for the TOML layout and the store format.
 """
 
 from .runner import SweepInterrupted, SweepSummary, auto_chunk_size, default_workers, run_sweep
-from .spec import (
-    DEFAULT_VARIABLES,
-    METRIC_NAMES,
-    TIMESERIES_VARIABLES,
-    Case,
-    Distribution,
-    SweepSpec,
-    build_spec,
-    load_spec,
-    noise_seed,
-    parse_values,
-)
+from .axes import Distribution, parse_values
+from .case_ids import noise_seed
+from .loading import build_spec, load_spec
+from .sweepspec import DEFAULT_VARIABLES, METRIC_NAMES, TIMESERIES_VARIABLES, Case, SweepSpec
 from .store import StoreLocked, StoreWarning, load_results, load_timeseries, read_store_spec
 
 __all__ = [

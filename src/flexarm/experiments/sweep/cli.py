@@ -93,7 +93,7 @@ def add_parsers(subparsers) -> None:
 
 
 def _spec_from_args(args):
-    from .spec import build_spec
+    from .loading import build_spec
 
     return build_spec(
         args.spec, case=args.case, controller=args.controller, speed=args.speed, payload=args.payload,

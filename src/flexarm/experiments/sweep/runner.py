@@ -44,7 +44,7 @@ import time
 from dataclasses import dataclass, field
 from itertools import islice
 
-from .spec import ENGINES, SweepSpec
+from .sweepspec import ENGINES, SweepSpec
 from .store import ResultStore
 
 __all__ = ["run_sweep", "SweepSummary", "SweepInterrupted", "auto_chunk_size", "default_workers", "measure_case_seconds",

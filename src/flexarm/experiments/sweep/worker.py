@@ -127,7 +127,7 @@ def _plant(core, plant_params):
 def build_case_inputs(core, params):
     """``(arm, controller, trajectory, plant, simulation settings)`` of one case."""
     from ...control.trajectories import Maneuver
-    from .spec import parameter_table
+    from .parameters import parameter_table
 
     n = len(core["trajectory"]["final"])
     table = parameter_table(n)
@@ -174,7 +174,7 @@ def case_realism(core, params):
     """
     from ...simulation.actuation import Actuators
     from ...simulation.sensing import Sensors
-    from .spec import noise_seed
+    from .case_ids import noise_seed
 
     fixed_s = core.get("sensors") or {}
     fixed_a = core.get("actuators") or {}
@@ -359,7 +359,7 @@ def _series_dataset(core, ids, series):
     """A chunk's series as one xarray Dataset indexed by ``case`` (NaN padded to the longest case)."""
     import xarray as xr
 
-    from .spec import TIMESERIES_VARIABLES
+    from .sweepspec import TIMESERIES_VARIABLES
 
     out = core["output"]
     n = len(core["trajectory"]["final"])
