@@ -101,3 +101,143 @@ def test_first_docstring_line_names_the_stage():
         if not doc.startswith(tag):
             bad.append(f"{module}: {doc[:60]!r} should start with {tag!r}")
     assert not bad, "\n".join(bad)
+
+
+# --------------------------------------------------------------------------------------------- module size
+#: No module under src/flexarm is longer than this many lines (a longer one holds several concepts: split it).
+MAX_MODULE_LINES = 1000
+#: Modules allowed beyond MAX_MODULE_LINES, with the reason.  Keep it short; remove an entry once the module is split.
+LONG_MODULES = {
+    # the compiled (numba) dynamics kernels of the arm: kernels call one another, and numba's on-disk cache does not
+    # notice when a kernel in another module changes (docs/performance.md), so they are kept in one module
+    "flexarm.model._kernels": "compiled dynamics kernels that call one another (numba cache invalidation)",
+}
+
+
+def _line_count(path: Path) -> int:
+    return len(path.read_text().splitlines())
+
+
+def test_no_module_exceeds_the_stated_size():
+    long = {module: _line_count(path) for module, path, _ in _modules() if _line_count(path) > MAX_MODULE_LINES}
+    bad = [f"{m}: {n} lines" for m, n in sorted(long.items()) if m not in LONG_MODULES]
+    assert not bad, f"modules longer than {MAX_MODULE_LINES} lines (split them by concept):\n" + "\n".join(bad)
+    stale = sorted(set(LONG_MODULES) - set(long))
+    assert not stale, f"LONG_MODULES entries no longer needed (shorter than {MAX_MODULE_LINES} lines): {stale}"
+
+
+def test_the_split_modules_are_short():
+    """The two former largest modules (sweep/spec.py 1,319 lines, reproduce/extended.py 1,456) are split by concept."""
+    exp = SRC / "experiments"
+    for rel in ("sweep/spec.py", "sweep/parameters.py", "sweep/axes.py", "sweep/case_ids.py", "sweep/sweepspec.py",
+                "sweep/loading.py", "reproduce/extended.py", "reproduce/extended_settings.py",
+                "reproduce/extended_runs.py", "reproduce/study_sensors.py", "reproduce/study_torque.py",
+                "reproduce/study_modes.py", "reproduce/study_montecarlo.py"):
+        assert _line_count(exp / rel) < 700, rel
+
+
+# --------------------------------------------------------------------------------------------- import circles
+#: Import circles allowed (every import counts, at module level or inside a function), with the reason.  Each is a
+#: lazy import inside a function, made at call time, so no module is ever imported half-initialised.
+CIRCLES = {
+    frozenset({"flexarm.simulation.results", "flexarm.report.plotting"}):
+        "SimulationResult.plot() imports the report stage's plotting function when called (see ALLOWED)",
+}
+#: flexarm.control.composite imports the built-in controllers at its end so that they register themselves, and they
+#: import composite's registry lazily: circles between composite and these modules are the registration pattern
+_REGISTERING = {"flexarm.control.bandwidth_adrc", "flexarm.control.computed_torque", "flexarm.control.full_lqr",
+                "flexarm.control.strain_feedback", "flexarm.control.input_shaping", "flexarm.control.payload",
+                "flexarm.control._builtin"}
+
+
+def _import_graph() -> dict[str, set[str]]:
+    known = {module for module, _, _ in _modules()}
+    graph = {module: set() for module in known}
+    for module, path, is_pkg in _modules():
+        for target, _ in _imports(module, path, is_pkg):
+            if target in known and target != module:
+                graph[module].add(target)
+    return graph
+
+
+def _circles(graph) -> list[set[str]]:
+    """The strongly connected components of more than one module (Tarjan's algorithm, iterative)."""
+    index, low, on_stack, stack, out, counter = {}, {}, set(), [], [], [0]
+    for root in sorted(graph):
+        if root in index:
+            continue
+        work = [(root, iter(sorted(graph[root])))]
+        index[root] = low[root] = counter[0]
+        counter[0] += 1
+        stack.append(root)
+        on_stack.add(root)
+        while work:
+            node, it = work[-1]
+            for nxt in it:
+                if nxt not in index:
+                    index[nxt] = low[nxt] = counter[0]
+                    counter[0] += 1
+                    stack.append(nxt)
+                    on_stack.add(nxt)
+                    work.append((nxt, iter(sorted(graph[nxt]))))
+                    break
+                if nxt in on_stack:
+                    low[node] = min(low[node], index[nxt])
+            else:
+                work.pop()
+                if work:
+                    low[work[-1][0]] = min(low[work[-1][0]], low[node])
+                if low[node] == index[node]:
+                    component = set()
+                    while True:
+                        m = stack.pop()
+                        on_stack.discard(m)
+                        component.add(m)
+                        if m == node:
+                            break
+                    if len(component) > 1:
+                        out.append(component)
+    return out
+
+
+def test_circle_finder_finds_a_circle():
+    graph = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}, "e": set()}
+    assert _circles(graph) == [{"a", "b", "c"}]
+    assert _circles({"a": {"b"}, "b": set()}) == []
+
+
+def test_no_import_circle_in_experiments():
+    """No module of the experiments stage takes part in an import circle, counting lazy imports in functions too."""
+    bad = [sorted(c) for c in _circles(_import_graph()) if any(m.startswith("flexarm.experiments") for m in c)]
+    assert not bad, f"import circles in flexarm.experiments: {bad}"
+
+
+def test_import_circles_are_only_the_stated_ones():
+    unexpected = []
+    for component in _circles(_import_graph()):
+        if frozenset(component) in CIRCLES:
+            continue
+        if component - _REGISTERING == {"flexarm.control.composite"}:
+            continue
+        unexpected.append(sorted(component))
+    assert not unexpected, f"import circles beyond CIRCLES: {unexpected}"
+
+
+def test_split_modules_import_first_in_a_fresh_interpreter():
+    """Each module of the split sweep spec and extended reproduction imports on its own (no order dependence)."""
+    import subprocess
+    import sys
+
+    modules = [f"flexarm.experiments.sweep.{m}" for m in ("parameters", "axes", "case_ids", "sweepspec", "loading",
+                                                          "spec")]
+    modules += [f"flexarm.experiments.reproduce.{m}" for m in ("extended_settings", "extended_runs", "study_sensors",
+                                                               "study_torque", "study_modes", "study_montecarlo",
+                                                               "extended", "study_tuning")]
+    code = ("import importlib, sys\n"
+            f"for name in {modules!r}:\n"
+            "    for k in [k for k in sys.modules if k == 'flexarm' or k.startswith('flexarm.')]:\n"
+            "        del sys.modules[k]\n"
+            "    importlib.import_module(name)\n"
+            "print('imported')\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0 and "imported" in done.stdout, done.stderr[-3000:]
