@@ -241,3 +241,41 @@ def test_split_modules_import_first_in_a_fresh_interpreter():
             "print('imported')\n")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
     assert done.returncode == 0 and "imported" in done.stdout, done.stderr[-3000:]
+
+
+def test_every_import_from_the_split_modules_resolves():
+    """Every ``from <sweep spec / extended module> import name`` in the tree (lazy ones included, so a name moved
+    out of the former single modules would otherwise fail only when that function runs) names an existing object."""
+    import importlib
+
+    split = {f"flexarm.experiments.sweep.{m}" for m in ("spec", "parameters", "axes", "case_ids", "sweepspec",
+                                                         "loading")}
+    split |= {f"flexarm.experiments.reproduce.{m}" for m in ("extended", "extended_settings", "extended_runs",
+                                                             "study_sensors", "study_torque", "study_modes",
+                                                             "study_montecarlo")}
+    root = SRC.parents[1]
+    files = [(m, p, pkg) for m, p, pkg in _modules()]
+    for folder in ("tests", "scripts", "benchmarks", "examples"):
+        files += [(None, p, False) for p in sorted((root / folder).rglob("*.py"))] if (root / folder).is_dir() else []
+    missing, checked = [], 0
+    for module, path, is_pkg in files:
+        package = (module if is_pkg else module.rsplit(".", 1)[0]) if module else ""
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if not isinstance(node, ast.ImportFrom):
+                continue
+            if node.level:
+                if not module:
+                    continue
+                base = package.split(".")[: len(package.split(".")) - (node.level - 1)]
+                target = ".".join(base + ([node.module] if node.module else []))
+            else:
+                target = node.module or ""
+            if target not in split:
+                continue
+            imported = importlib.import_module(target)
+            for alias in node.names:
+                checked += 1
+                if alias.name != "*" and not hasattr(imported, alias.name):
+                    missing.append(f"{path.name}:{node.lineno} from {target} import {alias.name}")
+    assert checked >= 10, checked  # the tree does import from them (study_tuning, the tests, the sweep package)
+    assert not missing, "\n".join(missing)

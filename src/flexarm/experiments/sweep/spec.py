@@ -22,6 +22,17 @@ from .loading import build_spec, load_spec
 from .parameters import Param, parameter_table
 from .sweepspec import DEFAULT_VARIABLES, ENGINES, METRIC_NAMES, TIMESERIES_VARIABLES, Case, SweepSpec
 
+# the private names of the former single module, for code written against it (e.g. on other branches)
+from .axes import _DISTRIBUTIONS, _RANGE, _number, _product  # noqa: F401,E402
+from .case_ids import _canonical, _hash, _jsonable  # noqa: F401,E402
+from .parameters import (_OVERRIDE_PARAMS, _angle_list, _band, _boolean, _choice, _damping, _dt,  # noqa: F401,E402
+                         _encoder_counts, _err, _finite, _float_list, _fmt, _int_at_least, _int_in, _limit,
+                         _nonnegative, _override_names, _parameter_table, _per_joint_or_scalar, _positive, _ranged,
+                         _real, _unit_open, _unknown, _weight_list)
+from .sweepspec import (_ACTUATOR_KEYS, _ARM_KEYS, _EXECUTION_KEYS, _OFF, _OUTPUT_DEFAULTS,  # noqa: F401,E402
+                        _REALISM_ORDER, _RESERVED_COLUMNS, _SECTION_ORDER, _SECTIONS, _SENSOR_KEYS, _SIM_DEFAULTS,
+                        _case_names, _joint_list)
+
 __all__ = [
     "SweepSpec",
     "Case",
