@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["run_tuning_study", "write_section", "TUNED_DESIGNS", "DESIGNS", "tuned_design"]
+__all__ = ["run_tuning_study", "TUNED_DESIGNS", "DESIGNS", "tuned_design"]
 
 #: Shipped tuned designs, by case name and design (files in ``flexarm/experiments/reproduce/data``).
 TUNED_DESIGNS = {"geared_two_link": {"tuned": "tuned_geared_two_link.toml",
@@ -183,6 +183,11 @@ def run_tuning_study(out_dir, settings, workers: int = 1, progress: bool = True,
                             "rho_range": list(s.rho_range), "payload_range": list(payload_range), "speed": s.speed},
             "settle_times": settle_times, "verdict": verdict, "elapsed_s": time.perf_counter() - t0,
             "files": ["ext_tuning.png"] * (figure is not None) + ["ext_tuning_maneuvers.csv", "ext_tuning_montecarlo.csv"]}
+
+
+def _t(v):
+    """A settling time in the verdicts: "not settled" when infinite (the report stage has its own copy)."""
+    return "not settled" if not math.isfinite(v) else f"{v:.2f} s"
 
 
 def _verdicts(rows, mc, designs, linear, converged, s, settle_times):
