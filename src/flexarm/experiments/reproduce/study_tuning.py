@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["run_tuning_study", "write_section", "TUNED_DESIGNS", "DESIGNS", "tuned_design"]
+__all__ = ["run_tuning_study", "TUNED_DESIGNS", "DESIGNS", "tuned_design"]
 
 #: Shipped tuned designs, by case name and design (files in ``flexarm/experiments/reproduce/data``).
 TUNED_DESIGNS = {"geared_two_link": {"tuned": "tuned_geared_two_link.toml",
