@@ -29,6 +29,7 @@ least ``--min-caught`` (default 2) test functions, 1 otherwise, 2 on a missing s
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import re
 import shutil
@@ -70,8 +71,8 @@ M = Mutation
 MUTATIONS: tuple[Mutation, ...] = (
     # ------------------------------------------------------------------ model: kernels, reference, modes, rotors, boundaries
     M("coriolis-sign-generic", "model/_kernels.py",
-      "bx = c0i * gxi - dal2 * c1i - 2.0 * dal * vdq",
-      "bx = c0i * gxi - dal2 * c1i + 2.0 * dal * vdq",
+      "bx = c0i * gxi - dal2 * c1e - 2.0 * dal * vdq",
+      "bx = c0i * gxi - dal2 * c1e + 2.0 * dal * vdq",
       "Coriolis term 2 dalpha (v . dq) with the wrong sign in the generic assembly (mode counts other than 2x2, 3x3)",
       MODEL),
     M("centrifugal-dropped-specialised", "model/_kernels.py",
@@ -396,6 +397,9 @@ def run(mutations, args) -> list[dict]:
             if code not in (0, 1):  # 2: interrupted/collection error, 3+: internal error, -1: timeout
                 row["note"] = out.strip().splitlines()[-1] if out.strip() else f"pytest exit {code}"
             rows.append(row)
+            if args.jsonl:
+                with open(args.jsonl, "a") as fh:
+                    fh.write(json.dumps(row) + "\n")
             print(f"[{i}/{len(mutations)}] {mut.name}: caught by {len(funcs)} test functions "
                   f"({len(failed)} test cases), {wall:.0f} s{' (cold numba cache)' if cold else ''}"
                   + (f"  NOTE: {row['note']}" if "note" in row else ""), flush=True)
@@ -425,6 +429,8 @@ def main(argv=None) -> int:
     ap.add_argument("--timeout", type=float, default=3600.0, help="seconds per pytest run (default 3600)")
     ap.add_argument("--min-caught", type=int, default=2, help="test functions that must catch each mutation")
     ap.add_argument("--markdown", help="also write the table to this file")
+    ap.add_argument("--jsonl", help="append each mutation's result to this JSON-lines file as it finishes")
+    ap.add_argument("--table-from", help="only print the table of a --jsonl file (the last row of each mutation)")
     args = ap.parse_args(argv)
     mutations = list(MUTATIONS)
     names = [m.name for m in mutations]
@@ -436,6 +442,19 @@ def main(argv=None) -> int:
         if unknown:
             raise SystemExit(f"unknown mutation(s) {unknown}; --list shows them")
         mutations = [m for m in mutations if m.name in wanted]
+    if args.table_from:
+        last = {}
+        for line in Path(args.table_from).read_text().splitlines():
+            if line.strip():
+                row = json.loads(line)
+                last[row["name"]] = row
+        rows = [last[n] for n in names if n in last and (not args.only or n in wanted)]
+        print(table(rows))
+        if args.markdown:
+            Path(args.markdown).write_text(table(rows) + "\n")
+        weak = [r["name"] for r in rows if len(r["functions"]) < args.min_caught]
+        print(f"\n{len(rows)} mutations; below {args.min_caught}: {weak or 'none'}")
+        return 1 if weak else 0
     if args.list:
         for m in mutations:
             print(f"{m.name:36s} {m.file:30s} {m.description}\n{'':36s} tests: {' '.join(sorted(set(m.tests)))}")
