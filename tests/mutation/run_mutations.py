@@ -90,6 +90,17 @@ MUTATIONS: tuple[Mutation, ...] = (
       "    gx = gravity[0]\n    gy = gravity[1]\n    nograv",
       "gravity as a downward base acceleration (instead of the fictitious upward one) in the generic assembly",
       MODEL),
+    M("stiffness-loop-off-by-one", "model/_kernels.py",
+      "            for c in range(n, N):\n                s += stiff[o + j, c] * x[c]",
+      "            for c in range(n + 1, N):\n                s += stiff[o + j, c] * x[c]",
+      "elastic force K q in the generic assembly: the loop over modal coordinates starts one late (first mode's"
+      " stiffness column dropped)",
+      MODEL + ("tests/test_fe_validation.py",)),
+    M("stiffness-wrong-link-rigidity", "model/arm.py",
+      'stiff[o:o + m, o:o + m] = link.rigidity * g["int_dd_dd"]',
+      'stiff[o:o + m, o:o + m] = self.links[-1].rigidity * g["int_dd_dd"]',
+      "modal stiffness EI int phi'' phi'' of every link built with the last link's rigidity EI",
+      MODES + ("tests/test_cases.py",)),
     M("reference-rotor-row", "model/_reference.py",
       "rotor[i] += arm.gear_ratio[i]",
       "rotor[i] += arm.gear_ratio[i] - 1.0",
@@ -140,6 +151,11 @@ MUTATIONS: tuple[Mutation, ...] = (
       "    if flags[0] == 1:\n        if not quasi_static_deflection_k",
       "    if flags[0] == 2:\n        if not quasi_static_deflection_k",
       "the compiled fast law never applies the boundary-layer correction",
+      ("tests/test_timescale.py",) + LOOP + LINEAR),
+    M("blc-sign-flipped", "control/_kernels.py",
+      "(q_m[j] - qs[j])",
+      "(q_m[j] + qs[j])",
+      "fast LQR regulates q + q_s instead of q - q_s: the boundary-layer correction of Eq. (15) with the wrong sign",
       ("tests/test_timescale.py",) + LOOP + LINEAR),
     # ------------------------------------------------------------------ control parts
     M("lqr-gain-sign", "control/composite.py",
@@ -197,6 +213,11 @@ MUTATIONS: tuple[Mutation, ...] = (
       "xs[r] = x[r] + h2 * (xd[r] + h2 * a1[r])",
       "xs[r] = x[r] + h2 * xd[r]",
       "RK4: the third stage's position without the h/2 a1 velocity correction",
+      LOOP),
+    M("rk4-weights-permuted", "simulation/_kernels.py",
+      "xd[r] += h6 * (a1[r] + 2.0 * a2[r] + 2.0 * a3[r] + a4[r])",
+      "xd[r] += h6 * (a1[r] + 2.0 * a2[r] + a3[r] + 2.0 * a4[r])",
+      "RK4 velocity update with the stage weights 1-2-1-2 instead of 1-2-2-1 (still consistent: first order only)",
       LOOP),
     M("control-every-phase", "simulation/_loopgen.py",
       "        if k % control_every == 0:\n            measure_k",
@@ -361,18 +382,27 @@ def run(mutations, args) -> list[dict]:
     rows = []
     with tempfile.TemporaryDirectory(prefix="flexarm-mutation-") as tmp:
         tmp = Path(tmp)
-        template = tmp / "template"
-        copy_tree(template)
-        print(f"warming numba's cache of the unmutated copy {template} ...", flush=True)
-        t0 = time.perf_counter()
-        env = dict(os.environ, PYTHONPATH=str(template / "src"), MPLBACKEND="Agg")
-        env.pop("NUMBA_CACHE_DIR", None)
-        warm = subprocess.run([sys.executable, "-c", "from flexarm.simulation.compilation import compile_simulator; "
-                               "compile_simulator(workers=2, progress=False)"], cwd=template, env=env,
-                              capture_output=True, text=True)
-        if warm.returncode:
-            raise SystemExit(f"the unmutated copy does not compile:\n{warm.stderr[-3000:]}")
-        print(f"  {time.perf_counter() - t0:.0f} s", flush=True)
+        if args.template:
+            # a copy warmed by an earlier run (--template): its sources must be today's
+            template = Path(args.template)
+            for f in (ROOT / "src").rglob("*.py"):
+                g = template / f.relative_to(ROOT)
+                if not g.is_file() or g.read_bytes() != f.read_bytes():
+                    raise SystemExit(f"--template {template} is stale: {f.relative_to(ROOT)} differs")
+            print(f"unmutated copy with a warm numba cache: {template}", flush=True)
+        else:
+            template = tmp / "template"
+            copy_tree(template)
+            print(f"warming numba's cache of the unmutated copy {template} ...", flush=True)
+            t0 = time.perf_counter()
+            env = dict(os.environ, PYTHONPATH=str(template / "src"), MPLBACKEND="Agg")
+            env.pop("NUMBA_CACHE_DIR", None)
+            warm = subprocess.run([sys.executable, "-c", "from flexarm.simulation.compilation import "
+                                   "compile_simulator; compile_simulator(workers=2, progress=False)"],
+                                  cwd=template, env=env, capture_output=True, text=True)
+            if warm.returncode:
+                raise SystemExit(f"the unmutated copy does not compile:\n{warm.stderr[-3000:]}")
+            print(f"  {time.perf_counter() - t0:.0f} s", flush=True)
         baselines = {}
         for i, mut in enumerate(mutations, 1):
             tests = sorted(set(mut.tests))
@@ -385,6 +415,9 @@ def run(mutations, args) -> list[dict]:
                 shutil.rmtree(base, ignore_errors=True)
             tree = tmp / f"m{i:02d}"
             copy_tree(tree, template, keep_cache=not args.cold)
+            # today's tests (a test added since the template was made must count)
+            shutil.copytree(ROOT / "tests", tree / "tests", ignore=_ignore, copy_function=shutil.copy2,
+                            dirs_exist_ok=True)
             apply(mut, tree)
             cold = args.cold or clear_numba_cache(tree, mut)
             code, wall, out = run_pytest(tree, tests, tree / "junit.xml", args.timeout)
@@ -429,6 +462,7 @@ def main(argv=None) -> int:
     ap.add_argument("--timeout", type=float, default=3600.0, help="seconds per pytest run (default 3600)")
     ap.add_argument("--min-caught", type=int, default=2, help="test functions that must catch each mutation")
     ap.add_argument("--markdown", help="also write the table to this file")
+    ap.add_argument("--template", help="an unmutated copy whose numba cache is warm (e.g. from a run with --keep)")
     ap.add_argument("--jsonl", help="append each mutation's result to this JSON-lines file as it finishes")
     ap.add_argument("--table-from", help="only print the table of a --jsonl file (the last row of each mutation)")
     args = ap.parse_args(argv)
