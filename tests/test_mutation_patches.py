@@ -51,7 +51,8 @@ def test_patch_applies_exactly_once(mut, tmp_path):
     dest.write_text(text)
     RUN.apply(mut, tmp_path)
     mutated = dest.read_text()
-    assert mutated != text and mutated.replace(mut.new, mut.old, 1) == text
+    head, tail = text.split(mut.old)
+    assert mutated == head + mut.new + tail
     for t in mut.tests:
         assert (ROOT / t).is_file(), f"{mut.name}: test file {t} not found"
 
