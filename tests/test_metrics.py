@@ -50,6 +50,38 @@ def test_overshoot_direction_of_motion_and_vector_output():
     np.testing.assert_allclose(os_, [expected, expected], rtol=1e-5)
 
 
+@pytest.mark.parametrize("zeta", [0.3, 0.6])
+def test_overshoot_of_a_downward_step_from_the_closed_form(zeta):
+    # a step from 0.8 down to -0.4: the response passes the target *below* it by the closed-form
+    # fraction exp(-zeta pi / sqrt(1 - zeta^2)) of the 1.2 rad amplitude; excursions above the target
+    # (there are none after the start) must not count, and the mirrored upward step gives the same value
+    wn = 2.5
+    t = np.linspace(0.0, 12.0, 24_001)
+    y = second_order_step(t, zeta, wn)
+    theta = 0.8 - 1.2 * y
+    expected = 100.0 * math.exp(-zeta * math.pi / math.sqrt(1.0 - zeta**2))
+    assert M.overshoot(t, theta, 0.8, -0.4) == pytest.approx(expected, rel=1e-5)
+    assert M.overshoot(t, -theta, -0.8, 0.4) == pytest.approx(expected, rel=1e-5)
+    # a downward move that approaches monotonically from above has no overshoot, however far it started
+    assert M.overshoot(t, -0.4 + 1.2 * np.exp(-t), 0.8, -0.4) == 0.0
+
+
+def test_joint_metrics_of_a_return_move():
+    # joint_metrics on a move back towards zero (negative amplitude): the same overshoot as the step up
+    t = np.linspace(0.0, 20.0, 8001)
+    y = second_order_step(t, 0.5, 2.0)
+    initial = np.array([math.pi / 3, 0.2])
+    final = np.array([0.0, -0.3])
+    theta = initial[None, :] + y[:, None] * (final - initial)[None, :]
+    w = np.zeros((t.size, 2))
+    tau = np.ones((t.size, 2))
+    rows = M.joint_metrics(t, theta, np.tile(final, (t.size, 1)), initial, final, (1.0, 1.0), w, tau)
+    expected_os = 100.0 * math.exp(-0.5 * math.pi / math.sqrt(0.75))
+    for r in rows:
+        assert r["overshoot"] == pytest.approx(expected_os, rel=1e-4)
+        assert r["settling_time"] == pytest.approx(exact_settling_time(0.5, 2.0, 0.02), abs=1e-3)
+
+
 def test_overshoot_zero_without_passing_target_and_nan_for_zero_amplitude():
     t = np.linspace(0.0, 5.0, 501)
     theta = 1.0 - np.exp(-t)  # monotone approach, undershoots a lot at start
