@@ -108,7 +108,7 @@ MUTATIONS: tuple[Mutation, ...] = (
       "rotor[i] += arm.gear_ratio[i]",
       "rotor[i] += arm.gear_ratio[i] - 1.0",
       "the NumPy reference's rotor row r_i = b_(i-1) + N e_i off by one e_i",
-      MODEL + ("tests/test_simulation.py",)),
+      MODEL_K),
     M("modes-shear-condition-sign", "model/modes.py",
       "r4 = np.array([1.0 + mx, ex * (-1.0 + mx), s + mx * c, -c + mx * s]) / (1.0 + mx)",
       "r4 = np.array([1.0 + mx, ex * (-1.0 + mx), s - mx * c, -c + mx * s]) / (1.0 + mx)",
@@ -118,12 +118,12 @@ MUTATIONS: tuple[Mutation, ...] = (
       '"int_s_phi": phi @ (w * s),',
       '"int_s_phi": phi @ w,',
       "modal integral of s phi computed as that of phi (dropped factor s)",
-      MODES + ("tests/test_dynamics_kernels.py",)),
+      ("tests/test_modes.py", "tests/test_arm.py")),
     M("carried-drops-rod-inertia", "model/arm.py",
       "                    inertia += lk.density * ((dist + lk.length) ** 3 - dist**3) / 3.0\n",
       "",
       "'carried' boundary: the outboard links' rod inertia about the tip left out (issue 16's planted bug)",
-      MODES + ("tests/test_cases.py",)),
+      MODES),
     M("carried-rotor-reflected", "model/arm.py",
       "inertia += self.hub_inertia[k] + self.rotor_inertia[k] + lk.tip_inertia",
       "inertia += self.hub_inertia[k] + self.rotor_inertia[k] * self.gear_ratio[k] ** 2 + lk.tip_inertia",
@@ -133,18 +133,18 @@ MUTATIONS: tuple[Mutation, ...] = (
       "damping[o:o + m] = 2.0 * self.damping_ratio * modes.frequencies",
       "damping[o:o + m] = self.damping_ratio * modes.frequencies",
       "modal damping zeta omega m instead of 2 zeta omega m",
-      MODEL + ("tests/test_cases.py", "tests/test_linear_analysis.py")),
+      ("tests/test_arm.py", "tests/test_dynamics_kernels.py", "tests/test_timescale.py")),
     # ------------------------------------------------------------------ time scales
     M("mu-from-locked-frequencies", "model/timescale.py",
       'return float(arm.natural_frequencies(theta, joints="free")[0])',
       'return float(arm.natural_frequencies(theta, joints="locked")[0])',
       "mu (Eq. 2) from the locked-joint instead of the free-joint frequencies",
-      ("tests/test_timescale.py", "tests/test_cli.py", "tests/test_cases.py")),
+      ("tests/test_timescale.py", "tests/test_cases.py")),
     M("fast-subsystem-drops-Nqq", "model/timescale.py",
       "A[nq:, :nq] = -blocks.N_qq @ Kt",
       "A[nq:, :nq] = -Kt",
       "fast subsystem A_f with K~ instead of N_qq K~",
-      ("tests/test_timescale.py",) + LINEAR + ("tests/test_cases.py",)),
+      ("tests/test_timescale.py",) + LINEAR),
     M("slow-manifold-drops-Hq", "model/_kernels.py",
       "        s = H[n + j]\n",
       "        s = 0.0\n",
@@ -154,7 +154,7 @@ MUTATIONS: tuple[Mutation, ...] = (
       "    if flags[0] == 1:\n        if not quasi_static_deflection_k",
       "    if flags[0] == 2:\n        if not quasi_static_deflection_k",
       "the compiled fast law never applies the boundary-layer correction",
-      ("tests/test_timescale.py",) + LOOP + LINEAR),
+      ("tests/test_timescale.py",) + LINEAR),
     M("blc-sign-flipped", "control/_kernels.py",
       "(q_m[j] - qs[j])",
       "(q_m[j] + qs[j])",
@@ -165,7 +165,7 @@ MUTATIONS: tuple[Mutation, ...] = (
       "return np.linalg.solve(R, B.T @ P)",
       "return -np.linalg.solve(R, B.T @ P)",
       "the paper's printed K = -R^-1 B^T P taken literally with tau_f = -K x_f",
-      LINEAR + ("tests/test_cases.py", "tests/test_controllers.py")),
+      ("tests/test_controllers.py",) + LINEAR),
     M("td-fhan-linear-zone-sign", "control/_kernels.py",
       "    return -r * a / d\n",
       "    return r * a / d\n",
@@ -180,7 +180,7 @@ MUTATIONS: tuple[Mutation, ...] = (
       "math.comb(n, k) * w0**k",
       "n * w0**k",
       "ESO gains n w0^k instead of the binomial coefficients of (s + w0)^n",
-      CONTROL + LINEAR),
+      ("tests/test_control_eso.py", "tests/test_control_kernels.py")),
     M("eso-zoh-innovation-from-prior", "control/_kernels.py",
       "innov = y - work[0]",
       "innov = y - xhat[0]",
@@ -195,7 +195,7 @@ MUTATIONS: tuple[Mutation, ...] = (
       "kp = kp * np.array(controller.delta_p) ** (np.array(controller.alpha_p) - 1.0)",
       "kp = kp * np.array(controller.delta_p) ** (1.0 - np.array(controller.alpha_p))",
       "linearised NPD law: fal'(0) = delta^(1-alpha) instead of delta^(alpha-1)",
-      LINEAR + ("tests/test_cases.py",)),
+      LINEAR),
     M("decoupling-diagonal-only", "control/_kernels.py",
       "            s += M[i, j] * v[j]\n",
       "            s += M[i, j] * v[j] * (1.0 if i == j else 0.0)\n",
@@ -205,12 +205,12 @@ MUTATIONS: tuple[Mutation, ...] = (
       "return p1 * p2, p1 + p2",
       "return p1 * p2, p1 * p2",
       "PD gains from poles: kd = p1 p2 instead of p1 + p2 (Eq. 14)",
-      CONTROL + LINEAR + ("tests/test_controllers.py",)),
+      ("tests/test_control_feedback.py", "tests/test_controllers.py")),
     M("pd-baseline-gain-not-scaled", "control/composite.py",
       "tuple(np.array(kp) * Mdiag)",
       "tuple(np.array(kp))",
       "PD baseline's torque gain K_P not scaled by the joint inertia",
-      LINEAR + ("tests/test_cases.py", "tests/test_controllers.py")),
+      ("tests/test_controllers.py",) + LINEAR),
     # ------------------------------------------------------------------ simulation loop, sensors, actuators
     M("rk4-stage-3-drops-a-term", "simulation/_kernels.py",
       "xs[r] = x[r] + h2 * (xd[r] + h2 * a1[r])",
@@ -284,7 +284,7 @@ MUTATIONS: tuple[Mutation, ...] = (
       "A[N:, N:] = -Minv @ arm.damping_matrix()",
       "A[N:, N:] = 0.0 * Minv",
       "plant linearisation without the modal damping",
-      LINEAR + ("tests/test_cases.py",)),
+      LINEAR),
 )
 
 
@@ -375,6 +375,16 @@ def failures(junit: Path) -> list[str]:
     return out
 
 
+def durations(junit: Path) -> dict:
+    """Seconds spent in each test file of a JUnit XML report."""
+    out = {}
+    if junit.is_file():
+        for case in ET.parse(junit).getroot().iter("testcase"):
+            key = case.get("classname", "?").replace(".", "/") + ".py"
+            out[key] = out.get(key, 0.0) + float(case.get("time") or 0.0)
+    return out
+
+
 def function_of(nodeid: str) -> str:
     """``tests/test_x.py::test_f[param]`` -> ``test_x.py::test_f``."""
     path, _, name = nodeid.partition("::")
@@ -428,8 +438,10 @@ def run(mutations, args) -> list[dict]:
             if args.baseline:
                 failed = [f for f in failed if f not in baselines[tuple(tests)]]
             funcs = sorted(set(map(function_of, failed)))
+            file_s = durations(tree / "junit.xml")
             row = {"name": mut.name, "file": mut.file, "description": mut.description, "tests": tests,
-                   "failed": failed, "functions": funcs, "wall_s": wall, "cold": cold, "exit": code}
+                   "failed": failed, "functions": funcs, "wall_s": wall, "cold": cold, "exit": code,
+                   "file_s": file_s}
             if code not in (0, 1):  # 2: interrupted/collection error, 3+: internal error, -1: timeout
                 row["note"] = out.strip().splitlines()[-1] if out.strip() else f"pytest exit {code}"
             rows.append(row)
