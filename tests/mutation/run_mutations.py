@@ -456,13 +456,14 @@ def run(mutations, args) -> list[dict]:
     return rows
 
 
-def table(rows, limit=6) -> str:
-    lines = ["| # | mutation | file | caught by (test functions) | count |", "|---|---|---|---|---|"]
+def table(rows, limit=4) -> str:
+    lines = ["| # | bug | file | caught by (test functions) | count |", "|---|---|---|---|---|"]
     for i, r in enumerate(rows, 1):
         shown = ", ".join(f"`{f}`" for f in r["functions"][:limit])
         if len(r["functions"]) > limit:
             shown += f", ... (+{len(r['functions']) - limit})"
-        lines.append(f"| {i} | {r['name']} | {r['file']} | {shown or '**none**'} | {len(r['functions'])} |")
+        bug = f"`{r['name']}`: {r['description']}".replace("|", "/")
+        lines.append(f"| {i} | {bug} | {r['file']} | {shown or '**none**'} | {len(r['functions'])} |")
     return "\n".join(lines)
 
 
