@@ -9,12 +9,18 @@ cache from cold).  Run from the repository root::
     python tests/mutation/run_mutations.py --only rk4-stage-3-drops-a-term,fal-linear-zone-inverted
     python tests/mutation/run_mutations.py --baseline        # also run each test set on the unmutated copy
     python tests/mutation/run_mutations.py --markdown table.md
+    python tests/mutation/run_mutations.py --jsonl mut.jsonl   # one JSON row per mutation as it finishes
+    python tests/mutation/run_mutations.py --table-from mut.jsonl --markdown table.md   # table of such rows
+    python tests/mutation/run_mutations.py --keep ...; --template DIR   # reuse a kept, warm unmutated copy
 
 Each mutation is ``(name, file, exact source snippet, replacement, description, test files)``.  For each one a
 fresh copy of the tree is made in a temporary directory (sources, tests, docs, examples; no ``.git``), the
 snippet is replaced (it must occur exactly once: otherwise the run stops with ``snippet not found: <name>`` or
 ``snippet not unique: <name>``, so a moved line is noticed, never silently skipped), and ``pytest`` runs the
-mapped test files with ``PYTHONPATH`` on the copy's ``src``.  numba's cache of the copy starts cold when the
+mapped test files with ``PYTHONPATH`` on the copy's ``src`` (the copy's ``tests`` are today's, so a test added
+after a ``--template`` copy was made counts).  The mapped files are the ones that exercise the mutated code, and
+no more: a mutated compiled kernel makes every closed-loop test recompile its loop, minutes on a shared machine,
+so the closed-loop files are mapped only where the bug lives in the loop.  numba's cache of the copy starts cold when the
 mutated file holds compiled code (numba does not notice a changed callee), and otherwise from a copy of the
 unmutated tree's cache, warmed once at the start (pure-Python mutations do not change any compiled code).  The
 session's ahead-of-time compilation of the simulator is switched off (``FLEXARM_TEST_PRECOMPILE=0``) so a
