@@ -11,7 +11,7 @@ cache from cold).  Run from the repository root::
     python tests/mutation/run_mutations.py --markdown table.md
     python tests/mutation/run_mutations.py --jsonl mut.jsonl   # one JSON row per mutation as it finishes
     python tests/mutation/run_mutations.py --table-from mut.jsonl --markdown table.md   # table of such rows
-    python tests/mutation/run_mutations.py --keep ...; --template DIR   # reuse a kept, warm unmutated copy
+    python tests/mutation/run_mutations.py --keep ...   # then --template DIR/template reuses its warm copy
 
 Each mutation is ``(name, file, exact source snippet, replacement, description, test files)``.  For each one a
 fresh copy of the tree is made in a temporary directory (sources, tests, docs, examples; no ``.git``), the
@@ -35,6 +35,7 @@ least ``--min-caught`` (default 2) test functions, 1 otherwise, 2 on a missing s
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import re
@@ -399,8 +400,13 @@ def function_of(nodeid: str) -> str:
 
 def run(mutations, args) -> list[dict]:
     rows = []
-    with tempfile.TemporaryDirectory(prefix="flexarm-mutation-") as tmp:
+    # --keep: the directory stays (its template/ is a warm unmutated copy for --template)
+    scratch = (contextlib.nullcontext(tempfile.mkdtemp(prefix="flexarm-mutation-")) if args.keep
+               else tempfile.TemporaryDirectory(prefix="flexarm-mutation-"))
+    with scratch as tmp:
         tmp = Path(tmp)
+        if args.keep:
+            print(f"copies kept in {tmp}", flush=True)
         if args.template:
             # a copy warmed by an earlier run (--template): its sources must be today's
             template = Path(args.template)
