@@ -358,21 +358,27 @@ def clear_numba_cache(tree: Path, mutation: Mutation) -> bool:
 def run_pytest(tree: Path, tests, junit: Path, timeout: float, extra=()) -> tuple[int, float, str]:
     env = dict(os.environ, PYTHONPATH=str(tree / "src"), MPLBACKEND="Agg", FLEXARM_TEST_PRECOMPILE="0")
     env.pop("NUMBA_CACHE_DIR", None)
-    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-o", "addopts=", f"--junitxml={junit}",
+    cmd = [sys.executable, "-m", "pytest", "-v", "-p", "no:cacheprovider", "-o", "addopts=", f"--junitxml={junit}",
            *[f"--deselect={d}" for d in DESELECT], *extra, *tests]
     t0 = time.perf_counter()
     try:
         proc = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True, timeout=timeout)
         code, out = proc.returncode, proc.stdout[-3000:] + proc.stderr[-3000:]
     except subprocess.TimeoutExpired as exc:
-        code, out = -1, f"timeout after {timeout:.0f} s\n{(exc.stdout or '')[-2000:]}"
+        # no JUnit XML: the verbose lines printed so far name the tests that failed before the timeout
+        text = exc.stdout.decode(errors="replace") if isinstance(exc.stdout, bytes) else (exc.stdout or "")
+        partial = sorted(set(re.findall(r"^(tests/\S+::\S+) (?:FAILED|ERROR)", text, re.M)))
+        junit.parent.mkdir(parents=True, exist_ok=True)
+        junit.with_suffix(".partial").write_text("\n".join(partial))
+        code, out = -1, f"timeout after {timeout:.0f} s ({len(partial)} failures before it)"
     return code, time.perf_counter() - t0, out
 
 
 def failures(junit: Path) -> list[str]:
     """Node ids (``file::function[param]``) of the failed or erroring test cases of a JUnit XML report."""
     if not junit.is_file():
-        return []
+        partial = junit.with_suffix(".partial")
+        return partial.read_text().split() if partial.is_file() else []
     out = []
     for case in ET.parse(junit).getroot().iter("testcase"):
         if case.find("failure") is not None or case.find("error") is not None:
