@@ -9,12 +9,18 @@ cache from cold).  Run from the repository root::
     python tests/mutation/run_mutations.py --only rk4-stage-3-drops-a-term,fal-linear-zone-inverted
     python tests/mutation/run_mutations.py --baseline        # also run each test set on the unmutated copy
     python tests/mutation/run_mutations.py --markdown table.md
+    python tests/mutation/run_mutations.py --jsonl mut.jsonl   # one JSON row per mutation as it finishes
+    python tests/mutation/run_mutations.py --table-from mut.jsonl --markdown table.md   # table of such rows
+    python tests/mutation/run_mutations.py --keep ...   # then --template DIR/template reuses its warm copy
 
 Each mutation is ``(name, file, exact source snippet, replacement, description, test files)``.  For each one a
 fresh copy of the tree is made in a temporary directory (sources, tests, docs, examples; no ``.git``), the
 snippet is replaced (it must occur exactly once: otherwise the run stops with ``snippet not found: <name>`` or
 ``snippet not unique: <name>``, so a moved line is noticed, never silently skipped), and ``pytest`` runs the
-mapped test files with ``PYTHONPATH`` on the copy's ``src``.  numba's cache of the copy starts cold when the
+mapped test files with ``PYTHONPATH`` on the copy's ``src`` (the copy's ``tests`` are today's, so a test added
+after a ``--template`` copy was made counts).  The mapped files are the ones that exercise the mutated code, and
+no more: a mutated compiled kernel makes every closed-loop test recompile its loop, minutes on a shared machine,
+so the closed-loop files are mapped only where the bug lives in the loop.  numba's cache of the copy starts cold when the
 mutated file holds compiled code (numba does not notice a changed callee), and otherwise from a copy of the
 unmutated tree's cache, warmed once at the start (pure-Python mutations do not change any compiled code).  The
 session's ahead-of-time compilation of the simulator is switched off (``FLEXARM_TEST_PRECOMPILE=0``) so a
@@ -29,6 +35,8 @@ least ``--min-caught`` (default 2) test functions, 1 otherwise, 2 on a missing s
 from __future__ import annotations
 
 import argparse
+import contextlib
+import json
 import os
 import re
 import shutil
@@ -59,6 +67,9 @@ class Mutation:
 
 # groups of test files (a mutation lists the groups and files it is run against)
 MODEL = ("tests/test_arm.py", "tests/test_dynamics_kernels.py", "tests/test_timescale.py")
+# the compiled dynamics against the NumPy reference and physics, no closed loop (a cold numba cache compiles
+# the loops of every composition a closed-loop test uses: minutes each on a shared machine)
+MODEL_K = ("tests/test_arm.py", "tests/test_dynamics_kernels.py")
 MODES = ("tests/test_modes.py", "tests/test_arm.py", "tests/test_fe_validation.py")
 CONTROL = ("tests/test_control_td.py", "tests/test_control_eso.py", "tests/test_control_feedback.py",
            "tests/test_control_kernels.py")
@@ -70,30 +81,41 @@ M = Mutation
 MUTATIONS: tuple[Mutation, ...] = (
     # ------------------------------------------------------------------ model: kernels, reference, modes, rotors, boundaries
     M("coriolis-sign-generic", "model/_kernels.py",
-      "bx = c0i * gxi - dal2 * c1i - 2.0 * dal * vdq",
-      "bx = c0i * gxi - dal2 * c1i + 2.0 * dal * vdq",
+      "bx = c0i * gxi - dal2 * c1e - 2.0 * dal * vdq",
+      "bx = c0i * gxi - dal2 * c1e + 2.0 * dal * vdq",
       "Coriolis term 2 dalpha (v . dq) with the wrong sign in the generic assembly (mode counts other than 2x2, 3x3)",
-      MODEL),
+      MODEL_K),
     M("centrifugal-dropped-specialised", "model/_kernels.py",
       'by = let(f"by{i}", _sum(_mul(c0i, gyi), ("-", _mul(dal2, vq))))',
       'by = let(f"by{i}", _mul(c0i, gyi))',
       "centrifugal term dalpha^2 (v . q) dropped from the generated straight-line code (2x2 and 3x3 modes)",
-      MODEL + ("tests/test_linear_analysis.py",)),
+      MODEL_K),
     M("rotor-coupling-wrong", "model/_kernels.py",
       "grot = jrot[i] * (gear[i] - 1.0)  # rotor",
       "grot = jrot[i] * gear[i]  # rotor",
       "rotor-carrier coupling J_m (N - 1) written J_m N in the generic assembly",
-      MODEL + ("tests/test_fe_validation.py",)),
+      MODEL_K + ("tests/test_fe_validation.py",)),
     M("gravity-sign", "model/_kernels.py",
       "    gx = -gravity[0]\n    gy = -gravity[1]\n    nograv",
       "    gx = gravity[0]\n    gy = gravity[1]\n    nograv",
       "gravity as a downward base acceleration (instead of the fictitious upward one) in the generic assembly",
-      MODEL),
+      MODEL_K),
+    M("stiffness-loop-off-by-one", "model/_kernels.py",
+      "            for c in range(n, N):\n                s += stiff[o + j, c] * x[c]",
+      "            for c in range(n + 1, N):\n                s += stiff[o + j, c] * x[c]",
+      "elastic force K q in the generic assembly: the loop over modal coordinates starts one late (first mode's"
+      " stiffness column dropped)",
+      MODEL_K),
+    M("stiffness-wrong-link-rigidity", "model/arm.py",
+      'stiff[o:o + m, o:o + m] = link.rigidity * g["int_dd_dd"]',
+      'stiff[o:o + m, o:o + m] = self.links[-1].rigidity * g["int_dd_dd"]',
+      "modal stiffness EI int phi'' phi'' of every link built with the last link's rigidity EI",
+      MODES + ("tests/test_cases.py",)),
     M("reference-rotor-row", "model/_reference.py",
       "rotor[i] += arm.gear_ratio[i]",
       "rotor[i] += arm.gear_ratio[i] - 1.0",
       "the NumPy reference's rotor row r_i = b_(i-1) + N e_i off by one e_i",
-      MODEL + ("tests/test_simulation.py",)),
+      MODEL_K),
     M("modes-shear-condition-sign", "model/modes.py",
       "r4 = np.array([1.0 + mx, ex * (-1.0 + mx), s + mx * c, -c + mx * s]) / (1.0 + mx)",
       "r4 = np.array([1.0 + mx, ex * (-1.0 + mx), s - mx * c, -c + mx * s]) / (1.0 + mx)",
@@ -103,12 +125,12 @@ MUTATIONS: tuple[Mutation, ...] = (
       '"int_s_phi": phi @ (w * s),',
       '"int_s_phi": phi @ w,',
       "modal integral of s phi computed as that of phi (dropped factor s)",
-      MODES + ("tests/test_dynamics_kernels.py",)),
+      ("tests/test_modes.py", "tests/test_arm.py")),
     M("carried-drops-rod-inertia", "model/arm.py",
       "                    inertia += lk.density * ((dist + lk.length) ** 3 - dist**3) / 3.0\n",
       "",
       "'carried' boundary: the outboard links' rod inertia about the tip left out (issue 16's planted bug)",
-      MODES + ("tests/test_cases.py",)),
+      MODES),
     M("carried-rotor-reflected", "model/arm.py",
       "inertia += self.hub_inertia[k] + self.rotor_inertia[k] + lk.tip_inertia",
       "inertia += self.hub_inertia[k] + self.rotor_inertia[k] * self.gear_ratio[k] ** 2 + lk.tip_inertia",
@@ -118,115 +140,125 @@ MUTATIONS: tuple[Mutation, ...] = (
       "damping[o:o + m] = 2.0 * self.damping_ratio * modes.frequencies",
       "damping[o:o + m] = self.damping_ratio * modes.frequencies",
       "modal damping zeta omega m instead of 2 zeta omega m",
-      MODEL + ("tests/test_cases.py", "tests/test_linear_analysis.py")),
+      ("tests/test_arm.py", "tests/test_dynamics_kernels.py", "tests/test_timescale.py")),
     # ------------------------------------------------------------------ time scales
     M("mu-from-locked-frequencies", "model/timescale.py",
       'return float(arm.natural_frequencies(theta, joints="free")[0])',
       'return float(arm.natural_frequencies(theta, joints="locked")[0])',
       "mu (Eq. 2) from the locked-joint instead of the free-joint frequencies",
-      ("tests/test_timescale.py", "tests/test_cli.py", "tests/test_cases.py")),
+      ("tests/test_timescale.py", "tests/test_cases.py")),
     M("fast-subsystem-drops-Nqq", "model/timescale.py",
       "A[nq:, :nq] = -blocks.N_qq @ Kt",
       "A[nq:, :nq] = -Kt",
       "fast subsystem A_f with K~ instead of N_qq K~",
-      ("tests/test_timescale.py",) + LINEAR + ("tests/test_cases.py",)),
+      ("tests/test_timescale.py",) + LINEAR),
     M("slow-manifold-drops-Hq", "model/_kernels.py",
       "        s = H[n + j]\n",
       "        s = 0.0\n",
       "slow manifold (Eq. 7) without H_q,s (gravity, centrifugal) in the kernel shared by timescale and the fast law",
-      ("tests/test_timescale.py",) + LINEAR + LOOP),
+      ("tests/test_timescale.py", "tests/test_control_kernels.py")),
     M("blc-never-applied", "control/_kernels.py",
       "    if flags[0] == 1:\n        if not quasi_static_deflection_k",
       "    if flags[0] == 2:\n        if not quasi_static_deflection_k",
       "the compiled fast law never applies the boundary-layer correction",
-      ("tests/test_timescale.py",) + LOOP + LINEAR),
+      ("tests/test_timescale.py",) + LINEAR),
+    M("blc-sign-flipped", "control/_kernels.py",
+      "(q_m[j] - qs[j])",
+      "(q_m[j] + qs[j])",
+      "fast LQR regulates q + q_s instead of q - q_s: the boundary-layer correction of Eq. (15) with the wrong sign",
+      ("tests/test_timescale.py", "tests/test_linear_analysis.py")),
     # ------------------------------------------------------------------ control parts
     M("lqr-gain-sign", "control/composite.py",
       "return np.linalg.solve(R, B.T @ P)",
       "return -np.linalg.solve(R, B.T @ P)",
       "the paper's printed K = -R^-1 B^T P taken literally with tau_f = -K x_f",
-      LINEAR + ("tests/test_cases.py", "tests/test_controllers.py")),
+      ("tests/test_controllers.py",) + LINEAR),
     M("td-fhan-linear-zone-sign", "control/_kernels.py",
       "    return -r * a / d\n",
       "    return r * a / d\n",
       "fhan's linear zone with the wrong sign (compiled TD)",
-      CONTROL + LOOP),
+      ("tests/test_control_td.py", "tests/test_control_kernels.py")),
     M("td-step-uses-new-x1", "control/_kernels.py",
       "state[1] = x2 + h * fhan_k(x1 - u, x2, r, h0)",
       "state[1] = x2 + h * fhan_k(state[0] - u, x2, r, h0)",
       "TD step: x2 updated from the new x1(k+1) instead of the old x1(k)",
-      CONTROL + LOOP),
+      ("tests/test_control_td.py", "tests/test_control_kernels.py")),
     M("eso-gains-not-binomial", "control/eso.py",
       "math.comb(n, k) * w0**k",
       "n * w0**k",
       "ESO gains n w0^k instead of the binomial coefficients of (s + w0)^n",
-      CONTROL + LINEAR),
+      ("tests/test_control_eso.py", "tests/test_control_kernels.py")),
     M("eso-zoh-innovation-from-prior", "control/_kernels.py",
       "innov = y - work[0]",
       "innov = y - xhat[0]",
       "ZOH current ESO corrects with y - xhat_1(k-1) instead of y - xbar_1 (the prediction)",
-      CONTROL + LOOP),
+      ("tests/test_control_eso.py", "tests/test_control_kernels.py")),
     M("fal-linear-zone-inverted", "control/_kernels.py",
       "return x / delta ** (1.0 - alpha)",
       "return x * delta ** (1.0 - alpha)",
       "fal's linear zone x delta^(1-alpha) instead of x / delta^(1-alpha) (compiled)",
-      CONTROL + LOOP),
+      ("tests/test_control_feedback.py", "tests/test_control_kernels.py")),
     M("npd-linear-slope-inverted", "analysis/linearization.py",
       "kp = kp * np.array(controller.delta_p) ** (np.array(controller.alpha_p) - 1.0)",
       "kp = kp * np.array(controller.delta_p) ** (1.0 - np.array(controller.alpha_p))",
       "linearised NPD law: fal'(0) = delta^(1-alpha) instead of delta^(alpha-1)",
-      LINEAR + ("tests/test_cases.py",)),
+      LINEAR),
     M("decoupling-diagonal-only", "control/_kernels.py",
       "            s += M[i, j] * v[j]\n",
       "            s += M[i, j] * v[j] * (1.0 if i == j else 0.0)\n",
       "decoupling tau_s = M_tt v with the off-diagonal inertia dropped (compiled)",
-      CONTROL + LOOP + LINEAR),
+      ("tests/test_control_kernels.py", "tests/test_linear_analysis.py")),
     M("pd-gains-kd-wrong", "control/feedback.py",
       "return p1 * p2, p1 + p2",
       "return p1 * p2, p1 * p2",
       "PD gains from poles: kd = p1 p2 instead of p1 + p2 (Eq. 14)",
-      CONTROL + LINEAR + ("tests/test_controllers.py",)),
+      ("tests/test_control_feedback.py", "tests/test_controllers.py")),
     M("pd-baseline-gain-not-scaled", "control/composite.py",
       "tuple(np.array(kp) * Mdiag)",
       "tuple(np.array(kp))",
       "PD baseline's torque gain K_P not scaled by the joint inertia",
-      LINEAR + ("tests/test_cases.py", "tests/test_controllers.py")),
+      ("tests/test_controllers.py",) + LINEAR),
     # ------------------------------------------------------------------ simulation loop, sensors, actuators
     M("rk4-stage-3-drops-a-term", "simulation/_kernels.py",
       "xs[r] = x[r] + h2 * (xd[r] + h2 * a1[r])",
       "xs[r] = x[r] + h2 * xd[r]",
       "RK4: the third stage's position without the h/2 a1 velocity correction",
-      LOOP),
+      ("tests/test_simulation.py",)),
+    M("rk4-weights-permuted", "simulation/_kernels.py",
+      "xd[r] += h6 * (a1[r] + 2.0 * a2[r] + 2.0 * a3[r] + a4[r])",
+      "xd[r] += h6 * (a1[r] + 2.0 * a2[r] + a3[r] + 2.0 * a4[r])",
+      "RK4 velocity update with the stage weights 1-2-1-2 instead of 1-2-2-1 (still consistent: first order only)",
+      ("tests/test_simulation.py",)),
     M("control-every-phase", "simulation/_loopgen.py",
       "        if k % control_every == 0:\n            measure_k",
       "        if (k + 1) % control_every == 0:\n            measure_k",
       "control instants off by one integration step when control_every > 1",
-      LOOP + HARDWARE),
+      ("tests/test_simulation.py",) + HARDWARE),
     M("zoh-torque-drops-fast-part", "simulation/_kernels.py",
       "            tau[i] = tau_s[i] + tau_f[i]\n",
       "            tau[i] = tau_s[i]\n",
       "without actuator limits the held torque is tau_s only (fast torque dropped)",
-      LOOP + HARDWARE + ("tests/test_timescale.py",)),
+      ("tests/test_simulation.py", "tests/test_actuation.py", "tests/test_timescale.py")),
     M("delay-off-by-one", "simulation/_kernels.py",
       "src = (k_ctrl - delay) % (delay + 1) if k_ctrl >= delay else 0",
       "src = (k_ctrl - delay + 1) % (delay + 1) if k_ctrl >= delay else 0",
       "measurement delay one control sample short",
-      LOOP + HARDWARE),
+      ("tests/test_simulation.py", "tests/test_sensing.py")),
     M("encoder-truncates", "simulation/_kernels.py",
       "th = quantum * np.floor(th / quantum + 0.5)",
       "th = quantum * np.floor(th / quantum)",
       "encoder quantisation truncates instead of rounding to the nearest count",
-      LOOP + HARDWARE),
+      ("tests/test_simulation.py", "tests/test_sensing.py")),
     M("rate-limit-wrong-side", "simulation/_kernels.py",
       "        a = prev + step_max\n",
       "        a = prev - step_max\n",
       "torque-rate limiter clamps a rising command to prev - step",
-      LOOP + HARDWARE),
+      ("tests/test_simulation.py", "tests/test_actuation.py")),
     M("eso-input-shortfall-sign", "simulation/_kernels.py",
       "dtau[i] += a - cmd",
       "dtau[i] += cmd - a",
       "limit-aware ESO input: the saturation shortfall with the wrong sign",
-      LOOP + HARDWARE),
+      ("tests/test_simulation.py", "tests/test_actuation.py")),
     # ------------------------------------------------------------------ metrics
     M("settling-band-edge-one-sided", "simulation/metrics.py",
       "edge = tol[j] if e0 > 0.0 else -tol[j]",
@@ -259,7 +291,7 @@ MUTATIONS: tuple[Mutation, ...] = (
       "A[N:, N:] = -Minv @ arm.damping_matrix()",
       "A[N:, N:] = 0.0 * Minv",
       "plant linearisation without the modal damping",
-      LINEAR + ("tests/test_cases.py",)),
+      LINEAR),
 )
 
 
@@ -326,27 +358,43 @@ def clear_numba_cache(tree: Path, mutation: Mutation) -> bool:
 def run_pytest(tree: Path, tests, junit: Path, timeout: float, extra=()) -> tuple[int, float, str]:
     env = dict(os.environ, PYTHONPATH=str(tree / "src"), MPLBACKEND="Agg", FLEXARM_TEST_PRECOMPILE="0")
     env.pop("NUMBA_CACHE_DIR", None)
-    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-o", "addopts=", f"--junitxml={junit}",
+    cmd = [sys.executable, "-m", "pytest", "-v", "-p", "no:cacheprovider", "-o", "addopts=", f"--junitxml={junit}",
            *[f"--deselect={d}" for d in DESELECT], *extra, *tests]
     t0 = time.perf_counter()
     try:
         proc = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True, timeout=timeout)
         code, out = proc.returncode, proc.stdout[-3000:] + proc.stderr[-3000:]
     except subprocess.TimeoutExpired as exc:
-        code, out = -1, f"timeout after {timeout:.0f} s\n{(exc.stdout or '')[-2000:]}"
+        # no JUnit XML: the verbose lines printed so far name the tests that failed before the timeout
+        text = exc.stdout.decode(errors="replace") if isinstance(exc.stdout, bytes) else (exc.stdout or "")
+        partial = sorted(set(re.findall(r"^(tests/\S+::\S+) (?:FAILED|ERROR)", text, re.M)))
+        junit.parent.mkdir(parents=True, exist_ok=True)
+        junit.with_suffix(".partial").write_text("\n".join(partial))
+        code, out = -1, f"timeout after {timeout:.0f} s ({len(partial)} failures before it)"
     return code, time.perf_counter() - t0, out
 
 
 def failures(junit: Path) -> list[str]:
     """Node ids (``file::function[param]``) of the failed or erroring test cases of a JUnit XML report."""
     if not junit.is_file():
-        return []
+        partial = junit.with_suffix(".partial")
+        return partial.read_text().split() if partial.is_file() else []
     out = []
     for case in ET.parse(junit).getroot().iter("testcase"):
         if case.find("failure") is not None or case.find("error") is not None:
             cls = case.get("classname", "")
             module = cls.replace(".", "/") + ".py" if cls else "?"
             out.append(f"{module}::{case.get('name')}")
+    return out
+
+
+def durations(junit: Path) -> dict:
+    """Seconds spent in each test file of a JUnit XML report."""
+    out = {}
+    if junit.is_file():
+        for case in ET.parse(junit).getroot().iter("testcase"):
+            key = case.get("classname", "?").replace(".", "/") + ".py"
+            out[key] = out.get(key, 0.0) + float(case.get("time") or 0.0)
     return out
 
 
@@ -358,20 +406,34 @@ def function_of(nodeid: str) -> str:
 
 def run(mutations, args) -> list[dict]:
     rows = []
-    with tempfile.TemporaryDirectory(prefix="flexarm-mutation-") as tmp:
+    # --keep: the directory stays (its template/ is a warm unmutated copy for --template)
+    scratch = (contextlib.nullcontext(tempfile.mkdtemp(prefix="flexarm-mutation-")) if args.keep
+               else tempfile.TemporaryDirectory(prefix="flexarm-mutation-"))
+    with scratch as tmp:
         tmp = Path(tmp)
-        template = tmp / "template"
-        copy_tree(template)
-        print(f"warming numba's cache of the unmutated copy {template} ...", flush=True)
-        t0 = time.perf_counter()
-        env = dict(os.environ, PYTHONPATH=str(template / "src"), MPLBACKEND="Agg")
-        env.pop("NUMBA_CACHE_DIR", None)
-        warm = subprocess.run([sys.executable, "-c", "from flexarm.simulation.compilation import compile_simulator; "
-                               "compile_simulator(workers=2, progress=False)"], cwd=template, env=env,
-                              capture_output=True, text=True)
-        if warm.returncode:
-            raise SystemExit(f"the unmutated copy does not compile:\n{warm.stderr[-3000:]}")
-        print(f"  {time.perf_counter() - t0:.0f} s", flush=True)
+        if args.keep:
+            print(f"copies kept in {tmp}", flush=True)
+        if args.template:
+            # a copy warmed by an earlier run (--template): its sources must be today's
+            template = Path(args.template)
+            for f in (ROOT / "src").rglob("*.py"):
+                g = template / f.relative_to(ROOT)
+                if not g.is_file() or g.read_bytes() != f.read_bytes():
+                    raise SystemExit(f"--template {template} is stale: {f.relative_to(ROOT)} differs")
+            print(f"unmutated copy with a warm numba cache: {template}", flush=True)
+        else:
+            template = tmp / "template"
+            copy_tree(template)
+            print(f"warming numba's cache of the unmutated copy {template} ...", flush=True)
+            t0 = time.perf_counter()
+            env = dict(os.environ, PYTHONPATH=str(template / "src"), MPLBACKEND="Agg")
+            env.pop("NUMBA_CACHE_DIR", None)
+            warm = subprocess.run([sys.executable, "-c", "from flexarm.simulation.compilation import "
+                                   "compile_simulator; compile_simulator(workers=2, progress=False)"],
+                                  cwd=template, env=env, capture_output=True, text=True)
+            if warm.returncode:
+                raise SystemExit(f"the unmutated copy does not compile:\n{warm.stderr[-3000:]}")
+            print(f"  {time.perf_counter() - t0:.0f} s", flush=True)
         baselines = {}
         for i, mut in enumerate(mutations, 1):
             tests = sorted(set(mut.tests))
@@ -384,6 +446,9 @@ def run(mutations, args) -> list[dict]:
                 shutil.rmtree(base, ignore_errors=True)
             tree = tmp / f"m{i:02d}"
             copy_tree(tree, template, keep_cache=not args.cold)
+            # today's tests (a test added since the template was made must count)
+            shutil.copytree(ROOT / "tests", tree / "tests", ignore=_ignore, copy_function=shutil.copy2,
+                            dirs_exist_ok=True)
             apply(mut, tree)
             cold = args.cold or clear_numba_cache(tree, mut)
             code, wall, out = run_pytest(tree, tests, tree / "junit.xml", args.timeout)
@@ -391,11 +456,16 @@ def run(mutations, args) -> list[dict]:
             if args.baseline:
                 failed = [f for f in failed if f not in baselines[tuple(tests)]]
             funcs = sorted(set(map(function_of, failed)))
+            file_s = durations(tree / "junit.xml")
             row = {"name": mut.name, "file": mut.file, "description": mut.description, "tests": tests,
-                   "failed": failed, "functions": funcs, "wall_s": wall, "cold": cold, "exit": code}
+                   "failed": failed, "functions": funcs, "wall_s": wall, "cold": cold, "exit": code,
+                   "file_s": file_s}
             if code not in (0, 1):  # 2: interrupted/collection error, 3+: internal error, -1: timeout
                 row["note"] = out.strip().splitlines()[-1] if out.strip() else f"pytest exit {code}"
             rows.append(row)
+            if args.jsonl:
+                with open(args.jsonl, "a") as fh:
+                    fh.write(json.dumps(row) + "\n")
             print(f"[{i}/{len(mutations)}] {mut.name}: caught by {len(funcs)} test functions "
                   f"({len(failed)} test cases), {wall:.0f} s{' (cold numba cache)' if cold else ''}"
                   + (f"  NOTE: {row['note']}" if "note" in row else ""), flush=True)
@@ -404,13 +474,14 @@ def run(mutations, args) -> list[dict]:
     return rows
 
 
-def table(rows, limit=6) -> str:
-    lines = ["| # | mutation | file | caught by (test functions) | count |", "|---|---|---|---|---|"]
+def table(rows, limit=4) -> str:
+    lines = ["| # | bug | file | caught by (test functions) | count |", "|---|---|---|---|---|"]
     for i, r in enumerate(rows, 1):
         shown = ", ".join(f"`{f}`" for f in r["functions"][:limit])
         if len(r["functions"]) > limit:
             shown += f", ... (+{len(r['functions']) - limit})"
-        lines.append(f"| {i} | {r['name']} | {r['file']} | {shown or '**none**'} | {len(r['functions'])} |")
+        bug = f"`{r['name']}`: {r['description']}".replace("|", "/")
+        lines.append(f"| {i} | {bug} | {r['file']} | {shown or '**none**'} | {len(r['functions'])} |")
     return "\n".join(lines)
 
 
@@ -425,6 +496,9 @@ def main(argv=None) -> int:
     ap.add_argument("--timeout", type=float, default=3600.0, help="seconds per pytest run (default 3600)")
     ap.add_argument("--min-caught", type=int, default=2, help="test functions that must catch each mutation")
     ap.add_argument("--markdown", help="also write the table to this file")
+    ap.add_argument("--template", help="an unmutated copy whose numba cache is warm (e.g. from a run with --keep)")
+    ap.add_argument("--jsonl", help="append each mutation's result to this JSON-lines file as it finishes")
+    ap.add_argument("--table-from", help="only print the table of a --jsonl file (the last row of each mutation)")
     args = ap.parse_args(argv)
     mutations = list(MUTATIONS)
     names = [m.name for m in mutations]
@@ -436,6 +510,19 @@ def main(argv=None) -> int:
         if unknown:
             raise SystemExit(f"unknown mutation(s) {unknown}; --list shows them")
         mutations = [m for m in mutations if m.name in wanted]
+    if args.table_from:
+        last = {}
+        for line in Path(args.table_from).read_text().splitlines():
+            if line.strip():
+                row = json.loads(line)
+                last[row["name"]] = row
+        rows = [last[n] for n in names if n in last and (not args.only or n in wanted)]
+        print(table(rows))
+        if args.markdown:
+            Path(args.markdown).write_text(table(rows) + "\n")
+        weak = [r["name"] for r in rows if len(r["functions"]) < args.min_caught]
+        print(f"\n{len(rows)} mutations; below {args.min_caught}: {weak or 'none'}")
+        return 1 if weak else 0
     if args.list:
         for m in mutations:
             print(f"{m.name:36s} {m.file:30s} {m.description}\n{'':36s} tests: {' '.join(sorted(set(m.tests)))}")
