@@ -24,6 +24,7 @@ makes ``A - L C`` Hurwitz, i.e. ``+ beta (y - xhat_1)``.
 
 from __future__ import annotations
 
+import functools
 import math
 import numbers
 from dataclasses import dataclass
@@ -285,11 +286,18 @@ class LinearESO:
             characteristic polynomial does not match the one of
             ``(z - exp(-omega0 dt))^n`` (numerical failure).
         """
-        A, B, C, L = self.continuous()
         if self.discretization == "euler":
+            A, B, C, L = self.continuous()
             return EulerObserverParameters(L, self.b0, self.dt)
+        # the matrix exponential and the pole placement cost ~1 ms per observer: computed once
+        # per set of parameters (``_zoh_matrices``, keyed on the observer's values) and copied out
+        return ZOHObserverMatrices(*(a.copy() for a in _zoh_matrices(self)))
+
+    def _zoh_uncached(self):
+        """``(Phi, Gamma, Lc)`` of the ZOH current observer, computed (see :meth:`discrete`)."""
+        A, B, C, L = self.continuous()
         Phi, Gamma = self._zoh(A, B)
-        return ZOHObserverMatrices(Phi, Gamma, self._current_gain(Phi))
+        return Phi, Gamma, self._current_gain(Phi)
 
     def discrete_error_matrix(self) -> np.ndarray:
         """Transition matrix of the estimation error ``x_k - xhat_k``.
@@ -401,3 +409,22 @@ class LinearESO:
                                      float(params.b0), float(params.h),
                                      work, out)
         return out
+
+
+@functools.lru_cache(maxsize=256)
+def _zoh_matrices(eso: LinearESO) -> tuple:
+    """``(Phi, Gamma, Lc)`` of :meth:`LinearESO.discrete` (``"zoh"``), cached on the observer's values.
+
+    A :class:`LinearESO` is a frozen dataclass: equal fields, equal key.  The cached arrays are
+    read-only; :meth:`LinearESO.discrete` hands out copies.  Bounded (256 observers), so a sweep
+    over many bandwidths does not grow it without limit; :func:`clear_cache` empties it.
+    """
+    out = eso._zoh_uncached()
+    for a in out:
+        a.flags.writeable = False
+    return out
+
+
+def clear_cache() -> None:
+    """Empty the cache of the ZOH observer matrices (:func:`_zoh_matrices`)."""
+    _zoh_matrices.cache_clear()

@@ -42,6 +42,7 @@ pendulum, not a flexible link).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -278,8 +279,17 @@ class ClampedMassModes(_ModeSet):
         return out
 
 
+@functools.lru_cache(maxsize=4)
+def _gauss_legendre(points: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Legendre nodes and weights on ``[-1, 1]`` (NumPy's ``leggauss``), computed once per order (read-only)."""
+    xg, wg = np.polynomial.legendre.leggauss(points)
+    xg.flags.writeable = False
+    wg.flags.writeable = False
+    return xg, wg
+
+
 def _quadrature(length: float) -> tuple[np.ndarray, np.ndarray]:
-    xg, wg = np.polynomial.legendre.leggauss(_QUAD_POINTS)
+    xg, wg = _gauss_legendre(_QUAD_POINTS)
     h = length / _QUAD_PANELS
     starts = np.arange(_QUAD_PANELS) * h
     s = (starts[:, None] + 0.5 * h * (xg[None, :] + 1.0)).ravel()

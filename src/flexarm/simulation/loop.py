@@ -15,6 +15,8 @@ compiled step).
 
 from __future__ import annotations
 
+import collections
+import dataclasses
 import json
 import warnings
 from dataclasses import dataclass
@@ -30,7 +32,7 @@ from .sensing import Sensors
 from .results import SimulationResult
 from ..control.trajectories import Trajectory
 
-__all__ = ["simulate", "SimulationDiverged", "measurement_matrix", "LoopSetup", "LOOP_ARGUMENTS", "OUTPUTS", "prepare",
+__all__ = ["simulate", "SimulationDiverged", "measurement_matrix", "clear_setup_caches", "LoopSetup", "LOOP_ARGUMENTS", "OUTPUTS", "prepare",
            "run_compiled", "compiled_loop_for", "loop_is_cached", "status_message", "check_run_settings",
            "run_memory_bytes", "MEMORY_BUDGET"]
 
@@ -48,6 +50,43 @@ class SimulationDiverged(FloatingPointError):
         self.partial = partial
 
 
+class _Unkeyable(Exception):
+    """An input :func:`_value_key` cannot key by value (its result is then computed, not cached)."""
+
+
+def _value_key(obj):
+    """A hashable key equal for inputs of equal values: arrays by dtype, shape and bytes, floats bit-exact,
+    dataclasses (the mode-shape sets) field by field; :class:`_Unkeyable` for anything else."""
+    if isinstance(obj, np.ndarray):
+        return ("a", obj.dtype.str, obj.shape, obj.tobytes())
+    if isinstance(obj, float):  # before int/bool: float(-0.0) and 0.0 must differ, so by bits
+        return ("f", float(obj).hex())
+    if isinstance(obj, (bool, int, str, type(None))):
+        return (type(obj).__name__, obj)
+    if isinstance(obj, np.generic):
+        return ("g", obj.dtype.str, obj.tobytes())
+    if isinstance(obj, (tuple, list)):
+        return (type(obj).__name__, tuple(_value_key(o) for o in obj))
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return (type(obj).__module__, type(obj).__qualname__,
+                tuple((f.name, _value_key(getattr(obj, f.name))) for f in dataclasses.fields(obj)))
+    raise _Unkeyable(type(obj).__name__)
+
+
+#: Bound on the number of (design, plant) pairs whose measurement matrix is kept.
+_CQ_CACHE_SIZE = 64
+_CQ_CACHE: collections.OrderedDict = collections.OrderedDict()
+
+
+def clear_setup_caches() -> None:
+    """Empty the caches of the per-call set-up: measurement matrices (:func:`measurement_matrix`) and the
+    ZOH observer matrices of :class:`flexarm.control.LinearESO` (for benchmarks of a cold set-up, and tests)."""
+    from ..control import eso
+
+    _CQ_CACHE.clear()
+    eso.clear_cache()
+
+
 def measurement_matrix(design, plant) -> np.ndarray:
     """Map the plant's modal coordinates to the design model's: ``q_d = C_q q_p``.
 
@@ -56,9 +95,32 @@ def measurement_matrix(design, plant) -> np.ndarray:
     ``C_q = (∫ Phi_d Phi_d^T ds)^-1 ∫ Phi_d Phi_p^T ds``; identity when the
     plant is the design model (same shapes), a projection when the plant has
     more modes or other parameters.
+
+    The result depends only on the two arms' mode shapes: it is kept in a small
+    cache keyed on their values (:func:`_value_key`; the last 64 pairs), so the
+    cases of a sweep that share a design model and a plant compute it once.
+    A new array is returned every call.
     """
     if design.n_joints != plant.n_joints:
         raise ValueError(f"plant must have the design model's {design.n_joints} joints, got {plant.n_joints}")
+    try:
+        key = tuple(_value_key(arm.mode_shapes) + _value_key(arm.arrays.off) for arm in (design, plant))
+    except _Unkeyable:
+        return _measurement_matrix(design, plant)
+    C = _CQ_CACHE.get(key)
+    if C is None:
+        C = _measurement_matrix(design, plant)
+        C.flags.writeable = False
+        _CQ_CACHE[key] = C
+        while len(_CQ_CACHE) > _CQ_CACHE_SIZE:
+            _CQ_CACHE.popitem(last=False)
+    else:
+        _CQ_CACHE.move_to_end(key)
+    return C.copy()
+
+
+def _measurement_matrix(design, plant) -> np.ndarray:
+    """:func:`measurement_matrix`, computed."""
     C = np.zeros((design.n_modes, plant.n_modes))
     ad, ap = design.arrays, plant.arrays
     n = design.n_joints
@@ -334,6 +396,16 @@ def _kinematics_rows(X, nmodes, off, length, tip, slope, fore2, tips_out, defl_o
             defl_out[r, i] = d
 
 
+def _saved_reference(setup: LoopSetup, t: np.ndarray) -> np.ndarray:
+    """Desired angles at the saved times ``t``: the run's reference when it was evaluated at exactly these
+    times (controller and saving every step, whole run: the same array of times, bit for bit), else evaluated."""
+    ref = setup.arg("ref")
+    if setup.control_every == 1 and setup.save_every == 1 and t.shape[0] == ref.shape[0]:
+        if np.array_equal(t, np.arange(ref.shape[0]) * setup.control_period):
+            return ref[:, :, 0].copy()
+    return setup.trajectory.evaluate(t)[0]
+
+
 def _build_result(setup: LoopSetup, rows: int, outputs=None) -> SimulationResult:
     """The :class:`SimulationResult` of the first ``rows`` saved rows (outputs of ``setup``, or ``outputs``:
     a dict from the reference loop)."""
@@ -355,7 +427,7 @@ def _build_result(setup: LoopSetup, rows: int, outputs=None) -> SimulationResult
     defl = np.empty((rows, n))
     _kinematics_rows(X, a.nmodes, a.off, a.length, a.tip, a.slope, a.fore2, tips, defl)
     t = out["out_t"][sl].copy()
-    theta_d = setup.trajectory.evaluate(t)[0]
+    theta_d = _saved_reference(setup, t)
     ctrl = setup.controller
     from ..control.contract import NoPrefilter
 
