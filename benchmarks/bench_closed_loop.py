@@ -1,8 +1,8 @@
 """Benchmark: per-step cost of the compiled closed loop against an anchor of its own, per part and per arm shape.
 
-All figures come from one process, timed side by side (best of several interleaved repeats), so
-that a shared machine disturbs the ratios less than the absolute times; the load average is
-printed before and after.  Sections:
+All figures come from one process, timed side by side (best of several interleaved repeats of
+short runs, in CPU time of the process: ``time.process_time``), so that a shared machine disturbs
+the ratios less than the absolute times; the load average is printed before and after.  Sections:
 
 1. **Anchor**: a plain hand-written numba loop of the same model size -- RK4 at 0.5 ms, four
    calls of the arm's compiled dynamics (:func:`flexarm.model._kernels.accelerations_k`) per step,
@@ -50,6 +50,9 @@ from flexarm.simulation._kernels import advance_k
 from flexarm.simulation.loop import LOOP_ARGUMENTS, compiled_loop_for, prepare
 
 DT = 5e-4
+#: CPU time of this process: on a shared machine it leaves out the time the process waits for a core
+#: (wall-clock best-of-N is hopeless at a load of 10+ on 2 cores); ns resolution on Linux.
+_clock = time.process_time
 
 
 # ------------------------------------------------------------------------------------------------ anchor
@@ -150,9 +153,9 @@ def per_step(runners, n_steps, repeats):
     best = {k: np.inf for k in runners}
     for _ in range(repeats):
         for k, r in runners.items():
-            t0 = time.perf_counter()
+            t0 = _clock()
             r()
-            best[k] = min(best[k], (time.perf_counter() - t0) / n_steps)
+            best[k] = min(best[k], (_clock() - t0) / n_steps)
     return best
 
 
@@ -273,12 +276,12 @@ def section_overhead(arm, repeats):
             _clear_caches()
             flexarm.simulate(arm, c, traj, duration=0.01)  # compiled loop loaded; the caches now hold c's matrices
             _clear_caches()
-            t0 = time.perf_counter()
+            t0 = _clock()
             flexarm.simulate(arm, c, traj, duration=20 * DT)
-            colds.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
+            colds.append(_clock() - t0)
+            t0 = _clock()
             flexarm.simulate(arm, c, traj, duration=20 * DT)
-            warms.append(time.perf_counter() - t0)
+            warms.append(_clock() - t0)
         c = flexarm.controllers.build(name, arm)
         long = 10.0
         n_steps = int(round(long / DT))
@@ -286,12 +289,12 @@ def section_overhead(arm, repeats):
         kern = _kernel_runner(setup)
         best_sim, best_k = np.inf, np.inf
         for _ in range(max(2, repeats // 2)):
-            t0 = time.perf_counter()
+            t0 = _clock()
             flexarm.simulate(arm, c, traj, duration=long)
-            best_sim = min(best_sim, time.perf_counter() - t0)
-            t0 = time.perf_counter()
+            best_sim = min(best_sim, _clock() - t0)
+            t0 = _clock()
             kern()
-            best_k = min(best_k, time.perf_counter() - t0)
+            best_k = min(best_k, _clock() - t0)
         outside = (best_sim - best_k - min(warms)) / n_steps
         print(f"{name:<12}{min(colds) * 1e3:>9.2f}{min(warms) * 1e3:>9.2f}{outside * 1e6:>42.3f}")
 

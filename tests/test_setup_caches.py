@@ -122,3 +122,20 @@ def test_simulate_unchanged_by_warm_caches():
     warm = flexarm.simulate(arm, ctrl, traj, duration=0.05, plant=plant)
     for name in ("theta", "q", "tau_applied", "eso", "theta_d"):
         assert np.array_equal(getattr(cold, name), getattr(warm, name)), name
+
+
+def test_loop_plan_memo_is_the_computed_plan():
+    from flexarm.simulation import _loopgen
+
+    arm = flexarm.cases.geared_two_link()
+    ctrl = flexarm.controllers.from_paper("adrc-pd", arm)
+    setup = loop.prepare(arm, ctrl, flexarm.trajectories.Step(final=[0.0, 0.0]), duration=0.01)
+    names = [tuple(a) for a in setup.part_arrays]
+    memo = _loopgen.loop_plan(ctrl, names)
+    assert _loopgen.loop_plan(ctrl, names) is memo  # served from the memo
+    assert memo == _loopgen._loop_plan(ctrl, names)
+    # another composition (different fast law) must not get this plan
+    other = flexarm.controllers.from_paper("pd", arm)
+    setup2 = loop.prepare(arm, other, flexarm.trajectories.Step(final=[0.0, 0.0]), duration=0.01)
+    plan2 = _loopgen.loop_plan(other, [tuple(a) for a in setup2.part_arrays])
+    assert plan2.key != memo.key

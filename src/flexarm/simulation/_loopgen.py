@@ -92,8 +92,35 @@ def _own_stamps():
     return tuple(_stamp(p) for p in _OWN_FILES)
 
 
+#: Plans by the identity of the compositions' compiled steps and layout (bounded): the per-call set-up of
+#: ``flexarm.simulate`` then skips the hashing and the file stamps (``os.stat``) of every step.  Keyed on the
+#: dispatcher objects themselves: an edited and re-imported part is a new dispatcher, hence a new plan.
+_PLANS: dict = {}
+_PLANS_SIZE = 256
+
+
 def loop_plan(controller, array_names) -> LoopPlan:
     """The :class:`LoopPlan` of ``controller`` given each part's array names (execution order)."""
+    try:
+        ident = (tuple((role, part.compiled_step, tuple(names), tuple(part.signals.items()),
+                        part.compiled_inverse if role == "decoupling" else None)
+                       for (role, part), names in zip(controller.parts, array_names)),
+                 controller.needs_design_model)
+        hash(ident)
+    except TypeError:  # an unhashable step or signal map: no memo
+        return _loop_plan(controller, array_names)
+    plan = _PLANS.get(ident)
+    if plan is None:
+        plan = _loop_plan(controller, array_names)
+        if plan.cacheable:  # a process-only loop is keyed on the controller object: not memoised
+            if len(_PLANS) >= _PLANS_SIZE:
+                _PLANS.pop(next(iter(_PLANS)))
+            _PLANS[ident] = plan
+    return plan
+
+
+def _loop_plan(controller, array_names) -> LoopPlan:
+    """:func:`loop_plan`, computed."""
     slots, ids, signals = [], [], []
     cacheable = True
     inverse = None

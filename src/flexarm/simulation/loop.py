@@ -76,6 +76,7 @@ def _value_key(obj):
 #: Bound on the number of (design, plant) pairs whose measurement matrix is kept.
 _CQ_CACHE_SIZE = 64
 _CQ_CACHE: collections.OrderedDict = collections.OrderedDict()
+_CQ_BY_ID: collections.OrderedDict = collections.OrderedDict()  # identity of the inputs -> their value key
 
 
 def clear_setup_caches() -> None:
@@ -84,6 +85,7 @@ def clear_setup_caches() -> None:
     from ..control import eso
 
     _CQ_CACHE.clear()
+    _CQ_BY_ID.clear()
     eso.clear_cache()
 
 
@@ -103,10 +105,21 @@ def measurement_matrix(design, plant) -> np.ndarray:
     """
     if design.n_joints != plant.n_joints:
         raise ValueError(f"plant must have the design model's {design.n_joints} joints, got {plant.n_joints}")
-    try:
-        key = tuple(_value_key(arm.mode_shapes) + _value_key(arm.arrays.off) for arm in (design, plant))
-    except _Unkeyable:
-        return _measurement_matrix(design, plant)
+    # the mode-shape tuples are cached properties of the arms: the same objects give the same key without
+    # walking them (the entry holds them, so their ids cannot be reused while it is kept)
+    ident = (id(design.mode_shapes), id(design.arrays.off), id(plant.mode_shapes), id(plant.arrays.off))
+    hit = _CQ_BY_ID.get(ident)
+    if hit is not None and hit[0] is design.mode_shapes and hit[1] is design.arrays.off \
+            and hit[2] is plant.mode_shapes and hit[3] is plant.arrays.off:
+        key = hit[4]
+    else:
+        try:
+            key = tuple(_value_key(arm.mode_shapes) + _value_key(arm.arrays.off) for arm in (design, plant))
+        except _Unkeyable:
+            return _measurement_matrix(design, plant)
+        _CQ_BY_ID[ident] = (design.mode_shapes, design.arrays.off, plant.mode_shapes, plant.arrays.off, key)
+        while len(_CQ_BY_ID) > _CQ_CACHE_SIZE:
+            _CQ_BY_ID.popitem(last=False)
     C = _CQ_CACHE.get(key)
     if C is None:
         C = _measurement_matrix(design, plant)
