@@ -264,15 +264,19 @@ def _clear_caches():
 
 def section_overhead(arm, repeats):
     print("\n3. flexarm.simulate per call (set-up + result) and per step outside the kernel")
-    print(f"{'controller':<12}{'cold ms':>9}{'warm ms':>9}{'per step outside kernel (us), 10 s run':>42}")
+    print("cold: the set-up caches emptied (a new controller or plant), warm: a sweep's next case; build: the "
+          "controller's construction (not in the other columns); CPU ms, best of the repeats")
+    print(f"{'controller':<12}{'build ms':>9}{'cold ms':>9}{'warm ms':>9}{'per step outside kernel (us), 10 s run':>42}")
     traj = flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4) + (pi / 6,) * (arm.n_joints - 2),
                                          speed=(2.0,) * arm.n_joints)
     for name in flexarm.controllers.PAPER_CONTROLLER_NAMES:
         # cold: a controller the caches have not seen (a new omega0 / new mu makes new matrices)
-        colds, warms = [], []
+        colds, warms, builds = [], [], []
         for r in range(repeats):
             params = {"mu_resolution": 19 + r} if name == "pd" else {"eso_omega0": 20.0 + 0.1 * r}
+            t0 = _clock()
             c = flexarm.controllers.build(name, arm, **params)
+            builds.append(_clock() - t0)
             _clear_caches()
             flexarm.simulate(arm, c, traj, duration=0.01)  # compiled loop loaded; the caches now hold c's matrices
             _clear_caches()
@@ -296,7 +300,8 @@ def section_overhead(arm, repeats):
             kern()
             best_k = min(best_k, _clock() - t0)
         outside = (best_sim - best_k - min(warms)) / n_steps
-        print(f"{name:<12}{min(colds) * 1e3:>9.2f}{min(warms) * 1e3:>9.2f}{outside * 1e6:>42.3f}")
+        print(f"{name:<12}{min(builds) * 1e3:>9.2f}{min(colds) * 1e3:>9.2f}{min(warms) * 1e3:>9.2f}"
+              f"{outside * 1e6:>42.3f}")
 
 
 def chain(n, m):
@@ -345,16 +350,21 @@ def main():
     p.add_argument("--quick", action="store_true", help="shorter runs, fewer repeats, fewer shapes")
     p.add_argument("--no-table", action="store_true", help="skip the n x m table")
     p.add_argument("--table-controller", default="adrc-npd")
+    p.add_argument("--sections", default="1234", help="which sections to run, e.g. 3 or 12 (default all)")
     args = p.parse_args()
     print(f"load average (1, 5, 15 min) at start: {os.getloadavg()}  ({os.cpu_count()} cores)")
     arm = flexarm.cases.geared_two_link()
     duration = 0.5 if args.quick else 1.0  # short runs, many repeats: the best one is the least disturbed
     repeats = 5 if args.quick else 15
     builtins = [c for c in flexarm.controllers.controller_names() if "+" not in c]
-    section_anchor(arm, duration, repeats, builtins)
-    section_parts(arm, duration, repeats, ["adrc-npd"] if args.quick else list(flexarm.controllers.PAPER_CONTROLLER_NAMES))
-    section_overhead(arm, 3 if args.quick else 5)
-    if not args.no_table:
+    if "1" in args.sections:
+        section_anchor(arm, duration, repeats, builtins)
+    if "2" in args.sections:
+        section_parts(arm, duration, repeats,
+                      ["adrc-npd"] if args.quick else list(flexarm.controllers.PAPER_CONTROLLER_NAMES))
+    if "3" in args.sections:
+        section_overhead(arm, 3 if args.quick else 5)
+    if "4" in args.sections and not args.no_table:
         section_table(args.table_controller, args.quick)
     print(f"\nload average at end: {os.getloadavg()}")
 

@@ -80,13 +80,19 @@ _CQ_BY_ID: collections.OrderedDict = collections.OrderedDict()  # identity of th
 
 
 def clear_setup_caches() -> None:
-    """Empty the caches of the per-call set-up: measurement matrices (:func:`measurement_matrix`) and the
-    ZOH observer matrices of :class:`flexarm.control.LinearESO` (for benchmarks of a cold set-up, and tests)."""
+    """Empty the caches of the per-call set-up: measurement matrices (:func:`measurement_matrix`), the ZOH
+    observer matrices of :class:`flexarm.control.LinearESO`, the Gauss-Legendre nodes of the mode shapes'
+    quadrature and the memo of loop plans (:func:`flexarm.simulation._loopgen.loop_plan`) -- for benchmarks
+    of a cold set-up, and tests.  The compiled loops stay loaded."""
     from ..control import eso
+    from ..model import modes
+    from . import _loopgen
 
     _CQ_CACHE.clear()
     _CQ_BY_ID.clear()
     eso.clear_cache()
+    modes._gauss_legendre.cache_clear()
+    _loopgen._PLANS.clear()
 
 
 def measurement_matrix(design, plant) -> np.ndarray:
