@@ -204,12 +204,13 @@ def _variants(ctrl):
     for e in ctrl.estimator:
         c = dataclasses.replace(c, estimator=tuple(x for x in c.estimator if x is not e))
         out.append((f"- {type(e).__name__}", c, True))
-    if not isinstance(c.fast_law, NoFastLaw):
-        c = dataclasses.replace(c, fast_law=NoFastLaw())
-        out.append((f"- {type(ctrl.fast_law).__name__}", c, True))
-    if not isinstance(c.decoupling, NoDecoupling):
-        c = dataclasses.replace(c, decoupling=NoDecoupling())
-        out.append((f"- {type(ctrl.decoupling).__name__}", c, True))
+    for role, none in (("fast_law", NoFastLaw()), ("decoupling", NoDecoupling())):
+        if not isinstance(getattr(c, role), type(none)):
+            had = c.needs_design_model
+            c = dataclasses.replace(c, **{role: none})
+            # the loop evaluates the design model's M, H only if a part needs them
+            tail = " (+ design M, H)" if had and not c.needs_design_model else ""
+            out.append((f"- {type(getattr(ctrl, role)).__name__}{tail}", c, True))
     if c.needs_design_model:
         out.append(("- design M, H", c, False))
     return out
@@ -324,7 +325,7 @@ def section_table(ctrl_name, quick):
     shapes = [(n, m) for n in range(1, 7) for m in range(1, 6)]
     if quick:
         shapes = [(1, 1), (1, 2), (2, 1), (2, 2), (2, 3), (3, 2), (3, 3), (4, 4)]
-    print(f"\n4. per-step cost by shape ({ctrl_name}, hold from a 0.1 rad offset): closed loop (CL, us/step), "
+    print(f"\n4. per-step cost by shape ({ctrl_name}, holding its initial configuration): closed loop (CL, us/step), "
           "dynamics alone (us/call), ratio CL / (CL(2,2) dyn / dyn(2,2)); target <= 1.5; * generated dynamics")
     res = {}
     for n, m in shapes:
@@ -332,7 +333,10 @@ def section_table(ctrl_name, quick):
         duration = 0.5 if n * (m + 1) <= 12 else 0.1
         n_steps = int(round(duration / DT))
         ctrl = flexarm.controllers.build(ctrl_name, arm)
-        best = per_step({"cl": _kernel_runner(setup_for(arm, ctrl, duration))}, n_steps, 3)["cl"]
+        # at rest at the held configuration (the default gains are not tuned for every shape: from an
+        # offset some diverge); the work per step is the same arithmetic
+        setup = prepare(arm, ctrl, hold(arm), duration=duration, dt=DT)
+        best = per_step({"cl": _kernel_runner(setup)}, n_steps, 3)["cl"]
         res[(n, m)] = (best, dynamics_cost(arm))
     cl22, dyn22 = res[(2, 2)]
     print(f"{'n x m':<8}{'N':>4}{'CL us':>10}{'dyn us':>10}{'CL/dyn':>8}{'ratio':>8}")
