@@ -252,9 +252,9 @@ def section_parts(arm, duration, repeats, names):
         for label in labels:
             v = best[label]
             share = "" if prev is None else f"   part's share {(prev - v) * 1e6:+.3f} us"
-            print(f"   {label:<28}{v * 1e6:>9.3f} us/step{share}")
+            print(f"   {label:<34}{v * 1e6:>9.3f} us/step{share}")
             prev = v
-        print(f"   {'(what is left) - plant alone':<28}{(prev - best['plant only']) * 1e6:>9.3f} us/step "
+        print(f"   {'(what is left) - plant alone':<34}{(prev - best['plant only']) * 1e6:>9.3f} us/step "
               f"(slow law, sensors, bus, saving)")
 
 
