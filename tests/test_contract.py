@@ -287,7 +287,7 @@ def test_numerical_linearisation_of_a_new_composition_predicts_its_stability(arm
     assert lin.is_stable
     with pytest.raises(ValueError, match="sampled=True"):
         joint_loop_margins(ctrl, th, sampled=False)
-    with pytest.raises(TypeError, match="paper's schemes")  # a controller of another type:
+    with pytest.raises(TypeError, match="paper's schemes"):  # a controller of another type
         linearize_closed_loop(ctrl, th, sampled=True)
     x0 = arm.configuration(th)
     x0[0] += 1e-4
