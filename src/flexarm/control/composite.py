@@ -459,6 +459,7 @@ class _Entry:
     builder: object
     parameters: frozenset | None
     description: str
+    check: object = None
 
 
 _REGISTRY: dict[str, _Entry] = {}
@@ -491,14 +492,17 @@ def register(name: str, builder, *, parameters=None, description: str = "", repl
     _REGISTRY[name] = _Entry(name, builder, None if parameters is None else frozenset(parameters), str(description))
 
 
-def register_wrapper(prefix: str, builder, *, parameters=None, description: str = "", replace: bool = False) -> None:
+def register_wrapper(prefix: str, builder, *, parameters=None, description: str = "", replace: bool = False,
+                     check=None) -> None:
     """Register a wrapper: ``PREFIX+NAME`` is then a controller for every registered ``NAME``.
 
     ``build("PREFIX+NAME", arm, **params)`` builds ``NAME`` with the parameters the wrapper
     does not declare and calls ``builder(inner, name="PREFIX+NAME", **own)`` with the
     wrapper's own ones; it returns the wrapped :class:`Controller` (e.g. an input shaper put
     in front of the inner controller's prefilter, :mod:`flexarm.control.input_shaping`).
-    ``parameters`` must be declared (they are how the two sets are told apart).
+    ``parameters`` must be declared (they are how the two sets are told apart).  ``check``
+    (optional), ``check(**own)``, validates the wrapper's own parameters *before* the inner
+    controller is built (so a bad one is refused before any design work, naming it).
     """
     if not isinstance(prefix, str) or not prefix or "+" in prefix or prefix != prefix.strip():
         raise ValueError(f"prefix must be a non-empty string without '+' or surrounding spaces, got {prefix!r}")
@@ -508,7 +512,9 @@ def register_wrapper(prefix: str, builder, *, parameters=None, description: str 
         raise TypeError(f"builder must be callable, got {type(builder).__name__}")
     if parameters is None:
         raise TypeError("parameters must name the wrapper's own parameters (an iterable of str)")
-    _WRAPPERS[prefix] = _Entry(prefix, builder, frozenset(parameters), str(description))
+    if check is not None and not callable(check):
+        raise TypeError(f"check must be callable or None, got {type(check).__name__}")
+    _WRAPPERS[prefix] = _Entry(prefix, builder, frozenset(parameters), str(description), check)
 
 
 def _wrapped(name: str):
@@ -569,6 +575,8 @@ def build(name: str, arm, **params) -> Controller:
                 raise ValueError(f"unknown parameter(s) {sorted(unknown)} for controller {name!r}: allowed are "
                                  f"{sorted(accepted)}")
         own = {k: v for k, v in params.items() if k in wrapper.parameters}
+        if wrapper.check is not None:
+            wrapper.check(**own)  # the wrapper's own parameters, before the inner design
         inner = build(inner_name, arm, **{k: v for k, v in params.items() if k not in wrapper.parameters})
         ctrl = wrapper.builder(inner, name=name, **own)
         if not isinstance(ctrl, Controller):

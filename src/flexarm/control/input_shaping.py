@@ -67,11 +67,11 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 
-from .._validation import choice, in_interval, integer_at_least, positive
+from .._validation import choice, describe, in_interval, integer_at_least, integer_in, is_number, physical, positive
 from .contract import Controller, NoPrefilter, Prefilter
 
 __all__ = ["Shaper", "zv_shaper", "zvd_shaper", "ei_shaper", "design_shaper", "SHAPER_KINDS", "flexible_mode",
-           "InputShaper", "SHAPER_PARAMETERS"]
+           "InputShaper", "SHAPER_PARAMETERS", "shaper_fields", "check_shaper_parameters", "MAX_SCHEDULE_POINTS"]
 
 #: The shaper families, by registry prefix.
 SHAPER_KINDS = ("zv", "zvd", "ei")
@@ -304,19 +304,85 @@ def _input_shaper_py(k, t, bus, amp, delay, hist, head, out):
     return True
 
 
+#: Most control periods in a shaper's delay line (its memory: 24 n bytes a period).
+MAX_DELAY_PERIODS = 1.0e7
+#: Most points of a ``"scheduled"`` shaper's table over ``theta_2`` (as ``lqr_schedule``: 0.1 degree).
+MAX_SCHEDULE_POINTS = 3600
+
+
+def _scalar(value) -> bool:
+    return is_number(value) or isinstance(value, (bool, np.bool_, str, bytes))
+
+
+def _sequence(name, value, what):
+    """The items of a list, tuple or 1-D array; anything else (``None``, a dict, an object) refused naming ``name``."""
+    if isinstance(value, np.ndarray) and value.ndim == 1:
+        return list(value)
+    if isinstance(value, (list, tuple)):
+        return list(value)
+    raise ValueError(f"{name} must be {what}, got {describe(value)} of type {type(value).__name__}")
+
+
+def _modes(name, value):
+    """Shaped mode numbers: one integer >= 1 or a non-empty sequence of different ones."""
+    what = "a mode number (an integer >= 1, 1 = the lowest) or a sequence of different ones"
+    items = [value] if _scalar(value) else _sequence(name, value, what)
+    if not items:
+        raise ValueError(f"{name} must be {what}, got an empty sequence")
+    label = (lambda i: name) if _scalar(value) else (lambda i: f"{name}[{i}]")
+    modes = tuple(integer_at_least(label(i), m, 1) for i, m in enumerate(items))
+    if len(set(modes)) != len(modes):
+        raise ValueError(f"{name} = {describe(value)} is not allowed: the mode numbers must be different")
+    return modes
+
+
 def _optional_per_mode(name, value, count, check):
+    """``None``, one value for every shaped mode, or one per shaped mode (``count``), each checked."""
     if value is None:
         return None
-    if np.isscalar(value) or isinstance(value, (bool, str)):
+    if _scalar(value):
         return (check(name, value),) * count
-    items = list(value)
+    items = _sequence(name, value, f"a number or a sequence of {count} numbers (one per shaped mode)")
     if len(items) != count:
         raise ValueError(f"{name} must be one number or one per shaped mode ({count}), got {len(items)}")
     return tuple(check(f"{name}[{i}]", v) for i, v in enumerate(items))
 
 
+def _frequency(name, value):
+    return physical(name, value, "bandwidth")
+
+
 def _damping(name, value):
     return in_interval(name, value, 0.0, 1.0)
+
+
+def shaper_fields(kind, modes=(1,), configuration="final", joints="free", frequency=None, damping=None,
+                  tolerance=0.05, schedule_points=72, *, names=None) -> dict:
+    """The checked fields of an :class:`InputShaper` (before any design), errors naming ``names[field]``.
+
+    ``names`` maps a field to the name the user gave it (the registry's ``shaper_*``
+    parameters, :data:`SHAPER_PARAMETERS`); default the field's own name.  Ranges:
+    ``modes`` integers >= 1 (different), ``frequency`` in ``RANGES["bandwidth"]`` (1e-6 ..
+    1e6 rad/s), ``damping`` in [0, 1), ``tolerance`` in (0, 0.25], ``schedule_points`` in
+    4 .. :data:`MAX_SCHEDULE_POINTS`.
+    """
+    nm = (lambda f: (names or {}).get(f, f))
+    choice(nm("kind"), kind, SHAPER_KINDS)
+    modes = _modes(nm("modes"), modes)
+    choice(nm("configuration"), configuration, _CONFIGURATIONS)
+    choice(nm("joints"), joints, _BASES)
+    frequency = _optional_per_mode(nm("frequency"), frequency, len(modes), _frequency)
+    damping = _optional_per_mode(nm("damping"), damping, len(modes), _damping)
+    tol = in_interval(nm("tolerance"), tolerance, 0.0, 0.25, closed_high=True)
+    if tol == 0.0:
+        raise ValueError(f"{nm('tolerance')} = 0 is out of range: must be in (0, 0.25] (0 is the ZVD shaper)")
+    points = integer_in(nm("schedule_points"), schedule_points, 4, MAX_SCHEDULE_POINTS,
+                        "points of the theta_2 schedule")
+    if configuration == "scheduled" and frequency is not None:
+        raise ValueError(f"{nm('frequency')} cannot be given with {nm('configuration')}='scheduled' (the schedule is "
+                         "the model's frequency along the maneuver): give one or the other")
+    return {"kind": kind, "modes": modes, "configuration": configuration, "joints": joints, "frequency": frequency,
+            "damping": damping, "tolerance": tol, "schedule_points": points}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -363,26 +429,10 @@ class InputShaper(Prefilter):
     signals = {"shaped_reference": "out"}
 
     def __post_init__(self):
-        choice("kind", self.kind, SHAPER_KINDS)
-        modes = self.modes
-        if np.isscalar(modes) or isinstance(modes, (bool, str)):
-            modes = (modes,)
-        modes = tuple(integer_at_least(f"modes[{i}]", m, 1) for i, m in enumerate(modes))
-        if not modes or len(set(modes)) != len(modes):
-            raise ValueError(f"modes must be one or more different mode numbers (1 = lowest), got {self.modes!r}")
-        object.__setattr__(self, "modes", modes)
-        choice("configuration", self.configuration, _CONFIGURATIONS)
-        choice("joints", self.joints, _BASES)
-        object.__setattr__(self, "frequency", _optional_per_mode("frequency", self.frequency, len(modes), positive))
-        object.__setattr__(self, "damping", _optional_per_mode("damping", self.damping, len(modes), _damping))
-        tol = in_interval("tolerance", self.tolerance, 0.0, 0.25, closed_high=True)
-        if tol == 0.0:
-            raise ValueError("tolerance = 0 is out of range: must be in (0, 0.25]")
-        object.__setattr__(self, "tolerance", tol)
-        object.__setattr__(self, "schedule_points", integer_at_least("schedule_points", self.schedule_points, 4))
-        if self.configuration == "scheduled" and self.frequency is not None:
-            raise ValueError("frequency cannot be given with configuration='scheduled' (the schedule is the model's "
-                             "frequency along the maneuver): give one or the other")
+        fields = shaper_fields(self.kind, self.modes, self.configuration, self.joints, self.frequency, self.damping,
+                               self.tolerance, self.schedule_points)
+        for key, value in fields.items():
+            object.__setattr__(self, key, value)
 
     def check(self, arm):
         if max(self.modes) > arm.n_modes:
@@ -444,6 +494,10 @@ class InputShaper(Prefilter):
                                  f"control periods ({2 * T:.4g} s): the mode is too fast for the control rate")
             amp[g, :sh.times.size] = sh.amplitudes
             delay[g, :sh.times.size] = sh.times / T
+        if delay.max() > MAX_DELAY_PERIODS:
+            raise ValueError(f"the {self.kind} shaper lasts {delay.max() * T:.4g} s, {delay.max():.4g} control periods "
+                             f"(more than {MAX_DELAY_PERIODS:.0e} in its delay line): frequency (shaper_frequency) "
+                             "is too low for the control rate")
         L = int(math.ceil(delay.max())) + 2
         hist = np.zeros((L, ctx.n_joints, 3))
         hist[:, :, 0] = ctx.reference0[:, 0]  # at rest at the initial angle before t = 0
@@ -464,6 +518,20 @@ SHAPER_PARAMETERS = {
 }
 
 
+def check_shaper_parameters(kind: str, **params) -> dict:
+    """Check the ``shaper_*`` parameters of a ``"KIND+NAME"`` controller (:data:`SHAPER_PARAMETERS`), naming them.
+
+    Called by :func:`flexarm.controllers.build` before the inner controller is designed, so
+    a bad shaper parameter is refused before any design work; returns the checked
+    :class:`InputShaper` fields.
+    """
+    unknown = set(params) - set(SHAPER_PARAMETERS)
+    if unknown:
+        raise ValueError(f"unknown shaper parameter(s) {sorted(unknown)}: allowed are {sorted(SHAPER_PARAMETERS)}")
+    return shaper_fields(kind, **{SHAPER_PARAMETERS[k]: v for k, v in params.items()},
+                         names={v: k for k, v in SHAPER_PARAMETERS.items()})
+
+
 def shaped(inner: Controller, kind: str, name: str | None = None, **params) -> Controller:
     """``inner`` with an :class:`InputShaper` of ``kind`` in front of its own prefilter.
 
@@ -476,6 +544,7 @@ def shaped(inner: Controller, kind: str, name: str | None = None, **params) -> C
     unknown = set(params) - set(SHAPER_PARAMETERS)
     if unknown:
         raise ValueError(f"unknown shaper parameter(s) {sorted(unknown)}: allowed are {sorted(SHAPER_PARAMETERS)}")
+    check_shaper_parameters(kind, **params)  # names the shaper_* parameters as given
     shaper = InputShaper(kind=kind, **{SHAPER_PARAMETERS[k]: v for k, v in params.items()})
     pre = (shaper,) + tuple(p for p in inner.prefilters if not isinstance(p, NoPrefilter))
     return Controller(name=name or f"{kind}+{inner.name}", design_arm=inner.design_arm, prefilter=pre,
@@ -490,7 +559,8 @@ def _register():
              "ei": "EI input shaper (Singhose, Seering & Singer 1994)"}
     for kind in SHAPER_KINDS:
         register_wrapper(kind, (lambda kd: lambda inner, name=None, **p: shaped(inner, kd, name, **p))(kind),
-                         parameters=SHAPER_PARAMETERS, description=texts[kind] + " on the reference")
+                         parameters=SHAPER_PARAMETERS, description=texts[kind] + " on the reference",
+                         check=(lambda kd: lambda **p: check_shaper_parameters(kd, **p))(kind))
 
 
 _register()
