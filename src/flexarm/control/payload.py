@@ -79,13 +79,14 @@ Conference, 2003 (``b0`` and the bandwidths of linear ADRC).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
 import numba
 import numpy as np
 
-from .._validation import boolean, choice, nonnegative, positive, real
+from .._validation import boolean, choice, describe, in_interval, is_number, physical
 from .contract import Controller, Decoupling
 
 __all__ = ["PayloadAdaptiveDecoupling", "adrc_payload", "payload_regressor", "payload_mass_increment",
@@ -288,12 +289,34 @@ def _payload_decoupling_inverse_py(k, t, bus, dtau, geo, par, est, filt, dM, phi
 
 
 def _weights(name, value, n):
-    w = np.array([nonnegative(f"{name}[{i}]", v) for i, v in enumerate(np.atleast_1d(value))], dtype=float)
+    w = np.array([in_interval(f"{name}[{i}]", v, 0.0, 1e6, closed_high=True) for i, v in
+                  enumerate(np.atleast_1d(value))], dtype=float)
     if w.size == 1:
         w = np.repeat(w, n)
     if w.size != n:
         raise ValueError(f"{name} must have {n} entries (one per link) or one for all, got {w.size}")
     return w
+
+
+#: Largest payload magnitude (kg) of ``payload_bounds``, ``initial_payload``, ``prior_std`` (as the model's payloads).
+PAYLOAD_LIMIT = 1e6
+#: Finite range of ``forgetting_time`` (s); ``inf`` (no forgetting) is allowed too.
+FORGETTING_TIME_RANGE = (1e-6, 1e9)
+
+
+def _forgetting_time(value) -> float:
+    """``forgetting_time`` (s): a real number in :data:`FORGETTING_TIME_RANGE` or ``+inf`` (no forgetting)."""
+    low, high = FORGETTING_TIME_RANGE
+    if is_number(value) and float(value) == math.inf:
+        return math.inf
+    if not is_number(value):
+        raise ValueError(f"forgetting_time must be a real number (s) or inf (no forgetting), got {describe(value)} of "
+                         f"type {type(value).__name__}")
+    v = float(value)
+    if not low <= v <= high:  # NaN fails too
+        raise ValueError(f"forgetting_time = {describe(value)} is out of range: must be in [{low:g}, {high:g}] s or "
+                         "inf (no forgetting)")
+    return v
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -345,25 +368,25 @@ class PayloadAdaptiveDecoupling(Decoupling):
         b = tuple(np.atleast_1d(self.payload_bounds).tolist()) if not isinstance(self.payload_bounds, str) else ()
         if len(b) != 2:
             raise ValueError(f"payload_bounds must be (low, high) in kg, got {self.payload_bounds!r}")
-        lo, hi = real("payload_bounds[0]", b[0]), real("payload_bounds[1]", b[1])
+        lo, hi = (in_interval(f"payload_bounds[{i}]", b[i], -PAYLOAD_LIMIT, PAYLOAD_LIMIT, closed_high=True)
+                  for i in range(2))
         if not lo < hi:
             raise ValueError(f"payload_bounds = {self.payload_bounds!r} is out of range: must have low < high")
         object.__setattr__(self, "payload_bounds", (lo, hi))
-        p0 = real("initial_payload", self.initial_payload)
+        p0 = in_interval("initial_payload", self.initial_payload, -PAYLOAD_LIMIT, PAYLOAD_LIMIT, closed_high=True)
         if not lo <= p0 <= hi:
             raise ValueError(f"initial_payload = {p0!r} is out of range: must be in payload_bounds [{lo}, {hi}]")
         object.__setattr__(self, "initial_payload", p0)
-        object.__setattr__(self, "prior_std", positive("prior_std", self.prior_std))
-        object.__setattr__(self, "filter_bandwidth", positive("filter_bandwidth", self.filter_bandwidth))
-        ft = self.forgetting_time
-        if not (isinstance(ft, (int, float)) and not isinstance(ft, bool) and ft > 0):  # inf: no forgetting
-            raise ValueError(f"forgetting_time = {ft!r} is out of range: must be a number > 0 (s) or inf (none)")
-        object.__setattr__(self, "forgetting_time", float(ft))
+        object.__setattr__(self, "prior_std", in_interval("prior_std", self.prior_std, 1e-6, PAYLOAD_LIMIT,
+                                                          closed_high=True))
+        object.__setattr__(self, "filter_bandwidth", physical("filter_bandwidth", self.filter_bandwidth, "bandwidth"))
+        object.__setattr__(self, "forgetting_time", _forgetting_time(self.forgetting_time))
         object.__setattr__(self, "tip_weights", tuple(_weights("tip_weights", self.tip_weights, len(
             np.atleast_1d(self.tip_weights)))))
         ts = np.atleast_1d(self.torque_scale)
-        object.__setattr__(self, "torque_scale", tuple(positive(f"torque_scale[{i}]", v) for i, v in enumerate(ts)))
-        object.__setattr__(self, "eso_b0", positive("eso_b0", self.eso_b0))
+        object.__setattr__(self, "torque_scale", tuple(physical(f"torque_scale[{i}]" if ts.size > 1 else "torque_scale",
+                                                                v, "torque_limit") for i, v in enumerate(ts)))
+        object.__setattr__(self, "eso_b0", physical("eso_b0", self.eso_b0, "eso_b0"))
         object.__setattr__(self, "adapt", boolean("adapt", self.adapt))
 
     def check(self, arm):
@@ -409,18 +432,25 @@ def adrc_payload(arm, *, feedback: str = "npd", payload_bounds=(0.0, 50.0), init
     from .composite import from_paper
     from ..model.timescale import inverse_mass_blocks
 
+    from .._validation import instance
+    from ..model.arm import FlexibleArm
+
+    instance("arm", arm, FlexibleArm, "a flexarm.FlexibleArm (the design model)")
     feedback = choice("feedback", feedback, ("pd", "npd"))
-    base = from_paper(f"adrc-{feedback}", arm, **paper)
     if torque_scale is None:
         torque_scale = tuple(float(v) for v in np.diag(inverse_mass_blocks(arm, np.zeros(arm.n_joints)).M_tt))
+    # the payload law's parameters are checked (and against the arm) before the paper's design runs
+    dec = PayloadAdaptiveDecoupling(payload_bounds=payload_bounds, initial_payload=initial_payload,
+                                    prior_std=prior_std, filter_bandwidth=filter_bandwidth,
+                                    forgetting_time=forgetting_time, tip_weights=tip_weights,
+                                    torque_scale=torque_scale, eso_b0=1.0, adapt=adapt)
+    dec.check(arm)
+    base = from_paper(f"adrc-{feedback}", arm, **paper)
     eso = next(e for e in base.estimator if getattr(e, "is_eso", False))
     b0 = eso.b0[0] if len(set(eso.b0)) == 1 else None
     if b0 is None:  # pragma: no cover - from_paper builds one b0
         raise ValueError("the ESO must have one input gain b0 for every joint")
-    dec = PayloadAdaptiveDecoupling(payload_bounds=payload_bounds, initial_payload=initial_payload,
-                                    prior_std=prior_std, filter_bandwidth=filter_bandwidth,
-                                    forgetting_time=forgetting_time, tip_weights=tip_weights,
-                                    torque_scale=torque_scale, eso_b0=abs(b0), adapt=adapt)
+    dec = dataclasses.replace(dec, eso_b0=abs(b0))
     return Controller(name="adrc-payload", design_arm=arm, prefilter=base.prefilter, estimator=base.estimator,
                       slow_law=base.slow_law, decoupling=dec, fast_law=base.fast_law, eso_input=base.eso_input)
 

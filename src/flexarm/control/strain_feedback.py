@@ -55,7 +55,7 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 
-from .._validation import choice, finite_vector, in_interval, integer_at_least, positive
+from .._validation import choice, finite_vector, in_interval, integer_at_least, integer_in, positive
 from .contract import Controller, FastLaw, NoDecoupling, NoPrefilter
 
 __all__ = ["StrainRateFeedback", "StrainRateDesign", "design_strain_rate_feedback", "modal_rate_direction",
@@ -221,6 +221,23 @@ def _damping(lam):
     return float(-lam.real / abs(lam)) if abs(lam) > 0 else 1.0
 
 
+#: Range of ``strain_gain`` (``g`` of ``K_s = g b c^T``): positive, finite, no product in the loop overflowing.
+STRAIN_GAIN_RANGE = (1e-12, 1e20)
+
+
+def _check_zeta(zeta) -> float:
+    z = in_interval("zeta", zeta, 0.0, 1.0)
+    if z == 0.0:
+        raise ValueError("zeta = 0 is out of range: must be in (0, 1)")
+    return z
+
+
+def _check_strain_gain(value) -> float:
+    low, high = STRAIN_GAIN_RANGE
+    g = in_interval("strain_gain", value, low, high, closed_high=True)
+    return g
+
+
 def design_strain_rate_feedback(arm, torque_kp, torque_kd, theta, zeta=0.3, mode=1, h0=DEFAULT_DESIGN_PERIOD,
                                 scale=None) -> StrainRateDesign:
     """Design ``K_s = g b c^T`` so that free-joint mode ``mode`` of the linearised loop has damping ratio ``zeta``.
@@ -251,9 +268,9 @@ def design_strain_rate_feedback(arm, torque_kp, torque_kd, theta, zeta=0.3, mode
     kp = np.array(finite_vector("torque_kp", torque_kp, n))
     kd = np.array(finite_vector("torque_kd", torque_kd, n))
     theta = np.array(finite_vector("initial_theta", theta, n))
-    zeta_t = in_interval("zeta", zeta, 0.0, 1.0)
-    if zeta_t == 0.0:
-        raise ValueError("zeta = 0 is out of range: must be in (0, 1)")
+    zeta_t = _check_zeta(zeta)
+    if scale is not None:
+        scale = _check_strain_gain(scale)
     if h0 is not None:
         h0 = positive("rate_td_h0", h0)
     b, c, omega = modal_rate_direction(arm, theta, mode)
@@ -276,13 +293,14 @@ def design_strain_rate_feedback(arm, torque_kp, torque_kd, theta, zeta=0.3, mode
         return path
 
     if scale is not None:
-        g = positive("strain_gain", scale)
+        g = scale
         grid = np.geomspace(1e-4 * g, g, 200)
         lam = follow(grid, start)[-1]
     else:
         zeta0 = _damping(start)
         if zeta_t <= zeta0:
             raise ValueError(f"zeta = {zeta_t!r} is out of range: the joint PD alone already damps mode {mode} "
+                             f"(the loop's mode at {abs(start):.4g} rad/s nearest the free-joint {omega:.4g} rad/s) "
                              f"with {zeta0:.4g}; ask for more")
         grid = np.concatenate([[0.0], g_ref * np.geomspace(1e-4, 1e2, 361)])
         path = follow(grid[1:], start)
@@ -290,7 +308,9 @@ def design_strain_rate_feedback(arm, torque_kp, torque_kd, theta, zeta=0.3, mode
         above = np.nonzero(z >= zeta_t)[0]
         if above.size == 0:
             raise ValueError(f"zeta = {zeta_t!r} is out of range: modal rate feedback of mode {mode} reaches at most "
-                             f"{z.max():.4g} on this loop")
+                             f"{z.max():.4g} on this loop (its mode at {abs(start):.4g} rad/s, damping {zeta0:.4g} "
+                             f"with the joint PD alone, nearest the free-joint {omega:.4g} rad/s): ask for less, "
+                             "target another strain_mode or give strain_gain")
         i = int(above[0])
         lo, hi = grid[i - 1], grid[i]
         l_lo, l_hi = path[i - 1], path[i]
@@ -342,7 +362,7 @@ def pd_strain(arm, **params) -> PDStrainController:
     TD on the measured deflections; ``"true"``: the true rates, no TD), ``rate_td_r`` (1e6),
     ``rate_td_h0`` (None: the control period; the design then assumes 0.5 ms), ``eso_input``.
     """
-    from .._validation import per_joint
+    from .._validation import angles, per_joint, physical, ranged
     from ..model.arm import FlexibleArm
     from ..model.timescale import inverse_mass_blocks
     from .feedback import pd_gains_from_poles
@@ -356,26 +376,39 @@ def pd_strain(arm, **params) -> PDStrainController:
                          f"{sorted(PD_STRAIN_PARAMETERS)}")
     n = arm.n_joints
     o = dict(params)
-    poles = per_joint("poles", o.pop("poles", 2.5), n, positive)
+    # every parameter is checked here, naming it, before the design (the mass matrix, the root locus)
+    poles = per_joint("poles", o.pop("poles", 2.5), n, ranged("bandwidth"))
     gains = [pd_gains_from_poles(p) for p in poles]
-    kp = np.array(per_joint("kp", o.pop("kp", [g[0] for g in gains]), n, positive))
-    kd = np.array(per_joint("kd", o.pop("kd", [g[1] for g in gains]), n, positive))
-    theta0 = np.array(finite_vector("initial_theta", o.pop("initial_theta", np.zeros(n)), n))
-    Mdiag = np.diag(inverse_mass_blocks(arm, theta0).M_tt)
-    torque_kp = per_joint("torque_kp", o.pop("torque_kp", tuple(kp * Mdiag)), n, positive)
-    torque_kd = per_joint("torque_kd", o.pop("torque_kd", tuple(kd * Mdiag)), n, positive)
+    kp = np.array(per_joint("kp", o.pop("kp", [g[0] for g in gains]), n, ranged("virtual_kp")))
+    kd = np.array(per_joint("kd", o.pop("kd", [g[1] for g in gains]), n, ranged("virtual_kd")))
+    theta0 = np.array(angles("initial_theta", o.pop("initial_theta", np.zeros(n)), n))
+    given_kp, given_kd = o.pop("torque_kp", None), o.pop("torque_kd", None)
+    if given_kp is not None:
+        given_kp = per_joint("torque_kp", given_kp, n, ranged("torque_kp"))
+    if given_kd is not None:
+        given_kd = per_joint("torque_kd", given_kd, n, ranged("torque_kd"))
+    zeta = o.pop("zeta", 0.3)
+    _check_zeta(zeta)
+    mode = integer_in("strain_mode", o.pop("strain_mode", 1), 1, arm.n_modes,
+                      f"the design model has {arm.n_modes} flexible modes")
+    scale = o.pop("strain_gain", None)
+    if scale is not None:
+        scale = _check_strain_gain(scale)
     rate_source = choice("rate_source", o.pop("rate_source", "td"), ("td", "true"))
-    rate_td_r = positive("rate_td_r", o.pop("rate_td_r", 1.0e6))
+    rate_td_r = physical("rate_td_r", o.pop("rate_td_r", 1.0e6), "td_speed")
     h0 = o.pop("rate_td_h0", None)
-    h0 = None if h0 is None else positive("rate_td_h0", h0)
+    h0 = None if h0 is None else physical("rate_td_h0", h0, "td_filter")
+    eso_input = choice("eso_input", o.pop("eso_input", "applied"), ("applied", "commanded"))
+    Mdiag = np.diag(inverse_mass_blocks(arm, theta0).M_tt)
+    torque_kp = tuple(kp * Mdiag) if given_kp is None else given_kp
+    torque_kd = tuple(kd * Mdiag) if given_kd is None else given_kd
     design = design_strain_rate_feedback(
-        arm, torque_kp, torque_kd, theta0, zeta=o.pop("zeta", 0.3), mode=o.pop("strain_mode", 1),
-        h0=None if rate_source == "true" else (DEFAULT_DESIGN_PERIOD if h0 is None else h0),
-        scale=o.pop("strain_gain", None))
+        arm, torque_kp, torque_kd, theta0, zeta=zeta, mode=mode,
+        h0=None if rate_source == "true" else (DEFAULT_DESIGN_PERIOD if h0 is None else h0), scale=scale)
     estimator = (DeflectionRateTD(r=rate_td_r, h0=h0),) if rate_source == "td" else ()
     return PDStrainController(name="pd-strain", design_arm=arm, prefilter=NoPrefilter(), estimator=estimator,
                               slow_law=JointPD(kp=torque_kp, kd=torque_kd), decoupling=NoDecoupling(),
-                              fast_law=StrainRateFeedback(gains=design.gain), eso_input=o.pop("eso_input", "applied"),
+                              fast_law=StrainRateFeedback(gains=design.gain), eso_input=eso_input,
                               design=design)
 
 
