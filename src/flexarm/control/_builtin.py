@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._validation import choice, positive
+from .._validation import choice, physical, positive
 from .._validation import per_joint as _per_joint
 from .contract import Controller, NoPrefilter
 from .parts import DeflectionRateTD, TDPrefilter
@@ -101,10 +101,11 @@ def check_fast_parameters(fast: dict) -> None:
 def deflection_rate_estimators(rate_source="td", rate_td_r=1.0e6, rate_td_h0=None) -> tuple:
     """``(DeflectionRateTD(...),)`` for ``rate_source="td"`` (the paper's), ``()`` for ``"true"`` (true rates)."""
     choice("rate_source", rate_source, ("td", "true"))
+    r = physical("rate_td_r", rate_td_r, "td_speed")  # checked with "true" too: a bad value is never ignored
+    h0 = None if rate_td_h0 is None else physical("rate_td_h0", rate_td_h0, "td_filter")
     if rate_source == "true":
         return ()
-    return (DeflectionRateTD(r=positive("rate_td_r", rate_td_r),
-                             h0=None if rate_td_h0 is None else positive("rate_td_h0", rate_td_h0)),)
+    return (DeflectionRateTD(r=r, h0=h0),)
 
 
 def paper_fast_parts(arm, **fast):

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .._validation import choice, integer_at_least, positive
+from .._validation import choice, in_interval, integer_in, physical, positive, ranged
 from .._validation import per_joint as _per_joint
 from ..model._kernels import cholesky_solve_k
 from ._builtin import (FAST_PARAMETERS, PREFILTER_PARAMETERS, BuiltinController, check_fast_parameters,
@@ -173,22 +173,23 @@ def adrc_bw(arm, *, omega_c=2.5, omega_o=None, observer_ratio=None, b0_scale=1.0
         raise TypeError(f"arm must be a flexarm.FlexibleArm, got {type(arm).__name__}")
     check_fast_parameters(fast)
     n = arm.n_joints
-    wc = _per_joint("omega_c", omega_c, n, positive)
+    wc = _per_joint("omega_c", omega_c, n, ranged("bandwidth"))
     if omega_o is not None and observer_ratio is not None:
         raise ValueError(f"give omega_o or observer_ratio, not both (got omega_o = {omega_o!r}, observer_ratio = "
                          f"{observer_ratio!r})")
     if observer_ratio is not None:
-        k = positive("observer_ratio", observer_ratio)
-        wo = tuple(k * w for w in wc)
+        k = in_interval("observer_ratio", observer_ratio, 1e-3, 1e3, closed_high=True)
+        wo = tuple(physical(f"observer_ratio * omega_c[{i}]", k * w, "bandwidth") for i, w in enumerate(wc))
     else:
-        wo = _per_joint("omega_o", 20.0 if omega_o is None else omega_o, n, positive)
+        wo = _per_joint("omega_o", 20.0 if omega_o is None else omega_o, n, ranged("bandwidth"))
     gains = [bandwidth_gains(w) for w in wc]
     kp, kd = tuple(g[0] for g in gains), tuple(g[1] for g in gains)
-    b0_scale = positive("b0_scale", b0_scale)
-    m = integer_at_least("extended_states", extended_states, 1)
+    b0_scale = in_interval("b0_scale", b0_scale, 1e-6, 1e6, closed_high=True)
+    m = integer_in("extended_states", extended_states, 1, 10, "as eso_extended_states")
     choice("feedback", feedback, ("pd", "npd"))
     npd = {}
-    for key, check in (("alpha_p", _alpha), ("delta_p", positive), ("alpha_d", _alpha), ("delta_d", positive)):
+    for key, check in (("alpha_p", _alpha), ("delta_p", ranged("fal_delta")), ("alpha_d", _alpha),
+                       ("delta_d", ranged("fal_delta"))):
         given = {"alpha_p": alpha_p, "delta_p": delta_p, "alpha_d": alpha_d, "delta_d": delta_d}[key]
         npd[key] = _per_joint(key, paper_joint_values(PAPER_NPD_PARAMETERS, key, n) if given is None else given, n,
                               check)

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .._validation import choice, positive
+from .._validation import choice, physical, positive, ranged
 from .._validation import per_joint as _per_joint
 from . import _kernels as ck
 from ._builtin import (FAST_PARAMETERS, PREFILTER_PARAMETERS, BuiltinController, check_fast_parameters,
@@ -201,11 +201,11 @@ def ct_lqr(arm, *, poles=2.5, kp=None, kd=None, joint_rates="measured", observer
         raise TypeError(f"arm must be a flexarm.FlexibleArm, got {type(arm).__name__}")
     check_fast_parameters(fast)
     n = arm.n_joints
-    p = _per_joint("poles", poles, n, positive)
-    kp = _per_joint("kp", tuple(x * x for x in p) if kp is None else kp, n, positive)
-    kd = _per_joint("kd", tuple(2.0 * x for x in p) if kd is None else kd, n, positive)
+    p = _per_joint("poles", poles, n, ranged("bandwidth"))
+    kp = _per_joint("kp", tuple(x * x for x in p) if kp is None else kp, n, ranged("virtual_kp"))
+    kd = _per_joint("kd", tuple(2.0 * x for x in p) if kd is None else kd, n, ranged("virtual_kd"))
     choice("joint_rates", joint_rates, ("measured", "observer"))
-    observer_omega = positive("observer_omega", observer_omega)
+    observer_omega = physical("observer_omega", observer_omega, "bandwidth")
     choice("eso_discretization", eso_discretization, ("zoh", "euler"))
     choice("eso_input", eso_input, ("applied", "commanded"))
     pre, pre_settings = reference_prefilter(arm, prefilter, td_r1, td_h10, td_r2, td_h20)

@@ -45,7 +45,7 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from .._validation import boolean, choice, finite_vector, integer_at_least, positive
+from .._validation import angles, boolean, choice, finite_vector, physical, positive, ranged
 from .._validation import per_joint as _per_joint
 from ..model._kernels import quasi_static_deflection_k
 from ._builtin import BuiltinController, PREFILTER_PARAMETERS, deflection_rate_estimators, reference_prefilter
@@ -403,21 +403,23 @@ def lqr_full(arm, *, integral=False, feedforward="rigid", design_period=None, lq
     choice("eso_input", eso_input, ("applied", "commanded"))
     estimators = deflection_rate_estimators(rate_source, rate_td_r, rate_td_h0)
     if design_period is not None:
-        design_period = positive("design_period", design_period)
+        design_period = physical("design_period", design_period, "control_period")
     pre, pre_settings = reference_prefilter(arm, prefilter, td_r1, td_h10, td_r2, td_h20)
     bry = {}
     for key, value in (("max_angle_error", max_angle_error), ("max_rate_error", max_rate_error),
                        ("max_deflection", max_deflection), ("max_deflection_rate", max_deflection_rate),
                        ("max_integral_error", max_integral_error), ("max_acceleration", max_acceleration)):
         bry[key] = positive(key, value)
-    tau_given = None if max_torque is None else _per_joint("max_torque", max_torque, n, positive)
+    tau_given = None if max_torque is None else _per_joint("max_torque", max_torque, n, ranged("torque_limit"))
     if any(g != 0.0 for g in arm.gravity):
         raise ValueError(f"the design arm must have no gravity (a horizontal arm), got gravity = {arm.gravity}")
     if lqr_theta is None:
         if mu_resolution is not None:
-            mu_resolution = integer_at_least("mu_resolution", mu_resolution, 2)
+            from .composite import check_resolution
+
+            mu_resolution = check_resolution("mu_resolution", mu_resolution, n)
         lqr_theta = perturbation_parameter(arm, resolution=mu_resolution).theta
-    theta = np.array(finite_vector("lqr_theta", lqr_theta, n))
+    theta = np.array(angles("lqr_theta", lqr_theta, n))
     M = arm.mass_matrix(arm.configuration(theta))
     tau_max = tau_given if tau_given is not None else tuple(float(M[i, i]) * bry["max_acceleration"] for i in range(n))
     Q, R = bryson_weights(arm, integral=integral, max_torque=tau_max,
