@@ -108,3 +108,29 @@ def run_cases(cases, title):
     seconds = time.perf_counter() - t0
     print(f"{title}: {len(cases)} invalid inputs tried, {len(cases) - len(problems)} refused clearly, {seconds:.1f} s")
     return problems, seconds
+
+
+def fuzzed_controller_names(names=None) -> tuple:
+    """The registered controller names the fuzz feeds: a sample of the wrapper names, not all of them.
+
+    Every registered controller (the paper's schemes, the built-ins beyond the paper, any
+    controller a module registers), every wrapper prefix (``zv``, ``zvd``, ``ei``, ...) in
+    front of the first registered controller, and the first wrapper prefix in front of every
+    registered controller.  The wrappers' own parameters are the same for every inner
+    controller and checked before it is built (``register_wrapper(check=...)``), so the
+    other ``PREFIX+NAME`` combinations repeat cases already tried; all of them would be
+    ``len(prefixes) * len(controllers)`` more names (24 with 3 shapers and 8 controllers, and
+    the API fuzz then took about 6 minutes instead of under one).
+    """
+    from flexarm.control.composite import _wrapped
+    from flexarm.controllers import controller_names
+
+    names = tuple(controller_names() if names is None else names)
+    base = [n for n in names if _wrapped(n) is None]
+    wrapped = [(n, *(lambda w: (w[0].name, w[1]))(_wrapped(n))) for n in names if _wrapped(n) is not None]
+    prefixes = list(dict.fromkeys(p for _, p, _ in wrapped))
+    chosen = list(base)
+    for name, prefix, inner in wrapped:
+        if (base and inner == base[0]) or (prefixes and prefix == prefixes[0]):
+            chosen.append(name)
+    return tuple(chosen)

@@ -45,7 +45,7 @@ from flexarm import Actuators, FlexibleArm, Sensors
 from flexarm import controllers as C
 from flexarm.control.trajectories import Maneuver
 
-from _fuzzing import Case, outcome, run_cases
+from _fuzzing import Case, fuzzed_controller_names, outcome, run_cases
 
 SEED = 20240614
 ARM = flexarm.cases.liu2018()  # two links, two modes each: 6 coordinates, lqr_Q of 8 entries
@@ -95,8 +95,32 @@ def _bad_ints(low, high=None):
     return out
 
 
+#: The valid parameters of a registered controller (and of every ``PREFIX+NAME`` wrapping it) on ``ARM`` that the
+#: build fuzz perturbs.  pd-strain's default ``zeta = 0.3`` is a property of the default arm ``geared_two_link``,
+#: not reachable on liu2018: there the paper's joint PD (kd M_ii against the hub-less joints) leaves the lightly
+#: damped closed-loop mode at 88.4 rad/s (damping 0.029, near the locked-joint 88.7 rad/s, not the free-joint 62 rad/s
+#: the design assumes) and modal rate feedback of free-joint mode 1 only lowers its damping; mode 2's direction
+#: raises it to at most 0.044 (tests/test_strain_feedback.py, docs/controllers.md), hence 0.04 on mode 2.
+BASELINE_PARAMETERS = {"pd-strain": {"strain_mode": 2, "zeta": 0.04}}
+#: (parameter, value) pairs of the universal bad values that are legitimate for that parameter, documented:
+#: adrc-payload's ``forgetting_time = inf`` is no forgetting (docs/reliability.md).
+LEGITIMATE = (("forgetting_time", INF),)
+FUZZED_NAMES = fuzzed_controller_names()
+
+
+def baseline_parameters(name):
+    """``BASELINE_PARAMETERS`` of ``name`` or of the controller a ``PREFIX+NAME`` wraps."""
+    from flexarm.control.composite import _wrapped
+
+    w = _wrapped(name)
+    return dict(BASELINE_PARAMETERS.get(w[1] if w else name, {}))
+
+
 # --------------------------------------------------------------------------- guards: the expensive steps
 DESIGN = (("flexarm.control.composite", "perturbation_parameter"), ("flexarm.control.composite", "fast_subsystem"))
+#: The design steps of the registered builders: refusing a bad parameter after one of them is too late.
+BUILD_DESIGN = DESIGN + (("flexarm.control.strain_feedback", "design_strain_rate_feedback"),
+                         ("flexarm.control.full_lqr", "full_lqr_design"))
 RUN = (("flexarm.simulation.loop", "_part_arrays"), ("flexarm.simulation.loop", "run_compiled"),
        ("flexarm.simulation._reference", "run_reference"))
 LINEARISE = (("flexarm.analysis.linearization", "plant_linearization"),
@@ -161,19 +185,24 @@ def _controller_cases(add):
         add(f"from_paper(Riccati {kw})", lambda k=kw: C.from_paper("adrc-pd", ARM, lqr_theta=th, **{"mu": 0.0167, **k}),
             field, (("flexarm.control.composite", "perturbation_parameter"),))
 
-    # ---- build: every registered controller and every parameter it declares
+    # ---- build: every registered controller and every parameter it declares (a sample of the wrapper
+    # names, _fuzzing.fuzzed_controller_names), on its valid baseline (BASELINE_PARAMETERS), the design traps on
     universal = [object(), 1j, b"\x00", NAN, INF, -INF, {"__bogus__": 1.0}, "no", "1.0", [[["x"]]]]
-    for name in C.controller_names():
+    for name in FUZZED_NAMES:
         for bad in (None, "liu2018", 5, flexarm.cases.liu2018, ARM.links):
-            add(f"build({name}, arm={bad!r:.30})", lambda n=name, b=bad: C.build(n, b), "arm")
+            add(f"build({name}, arm={bad!r:.30})", lambda n=name, b=bad: C.build(n, b), "arm", BUILD_DESIGN)
         declared = C.controller_parameters(name)
         if declared is None:
             continue
-        add(f"build({name}, __bogus__=1)", lambda n=name: C.build(n, ARM, __bogus__=1.0), "__bogus__")
+        base = baseline_parameters(name)
+        add(f"build({name}, __bogus__=1)", lambda n=name, k=base: C.build(n, ARM, **k, __bogus__=1.0), "__bogus__",
+            BUILD_DESIGN)
         for param in sorted(declared):
             for bad in universal:
-                add(f"build({name}, {param}={bad!r:.20})", lambda n=name, p=param, b=bad: C.build(n, ARM, **{p: b}),
-                    param)
+                if any(param == p and bad is v for p, v in LEGITIMATE):
+                    continue
+                add(f"build({name}, {param}={bad!r:.20})",
+                    lambda n=name, p=param, b=bad, k=base: C.build(n, ARM, **{**k, p: b}), param, BUILD_DESIGN)
     for bad in ("nonsense", "", None, 5, "PD"):
         add(f"build({bad!r})", lambda b=bad: C.build(b, ARM), "controller")
         add(f"controller_parameters({bad!r})", lambda b=bad: C.controller_parameters(b), "controller")
@@ -620,11 +649,20 @@ def test_there_are_several_hundred_invalid_inputs():
 
 
 def test_every_registered_controller_parameter_is_fuzzed():
+    from flexarm.control.composite import _WRAPPERS, _wrapped
+
     labels = {c.label for c in CASES}
-    for name in C.controller_names():
+    for name in FUZZED_NAMES:
         assert f"build({name}, arm=None)" in labels
         for param in C.controller_parameters(name) or ():
             assert any(lab.startswith(f"build({name}, {param}=") for lab in labels), (name, param)
+    # the sample: every registered controller, every wrapper prefix, every controller behind a wrapper
+    names = C.controller_names()
+    base = {n for n in names if _wrapped(n) is None}
+    assert base <= set(FUZZED_NAMES)
+    assert {_wrapped(n)[0].name for n in FUZZED_NAMES if _wrapped(n)} == set(_WRAPPERS)
+    assert {_wrapped(n)[1] for n in FUZZED_NAMES if _wrapped(n)} == base
+    assert len(FUZZED_NAMES) < len(names)  # sampled (docstring of _fuzzing.fuzzed_controller_names)
 
 
 def test_valid_baselines_are_accepted():
@@ -645,8 +683,9 @@ def test_valid_baselines_are_accepted():
     assert q.replace(figure_dpi=150).figure_dpi == 150
     good, _ = _result_files()
     assert flexarm.load_result(good).n_joints == N
-    for name in C.controller_names():
-        assert isinstance(C.build(name, ARM), C.Controller)
+    for name in C.controller_names():  # every name, not only the fuzzed sample
+        assert isinstance(C.build(name, ARM, **baseline_parameters(name)), C.Controller), name
+    assert C.build("adrc-payload", ARM, forgetting_time=INF).decoupling.forgetting_time == INF  # LEGITIMATE
 
 
 def test_every_invalid_input_is_refused_before_any_work_with_an_error_naming_the_field():
@@ -660,6 +699,12 @@ def test_the_trap_detects_work_started_too_early():
     problem = outcome(Case("mu=1e-7 with the design trapped", lambda: C.from_paper("adrc-pd", ARM, mu=1e-7), "mu",
                            DESIGN))
     assert problem is not None and "before the work started" in problem
+    # the builders' design traps too: pd-strain's default zeta = 0.3 on liu2018 is refused by its design only
+    problem = outcome(Case("pd-strain, design trapped", lambda: C.build("pd-strain", ARM), "zeta", BUILD_DESIGN))
+    assert problem is not None and "design_strain_rate_feedback" in problem
+    problem = outcome(Case("zvd+lqr-full, design trapped", lambda: C.build("zvd+lqr-full", ARM, lqr_theta=(0.0, 0.5)),
+                           "lqr_theta", BUILD_DESIGN))
+    assert problem is not None and "full_lqr_design" in problem
 
 
 @pytest.mark.parametrize("kw, pattern", [
