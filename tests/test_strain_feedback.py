@@ -200,3 +200,49 @@ zeta = 0.25
                            flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(2.0, 2.0)), duration=0.2)
     row = df[df.controller == "pd-strain"].iloc[0]
     assert row["peak_torque_2"] == pytest.approx(res.metrics()[1]["peak_torque"], rel=1e-12)
+
+
+def test_the_default_zeta_is_a_property_of_the_geared_arm_not_reachable_on_liu2018():
+    # Why zeta = 0.3 is refused on liu2018 (issue 13): its joints have no hub or rotor inertia, so the paper's
+    # joint PD (kd M_ii) holds them nearly locked at the flexible frequencies; the lightly damped mode of the
+    # PD loop is then near a locked-joint frequency, not the free-joint one the design's direction is built on.
+    from unittest import mock
+
+    for name, near in (("liu2018", "locked"), ("geared_two_link", "free")):
+        a = getattr(flexarm.cases, name)()
+        n = a.n_joints
+        M = a.mass_matrix(a.configuration(np.zeros(n)))
+        K = a.arrays.stiff[n:, n:]
+        locked = np.sqrt(scipy.linalg.eigh(K, M[n:, n:], eigvals_only=True))
+        free = np.sqrt(scipy.linalg.eigh(K, M[n:, n:] - M[n:, :n] @ np.linalg.solve(M[:n, :n], M[:n, n:]),
+                                         eigvals_only=True))
+        d = flexarm.controllers.build("pd-strain", a, strain_gain=1e-6).design  # the open loop (g ~ 0)
+        w = abs(d.eigenvalue)  # the PD loop's mode the design follows for mode 1
+        rel = lambda ref: np.min(np.abs(ref - w)) / w  # noqa: E731
+        assert rel(locked if near == "locked" else free) < 0.01, (name, w, locked, free)
+        assert rel(free if near == "locked" else locked) > 0.05, (name, w, locked, free)
+    arm2 = flexarm.cases.liu2018()
+    d = flexarm.controllers.build("pd-strain", arm2, strain_gain=1e-6).design
+    b, c, omega = modal_rate_direction(arm2, np.zeros(2), 1)
+    g_ref = 2.0 * omega / float(b @ b)
+    # along mode 1's direction the damping of that mode only falls (so no zeta above the PD's is reachable) ...
+    for g in (0.01 * g_ref, 0.1 * g_ref):
+        lam = d.mode_eigenvalue(g)
+        assert -lam.real / abs(lam) < d.zeta_open
+    with pytest.raises(ValueError, match=r"zeta = 0\.3 is out of range: .*88\.\d+ rad/s.*strain_mode.*strain_gain"):
+        flexarm.controllers.build("pd-strain", arm2)
+    # ... while mode 2's direction adds damping to it: the fuzz baseline on liu2018 (tests/test_fuzz_control.py)
+    c2 = flexarm.controllers.build("pd-strain", arm2, strain_mode=2, zeta=0.04)
+    ev = np.linalg.eigvals(c2.design.A0 + c2.design.scale * c2.design.A1)
+    lam = _nearest(ev, c2.design.eigenvalue)
+    assert -lam.real / abs(lam) == pytest.approx(0.04, abs=1e-9) and abs(lam) == pytest.approx(abs(d.eigenvalue), rel=0.01)
+    assert ev.real.max() < 0.0
+    # every parameter is checked before the design starts
+    with mock.patch("flexarm.control.strain_feedback.design_strain_rate_feedback",
+                    side_effect=AssertionError("design reached")):
+        for kw, field in [({"eso_input": "Applied"}, "eso_input"), ({"strain_gain": math.inf}, "strain_gain"),
+                          ({"strain_mode": 5}, "strain_mode"), ({"zeta": math.nan}, "zeta"),
+                          ({"rate_td_h0": 1e9}, "rate_td_h0"), ({"poles": 1e7}, "poles"),
+                          ({"initial_theta": [2e3, 0.0]}, "initial_theta"), ({"torque_kd": [1.0, 1e30]}, "torque_kd")]:
+            with pytest.raises(ValueError, match=field):
+                flexarm.controllers.build("pd-strain", arm2, **kw)
