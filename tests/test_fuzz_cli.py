@@ -241,9 +241,13 @@ def _controller_cases(f):
 
     The registered controllers and their declared parameters are discovered
     (``controller_names()``, ``controller_parameters(name)``): a controller registered by a
-    module imported with flexarm is fuzzed as soon as it is merged.
+    module imported with flexarm is fuzzed as soon as it is merged; of the ``PREFIX+NAME``
+    wrapper names a sample (every prefix before the first controller, the first prefix before
+    every controller: ``_fuzzing.fuzzed_controller_names``).
     """
-    from flexarm.controllers import controller_names, controller_parameters
+    from flexarm.controllers import controller_parameters
+
+    from _fuzzing import fuzzed_controller_names as controller_names  # a sample of the wrapper names (its docstring)
 
     c = []
     add = lambda argv, token: c.append((argv, token))  # noqa: E731
@@ -341,7 +345,9 @@ def test_at_least_100_invalid_command_lines(files):
 
 
 def test_every_registered_controller_parameter_is_fuzzed_on_the_command_line(files):
-    from flexarm.controllers import controller_names, controller_parameters
+    from flexarm.controllers import controller_parameters
+
+    from _fuzzing import fuzzed_controller_names as controller_names  # every controller, every wrapper prefix
 
     argvs = [" ".join(argv) for argv, _ in _controller_cases(files)]
     for name in controller_names():

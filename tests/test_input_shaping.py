@@ -540,3 +540,42 @@ shaper_damping = [0.01, 0.13]
     res = flexarm.simulate(arm, flexarm.controllers.build("ei+pd", arm, shaper_tolerance=0.1, shaper_damping=0.13),
                            flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(2.0, 2.0)), duration=0.2)
     assert row["rms_error_1"] == pytest.approx(res.metrics()[0]["rms_error"], rel=1e-12)
+
+
+@pytest.mark.parametrize("param, bad, pattern", [
+    ("shaper_damping", float("nan"), r"shaper_damping = nan is out of range: must be in \[0.0, 1.0\)"),
+    ("shaper_frequency", object(), r"shaper_frequency must be a number or a sequence of 1 numbers"),
+    ("shaper_frequency", 1e7, r"shaper_frequency = 10000000.0 is out of range: must be in \[1e-06, 1e\+06\] rad/s"),
+    ("shaper_mode", {"a": 1}, r"shaper_mode must be a mode number"),
+    ("shaper_mode", [1, 1], r"shaper_mode = \[1, 1\] is not allowed"),
+    ("shaper_mode", 2.5, r"shaper_mode must be an integer >= 1"),
+    ("shaper_configuration", 1j, r"shaper_configuration = 1j is not allowed"),
+    ("shaper_joints", "clamped", r"shaper_joints = 'clamped' is not allowed"),
+    ("shaper_tolerance", 0.0, r"shaper_tolerance = 0 is out of range"),
+    ("shaper_schedule_points", 10**30, r"shaper_schedule_points = 1000000000000000000000000000000 is out of range"),
+])
+def test_the_shaper_parameters_are_named_as_given_and_checked_before_the_inner_design(param, bad, pattern):
+    from unittest import mock
+
+    arm = flexarm.cases.liu2018()
+    with mock.patch("flexarm.control.composite.perturbation_parameter", side_effect=AssertionError("design reached")):
+        with pytest.raises(ValueError, match=pattern):
+            flexarm.controllers.build("zvd+adrc-pd", arm, **{param: bad})
+    # the part itself names its own fields
+    field = {"shaper_mode": "modes"}.get(param, param.removeprefix("shaper_"))
+    with pytest.raises(ValueError, match=field):
+        InputShaper(kind="zvd", **{field: bad})
+
+
+def test_a_shaper_longer_than_the_delay_line_allows_is_refused_naming_the_frequency():
+    from flexarm.control.contract import RunContext
+    from flexarm.control.input_shaping import MAX_DELAY_PERIODS
+
+    arm = flexarm.cases.liu2018()
+    T = 5e-4
+    ctx = RunContext(design_arm=arm, control_period=T, dt=T, n_joints=2, n_modes=arm.n_modes, theta0=np.zeros(2),
+                     q0=np.zeros(arm.n_modes), reference0=np.zeros((2, 3)), reference=np.zeros((3, 2, 3)))
+    # ZVD at 1e-3 rad/s lasts two half periods, 6283 s = 1.26e7 control periods of 0.5 ms (a 600 MB delay line)
+    assert 2 * np.pi / 1e-3 / T > MAX_DELAY_PERIODS
+    with pytest.raises(ValueError, match=r"shaper_frequency\) is too low for the control rate"):
+        InputShaper(kind="zvd", frequency=1e-3, damping=0.0).arrays(ctx)

@@ -10,6 +10,8 @@ import dataclasses
 import warnings
 from math import pi
 
+import math
+
 import numpy as np
 import pytest
 
@@ -144,6 +146,36 @@ def test_linearisation_at_rest_is_the_papers_loop():
 def test_bad_parameters_name_the_field(kw, field):
     with pytest.raises((ValueError, TypeError), match=field):
         flexarm.controllers.build("adrc-payload", ARM, **kw)
+
+
+@pytest.mark.parametrize("kw, field", [
+    ({"forgetting_time": math.nan}, "forgetting_time"), ({"forgetting_time": -math.inf}, "forgetting_time"),
+    ({"forgetting_time": "1"}, "forgetting_time"), ({"forgetting_time": 1e-9}, "forgetting_time"),
+    ({"prior_std": 1e60}, "prior_std"), ({"payload_bounds": (0.0, 1e60)}, r"payload_bounds\[1\]"),
+    ({"torque_scale": object()}, "torque_scale"), ({"filter_bandwidth": 1e7}, "filter_bandwidth"),
+    ({"tip_weights": [1.0, 1e7]}, r"tip_weights\[1\]"), ({"feedback": 1j}, "feedback")])
+def test_the_payload_parameters_are_checked_before_the_papers_design(kw, field):
+    from unittest import mock
+
+    with mock.patch("flexarm.control.composite.from_paper", side_effect=AssertionError("design reached")):
+        with pytest.raises((ValueError, TypeError), match=field):
+            flexarm.controllers.build("adrc-payload", ARM, **kw)
+
+
+def test_forgetting_time_inf_is_no_forgetting():
+    # inf is the documented "no forgetting": the RLS factor lambda = exp(-T / forgetting_time) is exactly 1
+    from flexarm.control.contract import RunContext
+
+    c = flexarm.controllers.build("adrc-payload", ARM, forgetting_time=math.inf)
+    assert c.decoupling.forgetting_time == math.inf
+    finite = flexarm.controllers.build("adrc-payload", ARM, forgetting_time=0.5)
+    T = 5e-4
+    lam = {}
+    for ctrl in (c, finite):
+        ctx = RunContext(design_arm=ARM, control_period=T, dt=T, n_joints=ARM.n_joints, n_modes=ARM.n_modes,
+                         theta0=np.zeros(ARM.n_joints), q0=np.zeros(ARM.n_modes), reference0=np.zeros((ARM.n_joints, 3)))
+        lam[ctrl.decoupling.forgetting_time] = ctrl.decoupling.arrays(ctx)["par"][2]
+    assert lam[math.inf] == 1.0 and lam[0.5] == pytest.approx(math.exp(-T / 0.5), rel=1e-15)
 
 
 def test_converged_estimate_destabilises_the_stretched_arm_as_the_linearisation_predicts():
