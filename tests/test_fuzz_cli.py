@@ -101,7 +101,8 @@ def files(tmp_path_factory):
         "spec_ctrl_ext.toml": '[controller]\nname = "adrc-npd"\n[controller.adrc-npd]\neso_extended_states = 0\n',
         "spec_ctrl_lqr_r.toml": "[controller]\nlqr_R = [1.0, 1.0, 1.0]\n",
         "spec_ctrl_mu_res.toml": "[controller]\nmu_resolution = 1000000\n",
-        "spec_ctrl_mu.toml": "[controller]\nmu = 1e-7\nlqr_theta = [0.0, 1.57]\n",
+        # mu = 1e-7: the Riccati equation has no accurate solution on liu2018 (on the default geared_two_link it has)
+        "spec_ctrl_mu.toml": "[arm]\ncase = \"liu2018\"\n[controller]\nmu = 1e-7\nlqr_theta = [0.0, 1.57]\n",
         "spec_grid_kp.toml": '[grid]\nkp = [1.0, "x"]\n',
         "spec_grid_fast.toml": '[grid]\nfast = ["yes"]\n',
     }.items():
@@ -270,11 +271,14 @@ def _controller_cases(f):
                 value = BAD_SET_VALUES[(i + j) % len(BAD_SET_VALUES)]
                 add(sim + ["--controller", name, "--set", f"{param}={value}"], param)
     for item, tok in [("kp=-1", "kp"), ("kp=[1, 2, 3]", "kp"), ("fast=0", "fast"), ("eso_omega0=1e60", "eso_omega0"),
-                      ("lqr_theta=[1e4, 0]", "lqr_theta"), ("mu=1e-7", "mu"), ("eso_extended_states=11",
+                      ("lqr_theta=[1e4, 0]", "lqr_theta"), ("mu=1e-9", "mu"), ("eso_extended_states=11",
                                                                               "eso_extended_states"),
                       ("lqr_schedule=100000", "lqr_schedule"), ("mu_resolution=1000000", "mu_resolution"),
                       ("rate_source=\"measured\"", "rate_source")]:
         add(sim + ["--controller", "adrc-npd", "--set", item], tok)
+    # mu = 1e-7 is a valid design on the default arm geared_two_link; on liu2018 its Riccati equation has no
+    # accurate stabilising solution (refused naming mu)
+    add(sim + ["--case", "liu2018", "--controller", "adrc-npd", "--set", "mu=1e-7"], "mu")
     for name, tok in [("exp_ctrl_int.toml", "controller"), ("exp_ctrl_params_list.toml", "controller_parameters"),
                       ("exp_kp_str.toml", "kp"), ("exp_fast_str.toml", "fast"),
                       ("exp_blc_int.toml", "boundary_layer_correction"), ("exp_omega_neg.toml", "eso_omega0"),

@@ -578,7 +578,8 @@ def _experiment_cases(add):
         "out_dir": [None, 5, "", b"out", a_file, unwritable, ["out"]],
         "quick": BAD_BOOLEANS[:8], "progress": BAD_BOOLEANS[:8], "extended": BAD_BOOLEANS[:8],
         "workers": [0, -1, 2.5, "2", True, NAN, INF, 1e60, [2]],
-        "case": [None, 5, "liu2019", "nope.toml", os.path.join(SCRATCH, "missing.toml"), THREE, ONE, lambda: 5,
+        # (case=None is the documented default, flexarm.cases.DEFAULT_CASE: valid, not fuzzed)
+        "case": [5, "liu2019", "nope.toml", os.path.join(SCRATCH, "missing.toml"), THREE, ONE, lambda: 5,
                  {"links": []}],
         "controller_overrides": [5, "eso_omega0=30", [("kp", 1.0)], 0, [], {"kp": "x"}, {"bogus": 1},
                                  {"adrc-pd": 5}, {"lqr": {}}, {"all": 5}, {1: 2.0}, {"eso_omega0": 1e60},

@@ -59,11 +59,13 @@ def _cmd_analyze(args) -> int:
     arm = _load_arm(args.case, args.modes)
     ctrl = None
     if args.controller is not None:  # the controller is built (its settings checked) before the analysis starts
-        from .control.composite import build, controller_names, controller_parameters
+        from .control.composite import build, check_resolution, controller_names, controller_parameters
 
         if args.controller not in controller_names():
             raise ValueError(f"--controller {args.controller!r} is not a registered controller: one of "
                              f"{', '.join(controller_names())}")
+        if args.resolution is not None:  # checked before the build (not every controller takes mu_resolution)
+            check_resolution("--resolution", args.resolution, arm.n_joints)
         accepted = controller_parameters(args.controller)
         extra = {"mu_resolution": args.resolution} if accepted is None or "mu_resolution" in accepted else {}
         extra = {k: v for k, v in extra.items() if v is not None}
