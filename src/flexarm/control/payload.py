@@ -437,20 +437,22 @@ def adrc_payload(arm, *, feedback: str = "npd", payload_bounds=(0.0, 50.0), init
 
     instance("arm", arm, FlexibleArm, "a flexarm.FlexibleArm (the design model)")
     feedback = choice("feedback", feedback, ("pd", "npd"))
-    if torque_scale is None:
-        torque_scale = tuple(float(v) for v in np.diag(inverse_mass_blocks(arm, np.zeros(arm.n_joints)).M_tt))
-    # the payload law's parameters are checked (and against the arm) before the paper's design runs
+    # the payload law's parameters are checked (and against the arm) before the paper's design runs; the
+    # default torque_scale (a mass matrix) and the ESO's b0 are filled in after it
     dec = PayloadAdaptiveDecoupling(payload_bounds=payload_bounds, initial_payload=initial_payload,
                                     prior_std=prior_std, filter_bandwidth=filter_bandwidth,
                                     forgetting_time=forgetting_time, tip_weights=tip_weights,
-                                    torque_scale=torque_scale, eso_b0=1.0, adapt=adapt)
+                                    torque_scale=(1.0,) if torque_scale is None else torque_scale, eso_b0=1.0,
+                                    adapt=adapt)
     dec.check(arm)
     base = from_paper(f"adrc-{feedback}", arm, **paper)
+    if torque_scale is None:
+        torque_scale = tuple(float(v) for v in np.diag(inverse_mass_blocks(arm, np.zeros(arm.n_joints)).M_tt))
     eso = next(e for e in base.estimator if getattr(e, "is_eso", False))
     b0 = eso.b0[0] if len(set(eso.b0)) == 1 else None
     if b0 is None:  # pragma: no cover - from_paper builds one b0
         raise ValueError("the ESO must have one input gain b0 for every joint")
-    dec = dataclasses.replace(dec, eso_b0=abs(b0))
+    dec = dataclasses.replace(dec, eso_b0=abs(b0), torque_scale=torque_scale)
     return Controller(name="adrc-payload", design_arm=arm, prefilter=base.prefilter, estimator=base.estimator,
                       slow_law=base.slow_law, decoupling=dec, fast_law=base.fast_law, eso_input=base.eso_input)
 
