@@ -157,7 +157,8 @@ def test_modal_damping_gives_each_mode_the_requested_damping_ratio():
     Minv = np.linalg.inv(M)
     A = np.block([[np.zeros((3, 3)), np.eye(3)], [-Minv @ K, -Minv @ D]])
     lam = np.linalg.eigvals(A)
-    lam = np.sort_complex(lam[lam.imag > 0])
+    lam = lam[lam.imag > 0]
+    lam = lam[np.argsort(np.abs(lam))]  # by frequency (np.sort_complex orders by the real part, -zeta w)
     np.testing.assert_allclose(np.abs(lam), arm.mode_frequencies()[0], rtol=1e-10)
     np.testing.assert_allclose(-lam.real / np.abs(lam), zeta, rtol=1e-9)
 
