@@ -287,7 +287,7 @@ def test_numerical_linearisation_of_a_new_composition_predicts_its_stability(arm
     assert lin.is_stable
     with pytest.raises(ValueError, match="sampled=True"):
         joint_loop_margins(ctrl, th, sampled=False)
-    with pytest.raises(ValueError, match="paper's schemes"):
+    with pytest.raises((ValueError, TypeError), match="paper's schemes"):  # a TypeError since the checks of h13b
         linearize_closed_loop(ctrl, th, sampled=True)
     x0 = arm.configuration(th)
     x0[0] += 1e-4
