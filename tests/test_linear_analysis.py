@@ -36,7 +36,8 @@ def test_plant_linearization_keeps_the_modal_damping():
     heavy = flexarm.FlexibleArm([link], modes=2, damping_ratio=zeta, hub_inertia=[1e6 * (2.0 / 3 + 0.5)])
     A, _, _ = plant_linearization(heavy, [0.0])
     lam = np.linalg.eigvals(A)
-    lam = np.sort_complex(lam[lam.imag > 1e-6])
+    lam = lam[lam.imag > 1e-6]
+    lam = lam[np.argsort(np.abs(lam))]  # by frequency (np.sort_complex orders by the real part, -zeta w)
     np.testing.assert_allclose(np.abs(lam), heavy.mode_frequencies()[0], rtol=1e-5)
     np.testing.assert_allclose(-lam.real / np.abs(lam), zeta, rtol=1e-4)
 
