@@ -101,7 +101,8 @@ def files(tmp_path_factory):
         "spec_ctrl_ext.toml": '[controller]\nname = "adrc-npd"\n[controller.adrc-npd]\neso_extended_states = 0\n',
         "spec_ctrl_lqr_r.toml": "[controller]\nlqr_R = [1.0, 1.0, 1.0]\n",
         "spec_ctrl_mu_res.toml": "[controller]\nmu_resolution = 1000000\n",
-        "spec_ctrl_mu.toml": "[controller]\nmu = 1e-7\nlqr_theta = [0.0, 1.57]\n",
+        # mu = 1e-7: the Riccati equation has no accurate solution on liu2018 (on the default geared_two_link it has)
+        "spec_ctrl_mu.toml": "[arm]\ncase = \"liu2018\"\n[controller]\nmu = 1e-7\nlqr_theta = [0.0, 1.57]\n",
         "spec_grid_kp.toml": '[grid]\nkp = [1.0, "x"]\n',
         "spec_grid_fast.toml": '[grid]\nfast = ["yes"]\n',
     }.items():
@@ -241,9 +242,13 @@ def _controller_cases(f):
 
     The registered controllers and their declared parameters are discovered
     (``controller_names()``, ``controller_parameters(name)``): a controller registered by a
-    module imported with flexarm is fuzzed as soon as it is merged.
+    module imported with flexarm is fuzzed as soon as it is merged; of the ``PREFIX+NAME``
+    wrapper names a sample (every prefix before the first controller, the first prefix before
+    every controller: ``_fuzzing.fuzzed_controller_names``).
     """
-    from flexarm.controllers import controller_names, controller_parameters
+    from flexarm.controllers import controller_parameters
+
+    from _fuzzing import fuzzed_controller_names as controller_names  # a sample of the wrapper names (its docstring)
 
     c = []
     add = lambda argv, token: c.append((argv, token))  # noqa: E731
@@ -266,11 +271,14 @@ def _controller_cases(f):
                 value = BAD_SET_VALUES[(i + j) % len(BAD_SET_VALUES)]
                 add(sim + ["--controller", name, "--set", f"{param}={value}"], param)
     for item, tok in [("kp=-1", "kp"), ("kp=[1, 2, 3]", "kp"), ("fast=0", "fast"), ("eso_omega0=1e60", "eso_omega0"),
-                      ("lqr_theta=[1e4, 0]", "lqr_theta"), ("mu=1e-7", "mu"), ("eso_extended_states=11",
+                      ("lqr_theta=[1e4, 0]", "lqr_theta"), ("mu=1e-9", "mu"), ("eso_extended_states=11",
                                                                               "eso_extended_states"),
                       ("lqr_schedule=100000", "lqr_schedule"), ("mu_resolution=1000000", "mu_resolution"),
                       ("rate_source=\"measured\"", "rate_source")]:
         add(sim + ["--controller", "adrc-npd", "--set", item], tok)
+    # mu = 1e-7 is a valid design on the default arm geared_two_link; on liu2018 its Riccati equation has no
+    # accurate stabilising solution (refused naming mu)
+    add(sim + ["--case", "liu2018", "--controller", "adrc-npd", "--set", "mu=1e-7"], "mu")
     for name, tok in [("exp_ctrl_int.toml", "controller"), ("exp_ctrl_params_list.toml", "controller_parameters"),
                       ("exp_kp_str.toml", "kp"), ("exp_fast_str.toml", "fast"),
                       ("exp_blc_int.toml", "boundary_layer_correction"), ("exp_omega_neg.toml", "eso_omega0"),
@@ -341,7 +349,9 @@ def test_at_least_100_invalid_command_lines(files):
 
 
 def test_every_registered_controller_parameter_is_fuzzed_on_the_command_line(files):
-    from flexarm.controllers import controller_names, controller_parameters
+    from flexarm.controllers import controller_parameters
+
+    from _fuzzing import fuzzed_controller_names as controller_names  # every controller, every wrapper prefix
 
     argvs = [" ".join(argv) for argv, _ in _controller_cases(files)]
     for name in controller_names():

@@ -29,14 +29,15 @@ def test_plant_linearization_matches_finite_differences(arm):
 
 
 def test_plant_linearization_keeps_the_modal_damping():
-    # one damped link on a hub a million times its own inertia: the joint is practically locked, and each flexible
+    # one damped link on a hub ~860,000 times its own inertia (1e6 kg m^2, the top of the model's range): the joint is practically locked, and each flexible
     # eigenvalue of the linearised plant is the clamped-mass mode with the requested damping ratio
     zeta = 0.02
     link = flexarm.Link(length=1.0, density=2.0, rigidity=50.0, tip_mass=0.5)
-    heavy = flexarm.FlexibleArm([link], modes=2, damping_ratio=zeta, hub_inertia=[1e6 * (2.0 / 3 + 0.5)])
+    heavy = flexarm.FlexibleArm([link], modes=2, damping_ratio=zeta, hub_inertia=[1e6])
     A, _, _ = plant_linearization(heavy, [0.0])
     lam = np.linalg.eigvals(A)
-    lam = np.sort_complex(lam[lam.imag > 1e-6])
+    lam = lam[lam.imag > 1e-6]
+    lam = lam[np.argsort(np.abs(lam))]  # by frequency (np.sort_complex orders by the real part, -zeta w)
     np.testing.assert_allclose(np.abs(lam), heavy.mode_frequencies()[0], rtol=1e-5)
     np.testing.assert_allclose(-lam.real / np.abs(lam), zeta, rtol=1e-4)
 
