@@ -29,8 +29,9 @@ def test_plant_linearization_matches_finite_differences(arm):
 
 
 def test_plant_linearization_keeps_the_modal_damping():
-    # one damped link on a hub ~860,000 times its own inertia (1e6 kg m^2, the top of the model's range): the joint is practically locked, and each flexible
-    # eigenvalue of the linearised plant is the clamped-mass mode with the requested damping ratio
+    # one damped link on a hub ~860,000 times its own inertia (1e6 kg m^2, the top of the model's range): the joint
+    # is practically locked, and each flexible eigenvalue of the linearised plant is the clamped-mass mode with the
+    # requested damping ratio
     zeta = 0.02
     link = flexarm.Link(length=1.0, density=2.0, rigidity=50.0, tip_mass=0.5)
     heavy = flexarm.FlexibleArm([link], modes=2, damping_ratio=zeta, hub_inertia=[1e6])
