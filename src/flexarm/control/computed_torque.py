@@ -37,7 +37,7 @@ from . import _kernels as ck
 from ._builtin import (FAST_PARAMETERS, PREFILTER_PARAMETERS, BuiltinController, check_fast_parameters,
                        paper_fast_parts, reference_prefilter)
 from .contract import Decoupling, SlowLaw
-from .parts import ExtendedStateObserver, _broadcast, _tuple
+from .parts import ExtendedStateObserver, _broadcast, _mass_decoupling_inverse_py, _tuple
 
 __all__ = ["ComputedTorquePD", "InverseDynamicsDecoupling", "ct_lqr", "CT_LQR_PARAMETERS"]
 
@@ -111,15 +111,6 @@ def _inverse_dynamics_py(k, t, bus, L):
     return True
 
 
-def _inverse_dynamics_inverse_py(k, t, bus, dtau, L):
-    n = dtau.shape[0]
-    Mtt = bus.M[:n, :n]
-    if not np.all(np.linalg.eigvalsh(Mtt) > 0):
-        return False
-    dtau[:] = np.linalg.solve(Mtt, dtau)
-    return True
-
-
 @dataclass(frozen=True, kw_only=True)
 class InverseDynamicsDecoupling(Decoupling):
     """Inverse dynamics of the rigid design model: ``tau_s = M_thetatheta,s(theta) v + H_theta,s(theta, dtheta_hat)``.
@@ -134,7 +125,7 @@ class InverseDynamicsDecoupling(Decoupling):
     compiled_step = staticmethod(inverse_dynamics_step_k)
     python_step = staticmethod(_inverse_dynamics_py)
     compiled_inverse = staticmethod(ck.mass_decoupling_inverse_k)
-    python_inverse = staticmethod(_inverse_dynamics_inverse_py)
+    python_inverse = staticmethod(_mass_decoupling_inverse_py)  # the same inverse: M_thetatheta,s^-1 dtau
     needs_design_model = True
     failure = "the design-model mass matrix lost positive definiteness"
 
