@@ -61,16 +61,7 @@ def plant_linearization(arm, theta0):
     """
     if any(g != 0.0 for g in arm.gravity):
         raise ValueError("gravity must be zero: the linearisation is about a resting configuration of a horizontal arm")
-    N, n = arm.n_coordinates, arm.n_joints
-    M = arm.mass_matrix(arm.configuration(theta0))
-    Minv = np.linalg.inv(M)
-    A = np.zeros((2 * N, 2 * N))
-    A[:N, N:] = np.eye(N)
-    A[N:, :N] = -Minv @ arm.stiffness_matrix()
-    A[N:, N:] = -Minv @ arm.damping_matrix()
-    B = np.zeros((2 * N, n))
-    B[N:] = Minv[:, :n]
-    return A, B, M
+    return arm.rest_linearization(theta0)
 
 
 @dataclass(frozen=True)

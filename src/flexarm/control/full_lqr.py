@@ -76,16 +76,7 @@ def linear_model(arm, theta):
         raise ValueError(f"the design arm must have no gravity (a horizontal arm), got gravity = {arm.gravity}: the "
                          "linearisation is about a resting configuration with zero torque")
     theta = np.array(finite_vector("lqr_theta", theta, arm.n_joints))
-    N, n = arm.n_coordinates, arm.n_joints
-    M = arm.mass_matrix(arm.configuration(theta))
-    Minv = np.linalg.inv(M)
-    A = np.zeros((2 * N, 2 * N))
-    A[:N, N:] = np.eye(N)
-    A[N:, :N] = -Minv @ arm.stiffness_matrix()
-    A[N:, N:] = -Minv @ arm.damping_matrix()
-    B = np.zeros((2 * N, n))
-    B[N:] = Minv[:, :n]
-    return A, B, M
+    return arm.rest_linearization(theta)
 
 
 def bryson_weights(arm, *, integral=False, max_angle_error, max_rate_error, max_deflection, max_deflection_rate,

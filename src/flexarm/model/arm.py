@@ -484,6 +484,25 @@ class FlexibleArm:
         """Viscous modal damping ``D = diag(2 zeta omega_ij m_ij)`` on the full coordinates (N, N)."""
         return np.diag(self.arrays.damping)
 
+    def rest_linearization(self, theta) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(A, B, M)`` of Eq. (1) linearised about rest at joint angles ``theta`` (``q = 0``).
+
+        ``d/dt [x; xd] = A [x; xd] + B tau`` with ``A = [[0, I], [-M^-1 K, -M^-1 D]]``,
+        ``B = [0; M^-1 [I; 0]]``: Coriolis and centrifugal forces are quadratic in the rates and
+        vanish to first order at rest.  Only for a horizontal arm (no gravity), where rest is an
+        equilibrium with zero torque; callers check that and the angles first.
+        """
+        N, n = self.n_coordinates, self.n_joints
+        M = self.mass_matrix(self.configuration(theta))
+        Minv = np.linalg.inv(M)
+        A = np.zeros((2 * N, 2 * N))
+        A[:N, N:] = np.eye(N)
+        A[N:, :N] = -Minv @ self.stiffness_matrix()
+        A[N:, N:] = -Minv @ self.damping_matrix()
+        B = np.zeros((2 * N, n))
+        B[N:] = Minv[:, :n]
+        return A, B, M
+
     def accelerations(self, x, xd, tau) -> np.ndarray:
         """``xdd`` from ``M xdd + H + K x = [tau; 0]`` (Eq. 1), (N,)."""
         x = self._state(x)

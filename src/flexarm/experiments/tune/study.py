@@ -261,9 +261,7 @@ def run_tuning(spec: TuneSpec, out, *, workers: int | None = None, scheduler=Non
         core = spec.scenarios.core()
         cases = [(c.case_id, c.params) for c in spec.scenarios.iter_cases()]
         _warm(spec, core)
-        baseline = _baseline(spec, out, core, cases)
-        if baseline["status"] != "ok" or baseline.get("violations"):
-            pass  # reported; the tuning does not need a feasible baseline
+        baseline = _baseline(spec, out, core, cases)  # an infeasible baseline is reported, not required
         peaks = {c["case_id"]: c["peak_torque_joints"] for c in baseline.get("cases", [])}
         storage = JournalStorage(JournalFileBackend(str(out / "trials.journal")))
         study = optuna.create_study(study_name=STUDY_NAME, storage=storage, load_if_exists=True,
