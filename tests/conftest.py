@@ -24,18 +24,27 @@ def three_link_arm(gravity=None, damping_ratio=0.0, boundary="payload"):
     )
 
 
-@pytest.fixture(scope="session", autouse=True)
-def _compiled_simulator():
-    """From a cold numba cache, compile the closed-loop simulator of the paper's schemes once for the session, its
-    compositions in two processes at once (flexarm.simulation.compilation), instead of serially in the first test.
+def pytest_sessionstart(session):
+    """From a cold numba cache, compile the closed-loop simulator of the paper's schemes once, before any test,
+    its compositions in two processes at once (flexarm.simulation.compilation), instead of serially in the first
+    test.  Under pytest-xdist this runs in the controlling process only, so the workers start on a warm on-disk
+    cache rather than each compiling the same code.
 
     ``FLEXARM_TEST_PRECOMPILE=0`` skips it (tests/mutation/run_mutations.py: a mutated copy compiles only the loops
     its selected tests use)."""
-    if os.environ.get("FLEXARM_TEST_PRECOMPILE", "1") == "0":
+    if os.environ.get("FLEXARM_TEST_PRECOMPILE", "1") == "0" or hasattr(session.config, "workerinput"):
         return
     from flexarm.simulation.compilation import compile_simulator
 
     compile_simulator(workers=2, progress=False)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Under pytest-xdist (``--dist loadgroup``), the tests that read the session's quick report run in one worker,
+    so the README's quick reproduction runs once, not once per worker."""
+    for item in items:
+        if "quick_report" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.xdist_group("quick_report"))
 
 
 @pytest.fixture(scope="session")

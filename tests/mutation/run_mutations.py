@@ -287,8 +287,8 @@ MUTATIONS: tuple[Mutation, ...] = (
       "a resumed sweep reruns every finished case",
       ("tests/test_sweep_store.py", "tests/test_sweep_run.py")),
     # ------------------------------------------------------------------ analysis
-    M("linearisation-drops-damping", "analysis/linearization.py",
-      "A[N:, N:] = -Minv @ arm.damping_matrix()",
+    M("linearisation-drops-damping", "model/arm.py",
+      "A[N:, N:] = -Minv @ self.damping_matrix()",
       "A[N:, N:] = 0.0 * Minv",
       "plant linearisation without the modal damping",
       LINEAR),
