@@ -40,11 +40,16 @@ def pytest_sessionstart(session):
 
 
 def pytest_collection_modifyitems(config, items):
-    """Under pytest-xdist (``--dist loadgroup``), the tests that read the session's quick report run in one worker,
-    so the README's quick reproduction runs once, not once per worker."""
+    """Under pytest-xdist (``--dist loadgroup``) every test module runs in one worker, so a module-scoped fixture
+    (a compiled kernel, a reproduction) is built once, not once per worker; the tests that read the session's quick
+    report (tests/test_readme.py and tests/test_reproduce.py) form one group, so the README's quick reproduction
+    runs once."""
     for item in items:
         if "quick_report" in getattr(item, "fixturenames", ()):
-            item.add_marker(pytest.mark.xdist_group("quick_report"))
+            group = "quick_report"
+        else:
+            group = item.nodeid.split("::", 1)[0]
+        item.add_marker(pytest.mark.xdist_group(group))
 
 
 @pytest.fixture(scope="session")
