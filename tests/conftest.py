@@ -39,17 +39,29 @@ def pytest_sessionstart(session):
     compile_simulator(workers=2, progress=False)
 
 
+#: The longest test groups (module files; ``quick_report``), longest first, from ``--durations=0`` of a cold run:
+#: under pytest-xdist they are handed out first, so no worker is left with a long group at the end.
+LONG_GROUPS = ("tests/test_boundscheck.py", "quick_report", "tests/test_builtin_controllers.py",
+               "tests/test_reproduce.py", "tests/test_dynamics_kernels.py", "tests/test_examples.py",
+               "tests/test_input_shaping.py", "tests/test_contract.py", "tests/test_fuzz_cli.py",
+               "tests/test_strain_feedback.py", "tests/test_exudyn_validation.py")
+
+
 def pytest_collection_modifyitems(config, items):
     """Under pytest-xdist (``--dist loadgroup``) every test module runs in one worker, so a module-scoped fixture
     (a compiled kernel, a reproduction) is built once, not once per worker; the tests that read the session's quick
     report (tests/test_readme.py and tests/test_reproduce.py) form one group, so the README's quick reproduction
-    runs once."""
+    runs once.  The groups of :data:`LONG_GROUPS` come first (a stable sort: the order inside a module is kept)."""
+    groups = {}
     for item in items:
         if "quick_report" in getattr(item, "fixturenames", ()):
             group = "quick_report"
         else:
             group = item.nodeid.split("::", 1)[0]
+        groups[item.nodeid] = group
         item.add_marker(pytest.mark.xdist_group(group))
+    rank = {g: i for i, g in enumerate(LONG_GROUPS)}
+    items.sort(key=lambda item: rank.get(groups[item.nodeid], len(rank)))
 
 
 @pytest.fixture(scope="session")
