@@ -426,3 +426,26 @@ def test_the_documented_spec_example_loads(tmp_path):
     path.write_text(block)
     spec = load_spec(path)
     assert spec.n_cases == 3 * 50 * 4 * 100
+
+
+@pytest.mark.parametrize("controller, key, maximum", [
+    ("adrc-npd", "eso_extended_states", "control.parts.MAX_EXTENDED_STATES"),
+    ("adrc-bw", "extended_states", "control.parts.MAX_EXTENDED_STATES"),
+    ("adrc-npd", "lqr_schedule", "control.composite.MAX_SCHEDULE_POINTS"),
+    ("zv+adrc-pd", "shaper_schedule_points", "control.input_shaping.MAX_SCHEDULE_POINTS"),
+])
+def test_spec_bounds_are_the_builders_bounds(controller, key, maximum):
+    # a value the controller's builder refuses is refused when the spec is read, not in a worker mid-sweep;
+    # the largest value it accepts is accepted by the spec too
+    import importlib
+
+    import flexarm
+
+    module, name = maximum.rsplit(".", 1)
+    top = getattr(importlib.import_module(f"flexarm.{module}"), name)
+    with pytest.raises(ValueError, match=rf"{key}\[0\] = {top + 1} is out of range.*{top}\]"):
+        build_spec(grid={"controller": [controller], key: [top + 1]})
+    arm = flexarm.cases.get_case(flexarm.cases.DEFAULT_CASE)
+    with pytest.raises(ValueError, match=key):  # the builder's own bound is the same one
+        flexarm.controllers.build(controller, arm, **{key: top + 1})
+    assert build_spec(grid={"controller": [controller], key: [top]}).n_cases == 1

@@ -38,7 +38,7 @@ from ._builtin import (FAST_PARAMETERS, PREFILTER_PARAMETERS, BuiltinController,
                        paper_fast_parts, paper_joint_values, reference_prefilter)
 from .contract import Decoupling
 from .feedback import PAPER_NPD_PARAMETERS
-from .parts import ADRCFeedback, ExtendedStateObserver, _alpha
+from .parts import MAX_EXTENDED_STATES, ADRCFeedback, ExtendedStateObserver, _alpha
 
 __all__ = ["ScaledMassDecoupling", "adrc_bw", "ADRC_BW_PARAMETERS", "bandwidth_gains"]
 
@@ -185,7 +185,7 @@ def adrc_bw(arm, *, omega_c=2.5, omega_o=None, observer_ratio=None, b0_scale=1.0
     gains = [bandwidth_gains(w) for w in wc]
     kp, kd = tuple(g[0] for g in gains), tuple(g[1] for g in gains)
     b0_scale = in_interval("b0_scale", b0_scale, 1e-6, 1e6, closed_high=True)
-    m = integer_in("extended_states", extended_states, 1, 10, "as eso_extended_states")
+    m = integer_in("extended_states", extended_states, 1, MAX_EXTENDED_STATES, "as eso_extended_states")
     choice("feedback", feedback, ("pd", "npd"))
     npd = {}
     for key, check in (("alpha_p", _alpha), ("delta_p", ranged("fal_delta")), ("alpha_d", _alpha),

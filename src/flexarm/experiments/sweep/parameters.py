@@ -17,6 +17,9 @@ from typing import Any, Callable
 import numpy as np
 
 from ..._validation import integer_in, physical
+from ...control.composite import MAX_SCHEDULE_POINTS as LQR_SCHEDULE_POINTS
+from ...control.input_shaping import MAX_SCHEDULE_POINTS as SHAPER_SCHEDULE_POINTS
+from ...control.parts import MAX_EXTENDED_STATES
 
 __all__ = ["Param", "parameter_table"]
 
@@ -223,12 +226,12 @@ _OVERRIDE_PARAMS = {
     "mu": ("float", _ranged("perturbation")),
     "rate_td_r": ("float", _ranged("td_speed")),
     "rate_td_h0": ("float", _ranged("td_filter")),
-    "eso_extended_states": ("int", _int_in(1, 10)),
+    "eso_extended_states": ("int", _int_in(1, MAX_EXTENDED_STATES)),
     "mu_resolution": ("int", _int_at_least(2)),
     "eso_discretization": ("str", _choice(("zoh", "euler"))),
     "rate_source": ("str", _choice(("td", "true"))),
     "eso_input": ("str", _choice(("applied", "commanded"))),
-    "lqr_schedule": ("int", _int_in(2, 3600)),
+    "lqr_schedule": ("int", _int_in(2, LQR_SCHEDULE_POINTS)),
     "fast": ("bool", _boolean),
     "boundary_layer_correction": ("bool", _boolean),
     "lqr_Q": ("list", _weight_list("lqr_Q")),
@@ -242,7 +245,7 @@ _OVERRIDE_PARAMS = {
         "observer_ratio", "b0_scale", "observer_omega", "lqr_Q_scale", "lqr_R_scale", "max_angle_error",
         "max_rate_error", "max_deflection", "max_deflection_rate", "max_integral_error", "max_acceleration",
         "design_period")},
-    "extended_states": ("int", _int_at_least(1)),
+    "extended_states": ("int", _int_in(1, MAX_EXTENDED_STATES)),
     "feedback": ("str", _choice(("pd", "npd"))),
     "joint_rates": ("str", _choice(("measured", "observer"))),
     "feedforward": ("str", _choice(("rigid", "none"))),
@@ -257,7 +260,7 @@ _OVERRIDE_PARAMS = {
     "shaper_mode": ("int", _int_at_least(1)),
     "shaper_configuration": ("str", _choice(("initial", "final", "mean", "scheduled"))),
     "shaper_joints": ("str", _choice(("free", "locked"))),
-    "shaper_schedule_points": ("int", _int_at_least(4)),
+    "shaper_schedule_points": ("int", _int_in(4, SHAPER_SCHEDULE_POINTS)),
 }
 
 
