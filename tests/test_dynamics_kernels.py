@@ -37,8 +37,10 @@ SPECIALISED_ARMS.update({f"{name}_fore": (lambda make: lambda: make().replace(ge
 
 @pytest.fixture(scope="module")
 def extra_kernel():
-    # generated code for the extra shapes only: the production kernel (compared below too) has SPECIALISED_MODES
-    return k._accelerations_kernel(EXTRA_SHAPES)
+    # generated code for the extra shapes only: the production kernel (compared below too) has SPECIALISED_MODES.
+    # Uncached, so that its LLVM IR can be read (test_no_reference_counting_in_compiled_kernels): from a cold cache
+    # the same compilation either way
+    return k._accelerations_kernel(EXTRA_SHAPES, cache=False)
 
 
 @pytest.fixture(scope="module")
@@ -136,18 +138,18 @@ def test_not_positive_definite_fails(name, field, value, extra_kernel, generic_k
 
 
 @pytest.mark.slow
-def test_no_reference_counting_in_compiled_kernels():
+def test_no_reference_counting_in_compiled_kernels(extra_kernel):
     # numba's incref/decref of ~25 array arguments cost more than the dynamics itself
     arm = flexarm.cases.liu2018()
     x, xd = random_state(arm, np.random.default_rng(16))
-    # uncached, to read its LLVM IR: one generated shape (the argument handling that matters is the kernel's
-    # entry, the same for every shape) and the generic branch, at half the compilation time of both shapes
-    kernel = k._accelerations_kernel(k.SPECIALISED_MODES[:1], cache=False)
-    call(kernel, arm, x, xd, np.zeros(arm.n_joints))
+    # the uncached module kernel, to read its LLVM IR: generated shapes (the argument handling that matters is the
+    # kernel's entry, the same for every shape) and the generic branch
+    call(extra_kernel, arm, x, xd, np.zeros(arm.n_joints))
     mass_bias = njit(**dict(k._OPTS, cache=False))(k.mass_bias_k.py_func)
     N = arm.n_coordinates
     mass_bias(x, xd, *arm.arrays.dynamics_args(), np.empty((N, N)), np.empty(N), np.empty((k.WORK_ROWS, N)))
-    for disp in (kernel, mass_bias):
+    for disp in (extra_kernel, mass_bias):
+        assert len(disp.signatures) == 1  # one compiled signature: the IR read is the one every call runs
         ir = disp.inspect_llvm(disp.signatures[0])
         names = [(d.split("(")[0].split("@")[-1], d) for d in ir.split("\ndefine ")[1:]]
         bodies = [d for name, d in names if not name.startswith(("_ZN7cpython", "cfunc", "NRT_"))]
