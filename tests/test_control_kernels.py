@@ -160,3 +160,29 @@ def test_step_kernels_do_not_allocate_or_rebind():
     work = np.empty(3)
     assert K.eso_step_zoh_k(xhat, 1.0, 0.0, *eso.discrete(), work) is None
     assert xhat[0] != 0.0
+
+
+def test_mass_decoupling_kernels_equal_their_definition():
+    # the paper's decoupling tau_s = M_thetatheta,s v (section 3.1) and its inverse, compiled and plain Python,
+    # on the full rigid-joint block of a real arm's mass matrix (off-diagonal coupling included)
+    import flexarm
+    from flexarm.control import parts
+    from flexarm.simulation._reference import new_bus
+
+    arm = flexarm.cases.liu2018()
+    n = arm.n_joints
+    bus = new_bus(n, arm.n_modes)
+    rng = np.random.default_rng(21)
+    for _ in range(5):
+        bus.M[:] = arm.mass_matrix(arm.configuration(rng.uniform(-3, 3, size=n)))
+        bus.v[:] = rng.normal(size=n)
+        Mtt = bus.M[:n, :n]
+        assert abs(Mtt[0, 1]) > 1e-3 * Mtt[0, 0]  # a coupled configuration
+        for step, inverse in ((K.mass_decoupling_step_k, K.mass_decoupling_inverse_k),
+                              (parts._mass_decoupling_py, parts._mass_decoupling_inverse_py)):
+            bus.tau_s[:] = np.nan
+            assert step(0, 0.0, bus, np.zeros((n, n)))
+            np.testing.assert_allclose(bus.tau_s, Mtt @ bus.v, rtol=1e-13, atol=1e-13 * np.abs(Mtt).max())
+            back = bus.tau_s.copy()
+            assert inverse(0, 0.0, bus, back, np.zeros((n, n)))
+            np.testing.assert_allclose(back, bus.v, rtol=1e-10, atol=1e-12)

@@ -70,3 +70,23 @@ def test_bad_schedule_names_the_field(arm, value):
 def test_schedule_needs_a_two_link_arm(arm3):
     with pytest.raises(ValueError, match="lqr_schedule.*two-link"):
         from_paper("adrc-pd", arm3, lqr_schedule=12, mu_resolution=7)
+
+
+@pytest.mark.parametrize("hub", [0.3, 4.0])
+def test_pd_baseline_on_a_rigid_link_has_the_error_dynamics_s2_plus_kd_s_plus_kp(hub):
+    # the PD baseline's torque gains are kp, kd times the joint inertia at the initial configuration, so on a
+    # (practically) rigid single link, J theta'' = K_P e + K_D e', the joint loop's characteristic polynomial is
+    # s^2 + kd s + kp whatever J is: J = hub + rod + tip, computed here from the link's data.  The slow loop
+    # alone (fast=False); its two slowest poles give the polynomial (a double root itself is ill-conditioned)
+    from flexarm.analysis.linearization import linearize_closed_loop
+
+    link = flexarm.Link(length=1.0, density=2.0, rigidity=1e6, tip_mass=0.5)
+    rigid = flexarm.FlexibleArm([link], modes=1, hub_inertia=[hub])
+    J = hub + link.density * link.length**3 / 3.0 + link.tip_mass * link.length**2
+    ctrl = from_paper("pd", rigid, mu_resolution=5, fast=False)
+    assert ctrl.torque_kp[0] == pytest.approx(ctrl.kp[0] * J, rel=1e-6)
+    assert ctrl.torque_kd[0] == pytest.approx(ctrl.kd[0] * J, rel=1e-6)
+    lam = np.array([r["real"] + 1j * r["imag"] for r in linearize_closed_loop(ctrl, [0.0]).table()])
+    slow = lam[np.argsort(np.abs(lam))[:2]]
+    coeffs = np.real(np.poly(slow))
+    np.testing.assert_allclose(coeffs, [1.0, ctrl.kd[0], ctrl.kp[0]], rtol=1e-3)

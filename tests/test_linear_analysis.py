@@ -1,5 +1,7 @@
 """Linearised composite closed loop vs the nonlinear sampled-data simulation."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -334,3 +336,21 @@ def test_spillover_instability_predicted_with_and_without_the_deflection_td(rate
     else:
         assert lin.is_stable
         assert growth < 0
+
+
+def test_npd_slow_poles_in_the_rigid_limit_are_the_closed_form_of_fal_near_zero(stiff_arm):
+    # near zero error fal(e, alpha, delta) = e delta^(alpha - 1) (its linear zone, Han 2009), so with stiff links and
+    # a fast observer the slow poles of ADRC-NPD tend to the roots of s^2 + kd delta_d^(alpha_d - 1) s
+    # + kp delta_p^(alpha_p - 1) of each joint: a closed form independent of the linearisation's code
+    rigid = stiff_arm.replace(links=[dataclasses.replace(link, rigidity=link.rigidity * 1e3)
+                                     for link in stiff_arm.links])
+    ctrl = from_paper("adrc-npd", rigid, rate_source="true", mu_resolution=19, eso_omega0=200.0)
+    lam = np.array([r["real"] + 1j * r["imag"] for r in linearize_closed_loop(ctrl, THETA).table()])
+    for j in range(2):
+        kp = ctrl.kp[j] * ctrl.delta_p[j] ** (ctrl.alpha_p[j] - 1.0)
+        kd = ctrl.kd[j] * ctrl.delta_d[j] ** (ctrl.alpha_d[j] - 1.0)
+        for root in np.roots([1.0, kd, kp]):
+            assert np.abs(lam - root).min() < 1e-3 * abs(root), (j, root, lam[:6])
+    # and they are the slowest poles of the loop (the flexible and observer poles are far faster)
+    slow = np.sort(np.abs(lam))[:4]
+    assert slow.max() < 0.5 * np.sort(np.abs(lam))[4]

@@ -13,7 +13,7 @@ cache from cold).  Run from the repository root::
     python tests/mutation/run_mutations.py --table-from mut.jsonl --markdown table.md   # table of such rows
     python tests/mutation/run_mutations.py --keep ...   # then --template DIR/template reuses its warm copy
 
-Each mutation is ``(name, file, exact source snippet, replacement, description, test files)``.  For each one a
+Each mutation is ``(name, file, exact source snippet, replacement, description, test files or ``file::test`` ids)``.  For each one a
 fresh copy of the tree is made in a temporary directory (sources, tests, docs, examples; no ``.git``), the
 snippet is replaced (it must occur exactly once: otherwise the run stops with ``snippet not found: <name>`` or
 ``snippet not unique: <name>``, so a moved line is noticed, never silently skipped), and ``pytest`` runs the
@@ -202,7 +202,7 @@ MUTATIONS: tuple[Mutation, ...] = (
       "kp = kp * np.array(controller.delta_p) ** (np.array(controller.alpha_p) - 1.0)",
       "kp = kp * np.array(controller.delta_p) ** (1.0 - np.array(controller.alpha_p))",
       "linearised NPD law: fal'(0) = delta^(1-alpha) instead of delta^(alpha-1)",
-      LINEAR),
+      LINEAR + ("tests/test_contract.py::test_numerical_linearisation_of_the_sampled_loop_equals_the_analytic_one",)),
     M("decoupling-diagonal-only", "control/_kernels.py",
       "            s += M[i, j] * v[j]\n",
       "            s += M[i, j] * v[j] * (1.0 if i == j else 0.0)\n",
