@@ -77,14 +77,18 @@ def test_compiled_loop_equals_python_loop_with_sensors_actuators_and_schedule(na
     plant = stiff_geared_arm(modes=2).with_payload_increase(0.5)
     traj = flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(50.0, 50.0))
     sens = Sensors(encoder_counts=2048, angle_noise=1e-4, deflection_noise=1e-5, delay=1, seed=5)
-    act = Actuators(torque_limit=(40.0, 15.0), torque_rate_limit=2e4)
+    act = Actuators(torque_limit=(40.0, 15.0), torque_rate_limit=5e3)
     setup = prepare(arm, ctrl, traj, duration=0.3, dt=5e-4, plant=plant, control_every=2, sensors=sens, actuators=act)
     comp, ref = _run_both(setup)
     _compare(comp, ref)
     for key, c in (("tau", comp.tau_applied), ("theta_m", comp.theta_measured), ("q_m", comp.q_measured)):
         np.testing.assert_allclose(c, ref[key], rtol=1e-9, atol=1e-9 * max(1.0, np.abs(ref[key]).max()))
-    # the options were active: saturation reached, and theta_2 moved across several schedule cells
+    # the options were active: saturation reached, the rate limit reached (5 N m per 1 ms control period), and
+    # theta_2 moved across several schedule cells
     assert np.isclose(np.abs(comp.tau_applied).max(axis=0), [40.0, 15.0]).any()
+    steps = np.abs(np.diff(comp.tau_applied[::2], axis=0))
+    assert steps.max() <= 5e3 * setup.control_period * (1 + 1e-9)
+    assert np.isclose(steps, 5e3 * setup.control_period, rtol=1e-9).sum() >= 5
     cells = np.unique(np.floor((comp.theta_measured[:, 1] % (2 * pi)) / (2 * pi / 12)))
     assert cells.size >= 2
 
