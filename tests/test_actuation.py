@@ -82,3 +82,38 @@ def test_per_joint_limits_need_one_entry_per_joint(arm):
 def test_eso_input_is_validated(arm):
     with pytest.raises(ValueError, match="eso_input"):
         from_paper("adrc-pd", arm, eso_input="estimated", mu_resolution=19)
+
+
+def test_actuator_kernels_against_the_definition_of_the_limits():
+    # the compiled actuator (rate limit from the previous applied torque, then saturation) and the limit-aware
+    # shortfall it adds for the observer, against the definitions written out here, on random commands that
+    # cover every branch: within reach, rising and falling faster than the rate limit, beyond saturation
+    from flexarm.simulation import _kernels as sk
+
+    rng = np.random.default_rng(8)
+    Tc, n = 1e-3, 4
+    seen = set()
+    for _ in range(400):
+        prev = rng.uniform(-10, 10, size=n)
+        tau_max = rng.uniform(2, 12, size=n)
+        rate = rng.uniform(1e3, 2e4, size=n)
+        tau_s, tau_f = rng.uniform(-20, 20, size=n), rng.uniform(-5, 5, size=n)
+        cmd = tau_s + tau_f
+        step = rate * Tc
+        want = np.clip(np.clip(cmd, prev - step, prev + step), -tau_max, tau_max)
+        seen |= {("rise" if c - p > s else "fall" if c - p < -s else "in") + ("-sat" if abs(w) == m else "")
+                 for c, p, s, w, m in zip(cmd, prev, step, want, tau_max)}
+        for aware in (False, True):
+            tau, dtau0 = prev.copy(), rng.normal(size=n)
+            dtau = dtau0.copy()
+            sk.actuate_k(True, aware, tau_s, tau_f, tau, tau_max, rate, Tc, dtau)
+            np.testing.assert_array_equal(tau, want)
+            # the observer is told what was applied: the shortfall applied - command is added, never subtracted
+            np.testing.assert_allclose(dtau, dtau0 + (want - cmd) if aware else dtau0, rtol=0, atol=1e-12)
+        # the controller's slow torque brought within reach first (limit-aware controllers)
+        ts, dtau = tau_s.copy(), np.zeros(n)
+        sk.limit_slow_k(ts, prev, tau_max, rate, Tc, dtau)
+        lim = np.clip(np.clip(tau_s, prev - step, prev + step), -tau_max, tau_max)
+        np.testing.assert_array_equal(ts, lim)
+        np.testing.assert_allclose(dtau, lim - tau_s, rtol=0, atol=1e-12)
+    assert {"in", "rise", "fall", "rise-sat", "fall-sat"} <= seen
