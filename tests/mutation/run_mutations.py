@@ -534,9 +534,10 @@ def main(argv=None) -> int:
             src.parent.mkdir(parents=True)
             shutil.copy2(ROOT / "src" / "flexarm" / m.file, src)
             apply(m, Path(tmp) / m.name)
-            for t in m.tests:
-                if not (ROOT / t).is_file():
-                    raise SystemExit(f"test file not found: {t} (mutation {m.name})")
+            for t in m.tests:  # a test file or one of its tests (file::function)
+                path, _, func = t.partition("::")
+                if not (ROOT / path).is_file() or (func and f"def {func}(" not in (ROOT / path).read_text()):
+                    raise SystemExit(f"test not found: {t} (mutation {m.name})")
     print(f"{len(mutations)} mutations, every snippet found exactly once")
     if args.check:
         return 0
