@@ -511,7 +511,7 @@ def _experiment_cases(add):
         "scheduler": ["localhost", "tcp://", "abc", "tcp://host:port", 5, 1.5, True, ["tcp://h:1"], object()],
         "engine": ["gpu", "", 0, 0.0, [], "Serial", True],
         "chunk_size": [0, -1, 1.5, "10", True, NAN],
-        "progress": BAD_BOOLEANS[:8], "compact": BAD_BOOLEANS[:8],
+        "progress": BAD_BOOLEANS[:8], "compact": BAD_BOOLEANS[:8], "batch": BAD_BOOLEANS[:8],
         "max_in_flight": [0, -1, 1.5, "4", True, NAN, INF],
     }.items():
         for bad in bads:

@@ -34,7 +34,7 @@ from ..control.trajectories import Trajectory
 
 __all__ = ["simulate", "SimulationDiverged", "measurement_matrix", "clear_setup_caches", "LoopSetup", "LOOP_ARGUMENTS", "OUTPUTS", "prepare",
            "run_compiled", "compiled_loop_for", "loop_is_cached", "status_message", "check_run_settings",
-           "run_memory_bytes", "MEMORY_BUDGET"]
+           "run_memory_bytes", "MEMORY_BUDGET", "saved_rows", "diverged_error", "output_metrics"]
 
 #: Default memory budget of one run's arrays (bytes): 2 GiB.  ``simulate(..., memory_budget=...)`` overrides it.
 MEMORY_BUDGET = 2 * 1024**3
@@ -471,6 +471,29 @@ def _build_result(setup: LoopSetup, rows: int, outputs=None) -> SimulationResult
     )
 
 
+def output_metrics(setup: LoopSetup, rows: int, band: float = 0.02) -> list:
+    """:meth:`SimulationResult.metrics` of the first ``rows`` saved rows of ``setup``'s outputs, without building the
+    result: the same functions (:func:`flexarm.simulation.metrics.joint_metrics`) on arrays of the same values and
+    layout (C-ordered float64 copies, as :class:`SimulationResult` keeps them), so the numbers are bit-identical
+    (tested) -- for sweeps, where the result object itself is not kept."""
+    from . import metrics as _metrics
+
+    out = setup.arg("outs")
+    n = setup.plant.n_joints
+    X = np.ascontiguousarray(out[OUTPUTS.index("out_x")][:rows])
+    a = setup.plant.arrays
+    tips = np.empty((rows, n, 2))
+    defl = np.empty((rows, n))
+    _kinematics_rows(X, a.nmodes, a.off, a.length, a.tip, a.slope, a.fore2, tips, defl)
+    t = np.array(out[OUTPUTS.index("out_t")][:rows], dtype=np.float64)
+    traj = setup.trajectory
+    return _metrics.joint_metrics(t, np.array(X[:, :n], dtype=np.float64),
+                                  np.array(_saved_reference(setup, t), dtype=np.float64), traj.initial, traj.final,
+                                  traj.end_time, np.array(defl, dtype=np.float64),
+                                  np.array(out[OUTPUTS.index("out_tau")][:rows], dtype=np.float64),
+                                  band=band)
+
+
 def _run_attrs(setup: LoopSetup) -> dict:
     """Metadata of a run kept with its result (sensor and actuator settings included)."""
     plant, ctrl = setup.plant, setup.controller
@@ -608,15 +631,26 @@ def simulate(arm, controller, trajectory, duration, dt=5e-4, plant=None, control
                       f"compiled_step to run it compiled (docs/controllers.md)", SlowPathWarning, stacklevel=2)
         status, step, x, xd, outputs = run_reference(setup)
     if status != 0:
-        # rows saved before the step that failed: instants 0 .. step - 1
-        rows = (step - 1) // setup.save_every + 1 if step > 0 else 1
-        partial = _build_result(setup, rows, outputs)
-        labels = setup.plant.coordinate_labels()
-        worst = int(np.argmax(np.where(np.isfinite(x), np.abs(x), np.inf)))
-        state = {lab: float(v) for lab, v in zip(labels, x)}
-        raise SimulationDiverged(
-            f"simulation diverged at t = {step * setup.dt:.6g} s (step {step}): {status_message(setup, status)}; "
-            f"largest coordinate {labels[worst]} = {x[worst]:.6g}, largest rate {np.max(np.where(np.isfinite(xd), np.abs(xd), np.inf)):.6g}",
-            time=step * setup.dt, state=state, partial=partial,
-        )
+        raise diverged_error(setup, status, step, x, xd, _build_result(setup, saved_rows(setup, status, step), outputs))
     return _build_result(setup, setup.n_saved, outputs)
+
+
+def saved_rows(setup: LoopSetup, status: int, step: int) -> int:
+    """Rows of the outputs a run filled: all ``n_saved`` when it finished (``status == 0``), else the instants
+    saved before the step that failed (``0 .. step - 1``, at least the first)."""
+    if status == 0:
+        return setup.n_saved
+    return (step - 1) // setup.save_every + 1 if step > 0 else 1
+
+
+def diverged_error(setup: LoopSetup, status: int, step: int, x, xd, partial) -> SimulationDiverged:
+    """The :class:`SimulationDiverged` of a run that stopped with ``status`` at ``step`` in the final state
+    ``x``, ``xd`` (``partial``: its results so far, or ``None``)."""
+    labels = setup.plant.coordinate_labels()
+    worst = int(np.argmax(np.where(np.isfinite(x), np.abs(x), np.inf)))
+    state = {lab: float(v) for lab, v in zip(labels, x)}
+    return SimulationDiverged(
+        f"simulation diverged at t = {step * setup.dt:.6g} s (step {step}): {status_message(setup, status)}; "
+        f"largest coordinate {labels[worst]} = {x[worst]:.6g}, largest rate {np.max(np.where(np.isfinite(xd), np.abs(xd), np.inf)):.6g}",
+        time=step * setup.dt, state=state, partial=partial,
+    )

@@ -79,6 +79,8 @@ def add_parsers(subparsers) -> None:
     p.add_argument("--engine", choices=("auto", "serial", "processes", "threads", "dask"), help="execution engine")
     p.add_argument("--chunk-size", type=int, help="cases per chunk (default: automatic)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-batch", action="store_true", default=None,
+                   help="run every case through flexarm.simulate instead of batched (the same numbers)")
     p.add_argument("--dry-run", action="store_true",
                    help="validate (the first case of every controller is built, not run) and print the number of "
                         "cases; run nothing")
@@ -130,7 +132,8 @@ def cmd_sweep(args) -> int:
         compile_simulator(workers=min(2, args.workers or default_workers()), progress=not args.no_progress)
     try:
         summary = run_sweep(spec, args.out, workers=args.workers, scheduler=args.scheduler, engine=args.engine,
-                            chunk_size=args.chunk_size, progress=not args.no_progress)
+                            chunk_size=args.chunk_size, progress=not args.no_progress,
+                            batch=False if args.no_batch else None)
     except SweepInterrupted as exc:
         print(exc.summary.format(), flush=True)
         return EXIT_INTERRUPTED.get(exc.summary.interrupted, 130)

@@ -515,7 +515,7 @@ def open_engine(core, *, workers: int = 1, scheduler=None, engine: str = "auto",
 # ---------------------------------------------------------------------------
 def run_sweep(spec: SweepSpec, out, *, workers: int | None = None, scheduler=None, engine: str | None = None,
               chunk_size: int | None = None, progress: bool = True, compact: bool = True,
-              max_in_flight: int | None = None) -> SweepSummary:
+              max_in_flight: int | None = None, batch: bool | None = None) -> SweepSummary:
     """Run every case of ``spec`` not yet in the store ``out``; returns a :class:`SweepSummary`.
 
     Parameters
@@ -535,6 +535,12 @@ def run_sweep(spec: SweepSpec, out, *, workers: int | None = None, scheduler=Non
         Show a progress bar with ETA on stderr.
     compact : bool
         Merge the store's parquet parts into one file when the sweep completes.
+    max_in_flight : int, optional
+        Chunks in flight at once (default 2 per worker, 1 serial).
+    batch : bool, optional
+        Run the cases of a chunk batched (:mod:`flexarm.experiments.sweep.batch`: the same rows, bit for bit,
+        with less Python work per case); default the spec's ``[execution] batch``, else ``True``.  Time series
+        are always run case by case.
 
     Raises
     ------
@@ -555,6 +561,7 @@ def run_sweep(spec: SweepSpec, out, *, workers: int | None = None, scheduler=Non
     progress = boolean("progress", progress)
     compact = boolean("compact", compact)
     ex = spec.execution
+    batch = boolean("batch", batch if batch is not None else ex.get("batch", True))
     scheduler = _check_scheduler(scheduler if scheduler is not None else ex.get("scheduler"))
     engine = engine if engine is not None else (ex.get("engine") or "auto")
     if not isinstance(engine, str) or engine not in ENGINES:
@@ -580,7 +587,7 @@ def run_sweep(spec: SweepSpec, out, *, workers: int | None = None, scheduler=Non
     store = ResultStore(out, spec)  # takes the store's lock (StoreLocked if another sweep writes it)
     try:
         return _run_locked(spec, store, out, workers, scheduler, engine, chunk_size, progress, compact, max_in_flight,
-                           t_start)
+                           t_start, batch)
     except OSError as exc:
         if exc.errno in (errno.ENOSPC, getattr(errno, "EDQUOT", -1)):
             raise OSError(exc.errno, f"{exc.strerror} while writing the result store {out} (the finished chunks are "
@@ -591,7 +598,8 @@ def run_sweep(spec: SweepSpec, out, *, workers: int | None = None, scheduler=Non
         store.close()
 
 
-def _run_locked(spec, store, out, workers, scheduler, engine, chunk_size, progress, compact, max_in_flight, t_start):
+def _run_locked(spec, store, out, workers, scheduler, engine, chunk_size, progress, compact, max_in_flight, t_start,
+                batch=True):
     done_ids = store.done_ids()
     summary = SweepSummary(out=str(out), total=spec.n_cases, engine=engine)
 
@@ -608,7 +616,7 @@ def _run_locked(spec, store, out, workers, scheduler, engine, chunk_size, progre
     summary.skipped = skipped
     to_run = spec.n_cases - skipped
 
-    core = spec.core()
+    core = {**spec.core(), "batch": batch}
     eng = None
     bar = None
     interrupted = None

@@ -72,6 +72,7 @@ Layout (every table optional; see ``docs/sweeps.md``)::
     workers = 2
     chunk_size = 20
     # scheduler = "tcp://127.0.0.1:8786"
+    # batch = true             # cases of a chunk run batched (same rows; false: one simulate() each)
 
 Every check happens when the spec is built and raises :class:`ValueError` naming
 the key, the value and what is allowed.
@@ -139,7 +140,7 @@ _ARM_KEYS = ("case", "file", "modes")
 _SIM_DEFAULTS = {"duration": 5.0, "dt": 5e-4, "control_every": 1, "save_every": 1, "band": 0.02}
 _OUTPUT_DEFAULTS = {"metrics": list(METRIC_NAMES), "timeseries": False, "decimation": 10,
                     "variables": list(DEFAULT_VARIABLES)}
-_EXECUTION_KEYS = ("workers", "scheduler", "chunk_size", "engine")
+_EXECUTION_KEYS = ("workers", "scheduler", "chunk_size", "engine", "batch")
 ENGINES = ("auto", "serial", "processes", "threads", "dask")
 _RESERVED_COLUMNS = ("case_id", "status", "error", "seed", "draw", "elapsed_s", "timeseries")
 #: [sensors] table key -> parameter name (the noise seed is a grid axis ``noise_seed``: ``seed`` is Monte Carlo's)
@@ -459,6 +460,8 @@ class SweepSpec:
             execution["chunk_size"] = _int_at_least(1)("execution.chunk_size", execution["chunk_size"])
         if "engine" in execution:
             _choice(ENGINES)("execution.engine", execution["engine"])
+        if "batch" in execution:
+            execution["batch"] = _boolean("execution.batch", execution["batch"])
         if "scheduler" in execution and not isinstance(execution["scheduler"], str):
             raise _err("execution.scheduler", execution["scheduler"], "an address such as 'tcp://127.0.0.1:8786'")
 

@@ -24,7 +24,8 @@ from dataclasses import replace as _replace
 
 import numpy as np
 
-__all__ = ["run_case", "run_chunk", "ChunkResult", "warmup", "build_case_inputs", "case_realism"]
+__all__ = ["run_case", "run_chunk", "ChunkResult", "warmup", "build_case_inputs", "case_realism", "run_case_batched",
+           "run_cases_batched"]
 
 _LOCK = threading.Lock()
 
@@ -340,6 +341,50 @@ def run_case(core, case_id, params):
     return row, series
 
 
+def run_case_batched(core, case_id, params, buffers):
+    """One case of a batch (:mod:`flexarm.experiments.sweep.batch`): the row :func:`run_case` gives, computed
+    without a :class:`~flexarm.simulation.results.SimulationResult` on the output ``buffers``; never raises."""
+    from ...simulation.loop import diverged_error, output_metrics, prepare, run_compiled
+
+    metrics = core["output"]["metrics"]
+    t0 = time.perf_counter()
+    row = {"case_id": case_id, **params, "status": "ok", "error": None}
+    n = len(core["trajectory"]["final"])
+    try:
+        sensors, actuators, columns = case_realism(core, params)
+        row.update(columns)
+        arm, controller, trajectory, plant, sim = build_case_inputs(core, params)
+        if not controller.compiled:  # the slow path (with its warning): the per-case code
+            return run_case(core, case_id, params)[0]
+        setup = prepare(arm, controller, trajectory, sim["duration"], sim["dt"], plant, sim["control_every"],
+                        sim["save_every"], divergence_limit=sim.get("divergence_limit"), sensors=sensors,
+                        actuators=actuators)
+        setup = buffers.attach(setup)
+        status, step, x, xd = run_compiled(setup)
+        if status != 0:
+            raise diverged_error(setup, status, step, x, xd, None)
+        for j, d in enumerate(output_metrics(setup, setup.n_saved, sim["band"]), start=1):
+            for m in metrics:
+                row[f"{m}_{j}"] = float(d[m])
+    except Exception as exc:  # a failed case is recorded, the sweep goes on
+        row["status"] = "failed"
+        row["error"] = _error_text(exc)
+        for j in range(1, n + 1):
+            for m in metrics:
+                row[f"{m}_{j}"] = math.nan
+    row["elapsed_s"] = time.perf_counter() - t0
+    return row
+
+
+def run_cases_batched(core, cases) -> list[dict]:
+    """The rows of ``cases`` (``[(case_id, params), ...]``), run back to back on one set of output buffers
+    (:class:`flexarm.experiments.sweep.batch.OutputBuffers`)."""
+    from .batch import OutputBuffers
+
+    buffers = OutputBuffers()
+    return [run_case_batched(core, case_id, params, buffers) for case_id, params in cases]
+
+
 class ChunkResult:
     """What a worker sends back for a chunk: rows, optional NetCDF bytes, worker time."""
 
@@ -394,17 +439,26 @@ def _series_dataset(core, ids, series):
 
 
 def run_chunk(core, cases):
-    """Run a list of ``(case_id, params)``; returns a :class:`ChunkResult` (never raises for a case)."""
+    """Run a list of ``(case_id, params)``; returns a :class:`ChunkResult` (never raises for a case).
+
+    Without time series the cases run batched (:func:`run_cases_batched`, :mod:`flexarm.experiments.sweep.batch`:
+    bit-identical rows, less work per case) unless ``core["batch"]`` is false (``run_sweep(..., batch=False)``);
+    with time series, one :func:`run_case` each.
+    """
     t0 = time.perf_counter()
     rows, series = [], []
     with blas_threads(1), warnings.catch_warnings():
         # numerical warnings of diverging cases would flood the terminal of a long sweep: the case's
         # status and error (or its NaN metrics) record what happened
         warnings.simplefilter("ignore", RuntimeWarning)
-        for case_id, params in cases:
-            row, s = run_case(core, case_id, params)
-            rows.append(row)
-            series.append(s)
+        if core.get("batch", True) and not core["output"]["timeseries"]:
+            rows = run_cases_batched(core, cases)
+            series = [None] * len(rows)
+        else:
+            for case_id, params in cases:
+                row, s = run_case(core, case_id, params)
+                rows.append(row)
+                series.append(s)
     blob = None
     if core["output"]["timeseries"]:
         try:

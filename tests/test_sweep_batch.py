@@ -1,0 +1,159 @@
+"""Batched sweep runs (issue 14): the rows of flexarm.experiments.sweep.batch are those of one simulate() per case,
+bit for bit -- finished, diverged and failed cases, sensors and actuators, decimated saving, reused buffers."""
+
+import math
+import struct
+
+import numpy as np
+import pytest
+
+import flexarm
+from flexarm.experiments.sweep import build_spec, load_results, run_sweep
+from flexarm.experiments.sweep.batch import OutputBuffers
+from flexarm.experiments.sweep.worker import run_case, run_case_batched, run_cases_batched, run_chunk
+from flexarm.simulation.loop import (SimulationDiverged, _build_result, diverged_error, output_metrics, prepare,
+                                     run_compiled, saved_rows, simulate)
+
+VOLATILE = ("elapsed_s",)
+
+
+def _bits(v):
+    """A value as its exact bits (floats: the IEEE-754 bytes, so -0.0 != 0.0 and NaN == NaN)."""
+    return struct.pack("<d", v) if isinstance(v, float) else v
+
+
+def _same_rows(a, b):
+    assert [r["case_id"] for r in a] == [r["case_id"] for r in b]
+    for ra, rb in zip(a, b):
+        assert set(ra) == set(rb)
+        diff = {k: (ra[k], rb[k]) for k in ra if k not in VOLATILE and _bits(ra[k]) != _bits(rb[k])}
+        assert not diff, (ra["case_id"], diff)
+
+
+def _cases(spec):
+    return [(c.case_id, c.params) for c in spec.iter_cases()]
+
+
+# A mix on the default arm: two loop structures, two plants, speeds from slow to far too fast (the fastest cases
+# diverge at the divergence bound of the grid's second value), so finished and diverged cases alternate in one chunk
+# and the kept output buffers are reused after short (diverged) and full runs.
+MIX = dict(case="geared_two_link", controller="pd,adrc-pd", speed="0.5,3,400", payload="0,5", duration=0.3,
+           grid={"divergence_limit": [100.0, 0.02]})
+
+
+@pytest.fixture(scope="module")
+def mix():
+    spec = build_spec(**MIX)
+    return spec, spec.core(), _cases(spec)
+
+
+def test_batched_rows_are_the_per_case_rows(mix):
+    spec, core, cases = mix
+    batched = run_chunk({**core, "batch": True}, cases).rows
+    per_case = run_chunk({**core, "batch": False}, cases).rows
+    _same_rows(batched, per_case)
+    status = [r["status"] for r in batched]
+    assert "ok" in status and "failed" in status  # both kinds are compared
+    assert any(r["error"] and r["error"].startswith("SimulationDiverged: ") for r in batched)
+
+
+def test_batched_rows_in_any_order_and_alone(mix):
+    # a case's row does not depend on what ran before it in the same buffers
+    _, core, cases = mix
+    rev = run_cases_batched(core, cases[::-1])[::-1]
+    alone = [run_case_batched(core, cid, p, OutputBuffers()) for cid, p in cases]
+    _same_rows(rev, alone)
+    _same_rows(rev, [run_case(core, cid, p)[0] for cid, p in cases])
+
+
+def test_batched_rows_with_sensors_actuators_and_decimation():
+    spec = build_spec({"sensors": {"delay": 1, "angle_noise": 1e-5, "encoder_counts": 4096},
+                       "actuators": {"torque_limit": 300.0}},
+                      case="geared_two_link", controller="adrc-pd,pd", speed="1,3", duration=0.3,
+                      grid={"save_every": [1, 3], "control_every": [1, 2]})
+    core = spec.core()
+    cases = _cases(spec)
+    batched = run_chunk({**core, "batch": True}, cases).rows
+    _same_rows(batched, run_chunk({**core, "batch": False}, cases).rows)
+    assert all(r["status"] == "ok" for r in batched), [r["error"] for r in batched]
+    assert len({r["rms_error_1"] for r in batched}) == len(batched)  # the settings make a difference
+
+
+def test_output_metrics_are_the_result_metrics():
+    arm = flexarm.cases.geared_two_link()
+    ctrl = flexarm.controllers.from_paper("adrc-pd", arm)
+    traj = flexarm.trajectories.Maneuver(final=(np.pi / 3, np.pi / 4), speed=(2.0, 2.0))
+    for save_every, control_every in ((1, 1), (4, 1), (2, 3)):
+        setup = prepare(arm, ctrl, traj, 0.3, 5e-4, arm.with_payload_increase(3.0), control_every, save_every)
+        status, step, _, _ = run_compiled(setup)
+        assert status == 0
+        rows = saved_rows(setup, status, step)
+        assert rows == setup.n_saved == 600 // save_every + 1
+        got = output_metrics(setup, rows, band=0.05)
+        want = _build_result(setup, rows).metrics(band=0.05)
+        assert [{k: _bits(v) for k, v in d.items()} for d in got] == [{k: _bits(v) for k, v in d.items()} for d in want]
+
+
+def test_diverged_error_is_the_message_of_simulate():
+    arm = flexarm.cases.geared_two_link()
+    ctrl = flexarm.controllers.from_paper("pd", arm)
+    traj = flexarm.trajectories.Maneuver(final=(np.pi / 3, np.pi / 4), speed=(2.0, 2.0))
+    with pytest.raises(SimulationDiverged) as info:
+        simulate(arm, ctrl, traj, 0.3, divergence_limit=1e-3)
+    setup = prepare(arm, ctrl, traj, 0.3, divergence_limit=1e-3)
+    status, step, x, xd = run_compiled(setup)
+    exc = diverged_error(setup, status, step, x, xd, None)
+    assert status != 0 and str(exc) == str(info.value) and exc.time == info.value.time
+    assert exc.state == info.value.state and exc.partial is None
+    # the partial result of simulate holds the rows saved before the failing step
+    assert info.value.partial.n_samples == saved_rows(setup, status, step) == step
+
+
+def test_output_buffers_are_reused_per_shape():
+    arm = flexarm.cases.geared_two_link()
+    ctrl = flexarm.controllers.from_paper("adrc-pd", arm)
+    traj = flexarm.trajectories.Maneuver(final=(np.pi / 3, np.pi / 4), speed=(2.0, 2.0))
+    buffers = OutputBuffers(size=2)
+    a = buffers.attach(prepare(arm, ctrl, traj, 0.1))
+    b = buffers.attach(prepare(arm, ctrl, traj, 0.1))
+    c = buffers.attach(prepare(arm, ctrl, traj, 0.2))
+    assert all(x is y for x, y in zip(a.arg("outs"), b.arg("outs")))
+    assert all(x is y for x, y in zip(a.arg("sig_out"), b.arg("sig_out")))
+    assert c.arg("outs")[0].shape == (401,) and a.arg("outs")[0].shape == (201,)
+    buffers.attach(prepare(arm, ctrl, traj, 0.3))
+    assert len(buffers.sets) == 2  # bounded
+
+
+def test_sweep_numbers_identical_batched_or_not(tmp_path):
+    spec = build_spec(**MIX)
+    a = run_sweep(spec, tmp_path / "a", workers=1, progress=False)
+    b = run_sweep(spec, tmp_path / "b", workers=2, chunk_size=3, progress=False, batch=False)
+    assert a.ran == b.ran == spec.n_cases
+    ta, tb = (load_results(tmp_path / x).drop(columns=list(VOLATILE)).sort_values("case_id").reset_index(drop=True)
+              for x in "ab")
+    import pandas as pd
+
+    pd.testing.assert_frame_equal(ta, tb, check_exact=True)
+
+
+def test_batch_option_is_checked(tmp_path):
+    spec = build_spec(case="geared_two_link", speed="2", duration=0.01)
+    with pytest.raises(TypeError, match=r"^batch must be True or False, got 'yes'"):
+        run_sweep(spec, tmp_path / "x", workers=1, progress=False, batch="yes")
+    assert not (tmp_path / "x").exists() or not any((tmp_path / "x").iterdir())
+    with pytest.raises(ValueError, match=r"execution\.batch"):
+        build_spec({"execution": {"batch": 1}}, case="geared_two_link")
+    assert build_spec({"execution": {"batch": False}}, case="geared_two_link").execution["batch"] is False
+
+
+def test_spec_batch_false_runs_case_by_case(tmp_path, monkeypatch):
+    from flexarm.experiments.sweep import worker as worker_module
+
+    calls = []
+    real = worker_module.run_cases_batched
+    monkeypatch.setattr(worker_module, "run_cases_batched", lambda core, cases: calls.append(len(cases)) or real(core, cases))
+    spec = build_spec({"execution": {"batch": False}}, case="geared_two_link", speed="1,2", duration=0.05)
+    run_sweep(spec, tmp_path / "off", workers=1, progress=False)
+    assert calls == []
+    run_sweep(spec, tmp_path / "on", workers=1, progress=False, batch=True)  # the argument wins
+    assert sum(calls) == 2
