@@ -157,3 +157,91 @@ def test_spec_batch_false_runs_case_by_case(tmp_path, monkeypatch):
     assert calls == []
     run_sweep(spec, tmp_path / "on", workers=1, progress=False, batch=True)  # the argument wins
     assert sum(calls) == 2
+
+
+# --------------------------------------------------------------------------- the compiled metrics and their reference
+def _kernel_metrics(t, th, thd, th0, thf, end, w, u, band):
+    from flexarm.simulation._metrics_kernels import METRIC_ORDER, joint_metrics_k
+
+    out = np.empty((th.shape[1], len(METRIC_ORDER)))
+    ok = joint_metrics_k(t, th, thd, np.asarray(th0, float), np.asarray(thf, float), float(np.max(end)), w, u,
+                         band, out)
+    return ok, [{"joint": j + 1, **{m: float(out[j, c]) for c, m in enumerate(METRIC_ORDER)}}
+                for j in range(th.shape[1])]
+
+
+def _reference_metrics(t, th, thd, th0, thf, end, w, u, band):
+    from flexarm.simulation.metrics import joint_metrics
+
+    return joint_metrics(t, th, thd, th0, thf, end, w, u, band=band)
+
+
+def _as_bits(rows):
+    return [{k: _bits(v) for k, v in d.items()} for d in rows]
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_compiled_metrics_are_numpy_bit_for_bit(seed):
+    """Random responses (settled, not settled, inside the band from the start, no residual window, strided views):
+    the compiled metrics equal flexarm.simulation.metrics.joint_metrics bit for bit."""
+    rng = np.random.default_rng(seed)
+    T = int(rng.integers(1, 3000))
+    n = int(rng.integers(2, 5))
+    t = np.arange(T) * 5e-4 * rng.uniform(0.5, 2.0)
+    th0 = rng.uniform(-1, 1, n)
+    thf = th0 + rng.choice([-1.0, 1.0], n) * rng.uniform(0.1, 2.0, n)
+    # a second-order-like approach to the target with noise; joint 0 starts inside the band on some seeds
+    decay = np.exp(-np.outer(t, rng.uniform(0.5, 30.0, n)))
+    th = thf - (thf - th0) * decay * np.cos(np.outer(t, rng.uniform(1, 40, n))) + 1e-3 * rng.standard_normal((T, n))
+    if seed % 3 == 0:
+        th[:, 0] = thf[0] + 1e-4 * rng.standard_normal(T)
+    big = np.empty((T, n + 3))  # a strided view, as the loop's state array gives
+    big[:, :n] = th
+    thd = thf - (thf - th0) * np.exp(-np.outer(t, np.full(n, 3.0)))
+    w = 1e-3 * rng.standard_normal((T, n))
+    u = 100 * rng.standard_normal((T, n))
+    end = rng.uniform(0, t[-1] * (1.5 if seed % 4 == 0 else 0.8), n)  # seed % 4 == 0: maybe no residual window
+    band = float(rng.choice([0.02, 0.05, 0.5]))
+    ok, got = _kernel_metrics(t, big[:, :n], thd, th0, thf, end, w, u, band)
+    want = _reference_metrics(t, np.array(big[:, :n]), thd, th0, thf, end, w, u, band)
+    assert ok
+    assert _as_bits(got) == _as_bits(want)
+
+
+def test_compiled_metrics_defer_to_numpy_where_they_cannot_promise_its_bits():
+    t = np.arange(50) * 0.01
+    th = np.linspace(0.0, 1.0, 50)[:, None] * np.ones((1, 2))
+    args = dict(th0=[0.0, 0.0], thf=[1.0, 1.0], end=[0.2, 0.2], band=0.02)
+    w, u = np.zeros((50, 2)), np.ones((50, 2))
+    # the response reaches the target exactly: a zero maximum excursion (its sign is NumPy's)
+    assert not _kernel_metrics(t, th, th, args["th0"], args["thf"], args["end"], w, u, 0.02)[0]
+    nan = th * 0.9
+    nan[10, 1] = np.nan
+    assert not _kernel_metrics(t, nan, th, args["th0"], args["thf"], args["end"], w, u, 0.02)[0]
+    one = (th * 0.9)[:, :1]  # one joint: NumPy sums pairwise
+    assert not _kernel_metrics(t, one, one, [0.0], [1.0], [0.2], w[:, :1], u[:, :1], 0.02)[0]
+    assert _kernel_metrics(t, th * 0.9, th, args["th0"], args["thf"], args["end"], w, u, 0.02)[0]
+    # output_metrics falls back to the NumPy reference then: still the result's metrics
+    arm = flexarm.FlexibleArm(links=[flexarm.Link(length=1.0, density=2.0, rigidity=30.0, tip_mass=0.5)], modes=[1],
+                              hub_inertia=[0.1])
+    ctrl = flexarm.controllers.from_paper("pd", arm)
+    traj = flexarm.trajectories.Maneuver(final=(0.5,), speed=(5.0,))
+    setup = prepare(arm, ctrl, traj, 0.2)
+    status, step, _, _ = run_compiled(setup)
+    assert status == 0
+    assert _as_bits(output_metrics(setup, setup.n_saved)) == _as_bits(_build_result(setup, setup.n_saved).metrics())
+
+
+def test_deflection_rows_are_the_kinematics_deflections():
+    from flexarm.simulation._metrics_kernels import deflection_rows_k
+    from flexarm.simulation.loop import _kinematics_rows
+
+    from conftest import three_link_arm
+
+    arm = three_link_arm()
+    a = arm.arrays
+    X = np.random.default_rng(3).standard_normal((40, arm.n_coordinates))
+    tips, want, got = np.empty((40, 3, 2)), np.empty((40, 3)), np.empty((40, 3))
+    _kinematics_rows(X, a.nmodes, a.off, a.length, a.tip, a.slope, a.fore2, tips, want)
+    deflection_rows_k(X, a.nmodes, a.off, a.tip, got)
+    assert got.tobytes() == want.tobytes() and np.any(got != 0)

@@ -473,25 +473,35 @@ def _build_result(setup: LoopSetup, rows: int, outputs=None) -> SimulationResult
 
 def output_metrics(setup: LoopSetup, rows: int, band: float = 0.02) -> list:
     """:meth:`SimulationResult.metrics` of the first ``rows`` saved rows of ``setup``'s outputs, without building the
-    result: the same functions (:func:`flexarm.simulation.metrics.joint_metrics`) on arrays of the same values and
-    layout (C-ordered float64 copies, as :class:`SimulationResult` keeps them), so the numbers are bit-identical
-    (tested) -- for sweeps, where the result object itself is not kept."""
+    result -- for sweeps, where the result object itself is not kept.
+
+    The metrics are computed by the compiled :func:`flexarm.simulation._metrics_kernels.joint_metrics_k` on views of
+    the outputs, which gives :func:`flexarm.simulation.metrics.joint_metrics`'s numbers bit for bit, or, where it
+    cannot promise that (one joint, a NaN, a zero maximum), by ``joint_metrics`` itself on arrays of the values and
+    layout a :class:`SimulationResult` holds (C-ordered float64 copies).  Tested against ``_build_result(...).metrics()``.
+    """
     from . import metrics as _metrics
+    from ._metrics_kernels import METRIC_ORDER, deflection_rows_k, joint_metrics_k
 
     out = setup.arg("outs")
     n = setup.plant.n_joints
     X = np.ascontiguousarray(out[OUTPUTS.index("out_x")][:rows])
     a = setup.plant.arrays
-    tips = np.empty((rows, n, 2))
     defl = np.empty((rows, n))
-    _kinematics_rows(X, a.nmodes, a.off, a.length, a.tip, a.slope, a.fore2, tips, defl)
-    t = np.array(out[OUTPUTS.index("out_t")][:rows], dtype=np.float64)
+    deflection_rows_k(X, a.nmodes, a.off, a.tip, defl)
+    t = out[OUTPUTS.index("out_t")][:rows]
+    tau = out[OUTPUTS.index("out_tau")][:rows]
+    theta_d = _saved_reference(setup, t)
     traj = setup.trajectory
-    return _metrics.joint_metrics(t, np.array(X[:, :n], dtype=np.float64),
-                                  np.array(_saved_reference(setup, t), dtype=np.float64), traj.initial, traj.final,
-                                  traj.end_time, np.array(defl, dtype=np.float64),
-                                  np.array(out[OUTPUTS.index("out_tau")][:rows], dtype=np.float64),
-                                  band=band)
+    th0 = _metrics._vector(traj.initial, n, "initial")
+    thf = _metrics._vector(traj.final, n, "final")
+    t_after = float(np.max(_metrics._vector(traj.end_time, n, "end_time")))
+    values = np.empty((n, len(METRIC_ORDER)))
+    if joint_metrics_k(t, X[:, :n], theta_d, th0, thf, t_after, defl, tau, _metrics._check_band(band), values):
+        return [{"joint": j + 1, **{m: float(values[j, c]) for c, m in enumerate(METRIC_ORDER)}} for j in range(n)]
+    return _metrics.joint_metrics(np.array(t, dtype=np.float64), np.array(X[:, :n], dtype=np.float64),
+                                  np.array(theta_d, dtype=np.float64), traj.initial, traj.final, traj.end_time,
+                                  np.array(defl, dtype=np.float64), np.array(tau, dtype=np.float64), band=band)
 
 
 def _run_attrs(setup: LoopSetup) -> dict:
