@@ -137,7 +137,7 @@ def default_chunk(costs: TaskCosts, cases: int, workers: int) -> int:
 def check_points(spec, workers_list, chunks, costs_by_workers):
     from distributed import Client, LocalCluster
 
-    print("\n== check: run_sweep on a local cluster (run phase) against the model")
+    print("\n== check: run_sweep on a local cluster (run phase) against the model (1-worker costs)")
     print(f"{'workers':>7s} {'chunk':>6s} {'measured':>10s} {'model':>10s} {'model/measured':>15s}")
     out = []
     for w in workers_list:
@@ -145,10 +145,15 @@ def check_points(spec, workers_list, chunks, costs_by_workers):
         client = Client(cluster)
         try:
             client.run(warmup)
-            costs = costs_by_workers.get(w)
-            if costs is None:
-                costs, _ = measure_costs(client, spec)
-                costs_by_workers[w] = costs
+            # each worker builds the spec's controller once (its caches): outside the run phase, as in a long sweep
+            first = [(c.case_id, c.params) for _, c in zip(range(1), spec.iter_cases())]
+            client.run(run_chunk, spec.core(), first)
+            if w not in costs_by_workers:  # for the record: the costs this cluster gives (the model uses the 1-worker ones)
+                own, _ = measure_costs(client, spec)
+                costs_by_workers[w] = own
+                print(f"  ({w}-worker cluster's own costs: round trip {1e3 * (own.latency_s + own.scheduler_s):.2f} ms, "
+                      f"burst {1e3 * own.scheduler_s:.2f} ms per task, case {1e3 * own.case_s:.2f} ms)")
+            costs = costs_by_workers[1]
             for c in chunks:
                 with tempfile.TemporaryDirectory() as tmp:
                     s = run_sweep(spec, Path(tmp) / "s", scheduler=client, chunk_size=c, progress=False)
@@ -179,6 +184,7 @@ def main(argv=None) -> int:
     client = Client(cluster)
     try:
         client.run(warmup)
+        client.run(run_chunk, spec.core(), [(c.case_id, c.params) for _, c in zip(range(1), spec.iter_cases())])
         costs, raw = measure_costs(client, spec)
     finally:
         client.close()

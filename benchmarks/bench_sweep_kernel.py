@@ -104,6 +104,9 @@ def section(label, spec, root, workers, every, args):
     load = os.getloadavg()[0]
     print(f"\n== {label}: {spec.n_cases} cases of {spec.simulation['duration']:g} s, geared_two_link "
           f"{args.controller}, speeds {args.speeds[0]:g}..{args.speeds[1]:g} rad/s (load {load:.2f})")
+    interleaved(spec, args.interleaved)
+    if args.no_sweeps:
+        return None
     k_s, k_cpu, k_n, k_ok = kernel_only(spec, every)
     a = k_n / k_s
     print(f"(a) kernel only, 1 process: {k_n} cases ({k_ok} finished), {1e3 * k_s / k_n:.2f} ms per case "
@@ -123,6 +126,34 @@ def section(label, spec, root, workers, every, args):
               f"{cpu / wall:.2f} cores busy")
     print(f"    batched / per case: {out[True] / out[False]:.3f}x")
     return a, out
+
+
+def interleaved(spec, cases: int, repeats: int = 3):
+    """CPU ms per case in one process, the same ``cases`` cases, runs interleaved (best of ``repeats``): the compiled
+    loop alone, a batched chunk, a per-case chunk.  Robust to the load of a shared machine (ratios of one run)."""
+    core = spec.core()
+    step = max(1, spec.n_cases // cases)
+    chunk = [(c.case_id, c.params) for i, c in enumerate(spec.iter_cases()) if i % step == 0][:cases]
+    sub = build_spec(case="geared_two_link", controller=spec.grid["controller"][0], duration=spec.simulation["duration"],
+                     speed=",".join(repr(p["speed"]) for _, p in chunk))
+    run_chunk({**core, "batch": True}, chunk[:2])
+    run_chunk({**core, "batch": False}, chunk[:2])
+    best = {"kernel": 1e9, "batched": 1e9, "per case": 1e9}
+    for _ in range(repeats):
+        _, k_cpu, k_n, _ = kernel_only(sub)
+        best["kernel"] = min(best["kernel"], k_cpu / k_n)
+        for label, batch in (("batched", True), ("per case", False)):
+            c0 = time.process_time()
+            with blas_threads(1):
+                run_chunk({**core, "batch": batch}, chunk)
+            best[label] = min(best[label], (time.process_time() - c0) / len(chunk))
+    k = best["kernel"]
+    print(f"(d) one worker, {len(chunk)} cases interleaved x {repeats} (CPU, best): kernel {1e3 * k:.2f} ms per case, "
+          f"batched chunk {1e3 * best['batched']:.2f} ms ({100 * k / best['batched']:.1f} % kernel, "
+          f"{1e3 * (best['batched'] - k):.2f} ms other), per-case chunk {1e3 * best['per case']:.2f} ms "
+          f"({100 * k / best['per case']:.1f} % kernel, {1e3 * (best['per case'] - k):.2f} ms other); "
+          f"batched / per case {best['per case'] / best['batched']:.3f}x")
+    return best
 
 
 def profile(spec, cases: int):
@@ -179,6 +210,8 @@ def main(argv=None) -> int:
     ap.add_argument("--speeds", type=float, nargs=2, default=(1.0, 6.0), metavar=("LOW", "HIGH"),
                     help="maneuver speeds (rad/s, default 1 6)")
     ap.add_argument("--profile", action="store_true", help="profile a worker's chunk (cProfile)")
+    ap.add_argument("--interleaved", type=int, default=40, help="cases of the interleaved CPU comparison (default 40)")
+    ap.add_argument("--no-sweeps", action="store_true", help="only (d), the interleaved comparison (no (a)-(c))")
     args = ap.parse_args(argv)
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()} at start (shared: read the ratios)")
     warmup()
