@@ -29,6 +29,7 @@ import statistics
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from flexarm.experiments.sweep import build_spec, run_sweep
@@ -138,7 +139,10 @@ def check_points(spec, workers_list, chunks, costs_by_workers):
     from distributed import Client, LocalCluster
 
     print("\n== check: run_sweep on a local cluster (run phase) against the model (1-worker costs)")
-    print(f"{'workers':>7s} {'chunk':>6s} {'measured':>10s} {'model':>10s} {'model/measured':>15s}")
+    print("  (model: the 1-worker costs; model*: the same with the worker time per case this sweep measured, i.e. the "
+          "cores the workers actually got on the shared machine)")
+    print(f"{'workers':>7s} {'chunk':>6s} {'measured':>10s} {'model':>10s} {'model/meas.':>12s} {'case ms':>8s} "
+          f"{'model*':>10s} {'model*/meas.':>13s}")
     out = []
     for w in workers_list:
         cluster = LocalCluster(n_workers=w, threads_per_worker=1, processes=True, dashboard_address=None)
@@ -159,8 +163,11 @@ def check_points(spec, workers_list, chunks, costs_by_workers):
                     s = run_sweep(spec, Path(tmp) / "s", scheduler=client, chunk_size=c, progress=False)
                 measured = s.ran / s.run_s
                 model = simulate_sweep(costs, spec.n_cases, c, w).cases_per_s
-                out.append((w, c, measured, model))
-                print(f"{w:7d} {c:6d} {measured:10.1f} {model:10.1f} {model / measured:15.3f}")
+                seen = s.worker_s / s.ran  # worker seconds per case in this sweep (load included)
+                star = simulate_sweep(replace(costs, case_s=seen), spec.n_cases, c, w).cases_per_s
+                out.append((w, c, measured, model, star))
+                print(f"{w:7d} {c:6d} {measured:10.1f} {model:10.1f} {model / measured:12.3f} {1e3 * seen:8.2f} "
+                      f"{star:10.1f} {star / measured:13.3f}")
         finally:
             client.close()
             cluster.close()
@@ -218,6 +225,8 @@ def main(argv=None) -> int:
         pb = simulate_sweep(costs, n, best, w)
         print(f"{w:4d} {' '.join(f'{x:>16s}' for x in cells)} {d:8d} {pd_.cases_per_s:9.0f} ({100 * pd_.efficiency:3.0f}%)"
               f" {best:10d} ({100 * pb.efficiency:3.0f}%, {pb.limited_by})")
+    print("default: the chunk flexarm settles on (CHUNK_SECONDS['dask'] = 2 s of work per chunk, at most a quarter of a "
+          "worker's share); best: the model's best chunk in 10..1000 and what bounds it there")
     return 0
 
 

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from flexarm.experiments.sweep.scale import TaskCosts, client_bound, simulate_sweep, worker_bound
+from flexarm.experiments.sweep.scale import TaskCosts, client_bound, scheduler_bound, simulate_sweep, worker_bound
 
 
 @pytest.mark.parametrize("workers, per_worker, chunk", [(1, 3, 10), (4, 5, 7), (256, 2, 100)])
@@ -53,7 +53,8 @@ def test_worker_bound_regime_and_scheduler():
     # a scheduler slower than the workers' chunk rate caps the throughput at chunk / scheduler_s
     slow = TaskCosts(case_s=1e-4, scheduler_s=0.01)
     q = simulate_sweep(slow, 100_000, 10, 64)
-    assert q.cases_per_s == pytest.approx(10 / 0.01, rel=2e-3)
+    assert q.cases_per_s == pytest.approx(scheduler_bound(slow, 10), rel=2e-3) and scheduler_bound(slow, 10) == 1000.0
+    assert q.limited_by == "scheduler"
 
 
 def test_more_workers_never_slower_in_the_model():

@@ -17,8 +17,8 @@ not spent in the three servers (network, event loops).
 
 :func:`simulate_sweep` is a discrete-event simulation of that pipeline (list scheduling
 of the chunks on the earliest free worker, the client processing arrivals in order);
-:func:`client_bound` and :func:`worker_bound` are its two asymptotes: the client
-handles at most ``1 / client_s(chunk)`` chunks per second, ``W`` workers at most
+:func:`client_bound`, :func:`scheduler_bound` and :func:`worker_bound` are its asymptotes: the client
+handles at most ``1 / client_s(chunk)`` chunks per second, the scheduler ``1 / scheduler_s``, ``W`` workers at most
 ``W / (worker_task_s + chunk case_s)`` chunks per second.  Its inputs, :class:`TaskCosts`,
 are measured on a local cluster (``benchmarks/bench_dask_scale.py``), which also checks the
 model against measured 1- and 2-worker sweeps (``docs/sweeps.md``).  What it leaves out:
@@ -34,7 +34,7 @@ from dataclasses import dataclass, fields
 
 from ..._validation import integer_at_least, nonnegative, positive
 
-__all__ = ["TaskCosts", "SweepPrediction", "simulate_sweep", "client_bound", "worker_bound"]
+__all__ = ["TaskCosts", "SweepPrediction", "simulate_sweep", "client_bound", "scheduler_bound", "worker_bound"]
 
 
 @dataclass(frozen=True)
@@ -104,6 +104,11 @@ def client_bound(costs: TaskCosts, chunk: int) -> float:
     return math.inf if c == 0 else chunk / c
 
 
+def scheduler_bound(costs: TaskCosts, chunk: int) -> float:
+    """Cases/s the scheduler can dispatch at most: ``chunk / scheduler_s`` (inf for a free scheduler)."""
+    return math.inf if costs.scheduler_s == 0 else chunk / costs.scheduler_s
+
+
 def worker_bound(costs: TaskCosts, chunk: int, workers: int) -> float:
     """Cases/s ``workers`` workers can give at most: ``workers chunk / task_s(chunk)``."""
     return workers * chunk / costs.task_s(chunk)
@@ -131,7 +136,7 @@ def simulate_sweep(costs: TaskCosts, cases: int, chunk: int, workers: int, windo
     -------
     SweepPrediction
         ``efficiency`` is ``cases_per_s / (workers / case_s)``; ``limited_by`` names the
-        smaller of the two asymptotes (``"client"`` or ``"workers"``).
+        smallest of the three asymptotes (``"client"``, ``"scheduler"`` or ``"workers"``).
     """
     if not isinstance(costs, TaskCosts):
         raise TypeError(f"costs must be a TaskCosts, got {type(costs).__name__}")
@@ -172,6 +177,7 @@ def simulate_sweep(costs: TaskCosts, cases: int, chunk: int, workers: int, windo
             submit(sizes[nxt])
             nxt += 1
     rate = cases / client
-    cb, wb = client_bound(costs, chunk), worker_bound(costs, chunk, workers)
+    bounds = {"workers": worker_bound(costs, chunk, workers), "scheduler": scheduler_bound(costs, chunk),
+              "client": client_bound(costs, chunk)}
     return SweepPrediction(cases=cases, workers=workers, chunk=chunk, makespan_s=client, cases_per_s=rate,
-                           efficiency=rate * costs.case_s / workers, limited_by="client" if cb < wb else "workers")
+                           efficiency=rate * costs.case_s / workers, limited_by=min(bounds, key=bounds.get))
