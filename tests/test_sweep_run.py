@@ -216,19 +216,21 @@ def test_worker_death_loses_chunks_but_not_the_store(tmp_path, monkeypatch):
 
     from flexarm.experiments.sweep import worker
 
-    real = worker.run_case
+    real, real_batched = worker.run_case, worker.run_case_batched
 
-    def dying(core, case_id, params):
+    def dying(core, case_id, params, *buffers):
         if params["speed"] == 2.0 and params["controller"] == "adrc-pd":
             os._exit(3)  # a worker process dies (as on a segfault or the OOM killer)
-        return real(core, case_id, params)
+        return (real_batched if buffers else real)(core, case_id, params, *buffers)
 
     monkeypatch.setattr(worker, "run_case", dying)  # forked workers inherit the patch
+    monkeypatch.setattr(worker, "run_case_batched", dying)  # the batched path (the default) too
     spec = small_spec()
     s = run_sweep(spec, tmp_path / "w", workers=2, engine="processes", chunk_size=1, progress=False)
     assert s.lost >= 1 and s.ran + s.lost == 8 and s.remaining == s.lost
     assert "lost" in s.format() and "BrokenProcessPool" in s.format()
     monkeypatch.setattr(worker, "run_case", real)
+    monkeypatch.setattr(worker, "run_case_batched", real_batched)
     again = run_sweep(spec, tmp_path / "w", workers=2, engine="processes", progress=False)
     assert again.skipped == s.ran and again.ran == s.lost and again.lost == 0
     assert len(load_results(tmp_path / "w")) == 8

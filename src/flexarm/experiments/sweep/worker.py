@@ -343,7 +343,24 @@ def run_case(core, case_id, params):
 
 def run_case_batched(core, case_id, params, buffers):
     """One case of a batch (:mod:`flexarm.experiments.sweep.batch`): the row :func:`run_case` gives, computed
-    without a :class:`~flexarm.simulation.results.SimulationResult` on the output ``buffers``; never raises."""
+    without a :class:`~flexarm.simulation.results.SimulationResult`; never raises.
+
+    Parameters
+    ----------
+    core : dict
+        The spec's plain data (:meth:`SweepSpec.core`).
+    case_id : str
+        The case's id.
+    params : dict
+        The case's parameters (grid values and draws).
+    buffers : flexarm.experiments.sweep.batch.OutputBuffers
+        The output arrays kept across the chunk.
+
+    Returns
+    -------
+    dict
+        The result-table row: bit-identical to ``run_case(core, case_id, params)[0]`` but for ``elapsed_s``.
+    """
     from ...simulation.loop import diverged_error, output_metrics, prepare, run_compiled
 
     metrics = core["output"]["metrics"]
@@ -377,8 +394,20 @@ def run_case_batched(core, case_id, params, buffers):
 
 
 def run_cases_batched(core, cases) -> list[dict]:
-    """The rows of ``cases`` (``[(case_id, params), ...]``), run back to back on one set of output buffers
-    (:class:`flexarm.experiments.sweep.batch.OutputBuffers`)."""
+    """The rows of ``cases``, run back to back on one set of output buffers (issue 14's batched runs).
+
+    Parameters
+    ----------
+    core : dict
+        The spec's plain data (:meth:`SweepSpec.core`).
+    cases : list of (str, dict)
+        ``(case_id, params)`` of each case, typically one chunk (one controller structure).
+
+    Returns
+    -------
+    list of dict
+        One row per case, in order (:func:`run_case_batched`).
+    """
     from .batch import OutputBuffers
 
     buffers = OutputBuffers()
