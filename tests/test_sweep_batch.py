@@ -245,3 +245,6 @@ def test_deflection_rows_are_the_kinematics_deflections():
     _kinematics_rows(X, a.nmodes, a.off, a.length, a.tip, a.slope, a.fore2, tips, want)
     deflection_rows_k(X, a.nmodes, a.off, a.tip, got)
     assert got.tobytes() == want.tobytes() and np.any(got != 0)
+    # and the plain NumPy sum of the same maths: w_i = sum_j tip[i, j] q_ij
+    numpy = np.stack([X[:, a.off[i]:a.off[i] + a.nmodes[i]] @ a.tip[i, :a.nmodes[i]] for i in range(3)], axis=1)
+    np.testing.assert_allclose(got, numpy, rtol=1e-13, atol=1e-15)

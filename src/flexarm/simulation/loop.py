@@ -479,6 +479,20 @@ def output_metrics(setup: LoopSetup, rows: int, band: float = 0.02) -> list:
     the outputs, which gives :func:`flexarm.simulation.metrics.joint_metrics`'s numbers bit for bit, or, where it
     cannot promise that (one joint, a NaN, a zero maximum), by ``joint_metrics`` itself on arrays of the values and
     layout a :class:`SimulationResult` holds (C-ordered float64 copies).  Tested against ``_build_result(...).metrics()``.
+
+    Parameters
+    ----------
+    setup : LoopSetup
+        A setup whose compiled loop has run (:func:`run_compiled`).
+    rows : int
+        Saved rows it filled (:func:`saved_rows`).
+    band : float
+        Settling band, a fraction of the amplitude.
+
+    Returns
+    -------
+    list of dict
+        One dict per joint, as :func:`flexarm.simulation.metrics.joint_metrics`.
     """
     from . import metrics as _metrics
     from ._metrics_kernels import METRIC_ORDER, deflection_rows_k, joint_metrics_k
