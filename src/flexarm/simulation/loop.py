@@ -34,7 +34,7 @@ from ..control.trajectories import Trajectory
 
 __all__ = ["simulate", "SimulationDiverged", "measurement_matrix", "clear_setup_caches", "LoopSetup", "LOOP_ARGUMENTS", "OUTPUTS", "prepare",
            "run_compiled", "compiled_loop_for", "loop_is_cached", "status_message", "check_run_settings",
-           "run_memory_bytes", "MEMORY_BUDGET"]
+           "run_memory_bytes", "MEMORY_BUDGET", "saved_rows", "diverged_error", "output_metrics"]
 
 #: Default memory budget of one run's arrays (bytes): 2 GiB.  ``simulate(..., memory_budget=...)`` overrides it.
 MEMORY_BUDGET = 2 * 1024**3
@@ -471,6 +471,53 @@ def _build_result(setup: LoopSetup, rows: int, outputs=None) -> SimulationResult
     )
 
 
+def output_metrics(setup: LoopSetup, rows: int, band: float = 0.02) -> list:
+    """:meth:`SimulationResult.metrics` of the first ``rows`` saved rows of ``setup``'s outputs, without building the
+    result -- for sweeps, where the result object itself is not kept.
+
+    The metrics are computed by the compiled :func:`flexarm.simulation._metrics_kernels.joint_metrics_k` on views of
+    the outputs, which gives :func:`flexarm.simulation.metrics.joint_metrics`'s numbers bit for bit, or, where it
+    cannot promise that (one joint, a NaN, a zero maximum), by ``joint_metrics`` itself on arrays of the values and
+    layout a :class:`SimulationResult` holds (C-ordered float64 copies).  Tested against ``_build_result(...).metrics()``.
+
+    Parameters
+    ----------
+    setup : LoopSetup
+        A setup whose compiled loop has run (:func:`run_compiled`).
+    rows : int
+        Saved rows it filled (:func:`saved_rows`).
+    band : float
+        Settling band, a fraction of the amplitude.
+
+    Returns
+    -------
+    list of dict
+        One dict per joint, as :func:`flexarm.simulation.metrics.joint_metrics`.
+    """
+    from . import metrics as _metrics
+    from ._metrics_kernels import METRIC_ORDER, deflection_rows_k, joint_metrics_k
+
+    out = setup.arg("outs")
+    n = setup.plant.n_joints
+    X = np.ascontiguousarray(out[OUTPUTS.index("out_x")][:rows])
+    a = setup.plant.arrays
+    defl = np.empty((rows, n))
+    deflection_rows_k(X, a.nmodes, a.off, a.tip, defl)
+    t = out[OUTPUTS.index("out_t")][:rows]
+    tau = out[OUTPUTS.index("out_tau")][:rows]
+    theta_d = _saved_reference(setup, t)
+    traj = setup.trajectory
+    th0 = _metrics._vector(traj.initial, n, "initial")
+    thf = _metrics._vector(traj.final, n, "final")
+    t_after = float(np.max(_metrics._vector(traj.end_time, n, "end_time")))
+    values = np.empty((n, len(METRIC_ORDER)))
+    if joint_metrics_k(t, X[:, :n], theta_d, th0, thf, t_after, defl, tau, _metrics._check_band(band), values):
+        return [{"joint": j + 1, **{m: float(values[j, c]) for c, m in enumerate(METRIC_ORDER)}} for j in range(n)]
+    return _metrics.joint_metrics(np.array(t, dtype=np.float64), np.array(X[:, :n], dtype=np.float64),
+                                  np.array(theta_d, dtype=np.float64), traj.initial, traj.final, traj.end_time,
+                                  np.array(defl, dtype=np.float64), np.array(tau, dtype=np.float64), band=band)
+
+
 def _run_attrs(setup: LoopSetup) -> dict:
     """Metadata of a run kept with its result (sensor and actuator settings included)."""
     plant, ctrl = setup.plant, setup.controller
@@ -608,15 +655,26 @@ def simulate(arm, controller, trajectory, duration, dt=5e-4, plant=None, control
                       f"compiled_step to run it compiled (docs/controllers.md)", SlowPathWarning, stacklevel=2)
         status, step, x, xd, outputs = run_reference(setup)
     if status != 0:
-        # rows saved before the step that failed: instants 0 .. step - 1
-        rows = (step - 1) // setup.save_every + 1 if step > 0 else 1
-        partial = _build_result(setup, rows, outputs)
-        labels = setup.plant.coordinate_labels()
-        worst = int(np.argmax(np.where(np.isfinite(x), np.abs(x), np.inf)))
-        state = {lab: float(v) for lab, v in zip(labels, x)}
-        raise SimulationDiverged(
-            f"simulation diverged at t = {step * setup.dt:.6g} s (step {step}): {status_message(setup, status)}; "
-            f"largest coordinate {labels[worst]} = {x[worst]:.6g}, largest rate {np.max(np.where(np.isfinite(xd), np.abs(xd), np.inf)):.6g}",
-            time=step * setup.dt, state=state, partial=partial,
-        )
+        raise diverged_error(setup, status, step, x, xd, _build_result(setup, saved_rows(setup, status, step), outputs))
     return _build_result(setup, setup.n_saved, outputs)
+
+
+def saved_rows(setup: LoopSetup, status: int, step: int) -> int:
+    """Rows of the outputs a run filled: all ``n_saved`` when it finished (``status == 0``), else the instants
+    saved before the step that failed (``0 .. step - 1``, at least the first)."""
+    if status == 0:
+        return setup.n_saved
+    return (step - 1) // setup.save_every + 1 if step > 0 else 1
+
+
+def diverged_error(setup: LoopSetup, status: int, step: int, x, xd, partial) -> SimulationDiverged:
+    """The :class:`SimulationDiverged` of a run that stopped with ``status`` at ``step`` in the final state
+    ``x``, ``xd`` (``partial``: its results so far, or ``None``)."""
+    labels = setup.plant.coordinate_labels()
+    worst = int(np.argmax(np.where(np.isfinite(x), np.abs(x), np.inf)))
+    state = {lab: float(v) for lab, v in zip(labels, x)}
+    return SimulationDiverged(
+        f"simulation diverged at t = {step * setup.dt:.6g} s (step {step}): {status_message(setup, status)}; "
+        f"largest coordinate {labels[worst]} = {x[worst]:.6g}, largest rate {np.max(np.where(np.isfinite(xd), np.abs(xd), np.inf)):.6g}",
+        time=step * setup.dt, state=state, partial=partial,
+    )
