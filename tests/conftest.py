@@ -40,11 +40,13 @@ def pytest_sessionstart(session):
 
 
 #: The longest test groups (module files; ``quick_report``), longest first, from ``--durations=0`` of a cold run:
-#: under pytest-xdist they are handed out first, so no worker is left with a long group at the end.
-LONG_GROUPS = ("tests/test_boundscheck.py", "quick_report", "tests/test_builtin_controllers.py",
-               "tests/test_reproduce.py", "tests/test_dynamics_kernels.py", "tests/test_examples.py",
-               "tests/test_input_shaping.py", "tests/test_contract.py", "tests/test_fuzz_cli.py",
-               "tests/test_strain_feedback.py", "tests/test_exudyn_validation.py")
+#: under pytest-xdist (with ``--no-loadscope-reorder``, which keeps this order instead of xdist's own by number of
+#: tests) they are handed out first, so no worker is left with a long group at the end.
+LONG_GROUPS = ("tests/test_boundscheck.py", "tests/test_builtin_controllers.py", "quick_report",
+               "tests/test_input_shaping.py", "tests/test_dynamics_kernels.py", "tests/test_reproduce.py",
+               "tests/test_contract.py", "tests/test_tune.py", "tests/test_examples.py", "tests/test_payload.py",
+               "tests/test_fuzz_cli.py", "tests/test_fe_validation.py", "tests/test_simulation.py",
+               "tests/test_strain_feedback.py", "tests/test_exudyn_validation.py", "tests/test_sweep_batch.py")
 
 
 def pytest_collection_modifyitems(config, items):
