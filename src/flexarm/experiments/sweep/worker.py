@@ -327,11 +327,7 @@ def run_case(core, case_id, params):
             for m in metrics:
                 row[f"{m}_{j}"] = float(d[m])
     except Exception as exc:  # a failed case is recorded, the sweep goes on
-        row["status"] = "failed"
-        row["error"] = _error_text(exc)
-        for j in range(1, n + 1):
-            for m in metrics:
-                row[f"{m}_{j}"] = math.nan
+        _record_failure(row, exc, n, metrics)
     if out["timeseries"] and res is not None:
         k = out["decimation"]
         series = {"t": np.asarray(res.t[::k], dtype=float)}
@@ -339,6 +335,15 @@ def run_case(core, case_id, params):
             series[v] = np.asarray(getattr(res, v)[::k], dtype=float)
     row["elapsed_s"] = time.perf_counter() - t0
     return row, series
+
+
+def _record_failure(row, exc, n, metrics):
+    """Mark ``row`` failed with ``exc``'s one-line text and NaN for every metric of the ``n`` joints."""
+    row["status"] = "failed"
+    row["error"] = _error_text(exc)
+    for j in range(1, n + 1):
+        for m in metrics:
+            row[f"{m}_{j}"] = math.nan
 
 
 def run_case_batched(core, case_id, params, buffers):
@@ -384,11 +389,7 @@ def run_case_batched(core, case_id, params, buffers):
             for m in metrics:
                 row[f"{m}_{j}"] = float(d[m])
     except Exception as exc:  # a failed case is recorded, the sweep goes on
-        row["status"] = "failed"
-        row["error"] = _error_text(exc)
-        for j in range(1, n + 1):
-            for m in metrics:
-                row[f"{m}_{j}"] = math.nan
+        _record_failure(row, exc, n, metrics)
     row["elapsed_s"] = time.perf_counter() - t0
     return row
 
