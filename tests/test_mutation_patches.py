@@ -53,10 +53,8 @@ def test_patch_applies_exactly_once(mut, tmp_path):
     mutated = dest.read_text()
     head, tail = text.split(mut.old)
     assert mutated == head + mut.new + tail
-    for t in mut.tests:  # a test file, or one test of it (file::function)
-        path, _, func = t.partition("::")
-        assert (ROOT / path).is_file(), f"{mut.name}: test file {path} not found"
-        assert not func or f"def {func}(" in (ROOT / path).read_text(), f"{mut.name}: no test {t}"
+    # every mapped test file, or file::function, exists
+    assert not RUN.missing_tests(mut), f"{mut.name}: tests not found: {RUN.missing_tests(mut)}"
 
 
 def test_copy_starts_without_numba_cache(tmp_path):

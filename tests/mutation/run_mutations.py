@@ -398,6 +398,16 @@ def durations(junit: Path) -> dict:
     return out
 
 
+def missing_tests(mut: Mutation) -> list[str]:
+    """The entries of ``mut.tests`` (a test file, or ``file::function``) that do not exist in today's tree."""
+    missing = []
+    for t in mut.tests:
+        path, _, func = t.partition("::")
+        if not (ROOT / path).is_file() or (func and f"def {func}(" not in (ROOT / path).read_text()):
+            missing.append(t)
+    return missing
+
+
 def function_of(nodeid: str) -> str:
     """``tests/test_x.py::test_f[param]`` -> ``test_x.py::test_f``."""
     path, _, name = nodeid.partition("::")
@@ -534,10 +544,8 @@ def main(argv=None) -> int:
             src.parent.mkdir(parents=True)
             shutil.copy2(ROOT / "src" / "flexarm" / m.file, src)
             apply(m, Path(tmp) / m.name)
-            for t in m.tests:  # a test file or one of its tests (file::function)
-                path, _, func = t.partition("::")
-                if not (ROOT / path).is_file() or (func and f"def {func}(" not in (ROOT / path).read_text()):
-                    raise SystemExit(f"test not found: {t} (mutation {m.name})")
+            for t in missing_tests(m):
+                raise SystemExit(f"test not found: {t} (mutation {m.name})")
     print(f"{len(mutations)} mutations, every snippet found exactly once")
     if args.check:
         return 0
