@@ -6,19 +6,67 @@
 * :func:`parallel_map` -- run ``(tag, fn, args)`` tasks in joblib's loky process pool (or here with one
   worker) and return ``[(tag, result)]`` in completion order.  The reproduction mixes closed-loop runs,
   linear analyses and the report stage's figures in one map, so that no worker idles while another
-  renders the animation; the tasks are plain functions, so this module does not know what they do.
+  renders the animation; the tasks are plain functions, so this module does not know what they do;
+* :class:`LRUCache` -- a bounded, thread-safe memo of a worker process (designed arms, payload plants,
+  controllers), and :func:`payload_plant`, the plant of a payload increase through it.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import sys
+import threading
 import time
+from collections import OrderedDict
 from pathlib import Path
 
 from ..model.arm import FlexibleArm
 
-__all__ = ["resolve_case", "parallel_map", "call_task", "cpu_seconds", "task_kind"]
+__all__ = ["resolve_case", "parallel_map", "call_task", "cpu_seconds", "task_kind", "LRUCache", "payload_plant"]
+
+_LOCK = threading.Lock()
+
+
+class LRUCache:
+    """At most ``size`` values by key, the least recently used dropped first; thread-safe.
+
+    ``get(key, make)`` returns the value of ``key``, calling ``make()`` (outside the lock) when it is absent.
+    A worker process keeps what its tasks rebuild from the same inputs (the cases of a sweep, the runs of a
+    reproduction): memory stays bounded whatever the number of tasks.
+    """
+
+    def __init__(self, size: int):
+        self.size = size
+        self.data = OrderedDict()
+
+    def get(self, key, make):
+        with _LOCK:
+            if key in self.data:
+                self.data.move_to_end(key)
+                return self.data[key]
+        value = make()
+        with _LOCK:
+            self.data[key] = value
+            while len(self.data) > self.size:
+                self.data.popitem(last=False)
+        return value
+
+
+_PAYLOAD_PLANTS = LRUCache(64)
+
+
+def payload_plant(arm: FlexibleArm, payload: float) -> FlexibleArm:
+    """``arm.with_payload_increase(payload)`` (``arm`` itself for 0), memoised on the arm's description.
+
+    The plant's clamped-mass modes are found again (root finding) for every new tip mass; the runs of a
+    reproduction ship the arm to the worker with each task (a new object each time), so the memo is keyed
+    on :meth:`FlexibleArm.to_dict` and the payload, not on the object.
+    """
+    if not payload:
+        return arm
+    key = json.dumps([arm.to_dict(), float(payload)], sort_keys=True)
+    return _PAYLOAD_PLANTS.get(key, lambda: arm.with_payload_increase(payload))
 
 
 def cpu_seconds() -> float:
@@ -99,7 +147,7 @@ def _forked(tasks, workers):
 
 
 def parallel_map(tasks, workers: int, progress: bool, desc: str, profile: dict | None = None,
-                 start: str = "loky") -> list:
+                 start: str = "loky", meanwhile=None) -> list:
     """Run ``(tag, fn, args)`` tasks; ``[(tag, result)]`` in completion order.
 
     ``workers > 1``: joblib's loky pool (``start="loky"``: the one the caller's earlier maps started, reused), or
@@ -110,6 +158,9 @@ def parallel_map(tasks, workers: int, progress: bool, desc: str, profile: dict |
     ``profile`` (a dict) accumulates ``{kind: {"tasks", "wall_s", "cpu_s"}}`` per :func:`task_kind`, the CPU time
     measured in the process that ran the task.  A task whose tag is ``"run"`` returns an object with
     ``spec.run_id``, ``diverged`` and ``diverged_at`` (a reproduction run); the bar shows its status.
+    ``meanwhile`` (a callable, no arguments) runs in this process once the tasks are handed to the workers and
+    before their results are collected: work that does not need them overlaps theirs (with one worker it
+    runs first).
     """
     import multiprocessing as mp
 
@@ -125,8 +176,11 @@ def parallel_map(tasks, workers: int, progress: bool, desc: str, profile: dict |
     else:
         from joblib import Parallel, delayed
 
+        # joblib dispatches the first tasks when the generator is made, before it is read
         gen = Parallel(n_jobs=workers, backend="loky", return_as="generator_unordered", batch_size=1)(
             delayed(call_task)(*task) for task in tasks)
+    if meanwhile is not None:
+        meanwhile()
     out = []
     bar = tqdm(gen, total=len(tasks), desc=desc, unit="task", file=sys.stderr, disable=not progress,
                dynamic_ncols=True)

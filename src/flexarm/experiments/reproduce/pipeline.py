@@ -325,6 +325,8 @@ def compute_reproduction(out_dir="flexarm-report", quick: bool = False, workers:
 
         compiler = threading.Thread(target=_compile, daemon=True)
         compiler.start()
+    # warm cache: the worker processes start (import flexarm, load the loops) while this one does the design
+    ready = start_workers(arm, ctrl_list, settings, workers) if warm and workers > 1 else None
     design = design_quantities(arm, paper_ctrls)
     # the paper's stated arm (its own section): the paper's schemes with the same settings, designed on liu2018
     stated_is_main = case_name == STATED_CASE
@@ -347,7 +349,7 @@ def compute_reproduction(out_dir="flexarm-report", quick: bool = False, workers:
         timings["compile_s"] = compiled.get("wall_s", time.perf_counter() - t0)
     t1 = time.perf_counter()
     if workers > 1:
-        list(start_workers(arm, ctrl_list, settings, workers))
+        list(ready if ready is not None else start_workers(arm, ctrl_list, settings, workers))
     else:
         warm_up(arm, ctrl_list, settings)
     timings["workers_ready_s"] = time.perf_counter() - t1
@@ -457,14 +459,22 @@ def compute_reproduction(out_dir="flexarm-report", quick: bool = False, workers:
     t0 = time.perf_counter()
     ctx.update(speed_rows=speed_rows, payload_rows=payload_rows, growth=growth,
                stated_outcomes={c: s_outcomes[c] for c in CONTROLLERS if c in s_outcomes}, stated_case=STATED_CASE)
+    # the claims need the runs only: they are evaluated here while the workers draw the sweep figures
+    evaluated = {}
+
+    def _claims():
+        evaluated["claims"] = evaluate_claims(outcomes, settings, design)
+
     tasks = list(render.sweep_tasks(ctx))
     if tasks:
-        for tag, result in parallel_map(tasks, workers, progress, "sweep figures", profile):
+        for tag, result in parallel_map(tasks, workers, progress, "sweep figures", profile, meanwhile=_claims):
             render.collect(tag, result)
-        timings["sweep_figures_s"] = time.perf_counter() - t0
+        timings["sweep_figures_s"] = time.perf_counter() - t0  # the claims' evaluation included
+    else:
+        _claims()
 
     # ------------------------------------------------------------------ claims
-    claims = evaluate_claims(outcomes, settings, design)
+    claims = evaluated["claims"]
     write_csv(out / "claims.csv", claims, ["id", "source", "claim", "criterion", "verdict", "evidence_line", "evidence",
                                             "figure", "runs_used", "runs_diverged", "diverged_runs", "used_runs"])
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from ...simulation.loop import SimulationDiverged, simulate
 from ...control.trajectories import Maneuver
-from ..common import cpu_seconds
+from ..common import cpu_seconds, payload_plant
 from .measures import nan_measures, run_measures
 
 __all__ = ["RunSpec", "RunOutcome", "execute", "run_all", "warm_up", "prewarm", "start_workers", "simulator_cache_is_warm",
@@ -84,7 +84,7 @@ def execute(spec: RunSpec, arm, controller, settings, out_dir=None) -> RunOutcom
     """Simulate one run (in a worker process or here); a series run is saved to ``out_dir/runs/<run_id>.nc``."""
     n = arm.n_joints
     traj = _trajectory(settings, spec.speed, n)
-    plant = arm.with_payload_increase(spec.payload) if spec.payload else arm
+    plant = payload_plant(arm, spec.payload)  # memoised in the worker: the plant's modes are found once per payload
     t0, c0 = time.perf_counter(), cpu_seconds()
     try:
         with warnings.catch_warnings():

@@ -15,43 +15,22 @@ from __future__ import annotations
 import io
 import math
 import os
-import threading
 import time
 import traceback
 import warnings
-from collections import OrderedDict
 from dataclasses import replace as _replace
 
 import numpy as np
 
+from ..common import LRUCache
+
 __all__ = ["run_case", "run_chunk", "ChunkResult", "warmup", "build_case_inputs", "case_realism", "run_case_batched",
            "run_cases_batched"]
 
-_LOCK = threading.Lock()
-
-
-class _LRU:
-    def __init__(self, size):
-        self.size = size
-        self.data = OrderedDict()
-
-    def get(self, key, make):
-        with _LOCK:
-            if key in self.data:
-                self.data.move_to_end(key)
-                return self.data[key]
-        value = make()
-        with _LOCK:
-            self.data[key] = value
-            while len(self.data) > self.size:
-                self.data.popitem(last=False)
-        return value
-
-
-_ARMS = _LRU(8)
-_MU = _LRU(16)
-_CONTROLLERS = _LRU(64)
-_PLANTS = _LRU(256)
+_ARMS = LRUCache(8)
+_MU = LRUCache(16)
+_CONTROLLERS = LRUCache(64)
+_PLANTS = LRUCache(256)
 
 
 def _key(obj) -> str:

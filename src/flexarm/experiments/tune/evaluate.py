@@ -31,6 +31,8 @@ import traceback
 
 import numpy as np
 
+from ..common import payload_plant
+
 __all__ = ["evaluate", "evaluate_task", "linear_checks", "scenario_metrics", "aggregate"]
 
 
@@ -69,7 +71,7 @@ def linear_checks(controller, arm, constraints, dt, control_every, converged=Non
     every = constraints["margin_every"]
     loops = []
     for p in constraints["payloads"]:
-        plant = arm.with_payload_increase(p) if p else arm
+        plant = payload_plant(arm, p)  # the same plants for every trial: their modes found once per process
         loops.append((p, plant, controller, "as built"))
         if converged is not None:
             c = converged(p)
