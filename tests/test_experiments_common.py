@@ -1,13 +1,9 @@
-"""flexarm.experiments.common: the parallel map's ``meanwhile`` hook, the worker memo and the payload plant."""
+"""flexarm.experiments.common: the parallel map's ``meanwhile`` hook."""
 
 import os
 import time
 
-import numpy as np
-import pytest
-
-import flexarm
-from flexarm.experiments.common import LRUCache, parallel_map, payload_plant
+from flexarm.experiments.common import parallel_map
 
 
 def _wait_for(paths, timeout=30.0):
@@ -54,34 +50,3 @@ def test_meanwhile_runs_first_with_one_worker(tmp_path):
     out = parallel_map([(f"t{i}", _mark, (p,)) for i, p in enumerate(paths)], 1, False, "test", meanwhile=meanwhile)
     assert [tag for tag, _ in out] == ["t0", "t1"]
     assert all(before and pid == os.getpid() for _, (before, pid) in out)
-
-
-def test_lru_cache_keeps_the_most_recent_and_calls_make_once_per_key():
-    calls = []
-    cache = LRUCache(2)
-
-    def make(k):
-        return lambda: calls.append(k) or k * 10
-
-    assert cache.get(1, make(1)) == 10 and cache.get(2, make(2)) == 20
-    assert cache.get(1, make(1)) == 10  # hit; 1 is now the most recent
-    assert cache.get(3, make(3)) == 30  # drops 2, the least recently used
-    assert cache.get(1, make(1)) == 10 and cache.get(2, make(2)) == 20
-    assert calls == [1, 2, 3, 2]
-    assert len(cache.data) == 2
-
-
-def test_payload_plant_equals_the_arm_with_the_payload_and_is_shared_by_equal_arms():
-    arm = flexarm.cases.get_case(flexarm.cases.DEFAULT_CASE)
-    assert payload_plant(arm, 0.0) is arm
-    plant = payload_plant(arm, 6.5)
-    direct = arm.with_payload_increase(6.5)
-    assert plant.to_dict() == direct.to_dict()
-    np.testing.assert_array_equal(plant.arrays.c0, direct.arrays.c0)
-    np.testing.assert_array_equal(plant.arrays.stiff, direct.arrays.stiff)
-    # an equal arm (a worker's unpickled copy) gets the same plant; another payload or arm another one
-    twin = flexarm.cases.get_case(flexarm.cases.DEFAULT_CASE)
-    assert twin is not arm and payload_plant(twin, 6.5) is plant
-    assert payload_plant(arm, 6.25) is not plant
-    assert payload_plant(flexarm.cases.liu2018(), 6.5).to_dict() == flexarm.cases.liu2018().with_payload_increase(
-        6.5).to_dict()

@@ -348,13 +348,14 @@ class Maneuver(Trajectory):
         phase = w * tt
         active = (phase >= 0.0) & (phase <= np.pi)
         after = phase > np.pi
+        cos = np.cos(phase)  # once for the position and the acceleration (the same numbers either way)
         pos = np.where(
             active,
-            self.initial + half * (1.0 - np.cos(phase)),
+            self.initial + half * (1.0 - cos),
             np.where(after, self.final, self.initial),
         )
         vel = np.where(active, half * w * np.sin(phase), 0.0)
-        acc = np.where(active, half * w**2 * np.cos(phase), 0.0)
+        acc = np.where(active, half * w**2 * cos, 0.0)
         return (
             np.asarray(pos, dtype=np.float64),
             np.asarray(vel, dtype=np.float64),

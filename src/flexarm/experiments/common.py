@@ -6,68 +6,19 @@
 * :func:`parallel_map` -- run ``(tag, fn, args)`` tasks in joblib's loky process pool (or here with one
   worker) and return ``[(tag, result)]`` in completion order.  The reproduction mixes closed-loop runs,
   linear analyses and the report stage's figures in one map, so that no worker idles while another
-  renders the animation; the tasks are plain functions, so this module does not know what they do;
-* :class:`LRUCache` -- a bounded, thread-safe memo of a worker process (designed arms, payload plants,
-  controllers), and :func:`payload_plant`, the plant of a payload increase through it.
+  renders the animation; the tasks are plain functions, so this module does not know what they do.
 """
 
 from __future__ import annotations
 
-import json
 import os
 import sys
-import threading
 import time
-from collections import OrderedDict
 from pathlib import Path
 
 from ..model.arm import FlexibleArm
 
-__all__ = ["resolve_case", "parallel_map", "call_task", "cpu_seconds", "task_kind", "LRUCache", "payload_plant"]
-
-_LOCK = threading.Lock()
-
-
-class LRUCache:
-    """At most ``size`` values by key, the least recently used dropped first; thread-safe.
-
-    ``get(key, make)`` returns the value of ``key``, calling ``make()`` (outside the lock) when it is absent.
-    A worker process keeps what its tasks rebuild from the same inputs (the cases of a sweep, the runs of a
-    reproduction): memory stays bounded whatever the number of tasks.
-    """
-
-    def __init__(self, size: int):
-        self.size = size
-        self.data = OrderedDict()
-
-    def get(self, key, make):
-        with _LOCK:
-            if key in self.data:
-                self.data.move_to_end(key)
-                return self.data[key]
-        value = make()
-        with _LOCK:
-            self.data[key] = value
-            while len(self.data) > self.size:
-                self.data.popitem(last=False)
-        return value
-
-
-_PAYLOAD_PLANTS = LRUCache(64)
-
-
-def payload_plant(arm: FlexibleArm, payload: float) -> FlexibleArm:
-    """``arm.with_payload_increase(payload)`` (``arm`` itself for 0), memoised on the arm's description.
-
-    The plant's clamped-mass modes are found again (root finding) for every new tip mass; the runs of a
-    reproduction ship the arm to the worker with each task (a new object each time), so the memo is keyed
-    on :meth:`FlexibleArm.to_dict` and the payload, not on the object.
-    """
-    if not payload:
-        return arm
-    key = json.dumps([arm.to_dict(), float(payload)], sort_keys=True)
-    return _PAYLOAD_PLANTS.get(key, lambda: arm.with_payload_increase(payload))
-
+__all__ = ["resolve_case", "parallel_map", "call_task", "cpu_seconds", "task_kind"]
 
 def cpu_seconds() -> float:
     """User + system CPU time of this process so far (s)."""

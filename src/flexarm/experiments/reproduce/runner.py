@@ -21,7 +21,8 @@ import numpy as np
 
 from ...simulation.loop import SimulationDiverged, simulate
 from ...control.trajectories import Maneuver
-from ..common import cpu_seconds, payload_plant
+from ..common import cpu_seconds
+from ..memo import payload_plant
 from .measures import nan_measures, run_measures
 
 __all__ = ["RunSpec", "RunOutcome", "execute", "run_all", "warm_up", "prewarm", "start_workers", "simulator_cache_is_warm",

@@ -22,7 +22,7 @@ from dataclasses import replace as _replace
 
 import numpy as np
 
-from ..common import LRUCache
+from ..memo import LRUCache
 
 __all__ = ["run_case", "run_chunk", "ChunkResult", "warmup", "build_case_inputs", "case_realism", "run_case_batched",
            "run_cases_batched"]

@@ -31,7 +31,7 @@ import traceback
 
 import numpy as np
 
-from ..common import payload_plant
+from ..memo import payload_plant
 
 __all__ = ["evaluate", "evaluate_task", "linear_checks", "scenario_metrics", "aggregate"]
 
