@@ -3,6 +3,8 @@
 import os
 import time
 
+import pytest
+
 from flexarm.experiments.common import parallel_map
 
 
@@ -21,7 +23,8 @@ def _mark(path, wait=False):
     return (_wait_for([path + ".meanwhile"]) if wait else os.path.exists(path + ".meanwhile")), os.getpid()
 
 
-def test_meanwhile_runs_here_while_the_workers_run_the_tasks(tmp_path):
+@pytest.mark.parametrize("start", ["loky", "fork"])
+def test_meanwhile_runs_here_while_the_workers_run_the_tasks(tmp_path, start):
     # a handshake, no timing: meanwhile waits for the tasks to start (they were handed to the workers before
     # it was called), the tasks wait for meanwhile's markers (it ran before their results were collected)
     paths = [str(tmp_path / f"task{i}") for i in range(2)]
@@ -34,7 +37,7 @@ def test_meanwhile_runs_here_while_the_workers_run_the_tasks(tmp_path):
         seen["pid"] = os.getpid()
 
     out = parallel_map([(f"t{i}", _mark, (p, True)) for i, p in enumerate(paths)], 2, False, "test",
-                       meanwhile=meanwhile)
+                       start=start, meanwhile=meanwhile)
     assert sorted(tag for tag, _ in out) == ["t0", "t1"]
     assert seen == {"tasks_started": True, "pid": os.getpid()}
     assert all(saw and pid != os.getpid() for _, (saw, pid) in out)

@@ -20,6 +20,7 @@ from ..model.arm import FlexibleArm
 
 __all__ = ["resolve_case", "parallel_map", "call_task", "cpu_seconds", "task_kind"]
 
+
 def cpu_seconds() -> float:
     """User + system CPU time of this process so far (s)."""
     t = os.times()
@@ -84,17 +85,26 @@ def task_kind(tag: str) -> str:
 
 
 def _forked(tasks, workers):
-    """``call_task`` results of ``tasks`` from a pool of processes forked from this one, in completion order."""
+    """``call_task`` results of ``tasks`` from a pool of processes forked from this one, in completion order.
+
+    The tasks are submitted when this is called (not when the results are first read); the pool shuts down
+    once they have all been read."""
     import concurrent.futures as cf
     import multiprocessing as mp
 
     from .sweep.worker import _worker_init
 
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork"),
-                                initializer=_worker_init) as ex:
-        futures = [ex.submit(call_task, *task) for task in tasks]
-        for fut in cf.as_completed(futures):
-            yield fut.result()
+    ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork"), initializer=_worker_init)
+    futures = [ex.submit(call_task, *task) for task in tasks]
+
+    def results():
+        try:
+            for fut in cf.as_completed(futures):
+                yield fut.result()
+        finally:
+            ex.shutdown(wait=True, cancel_futures=True)
+
+    return results()
 
 
 def parallel_map(tasks, workers: int, progress: bool, desc: str, profile: dict | None = None,
