@@ -544,8 +544,9 @@ def main(argv=None) -> int:
             src.parent.mkdir(parents=True)
             shutil.copy2(ROOT / "src" / "flexarm" / m.file, src)
             apply(m, Path(tmp) / m.name)
-            for t in missing_tests(m):
-                raise SystemExit(f"test not found: {t} (mutation {m.name})")
+            missing = missing_tests(m)
+            if missing:
+                raise SystemExit(f"test not found: {', '.join(missing)} (mutation {m.name})")
     print(f"{len(mutations)} mutations, every snippet found exactly once")
     if args.check:
         return 0

@@ -32,8 +32,8 @@ METRIC_ORDER = ("overshoot", "settling_time", "rms_error", "peak_deflection", "r
 
 @njit(cache=True)
 def deflection_rows_k(X, nmodes, off, tip, defl_out):
-    """Tip deflection of every link at every row, ``w_i = sum_j tip[i, j] X[off_i + j]`` -- the arithmetic of
-    ``flexarm.simulation.loop._kinematics_rows`` without the tip positions."""
+    """Tip deflection of every link at every row, ``w_i = sum_j tip[i, j] X[off_i + j]`` (also the deflections of
+    a :class:`~flexarm.simulation.results.SimulationResult`: ``flexarm.simulation.loop._kinematics_rows``)."""
     for r in range(X.shape[0]):
         for i in range(nmodes.shape[0]):
             d = 0.0
@@ -43,10 +43,10 @@ def deflection_rows_k(X, nmodes, off, tip, defl_out):
 
 
 @njit(cache=True)
-def _max_abs(a, j, rows_from, t, after):
-    """``max |a[k, j]|`` over the rows ``k >= rows_from`` with ``t[k] > after``; NaN flag."""
+def _max_abs(a, j, t, after):
+    """``max |a[k, j]|`` over the rows with ``t[k] > after``; NaN flag."""
     m = -np.inf
-    for k in range(rows_from, a.shape[0]):
+    for k in range(a.shape[0]):
         if t[k] > after:
             v = abs(a[k, j])
             if v != v:
@@ -127,11 +127,11 @@ def joint_metrics_k(t, th, thd, th0, thf, t_after, w, u, band, out):
         out[j, 2] = math.sqrt(s_err / T)
         out[j, 4] = math.sqrt(s_w / T)
         # peaks (of absolute values: no signed zeros)
-        pk, bad = _max_abs(w, j, 0, t, -np.inf)
+        pk, bad = _max_abs(w, j, t, -np.inf)
         if bad:
             return False
         out[j, 3] = pk
-        ptq, bad = _max_abs(u, j, 0, t, -np.inf)
+        ptq, bad = _max_abs(u, j, t, -np.inf)
         if bad:
             return False
         out[j, 7] = ptq
@@ -145,7 +145,7 @@ def joint_metrics_k(t, th, thd, th0, thf, t_after, w, u, band, out):
                 if t[k] > t_after:
                     s_r += w[k, j] * w[k, j]
             out[j, 5] = math.sqrt(s_r / n_after)
-            rp, bad = _max_abs(w, j, 0, t, t_after)
+            rp, bad = _max_abs(w, j, t, t_after)
             if bad:
                 return False
             out[j, 6] = rp

@@ -26,6 +26,7 @@ from numba import njit
 
 from ..model import _kernels as _dk
 from . import _kernels as _sk
+from ._metrics_kernels import deflection_rows_k
 from .._validation import describe, integer_at_least, physical, positive, real_array
 from .actuation import Actuators
 from .sensing import Sensors
@@ -403,16 +404,14 @@ def prepare(arm, controller, trajectory, duration, dt=5e-4, plant=None, control_
 
 @njit(cache=True)
 def _kinematics_rows(X, nmodes, off, length, tip, slope, fore2, tips_out, defl_out):
+    """Tip positions (``tips_out``) and tip deflections (``defl_out``, :func:`deflection_rows_k`) of every row."""
     tmp = np.empty((nmodes.shape[0], 2))
     for r in range(X.shape[0]):
         _dk.tip_positions_k(X[r], nmodes, off, length, tip, slope, fore2, tmp)
         for i in range(nmodes.shape[0]):
             tips_out[r, i, 0] = tmp[i, 0]
             tips_out[r, i, 1] = tmp[i, 1]
-            d = 0.0
-            for j in range(nmodes[i]):
-                d += tip[i, j] * X[r, off[i] + j]
-            defl_out[r, i] = d
+    deflection_rows_k(X, nmodes, off, tip, defl_out)
 
 
 def _saved_reference(setup: LoopSetup, t: np.ndarray) -> np.ndarray:
@@ -495,7 +494,7 @@ def output_metrics(setup: LoopSetup, rows: int, band: float = 0.02) -> list:
         One dict per joint, as :func:`flexarm.simulation.metrics.joint_metrics`.
     """
     from . import metrics as _metrics
-    from ._metrics_kernels import METRIC_ORDER, deflection_rows_k, joint_metrics_k
+    from ._metrics_kernels import METRIC_ORDER, joint_metrics_k
 
     out = setup.arg("outs")
     n = setup.plant.n_joints
