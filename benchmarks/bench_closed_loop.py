@@ -336,7 +336,8 @@ def section_table(ctrl_name, quick):
         # at rest at the held configuration (the default gains are not tuned for every shape: from an
         # offset some diverge); the work per step is the same arithmetic
         setup = prepare(arm, ctrl, hold(arm), duration=duration, dt=DT)
-        best = per_step({"cl": _kernel_runner(setup)}, n_steps, 3)["cl"]
+        # best of 7 (3 with --quick): with 3 the table moved by 2x between runs on the idle machine
+        best = per_step({"cl": _kernel_runner(setup)}, n_steps, 3 if quick else 7)["cl"]
         res[(n, m)] = (best, dynamics_cost(arm))
     cl22, dyn22 = res[(2, 2)]
     print(f"{'n x m':<8}{'N':>4}{'CL us':>10}{'dyn us':>10}{'CL/dyn':>8}{'ratio':>8}")

@@ -1,6 +1,12 @@
 import os
+import time
 
 import pytest
+
+#: When this conftest was imported: the start of the session as the user sees it (pytest's own "passed in ..."
+#: starts after ``pytest_sessionstart``, i.e. after the simulator's precompile below).
+_IMPORTED = time.monotonic()
+_PRECOMPILE_S = None
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
@@ -36,7 +42,19 @@ def pytest_sessionstart(session):
         return
     from flexarm.simulation.compilation import compile_simulator
 
+    global _PRECOMPILE_S
+    t0 = time.monotonic()
     compile_simulator(workers=2, progress=False)
+    _PRECOMPILE_S = time.monotonic() - t0
+
+
+def pytest_terminal_summary(terminalreporter):
+    """The whole session's wall time, the precompile included (pytest's "passed in ..." leaves it out)."""
+    if hasattr(terminalreporter.config, "workerinput"):
+        return
+    pre = "skipped" if _PRECOMPILE_S is None else f"{_PRECOMPILE_S:.0f} s"
+    terminalreporter.write_line(f"session wall time {time.monotonic() - _IMPORTED:.0f} s since conftest import "
+                                f"(simulator precompile {pre}; pytest's figure below starts after it)")
 
 
 #: The longest test groups (module files; ``quick_report``), longest first, from ``--durations=0`` of a cold run:

@@ -71,13 +71,14 @@ def borrow_all(typingctx, tup):
     return tup(tup), codegen
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def rk4_step_k(x, xd, tau, dt, plant, stiff, bufs, stage):
     """One classical RK4 step of ``M xdd + H + K x = [tau; 0]`` in place on ``x, xd``.
 
     ``plant`` is the tuple of arm arrays (``ArmArrays.dynamics_args()``), ``bufs`` the
     tuple (M, H, rhs, L, work), ``stage`` a (6, N) scratch array.  Returns False if
-    the mass matrix is not positive definite at a stage.
+    the mass matrix is not positive definite at a stage.  Inlined (numba IR) into
+    :func:`advance_k`: one call level, and one copy of the ~30 array arguments, less per step.
     """
     arm = borrow_all(plant)
     M, H, rhs, L, work = borrow_all(bufs)

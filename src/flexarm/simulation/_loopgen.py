@@ -263,6 +263,10 @@ def _inlined(step):
     return numba.njit(**opts)(step.py_func)
 
 
+#: The loop kernels of :mod:`flexarm.simulation._kernels` bound inlined into every generated loop.
+_INLINED_KERNELS = ("measure_k", "estimator_defaults_k", "limit_slow_k", "actuate_k", "save_k", "record_k")
+
+
 def compiled_loop(plan: LoopPlan):
     """The numba dispatcher of the generated loop of ``plan`` (one per composition and process)."""
     loop = _LOOPS.get(plan.key)
@@ -276,6 +280,11 @@ def compiled_loop(plan: LoopPlan):
           "borrow_all": sk.borrow_all, "measure_k": sk.measure_k, "estimator_defaults_k": sk.estimator_defaults_k,
           "design_model_k": sk.design_model_k, "limit_slow_k": sk.limit_slow_k, "actuate_k": sk.actuate_k,
           "save_k": sk.save_k, "record_k": sk.record_k, "advance_k": sk.advance_k}
+    # the loop's own bookkeeping kernels inlined too (numba IR): each call passed the bus or the outputs, tens of
+    # arrays, by value; inlined, the paper's loops run 25-35 % faster per step for ~1.2 s more compile time
+    # (docs/performance.md, section 1).  The plant step (advance_k) and the design model stay calls.
+    for nm in _INLINED_KERNELS:
+        ns[nm] = _inlined(ns[nm])
     for j, (_, step, _) in enumerate(plan.slots):
         ns[f"_step{j}"] = _inlined(step)
     ns["_inverse"] = _inlined(plan.inverse[0])
