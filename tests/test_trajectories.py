@@ -227,3 +227,48 @@ def test_evaluate_rejects_bad_time():
 def test_trajectory_from_dict_unknown_type():
     with pytest.raises(ValueError, match="type"):
         trajectory_from_dict({"type": "spiral"})
+
+
+def _maneuver_on_every_sample(m, t):
+    # the section 4.1 formulas evaluated on every sample, then selected: the straightforward implementation
+    tt = np.asarray(t, dtype=float).reshape(-1)[:, None]
+    w = m.speed[None, :]
+    half = 0.5 * (m.final - m.initial)[None, :]
+    phase = w * tt
+    active = (phase >= 0.0) & (phase <= np.pi)
+    cos = np.cos(phase)
+    pos = np.where(active, m.initial + half * (1.0 - cos), np.where(phase > np.pi, m.final, m.initial))
+    vel = np.where(active, half * w * np.sin(phase), 0.0)
+    acc = np.where(active, half * w**2 * cos, 0.0)
+    return pos, vel, acc
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_maneuver_bit_for_bit_the_formula_on_every_sample(seed):
+    # evaluate / reference_array take the sines and cosines of the active samples only: the same numbers, bit
+    # for bit, as the formulas on every sample (negative amplitudes, per-joint speeds, times before the start and
+    # exactly at both ends of the motion included)
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 5))
+    m = Maneuver(final=rng.uniform(-3, 3, n), speed=rng.uniform(0.5, 60, n), initial=rng.uniform(-1, 1, n))
+    t = np.concatenate([[-0.1, 0.0], np.pi / m.speed, np.arange(int(rng.integers(1, 3000))) * 5e-4,
+                        rng.uniform(-1, 8, 50)])
+    expected = _maneuver_on_every_sample(m, t)
+    got = m.evaluate(t)
+    stacked = m.reference_array(t)
+    assert stacked.shape == (t.size, n, 3) and stacked.flags.c_contiguous
+    for k in range(3):
+        assert got[k].dtype == np.float64 and got[k].shape == (t.size, n)
+        assert got[k].tobytes() == expected[k].tobytes()
+        assert np.ascontiguousarray(stacked[:, :, k]).tobytes() == expected[k].tobytes()
+    # a scalar time and a maneuver entirely held (no active sample)
+    assert m.reference_array(100.0).tobytes() == np.stack(_maneuver_on_every_sample(m, 100.0), axis=-1).tobytes()
+
+
+def test_reference_array_stacks_evaluate_for_every_kind():
+    t = np.linspace(-0.5, 3.0, 41)
+    for traj in (Step(final=[0.3, -0.2], time=[0.5, 1.0]),
+                 Sampled(t=[0.0, 1.0, 2.0], theta=[[0.0, 0.0], [0.5, 0.2], [1.0, -0.3]])):
+        ref = traj.reference_array(t)
+        assert ref.shape == (t.size, 2, 3) and ref.flags.c_contiguous
+        assert ref.tobytes() == np.stack(traj.evaluate(t), axis=-1).tobytes()

@@ -246,6 +246,20 @@ class Trajectory(abc.ABC):
         """Reference position only, shape ``(T, n)``, rad."""
         return self.evaluate(t)[0]
 
+    def reference_array(self, t: ArrayLike) -> FloatArray:
+        """Position, velocity and acceleration stacked on a last axis: shape ``(T, n, 3)``, C-contiguous.
+
+        The layout the compiled closed loop reads its reference from
+        (:func:`flexarm.simulation.loop.prepare`); the same numbers as :meth:`evaluate`.
+        Subclasses may write it directly (:class:`Maneuver` does, saving the stacking copy).
+        """
+        pos, vel, acc = self.evaluate(t)
+        out = np.empty(np.shape(pos) + (3,))
+        out[..., 0] = pos
+        out[..., 1] = vel
+        out[..., 2] = acc
+        return out
+
     @abc.abstractmethod
     def to_dict(self) -> dict[str, Any]:
         """JSON-compatible description; inverse of :func:`trajectory_from_dict`."""
@@ -342,25 +356,39 @@ class Maneuver(Trajectory):
         -------
         pos, vel, acc : ndarray, shape (T, n)
         """
-        tt = _as_time(t)[:, None]
-        w = self.speed[None, :]
-        half = 0.5 * self.amplitude[None, :]
-        phase = w * tt
-        active = (phase >= 0.0) & (phase <= np.pi)
-        after = phase > np.pi
-        cos = np.cos(phase)  # once for the position and the acceleration (the same numbers either way)
-        pos = np.where(
-            active,
-            self.initial + half * (1.0 - cos),
-            np.where(after, self.final, self.initial),
-        )
-        vel = np.where(active, half * w * np.sin(phase), 0.0)
-        acc = np.where(active, half * w**2 * cos, 0.0)
-        return (
-            np.asarray(pos, dtype=np.float64),
-            np.asarray(vel, dtype=np.float64),
-            np.asarray(acc, dtype=np.float64),
-        )
+        tt = _as_time(t)
+        shape = (tt.shape[0], self.speed.shape[0])
+        pos, vel, acc = np.empty(shape), np.empty(shape), np.empty(shape)
+        self._fill(tt, pos, vel, acc)
+        return pos, vel, acc
+
+    def reference_array(self, t: ArrayLike) -> FloatArray:
+        """:meth:`Trajectory.reference_array`, written in place: ``(T, n, 3)``."""
+        tt = _as_time(t)
+        out = np.empty((tt.shape[0], self.speed.shape[0], 3))
+        self._fill(tt, out[..., 0], out[..., 1], out[..., 2])
+        return out
+
+    def _fill(self, tt: FloatArray, pos: FloatArray, vel: FloatArray, acc: FloatArray) -> None:
+        """Write the maneuver at the times ``tt`` (validated, 1-D) into ``pos, vel, acc`` ``(T, n)`` (views allowed).
+
+        The sines and cosines are evaluated on the active samples (``0 <= omega t <= pi``) only -- a short
+        maneuver in a long run is mostly held -- with the same expressions, element by element, as the formulas
+        of the class docstring evaluated on every sample (tests/test_trajectories.py checks it bit for bit).
+        """
+        phase = self.speed[None, :] * tt[:, None]
+        pos[...] = np.where(phase > np.pi, self.final, self.initial)
+        vel[...] = 0.0
+        acc[...] = 0.0
+        rows, cols = np.nonzero((phase >= 0.0) & (phase <= np.pi))
+        if rows.size:
+            ph = phase[rows, cols]
+            cos = np.cos(ph)  # once for the position and the acceleration
+            half = (0.5 * self.amplitude)[cols]
+            w = self.speed[cols]
+            pos[rows, cols] = self.initial[cols] + half * (1.0 - cos)
+            vel[rows, cols] = half * w * np.sin(ph)
+            acc[rows, cols] = half * w**2 * cos
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-compatible description of this maneuver."""

@@ -365,7 +365,7 @@ def prepare(arm, controller, trajectory, duration, dt=5e-4, plant=None, control_
                          f"the run would stop at its first step")
     # reference at the control instants: (instants, n, [angle, rate, acceleration])
     n_ctrl = n_steps // control_every + 1
-    ref = np.ascontiguousarray(np.stack(trajectory.evaluate(np.arange(n_ctrl) * Tc), axis=-1))
+    ref = np.ascontiguousarray(trajectory.reference_array(np.arange(n_ctrl) * Tc), dtype=np.float64)
     Cq = measurement_matrix(design, plant)
     nqd = design.n_modes
     ref_view = ref.view()
