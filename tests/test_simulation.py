@@ -240,3 +240,28 @@ def test_compile_simulator_compiles_each_composition_once(tmp_path):
     assert len(ctrls) == 3 and len(todo) == 2
     assert {c.name for c in todo} in ({"pd", "adrc-pd"}, {"pd", "adrc-npd"})
 
+
+
+@pytest.mark.parametrize("name", ["pd", "adrc-npd"])
+def test_the_loop_writes_every_column_of_every_saved_row(name):
+    # prepare(..., zero_outputs=False) leaves the outputs uninitialised (the batched sweep worker): safe only if
+    # the loop writes every column of every row it saves.  Outputs and recorded signals filled with NaN must come
+    # out equal, bit for bit, to a zero-initialised run (sensors, actuators, control and save periods > 1)
+    from conftest import stiff_geared_arm
+
+    arm = stiff_geared_arm()
+    ctrl = flexarm.controllers.build(name, arm)
+    traj = flexarm.trajectories.Maneuver(final=[0.4, -0.3], speed=[5.0, 4.0])
+    kw = dict(control_every=2, save_every=3, sensors=flexarm.Sensors(encoder_counts=4096, angle_noise=1e-4, delay=1,
+                                                                    seed=2),
+              actuators=flexarm.Actuators(torque_limit=40.0))
+    zero = prepare(arm, ctrl, traj, 0.3, **kw)
+    blank = prepare(arm, ctrl, traj, 0.3, zero_outputs=False, **kw)
+    outs, sigs = blank.arg("outs"), blank.arg("sig_out")
+    assert sigs or name == "pd"  # adrc-npd records its ESO states: the signals are checked too
+    for a in outs + sigs:
+        a.fill(np.nan)
+    assert run_compiled(zero)[0] == 0 and run_compiled(blank)[0] == 0
+    for a, b in zip(zero.arg("outs") + zero.arg("sig_out"), outs + sigs):
+        assert not np.isnan(b).any()
+        assert a.tobytes() == b.tobytes()

@@ -248,3 +248,15 @@ def test_deflection_rows_are_the_kinematics_deflections():
     # and the plain NumPy sum of the same maths: w_i = sum_j tip[i, j] q_ij
     numpy = np.stack([X[:, a.off[i]:a.off[i] + a.nmodes[i]] @ a.tip[i, :a.nmodes[i]] for i in range(3)], axis=1)
     np.testing.assert_allclose(got, numpy, rtol=1e-13, atol=1e-15)
+
+
+def test_the_workers_arm_key_memo_follows_the_object():
+    # the key of the chunk's arm description is kept for the object last keyed: another description (or the first
+    # one again) must get its own key, an equal copy the same key
+    from flexarm.experiments.sweep import worker
+
+    a = {"links": [{"length": 1.0}], "modes": 2}
+    b = {"links": [{"length": 2.0}], "modes": 2}
+    for d in (a, b, a, dict(b), b):
+        assert worker._arm_key(d) == worker._key(d)
+    assert worker._arm_key(dict(a)) == worker._arm_key(a) != worker._arm_key(b)

@@ -294,8 +294,15 @@ def _part_arrays(role, part, ctx):
 
 
 def prepare(arm, controller, trajectory, duration, dt=5e-4, plant=None, control_every=1, save_every=1, x0=None, xd0=None,
-            divergence_limit=None, sensors=None, actuators=None, memory_budget=None) -> LoopSetup:
-    """Validate inputs and build the arrays of a closed-loop run (no simulation)."""
+            divergence_limit=None, sensors=None, actuators=None, memory_budget=None, *, zero_outputs=True) -> LoopSetup:
+    """Validate inputs and build the arrays of a closed-loop run (no simulation).
+
+    ``zero_outputs=False`` allocates the saved outputs and recorded signals uninitialised (``np.empty``) instead
+    of zero-filled: the loop writes every column of every row it saves, and only those rows are read. For a
+    caller that replaces them with buffers of its own before the run (the batched sweep worker,
+    :class:`flexarm.experiments.sweep.batch.OutputBuffers`), which then pays no zero-filling (~2 MB for a
+    five-second run).
+    """
     from ..control.contract import Controller, RunContext
     from ..model.arm import FlexibleArm
 
@@ -385,7 +392,8 @@ def prepare(arm, controller, trajectory, duration, dt=5e-4, plant=None, control_
     rate_limit = 1.0e7
     fpar = np.array([dt, Tc, sensors.angle_quantum, rate_limit])
     n_saved = n_steps // save_every + 1
-    T = lambda *shape: np.zeros(shape)  # noqa: E731
+    alloc = np.zeros if zero_outputs else np.empty
+    T = lambda *shape: alloc(shape)  # noqa: E731
     outs = (T(n_saved), T(n_saved, Np), T(n_saved, Np), T(n_saved, n, 3), T(n_saved, n), T(n_saved, n),
             T(n_saved, n), T(n_saved, n), T(n_saved, nqd))
     signals, sig_out = [], []

@@ -39,10 +39,26 @@ def _key(obj) -> str:
     return json.dumps(obj, sort_keys=True, separators=(",", ":"))
 
 
+#: ``(arm description, its key)`` last keyed: the cases of a chunk share one ``core`` (one object), so its arm is
+#: serialised once per chunk instead of three times per case.  The description is held, so the identity test
+#: cannot be fooled by a reused id; the pair is replaced as one tuple, so threads never see a key of another arm.
+_LAST_ARM: tuple = (None, "")
+
+
+def _arm_key(arm_dict) -> str:
+    global _LAST_ARM
+    last = _LAST_ARM
+    if last[0] is arm_dict:
+        return last[1]
+    key = _key(arm_dict)
+    _LAST_ARM = (arm_dict, key)
+    return key
+
+
 def _design_arm(arm_dict):
     from ...model.io import arm_from_dict
 
-    return _ARMS.get(_key(arm_dict), lambda: arm_from_dict(arm_dict))
+    return _ARMS.get(_arm_key(arm_dict), lambda: arm_from_dict(arm_dict))
 
 
 def _controller(core, name, overrides):
@@ -50,8 +66,8 @@ def _controller(core, name, overrides):
                                       from_paper)
     from ...model.timescale import perturbation_parameter
 
-    arm_key = _key(core["arm"])
-    key = _key([arm_key, name, overrides])
+    arm_key = _arm_key(core["arm"])
+    key = (arm_key, name, _key(overrides))
 
     def make():
         arm = _design_arm(core["arm"])
@@ -67,7 +83,7 @@ def _controller(core, name, overrides):
             # the perturbation parameter depends on the design model only: compute it once per worker
             res = o.get("mu_resolution")
             res = None if res is None else check_resolution("mu_resolution", res, arm.n_joints)
-            pp = _MU.get(_key([arm_key, res]), lambda: perturbation_parameter(arm, resolution=res))
+            pp = _MU.get((arm_key, _key(res)), lambda: perturbation_parameter(arm, resolution=res))
             o.setdefault("mu", pp.mu)
             o.setdefault("lqr_theta", tuple(float(v) for v in np.asarray(pp.theta, dtype=float).ravel()))
         return from_paper(name, arm, **o)
@@ -76,7 +92,7 @@ def _controller(core, name, overrides):
 
 
 def _plant(core, plant_params):
-    arm_key = _key(core["arm"])
+    arm_key = _arm_key(core["arm"])
 
     def make():
         from ...model.arm import FlexibleArm
@@ -101,7 +117,7 @@ def _plant(core, plant_params):
         payload = plant_params.get("payload", 0.0)
         return plant.with_payload_increase(payload) if payload else plant
 
-    return _PLANTS.get(_key([arm_key, plant_params]), make)
+    return _PLANTS.get((arm_key, _key(plant_params)), make)
 
 
 def build_case_inputs(core, params):
@@ -359,8 +375,8 @@ def run_case_batched(core, case_id, params, buffers):
             return run_case(core, case_id, params)[0]
         setup = prepare(arm, controller, trajectory, sim["duration"], sim["dt"], plant, sim["control_every"],
                         sim["save_every"], divergence_limit=sim.get("divergence_limit"), sensors=sensors,
-                        actuators=actuators)
-        setup = buffers.attach(setup)
+                        actuators=actuators, zero_outputs=False)
+        setup = buffers.attach(setup)  # the chunk's kept outputs (the setup's own, unfilled, for a new shape)
         status, step, x, xd = run_compiled(setup)
         if status != 0:
             raise diverged_error(setup, status, step, x, xd, None)
