@@ -250,7 +250,10 @@ def test_maneuver_bit_for_bit_the_formula_on_every_sample(seed):
     # exactly at both ends of the motion included)
     rng = np.random.default_rng(seed)
     n = int(rng.integers(1, 5))
-    m = Maneuver(final=rng.uniform(-3, 3, n), speed=rng.uniform(0.5, 60, n), initial=rng.uniform(-1, 1, n))
+    speed = rng.uniform(0.5, 60, n)
+    if seed % 2:  # joints sharing a speed (the paper's maneuvers) take one evaluation of the trigonometry
+        speed[: max(1, n - 1)] = speed[0]
+    m = Maneuver(final=rng.uniform(-3, 3, n), speed=speed, initial=rng.uniform(-1, 1, n))
     t = np.concatenate([[-0.1, 0.0], np.pi / m.speed, np.arange(int(rng.integers(1, 3000))) * 5e-4,
                         rng.uniform(-1, 8, 50)])
     expected = _maneuver_on_every_sample(m, t)

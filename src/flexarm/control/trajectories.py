@@ -373,22 +373,28 @@ class Maneuver(Trajectory):
         """Write the maneuver at the times ``tt`` (validated, 1-D) into ``pos, vel, acc`` ``(T, n)`` (views allowed).
 
         The sines and cosines are evaluated on the active samples (``0 <= omega t <= pi``) only -- a short
-        maneuver in a long run is mostly held -- with the same expressions, element by element, as the formulas
-        of the class docstring evaluated on every sample (tests/test_trajectories.py checks it bit for bit).
+        maneuver in a long run is mostly held -- and once for all joints of the same speed (the paper's
+        maneuvers move both joints at one omega), with the same expressions, element by element, as the formulas
+        of the class docstring evaluated on every sample (tests/test_trajectories.py checks it bit for bit;
+        ``w * w`` is what NumPy computes for ``w**2`` of an array).
         """
-        phase = self.speed[None, :] * tt[:, None]
-        pos[...] = np.where(phase > np.pi, self.final, self.initial)
-        vel[...] = 0.0
-        acc[...] = 0.0
-        rows, cols = np.nonzero((phase >= 0.0) & (phase <= np.pi))
-        if rows.size:
-            ph = phase[rows, cols]
-            cos = np.cos(ph)  # once for the position and the acceleration
-            half = (0.5 * self.amplitude)[cols]
-            w = self.speed[cols]
-            pos[rows, cols] = self.initial[cols] + half * (1.0 - cos)
-            vel[rows, cols] = half * w * np.sin(ph)
-            acc[rows, cols] = half * w**2 * cos
+        amplitude = self.amplitude
+        speeds, group = np.unique(self.speed, return_inverse=True)
+        for g, w in enumerate(speeds):
+            phase = w * tt
+            after = phase > np.pi
+            idx = np.flatnonzero((phase >= 0.0) & (phase <= np.pi))
+            ph = phase[idx]
+            cos = np.cos(ph)  # once for the position and the acceleration, and for every joint of this speed
+            sin = np.sin(ph)
+            for j in np.flatnonzero(group == g):
+                half = 0.5 * amplitude[j]
+                pos[:, j] = np.where(after, self.final[j], self.initial[j])
+                vel[:, j] = 0.0
+                acc[:, j] = 0.0
+                pos[idx, j] = self.initial[j] + half * (1.0 - cos)
+                vel[idx, j] = half * w * sin
+                acc[idx, j] = half * (w * w) * cos
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-compatible description of this maneuver."""
