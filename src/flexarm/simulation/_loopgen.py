@@ -281,7 +281,8 @@ def compiled_loop(plan: LoopPlan):
           "design_model_k": sk.design_model_k, "limit_slow_k": sk.limit_slow_k, "actuate_k": sk.actuate_k,
           "save_k": sk.save_k, "record_k": sk.record_k, "advance_k": sk.advance_k}
     # the loop's own bookkeeping kernels inlined too (numba IR): each call passed the bus or the outputs, tens of
-    # arrays, by value; inlined, the paper's loops run 25-35 % faster per step for ~1.2 s more compile time
+    # arrays, by value; inlined, the eight built-in compositions run 7-39 % faster per step (the paper's three
+    # 19-39 %) for ~1.2 s more compile time
     # (docs/performance.md, section 1).  The plant step (advance_k) and the design model stay calls.
     for nm in _INLINED_KERNELS:
         ns[nm] = _inlined(ns[nm])
