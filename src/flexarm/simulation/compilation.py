@@ -21,8 +21,9 @@ __all__ = ["simulator_cache_is_warm", "compile_simulator", "notice", "COMPILE_ES
 
 #: Wall-clock estimate (s) of the first compilation of the paper's three schemes on an idle 2-core machine,
 #: in one process ("serial") and with the compositions in two processes ("parallel"); measured with
-#: ``benchmarks/bench_first_run.py`` and rounded up.
-COMPILE_ESTIMATE_S = {"serial": 45, "parallel": 35}
+#: ``benchmarks/bench_first_run.py`` and rounded up (17 Dec 2026: 71.6 s and 50.8 s, the loops' bookkeeping
+#: kernels inlined since).
+COMPILE_ESTIMATE_S = {"serial": 75, "parallel": 55}
 
 
 def _probe_trajectory(n):
