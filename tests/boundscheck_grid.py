@@ -103,7 +103,7 @@ def main() -> int:
     runs += _run(one, _controller("pd", one), plant=_arm(1, 5), sensors=flexarm.Sensors(delay=3))
     two = _arm(2, 1)
     runs += _run(two, _controller("adrc-npd", two, lqr_schedule=4), plant=_arm(2, 3))
-    print(json.dumps({"runs": runs, "arm_calls": calls, "boundscheck": bool(config.BOUNDSCHECK)}))
+    print(json.dumps({"runs": runs, "arm_calls": calls, "boundscheck": bool(config.BOUNDSCHECK), "opt": int(config.OPT)}))
     return 0
 
 

@@ -8,7 +8,7 @@ length ``max(N_d, n_eso)`` passed as a length-``N_d`` state).  With
 order 1..3, plus plant/sensor/actuator variants and the arm's own kernels) in one
 subprocess with bounds checking and a fresh numba cache directory, so the checked
 machine code never reaches the normal cache.  Compilation dominates its cost
-(~50 s of CPU).  The shapes that hung are also compared with the plain-Python
+(~70 s of CPU with ``NUMBA_OPT=0``, which the test sets; 87 s at numba's default level 3).  The shapes that hung are also compared with the plain-Python
 reference loop (same numbers, in the normal process).
 """
 
@@ -25,14 +25,17 @@ SCRIPT = Path(__file__).with_name("boundscheck_grid.py")
 
 @pytest.mark.slow
 def test_kernels_in_bounds_over_the_shape_grid(tmp_path):
-    env = dict(os.environ, NUMBA_BOUNDSCHECK="1", NUMBA_CACHE_DIR=str(tmp_path / "numba-cache"))
+    # NUMBA_OPT=0: the bounds checks are emitted when numba lowers the code, before LLVM optimises it, so the
+    # unoptimised machine code checks the same accesses; it compiles ~20 % faster (and runs slower, which the
+    # grid's 4-step runs do not notice)
+    env = dict(os.environ, NUMBA_BOUNDSCHECK="1", NUMBA_OPT="0", NUMBA_CACHE_DIR=str(tmp_path / "numba-cache"))
     try:
         proc = subprocess.run([sys.executable, str(SCRIPT)], env=env, capture_output=True, text=True, timeout=900)
     except subprocess.TimeoutExpired:  # a hang in a kernel is a failure too
         pytest.fail("the bounds-checked shape grid did not finish within 900 s (a kernel hangs?)")
     assert proc.returncode == 0, proc.stderr[-3000:]
     report = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert report["boundscheck"] is True  # the subprocess really ran with bounds checking
+    assert report["boundscheck"] is True and report["opt"] == 0  # the subprocess ran with bounds checking
     # 20 shapes x (pd + 2 ADRC x 3 ESO orders) + 4 variants; 6 arm kernels on 21 arms
     assert report["runs"] == 20 * 7 + 4 and report["arm_calls"] == 21 * 6
     # the checked code was written to the fresh cache, not next to the sources
