@@ -241,7 +241,6 @@ def test_compile_simulator_compiles_each_composition_once(tmp_path):
     assert {c.name for c in todo} in ({"pd", "adrc-pd"}, {"pd", "adrc-npd"})
 
 
-
 @pytest.mark.parametrize("name", ["pd", "adrc-npd"])
 def test_the_loop_writes_every_column_of_every_saved_row(name):
     # prepare(..., zero_outputs=False) leaves the outputs uninitialised (the batched sweep worker): safe only if
