@@ -11,8 +11,12 @@ controller ("pd", "adrc-pd", "adrc-npd"), ESO orders 1..3 (extended states; the 
 baseline has no ESO), a few control steps each; plus the paths the grid does not
 reach (unequal mode counts, a plant with more modes than the design model, sensor
 delay and noise, torque limits, a control period of 2 steps, the Euler ESO, the
-true-rate source, an LQR schedule) and the public :class:`flexarm.FlexibleArm`
-methods backed by compiled kernels.  It only uses public entry points
+commanded ESO input, an LQR schedule) and the public :class:`flexarm.FlexibleArm`
+methods backed by compiled kernels.  Two compiled loops serve all of it (the PD one and
+the ADRC one).  Not compiled a third time: the true-rate source (``rate_source="true"``),
+a composition that differs from the ADRC one only by the missing ``DeflectionRateTD``
+part, i.e. by ``estimator_defaults_k``'s copy of the true rates, which every loop runs
+(~12 s of compilation with bounds checks).  It only uses public entry points
 (``flexarm.simulate``, ``flexarm.controllers.from_paper``, ``FlexibleArm`` methods),
 so it exercises whatever loop the simulator has.
 
@@ -98,7 +102,7 @@ def main() -> int:
                  actuators=flexarm.Actuators(torque_limit=5.0, torque_rate_limit=1e3))
     one = _arm(1, 1)
     runs += _run(one, _controller("adrc-pd", one, eso_extended_states=3, eso_discretization="euler",
-                                  rate_source="true", eso_input="commanded"),
+                                  eso_input="commanded"),
                  actuators=flexarm.Actuators(torque_limit=1.0))
     runs += _run(one, _controller("pd", one), plant=_arm(1, 5), sensors=flexarm.Sensors(delay=3))
     two = _arm(2, 1)

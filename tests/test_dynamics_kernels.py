@@ -12,7 +12,7 @@ from flexarm.model import _kernels as k
 from flexarm.model import _reference as ref
 from conftest import random_state, three_link_arm
 
-# one extra kernel with generated code for more shapes, and one generic-only kernel
+# one extra kernel with generated code for more shapes (and the generic assembly for the shapes of the production kernel)
 EXTRA_SHAPES = ((2, 3, 1), (2,))
 SPECIALISED_ARMS = {
     "liu2018": lambda: flexarm.cases.liu2018(),
@@ -43,9 +43,14 @@ def extra_kernel():
     return k._accelerations_kernel(EXTRA_SHAPES, cache=False)
 
 
-@pytest.fixture(scope="module")
-def generic_kernel():
-    return k._accelerations_kernel(())
+def kernels_for(arm, extra_kernel):
+    """``(generated, generic)``: the kernel with generated code for ``arm``'s shape and the one that runs the generic
+    assembly for it.  The shapes of SPECIALISED_ARMS are in exactly one of SPECIALISED_MODES (the production
+    kernel) and EXTRA_SHAPES (the extra kernel), so each kernel is the other's generic twin (no third, generic-only
+    kernel to compile)."""
+    shape = tuple(arm.modes)
+    assert (shape in k.SPECIALISED_MODES) != (shape in EXTRA_SHAPES), shape
+    return (extra_kernel, k.accelerations_k) if shape in EXTRA_SHAPES else (k.accelerations_k, extra_kernel)
 
 
 def call(kernel, arm, x, xd, tau, arrays=None, fill=np.nan):
@@ -64,7 +69,7 @@ def test_liu2018_is_specialised():
 
 
 @pytest.mark.parametrize("name", list(SPECIALISED_ARMS))
-def test_generated_and_generic_match_reference(name, extra_kernel, generic_kernel):
+def test_generated_and_generic_match_reference(name, extra_kernel):
     arm = SPECIALISED_ARMS[name]()
     assert tuple(arm.modes) in k.SPECIALISED_MODES + EXTRA_SHAPES  # generated code in accelerations_k or extra
     rng = np.random.default_rng(11)
@@ -73,15 +78,17 @@ def test_generated_and_generic_match_reference(name, extra_kernel, generic_kerne
         tau = rng.normal(size=arm.n_joints)
         expect = ref.accelerations(arm, x, xd, tau)
         tol = 1e-12 * np.linalg.cond(arm.mass_matrix(x)) * np.abs(expect).max()
-        for kernel in (extra_kernel, generic_kernel, k.accelerations_k):
+        for kernel in kernels_for(arm, extra_kernel):  # generated code, then the generic assembly
             ok, xdd = call(kernel, arm, x, xd, tau)
             assert ok
             assert np.abs(xdd - expect).max() <= tol
 
 
-def test_generated_code_keeps_general_tip_values(extra_kernel, generic_kernel):
+def test_generated_code_keeps_general_tip_values(extra_kernel):
     # phi(l) = 1 for the shipped modes, but the kernels must not rely on it
     arm = three_link_arm(gravity=[0.2, -9.81])
+    generated, generic_kernel = kernels_for(arm, extra_kernel)
+    assert generated is extra_kernel
     a = arm.arrays
     rng = np.random.default_rng(12)
     arrays = dataclasses.replace(a, tip=a.tip * rng.uniform(0.5, 1.5, size=a.tip.shape))
@@ -96,12 +103,12 @@ def test_generated_code_keeps_general_tip_values(extra_kernel, generic_kernel):
 
 @pytest.mark.parametrize("fore", [False, True])
 @pytest.mark.parametrize("fill", [0.0, np.nan, 1e300])
-def test_scratch_contents_do_not_matter(fill, fore, extra_kernel, generic_kernel):
+def test_scratch_contents_do_not_matter(fill, fore, extra_kernel):
     arm = three_link_arm(gravity=[0.0, -9.81], damping_ratio=0.02).replace(geometric_nonlinearity=fore)
     rng = np.random.default_rng(13)
     x, xd = random_state(arm, rng)
     tau = rng.normal(size=arm.n_joints)
-    for kernel in (extra_kernel, generic_kernel):
+    for kernel in kernels_for(arm, extra_kernel):
         ok, xdd = call(kernel, arm, x, xd, tau, fill=fill)
         ok0, xdd0 = call(kernel, arm, x, xd, tau, fill=0.0)
         assert ok and ok0
@@ -116,24 +123,24 @@ def test_scratch_contents_do_not_matter(fill, fore, extra_kernel, generic_kernel
 
 @pytest.mark.parametrize("name", ["liu2018", "three_link", "liu2018_gravity_damped_hubs_fore", "three_link_fore"])
 @pytest.mark.parametrize("bad", [np.nan, np.inf])
-def test_non_finite_configuration_fails(name, bad, extra_kernel, generic_kernel):
+def test_non_finite_configuration_fails(name, bad, extra_kernel):
     arm = SPECIALISED_ARMS[name]()
     rng = np.random.default_rng(14)
     for i in range(arm.n_coordinates):
         x, xd = random_state(arm, rng)
         x[i] = bad
-        for kernel in (extra_kernel, generic_kernel, k.accelerations_k):
+        for kernel in kernels_for(arm, extra_kernel):
             assert not call(kernel, arm, x, xd, np.zeros(arm.n_joints))[0]
 
 
 @pytest.mark.parametrize("name", ["liu2018", "three_link"])
 @pytest.mark.parametrize("field, value", [("jhub", -1e3), ("jrot", -1e3), ("w", np.nan), ("c2", -1e4)])
-def test_not_positive_definite_fails(name, field, value, extra_kernel, generic_kernel):
+def test_not_positive_definite_fails(name, field, value, extra_kernel):
     arm = SPECIALISED_ARMS[name]()
     a = arm.arrays
     arrays = dataclasses.replace(a, **{field: np.full_like(getattr(a, field), value)})
     x, xd = random_state(arm, np.random.default_rng(15))
-    for kernel in (extra_kernel, generic_kernel, k.accelerations_k):
+    for kernel in kernels_for(arm, extra_kernel):
         assert not call(kernel, arm, x, xd, np.zeros(arm.n_joints), arrays)[0]
 
 

@@ -415,10 +415,11 @@ def test_two_prefilters_in_series_shape_the_shaped_reference(arm):
     wa, wb = pi / (40 * Tc), pi / (64 * Tc)  # half periods 40 and 64 control periods
     a = InputShaper(kind="zv", frequency=wa, damping=0.0)
     b = InputShaper(kind="zv", frequency=wb, damping=0.0)
-    pd = flexarm.controllers.from_paper("pd", arm, fast=False)
-    chained = Controller(name="zv-zv-pd", design_arm=arm, prefilter=(a, b), slow_law=pd.slow_law)
+    pd = flexarm.controllers.from_paper("pd", arm)
+    rest = dict(estimator=pd.estimator, slow_law=pd.slow_law, fast_law=pd.fast_law)  # the paper's PD behind them
+    chained = Controller(name="zv-zv-pd", design_arm=arm, prefilter=(a, b), **rest)
     one = InputShaper(kind="zv", modes=(1, 2), frequency=(wa, wb), damping=0.0)
-    single = Controller(name="zv2-pd", design_arm=arm, prefilter=one, slow_law=pd.slow_law)
+    single = Controller(name="zv2-pd", design_arm=arm, prefilter=one, **rest)  # the composition of "ei+pd" below
     assert chained.prefilters == (a, b) and single.prefilter is one
     assert [r for r, _ in chained.parts][:2] == ["prefilter", "prefilter"]
     traj = flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(50.0, 50.0))

@@ -1,5 +1,6 @@
 """Sensor models (flexarm.simulation.sensing): quantisation, noise statistics, exact delay, reproducibility, inputs."""
 
+import dataclasses
 from math import pi
 
 import numpy as np
@@ -8,6 +9,7 @@ from conftest import stiff_geared_arm
 
 import flexarm
 from flexarm.control.composite import from_paper
+from flexarm.control.contract import Controller
 from flexarm.simulation.sensing import Sensors
 from flexarm.control.trajectories import Maneuver
 
@@ -76,13 +78,18 @@ def test_noise_is_seeded_and_reproducible(arm, ctrl):
 @pytest.mark.parametrize("delay", [1, 3])
 def test_delay_is_exact_in_samples(arm, delay):
     # the fast LQR of this arm tolerates only ~1 ms of delay (docs/robustness.md); test the measurement path
-    # with the slow loop alone so that the runs stay bounded
-    ctrl = from_paper("adrc-npd", arm, fast=False, mu_resolution=19)
+    # with the slow loop alone so that the runs stay bounded: the paper's ADRC-NPD with zero fast-loop gains
+    # (tau_f = 0 exactly), which runs on the paper's compiled loop
+    paper = from_paper("adrc-npd", arm, mu_resolution=19)
+    ctrl = Controller(name="adrc-npd-slow-only", design_arm=arm, prefilter=paper.prefilter, estimator=paper.estimator,
+                      slow_law=paper.slow_law, decoupling=paper.decoupling,
+                      fast_law=dataclasses.replace(paper.fast_law, gains=np.zeros_like(paper.fast_law.gains)))
     res = flexarm.simulate(arm, ctrl, TRAJ, duration=0.5, sensors=Sensors(delay=delay))
     # the controller at sample k received the state of sample k - delay (the first one before that)
     np.testing.assert_array_equal(res.theta_measured[delay:], res.theta[:-delay])
     np.testing.assert_array_equal(res.theta_measured[:delay], np.repeat(res.theta[:1], delay, axis=0))
     np.testing.assert_array_equal(res.q_measured[delay:], res.q[:-delay])
+    np.testing.assert_array_equal(res.tau_f, 0.0)
     # a delay with control every 2 steps counts control samples, not integration steps
     res2 = flexarm.simulate(arm, ctrl, TRAJ, duration=0.5, control_every=2, sensors=Sensors(delay=delay))
     k = 2 * delay

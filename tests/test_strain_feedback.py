@@ -119,8 +119,14 @@ def test_the_nonlinear_simulation_decays_at_the_designed_rate(arm, ctrl):
     assert zeta == pytest.approx(-l.real / abs(l), rel=0.01)  # the sampled linearisation's prediction
     assert zeta == pytest.approx(0.3, rel=0.02)  # the design value
     assert w == pytest.approx(abs(l), rel=0.01)
-    # the PD alone (no strain feedback): the same measurement gives its own, three times lighter damping
-    zeta_pd, _, _ = _first_mode_decay(arm, flexarm.controllers.from_paper("pd", arm, fast=False))
+    # the PD alone (no strain feedback): the same measurement gives its own, three times lighter damping.  The
+    # paper's PD without its fast loop, written as this composition with zero strain gains (tau_f = 0 exactly; the
+    # rate TD runs but drives nothing), so that it runs on the loop compiled above
+    pd = flexarm.controllers.from_paper("pd", arm, fast=False)
+    alone = flexarm.controllers.Controller(name="pd-alone", design_arm=arm, prefilter=pd.prefilter,
+                                           estimator=ctrl.estimator, slow_law=pd.slow_law,
+                                           fast_law=StrainRateFeedback(gains=np.zeros_like(ctrl.fast_law.gains)))
+    zeta_pd, _, _ = _first_mode_decay(arm, alone)
     assert zeta_pd == pytest.approx(ctrl.design.zeta_open, rel=0.02) and zeta_pd < 0.35 * zeta
 
 

@@ -94,6 +94,7 @@ def _linear(ctrl, arm, payload, dt, initial_payload=None):
 def run_tuning_study(out_dir, settings, workers: int = 1, progress: bool = True, figure=None) -> dict:
     """Run the section's runs and linear analyses; write ``ext_tuning*.csv`` and ``ext_tuning.png``; plain data."""
     from ...control.composite import build
+    from ...simulation.compilation import compile_simulator
     from .extended import ExtRun, _execute, default_payload_range, mc_draws, resolve_extended_case, settle_fraction
     from .extended import settle_time_of, worst
     from .runner import write_csv
@@ -117,6 +118,9 @@ def run_tuning_study(out_dir, settings, workers: int = 1, progress: bool = True,
         for dr in draws:
             runs["mc", d, dr["draw"]] = (ExtRun(controller=d, ei_scale=dr["ei_scale"], rho_scale=dr["rho_scale"],
                                                 payload=dr["payload"], draw=dr["draw"], modal=False), s.speed)
+    # the tuned and payload-aware designs are compositions of their own: on a cold cache compile each loop once (in
+    # parallel processes) before the runs, rather than in every worker at once
+    compile_simulator(arm, [ctrls[d] for d in designs], workers=workers, progress=progress)
     outcomes = {}
     for w in sorted({v[1] for v in runs.values()}):
         sub = [r for r, ww in runs.values() if ww == w]
