@@ -79,9 +79,27 @@ def _arm_methods(arm) -> int:
     return 6
 
 
+def _compile_callees_first():
+    """Compile the plant step and the design model alone, as ``compile_simulator``'s two processes do
+    (:func:`flexarm.simulation._loopgen.compile_callees`), before any loop: if their argument types are those the
+    loops pass, no loop compiles them again (``callee_compiles`` in the report: one compilation each)."""
+    import flexarm
+    from flexarm.simulation._loopgen import compile_callees
+    from flexarm.simulation.loop import prepare
+
+    arm = _arm(2, 2)
+    setup = prepare(arm, _controller("adrc-npd", arm), flexarm.trajectories.Maneuver(final=[0.3] * 2, speed=[50.0] * 2),
+                    duration=2e-3)
+    compile_callees(setup, "plant")
+    compile_callees(setup, "design")
+
+
 def main() -> int:
     from numba.core import config
 
+    from flexarm.simulation import _kernels as sk
+
+    _compile_callees_first()
     runs = calls = 0
     for n in range(1, 5):
         for m in range(1, 6):
@@ -107,7 +125,9 @@ def main() -> int:
     runs += _run(one, _controller("pd", one), plant=_arm(1, 5), sensors=flexarm.Sensors(delay=3))
     two = _arm(2, 1)
     runs += _run(two, _controller("adrc-npd", two, lqr_schedule=4), plant=_arm(2, 3))
-    print(json.dumps({"runs": runs, "arm_calls": calls, "boundscheck": bool(config.BOUNDSCHECK), "opt": int(config.OPT)}))
+    compiles = {f.__name__: sum(f.stats.cache_misses.values()) for f in (sk.advance_k, sk.design_model_k)}
+    print(json.dumps({"runs": runs, "arm_calls": calls, "boundscheck": bool(config.BOUNDSCHECK), "opt": int(config.OPT),
+                      "callee_compiles": compiles}))
     return 0
 
 

@@ -39,6 +39,10 @@ def test_kernels_in_bounds_over_the_shape_grid(tmp_path):
     assert report["boundscheck"] is True and report["opt"] == 0  # the subprocess ran with bounds checking
     # 20 shapes x (pd + 2 ADRC x 3 ESO orders) + 4 variants; 6 arm kernels on 21 arms
     assert report["runs"] == 20 * 7 + 4 and report["arm_calls"] == 21 * 6
+    # compile_simulator's split of the plant-side kernels between two processes works: compiled alone first
+    # (flexarm.simulation._loopgen.compile_callees), the plant step and the design model were not compiled again
+    # by any loop of the grid (their argument types are the loops')
+    assert report["callee_compiles"] == {"advance_k": 1, "design_model_k": 1}, report["callee_compiles"]
     # the checked code was written to the fresh cache, not next to the sources
     assert any((tmp_path / "numba-cache").rglob("*.nbi"))
 

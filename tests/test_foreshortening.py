@@ -42,18 +42,16 @@ def _on(name):
     return ARMS[name]().replace(geometric_nonlinearity=True)
 
 
-@pytest.fixture(scope="module")
-def generic_kernel():
-    return k._accelerations_kernel(())
-
-
 @pytest.mark.parametrize("name", list(ARMS))
-def test_kernels_match_the_numpy_reference(name, generic_kernel):
-    """M, H, accelerations (generated and generic code), tip positions and energy agree to 1e-12."""
+def test_kernels_match_the_numpy_reference(name):
+    """M, H, accelerations (generated and generic code), tip positions and energy agree to 1e-12.
+
+    ``arm.accelerations`` runs the generated code for the (2, 2) and (3, 3) arms and the generic assembly for the
+    others; the generic assembly on (2, 2) and (3, 3) arms with foreshortening is compared with the reference in
+    tests/test_dynamics_kernels.py (its ``*_fore`` arms, through the kernel that does not specialise them)."""
     arm = _on(name)
     assert arm.arrays.fore2.shape[0] == arm.n_joints
     rng = np.random.default_rng(11)
-    N = arm.n_coordinates
     for _ in range(3):
         x, xd = random_state(arm, rng, qscale=0.02)
         M, H = arm.mass_matrix(x), arm.bias_forces(x, xd)
@@ -64,10 +62,6 @@ def test_kernels_match_the_numpy_reference(name, generic_kernel):
         a = arm.accelerations(x, xd, tau)
         ar = ref.accelerations(arm, x, xd, tau)
         assert np.abs(a - ar).max() <= 1e-12 * np.linalg.cond(M) * np.abs(ar).max()
-        xdd = np.empty(N)
-        bufs = (np.empty((N, N)), np.empty(N), np.empty(N), np.empty((N, N)), np.empty((k.WORK_ROWS, N)))
-        assert generic_kernel(x, xd, tau, *arm.arrays.dynamics_args(), arm.arrays.stiff, *bufs, xdd)
-        assert np.abs(xdd - ar).max() <= 1e-12 * np.linalg.cond(M) * np.abs(ar).max()
         np.testing.assert_allclose(arm.tip_positions(x), ref.tip_positions(arm, x), rtol=0, atol=1e-12)
         assert abs(arm.energy(x, xd) - ref.energy(arm, x, xd)) <= 1e-12 * abs(ref.energy(arm, x, xd))
         # and the option changes the model at this state

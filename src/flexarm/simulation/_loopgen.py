@@ -31,7 +31,7 @@ import numba
 
 from ..control.contract import BUS_FIELDS, Bus
 
-__all__ = ["LoopPlan", "loop_plan", "compiled_loop", "loop_source"]
+__all__ = ["LoopPlan", "loop_plan", "compiled_loop", "loop_source", "compile_callees"]
 
 # generated code is attributed to this file from this line on (numba's cache keys on file and line)
 _LINE_OFFSET = 100_000
@@ -294,3 +294,39 @@ def compiled_loop(plan: LoopPlan):
     loop = numba.njit(cache=plan.cacheable, nogil=True)(ns[name])
     _LOOPS[plan.key] = loop
     return loop
+
+
+def compile_callees(setup, which: str) -> None:
+    """Compile (or load from numba's cache) one of the loop's plant-side callees alone, before the loop.
+
+    ``which``: ``"plant"`` -- the plant step :func:`flexarm.simulation._kernels.advance_k` (RK4 on Eq. 1; most of
+    the first compilation: it links the dynamics kernels); ``"design"`` -- the design-model evaluation
+    :func:`~flexarm.simulation._kernels.design_model_k` (only if the composition calls it).  The arguments have
+    the numba types that the template :data:`_HEADER` passes (borrowed views have their array's type), so that
+    compiling the loop afterwards, in this or another process, loads them from the cache instead of compiling
+    them again; :func:`flexarm.simulation.compilation.compile_simulator` compiles the two in two processes at
+    once.  The calls run on scratch copies (one RK4 step of the initial state; the design model at rest) and
+    change nothing of ``setup``.  A type that no longer matched the template would only cost a second
+    compilation (tests/test_simulation.py checks that the signatures are the loop's).
+    """
+    import numpy as np
+
+    from ..model._kernels import WORK_ROWS
+    from . import _kernels as sk
+
+    n = setup.arg("tau_max").shape[0]
+    fpar = setup.arg("fpar")
+    if which == "plant":
+        x, xd = setup.arg("x").copy(), setup.arg("xd").copy()
+        Np = x.shape[0]
+        pb = (np.empty((Np, Np)), np.empty(Np), np.empty(Np), np.empty((Np, Np)), np.empty((WORK_ROWS, Np)))
+        sk.advance_k(x, xd, np.zeros(n), fpar[0], setup.arg("plant"), setup.arg("p_stiff"), pb, np.empty((6, Np)),
+                     setup.arg("limits"), fpar[3])
+    elif which == "design":
+        if not setup.controller.needs_design_model:
+            return
+        Nd = n + setup.arg("Cq").shape[0]
+        sk.design_model_k(np.zeros(n), np.zeros((n, 3)), setup.arg("design"), np.zeros((Nd, Nd)), np.zeros(Nd),
+                          np.zeros(Nd), np.zeros(Nd), np.zeros((WORK_ROWS, Nd)))
+    else:
+        raise ValueError(f"which = {which!r} is not allowed: must be 'plant' or 'design'")

@@ -75,15 +75,44 @@ def notice(workers: int, compositions: int = 2) -> str:
             + (f" ({min(workers, compositions)} processes)" if parallel else "") + "; numba caches it for later runs")
 
 
-def _compile_one(arm, controller) -> tuple[str, float, float]:
-    """Compile (or load) the loop of ``controller`` with a 4-step run; ``(name, wall s, CPU s)``."""
+#: How long (s) a process that compiled the design model waits for the other one's plant step to reach the cache
+#: before it compiles the plant step itself (a fallback: the two never wait for each other otherwise).
+PLANT_STEP_WAIT_S = 300.0
+
+
+def _plant_step_cached() -> bool:
+    from . import _kernels as sk
+
+    try:
+        return bool(sk.advance_k._cache._cache_file._load_index())
+    except Exception:  # pragma: no cover - numba internals changed
+        return True
+
+
+def _compile_one(arm, controller, role=None) -> tuple[str, float, float]:
+    """Compile (or load) the loop of ``controller`` with a 4-step run; ``(name, wall s, CPU s)``.
+
+    ``role`` splits the plant-side kernels that every loop links between two processes that start together:
+    ``"plant"`` compiles the plant step (``advance_k``, with the dynamics: ~40 % of a cold compilation) first,
+    ``"design"`` the design-model evaluation first, then waits (at most :data:`PLANT_STEP_WAIT_S`) until the plant
+    step is in the on-disk cache; each loop then loads the other process's part instead of compiling it again.
+    """
     import os
 
-    from .loop import SimulationDiverged, simulate
+    from . import _loopgen
+    from .loop import SimulationDiverged, prepare, simulate
 
     t0, c0 = time.perf_counter(), sum(os.times()[:2])
+    traj = _probe_trajectory(arm.n_joints)
+    if role is not None:
+        setup = prepare(arm, controller, traj, duration=2e-3, dt=5e-4)
+        _loopgen.compile_callees(setup, role)
+        if role == "design":
+            end = time.monotonic() + PLANT_STEP_WAIT_S
+            while not _plant_step_cached() and time.monotonic() < end:
+                time.sleep(0.05)
     try:
-        simulate(arm, controller, _probe_trajectory(arm.n_joints), duration=2e-3, dt=5e-4)
+        simulate(arm, controller, traj, duration=2e-3, dt=5e-4)
     except SimulationDiverged:  # pragma: no cover - 4 steps at rest
         pass
     return controller.name, time.perf_counter() - t0, sum(os.times()[:2]) - c0
@@ -173,8 +202,11 @@ def compile_simulator(arm=None, controllers=None, workers: int = 2, progress: bo
         if workers > 1 and len(todo) > 1:
             from joblib import Parallel, delayed
 
+            # the first two compositions start together: one compiles the plant step first, the other the design
+            # model (and waits for the plant step), so that no kernel is compiled twice; the rest load both
+            roles = ["plant", "design"] + [None] * (len(todo) - 2)
             gen = Parallel(n_jobs=min(workers, len(todo)), backend="loky", return_as="generator_unordered",
-                           batch_size=1)(delayed(_compile_one)(arm, c) for c in todo)
+                           batch_size=1)(delayed(_compile_one)(arm, c, r) for c, r in zip(todo, roles))
         else:
             gen = (_compile_one(arm, c) for c in todo)
         for name, wall, cpu in gen:
