@@ -11,7 +11,9 @@ over ``--speeds`` (rad/s, where the loop is stable on this arm), dt = 0.5 ms.  P
     (start-up, every chunk written to the store, compaction) and its run phase only, batched
     (the default worker path, :mod:`flexarm.experiments.sweep.batch`) and per case
     (``batch=False``: one ``flexarm.simulate`` + metrics each);
-(c) the ratio of (b) to ``workers x (a)`` (target >= 90 %);
+(c) the ratio of (b) to ``workers x (a)`` (target >= 90 %), (a) and (b) alternated for ``--rounds`` rounds
+    (default 3), each taking its fastest round (the machine is shared: one pass of each moved the ratio between
+    76 % and 95 % for the same code);
 
 then the same for ``--short-cases`` one-second cases (default 10,000; kernel-only on every
 ``--short-sample``-th case), and with ``--profile`` where a worker's time goes per case
@@ -107,17 +109,33 @@ def section(label, spec, root, workers, every, args):
     interleaved(spec, args.interleaved)
     if args.no_sweeps:
         return None
-    k_s, k_cpu, k_n, k_ok = kernel_only(spec, every)
+    # (a) and (b) alternate for --rounds rounds and each keeps its fastest round: on a shared machine a single
+    # kernel-only pass and a single sweep, minutes apart, moved the ratio between 76 % and 95 % for the same code
+    best_k, best_s = None, {}
+    for rnd in range(args.rounds):
+        k_s, k_cpu, k_n, k_ok = kernel_only(spec, every)
+        if best_k is None or k_s < best_k[0]:
+            best_k = (k_s, k_cpu, k_n, k_ok)
+        walls = {}
+        for batch in (True, False):
+            s, wall, cpu = sweep_rate(spec, root, f"{label}-{batch}", workers, batch)
+            walls[batch] = wall
+            if batch not in best_s or wall < best_s[batch][1]:
+                best_s[batch] = (s, wall, cpu)
+        print(f"    round {rnd + 1}: kernel only {1e3 * k_s / k_n:.2f} ms per case; sweep {walls[True]:.2f} s batched, "
+              f"{walls[False]:.2f} s per case (load {os.getloadavg()[0]:.2f})")
+    k_s, k_cpu, k_n, k_ok = best_k
     a = k_n / k_s
     print(f"(a) kernel only, 1 process: {k_n} cases ({k_ok} finished), {1e3 * k_s / k_n:.2f} ms per case "
-          f"({1e3 * k_cpu / k_n:.2f} ms CPU) = {a:.1f} cases/s")
+          f"({1e3 * k_cpu / k_n:.2f} ms CPU) = {a:.1f} cases/s (fastest of {args.rounds} rounds)")
     out = {}
     for batch in (True, False):
-        s, wall, cpu = sweep_rate(spec, root, f"{label}-{batch}", workers, batch)
+        s, wall, cpu = best_s[batch]
         e2e, run = s.ran / wall, s.ran / s.run_s
         out[batch] = e2e
         tag = "batched " if batch else "per case"
-        print(f"(b) sweep, {s.workers} workers, {tag}: {s.ran} cases ({s.done} ok, {s.failed} failed) in {wall:.2f} s "
+        print(f"(b) sweep, {s.workers} workers, {tag} (fastest of {args.rounds}): {s.ran} cases ({s.done} ok, "
+              f"{s.failed} failed) in {wall:.2f} s "
               f"= {e2e:.1f} cases/s end to end ({run:.1f} cases/s in the run phase, chunks of up to "
               f"{s.chunk_size}, overhead {100 * s.overhead:.1f} %)")
         print(f"(c)   {tag}: {100 * e2e / (s.workers * a):5.1f} % of {s.workers} x kernel-only end to end, "
@@ -212,6 +230,8 @@ def main(argv=None) -> int:
     ap.add_argument("--profile", action="store_true", help="profile a worker's chunk (cProfile)")
     ap.add_argument("--interleaved", type=int, default=40, help="cases of the interleaved CPU comparison (default 40)")
     ap.add_argument("--no-sweeps", action="store_true", help="only (d), the interleaved comparison (no (a)-(c))")
+    ap.add_argument("--rounds", type=int, default=3,
+                    help="rounds of (a) and (b), alternated; each keeps its fastest (default 3)")
     args = ap.parse_args(argv)
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()} at start (shared: read the ratios)")
     warmup()

@@ -264,3 +264,22 @@ def test_the_loop_writes_every_column_of_every_saved_row(name):
     for a, b in zip(zero.arg("outs") + zero.arg("sig_out"), outs + sigs):
         assert not np.isnan(b).any()
         assert a.tobytes() == b.tobytes()
+
+
+def test_the_design_process_waits_for_the_plant_step_only_while_it_is_compiled(tmp_path, monkeypatch):
+    # compile_simulator's second process waits for the first one's plant step: until numba has cached it, or until
+    # the first process says it is done (a marker file: the step could not be cached, or its compilation failed),
+    # and never longer than the timeout
+    import time
+
+    from flexarm.simulation import compilation as fc
+
+    monkeypatch.setattr(fc, "_plant_step_cached", lambda: False)
+    marker = tmp_path / "plant-step-done"
+    t0 = time.monotonic()
+    assert not fc._wait_for_plant_step(marker, 0.3) and time.monotonic() - t0 >= 0.3
+    marker.touch()
+    t0 = time.monotonic()
+    assert fc._wait_for_plant_step(marker, 60.0) and time.monotonic() - t0 < 1.0
+    monkeypatch.setattr(fc, "_plant_step_cached", lambda: True)
+    assert fc._wait_for_plant_step(None, 60.0)

@@ -13,7 +13,10 @@ object code; ``benchmarks/bench_first_run.py`` checks it bit for bit).
 
 from __future__ import annotations
 
+import os
+import shutil
 import sys
+import tempfile
 import threading
 import time
 
@@ -21,9 +24,9 @@ __all__ = ["simulator_cache_is_warm", "compile_simulator", "notice", "COMPILE_ES
 
 #: Wall-clock estimate (s) of the first compilation of the paper's three schemes on an idle 2-core machine,
 #: in one process ("serial") and with the compositions in two processes ("parallel"); measured with
-#: ``benchmarks/bench_first_run.py`` and rounded up (17 Dec 2026: 71.6 s and 50.8 s, the loops' bookkeeping
-#: kernels inlined since).
-COMPILE_ESTIMATE_S = {"serial": 75, "parallel": 55}
+#: ``benchmarks/bench_first_run.py`` and rounded up (17 Dec 2026: 71.6 s serial; 46.9 s parallel with the two
+#: processes splitting the plant-side kernels, 50.8 s before).
+COMPILE_ESTIMATE_S = {"serial": 75, "parallel": 50}
 
 
 def _probe_trajectory(n):
@@ -89,15 +92,30 @@ def _plant_step_cached() -> bool:
         return True
 
 
-def _compile_one(arm, controller, role=None) -> tuple[str, float, float]:
+def _wait_for_plant_step(marker, timeout: float) -> bool:
+    """Wait until the plant step is in numba's on-disk cache or the file ``marker`` exists (the other process is
+    done with it, cached or not), at most ``timeout`` s; whether it stopped before the timeout."""
+    from pathlib import Path
+
+    end = time.monotonic() + timeout
+    while not (_plant_step_cached() or (marker is not None and Path(marker).exists())):
+        if time.monotonic() >= end:
+            return False
+        time.sleep(0.05)
+    return True
+
+
+def _compile_one(arm, controller, role=None, marker=None) -> tuple[str, float, float]:
     """Compile (or load) the loop of ``controller`` with a 4-step run; ``(name, wall s, CPU s)``.
 
     ``role`` splits the plant-side kernels that every loop links between two processes that start together:
-    ``"plant"`` compiles the plant step (``advance_k``, with the dynamics: ~40 % of a cold compilation) first,
-    ``"design"`` the design-model evaluation first, then waits (at most :data:`PLANT_STEP_WAIT_S`) until the plant
-    step is in the on-disk cache; each loop then loads the other process's part instead of compiling it again.
+    ``"plant"`` compiles the plant step (``advance_k``, with the dynamics: ~40 % of a cold compilation) first and
+    then creates the file ``marker``, ``"design"`` the design-model evaluation first, then waits until the plant
+    step is in the on-disk cache or ``marker`` exists (the plant step could not be cached, or its compilation
+    failed; at most :data:`PLANT_STEP_WAIT_S`); each loop then loads the other process's part instead of compiling
+    it again.
     """
-    import os
+    from pathlib import Path
 
     from . import _loopgen
     from .loop import SimulationDiverged, prepare, simulate
@@ -106,11 +124,13 @@ def _compile_one(arm, controller, role=None) -> tuple[str, float, float]:
     traj = _probe_trajectory(arm.n_joints)
     if role is not None:
         setup = prepare(arm, controller, traj, duration=2e-3, dt=5e-4)
-        _loopgen.compile_callees(setup, role)
+        try:
+            _loopgen.compile_callees(setup, role)
+        finally:
+            if role == "plant" and marker is not None:
+                Path(marker).touch()
         if role == "design":
-            end = time.monotonic() + PLANT_STEP_WAIT_S
-            while not _plant_step_cached() and time.monotonic() < end:
-                time.sleep(0.05)
+            _wait_for_plant_step(marker, PLANT_STEP_WAIT_S)
     try:
         simulate(arm, controller, traj, duration=2e-3, dt=5e-4)
     except SimulationDiverged:  # pragma: no cover - 4 steps at rest
@@ -205,13 +225,20 @@ def compile_simulator(arm=None, controllers=None, workers: int = 2, progress: bo
             # the first two compositions start together: one compiles the plant step first, the other the design
             # model (and waits for the plant step), so that no kernel is compiled twice; the rest load both
             roles = ["plant", "design"] + [None] * (len(todo) - 2)
+            tmp = tempfile.mkdtemp(prefix="flexarm-compile-")
+            marker = os.path.join(tmp, "plant-step-done")
             gen = Parallel(n_jobs=min(workers, len(todo)), backend="loky", return_as="generator_unordered",
-                           batch_size=1)(delayed(_compile_one)(arm, c, r) for c, r in zip(todo, roles))
+                           batch_size=1)(delayed(_compile_one)(arm, c, r, marker) for c, r in zip(todo, roles))
         else:
+            tmp = None
             gen = (_compile_one(arm, c) for c in todo)
-        for name, wall, cpu in gen:
-            parts[name] = {"wall_s": wall, "cpu_s": cpu}
-            bar.set_postfix_str(f"{name} {wall:.0f} s", refresh=False)
-            bar.update(1)
+        try:
+            for name, wall, cpu in gen:
+                parts[name] = {"wall_s": wall, "cpu_s": cpu}
+                bar.set_postfix_str(f"{name} {wall:.0f} s", refresh=False)
+                bar.update(1)
+        finally:
+            if tmp is not None:
+                shutil.rmtree(tmp, ignore_errors=True)
     bar.close()
     return {"cold": cold, "wall_s": time.perf_counter() - t0, "parts": parts}
