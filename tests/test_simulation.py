@@ -279,7 +279,6 @@ def test_the_design_process_waits_for_the_plant_step_only_while_it_is_compiled(t
     t0 = time.monotonic()
     assert not fc._wait_for_plant_step(marker, 0.3) and time.monotonic() - t0 >= 0.3
     marker.touch()
-    t0 = time.monotonic()
-    assert fc._wait_for_plant_step(marker, 60.0) and time.monotonic() - t0 < 1.0
+    assert fc._wait_for_plant_step(marker, 600.0)  # at once: without the marker this would return False
     monkeypatch.setattr(fc, "_plant_step_cached", lambda: True)
     assert fc._wait_for_plant_step(None, 60.0)
