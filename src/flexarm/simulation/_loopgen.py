@@ -307,7 +307,7 @@ def compile_callees(setup, which: str) -> None:
     them again; :func:`flexarm.simulation.compilation.compile_simulator` compiles the two in two processes at
     once.  The calls run on scratch copies (one RK4 step of the initial state; the design model at rest) and
     change nothing of ``setup``.  A type that no longer matched the template would only cost a second
-    compilation (tests/test_simulation.py checks that the signatures are the loop's).
+    compilation (tests/test_boundscheck.py checks that no loop of its grid compiles them again).
     """
     import numpy as np
 
