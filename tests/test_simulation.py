@@ -274,11 +274,11 @@ def test_the_design_process_waits_for_the_plant_step_only_while_it_is_compiled(t
 
     from flexarm.simulation import compilation as fc
 
-    monkeypatch.setattr(fc, "_plant_step_cached", lambda: False)
+    monkeypatch.setattr(fc, "simulator_cache_is_warm", lambda *a, **k: False)
     marker = tmp_path / "plant-step-done"
     t0 = time.monotonic()
     assert not fc._wait_for_plant_step(marker, 0.3) and time.monotonic() - t0 >= 0.3
     marker.touch()
     assert fc._wait_for_plant_step(marker, 600.0)  # at once: without the marker this would return False
-    monkeypatch.setattr(fc, "_plant_step_cached", lambda: True)
+    monkeypatch.setattr(fc, "simulator_cache_is_warm", lambda *a, **k: True)
     assert fc._wait_for_plant_step(None, 60.0)

@@ -83,22 +83,14 @@ def notice(workers: int, compositions: int = 2) -> str:
 PLANT_STEP_WAIT_S = 300.0
 
 
-def _plant_step_cached() -> bool:
-    from . import _kernels as sk
-
-    try:
-        return bool(sk.advance_k._cache._cache_file._load_index())
-    except Exception:  # pragma: no cover - numba internals changed
-        return True
-
-
 def _wait_for_plant_step(marker, timeout: float) -> bool:
     """Wait until the plant step is in numba's on-disk cache or the file ``marker`` exists (the other process is
     done with it, cached or not), at most ``timeout`` s; whether it stopped before the timeout."""
     from pathlib import Path
 
     end = time.monotonic() + timeout
-    while not (_plant_step_cached() or (marker is not None and Path(marker).exists())):
+    # simulator_cache_is_warm() without arguments: whether the plant step (advance_k) is in the cache
+    while not (simulator_cache_is_warm() or (marker is not None and Path(marker).exists())):
         if time.monotonic() >= end:
             return False
         time.sleep(0.05)
