@@ -205,6 +205,28 @@ def test_generated_source_is_valid_python(modes):
     assert "_foreshortening_all(" not in src and "fore2.shape[0] == 0 and" in src
 
 
+@pytest.mark.parametrize("source", [lambda: k._accelerations_source(((2, 2), (3, 3), (2, 3, 1))),
+                                    lambda: k._slow_mass_bias_source(((2, 2), (3, 3), (1,)))])
+def test_generated_branches_assign_disjoint_locals(source):
+    # numba's SSA reconstruction walks the whole function once per variable assigned more than once; names shared
+    # by the shapes' branches made every generated local one (~3.5 s of the plant step's first compilation)
+    import ast
+
+    fn = ast.parse(source()).body[0]
+    branches, node = [], next(s for s in fn.body if isinstance(s, ast.If))
+    while isinstance(node, ast.If):
+        branches.append(node.body)
+        node = node.orelse[0] if node.orelse and isinstance(node.orelse[0], ast.If) else None
+    assert len(branches) == 3
+    stores = [{n.id for s in body for n in ast.walk(s) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)}
+              for body in branches]
+    args = {a.arg for a in fn.args.args}
+    for i, a in enumerate(stores):
+        assert len(a) > 20 and not (a & args)
+        for b in stores[i + 1:]:
+            assert a & b <= {"ok"}, sorted(a & b)[:10]
+
+
 @pytest.mark.parametrize("name", list(SPECIALISED_ARMS))
 def test_slow_mass_bias_equals_the_reference_for_undeformed_links(name):
     # M(theta, 0), H(theta, dtheta, 0, 0): generated for (2, 2) and (3, 3), generic loops otherwise

@@ -121,6 +121,8 @@ compiled :func:`accelerations_k` holds no reference counting.
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 from numba import njit, types
 from numba.extending import intrinsic
@@ -953,6 +955,26 @@ def _specialised_lines(modes, rigid=False, fore=False):
     return out
 
 
+_ASSIGNED = re.compile(r"^\s*([A-Za-z_]\w*)\s*(?:=|\+=|-=)[^=]")
+_IDENT = re.compile(r"(?<![\w.])[A-Za-z_]\w*")
+
+
+def _branch_locals(lines, tag, args):
+    """``lines`` with every local they assign (but ``ok`` and the kernel's ``args``) renamed ``{tag}_{name}``.
+
+    numba's SSA reconstruction visits the whole function once for every variable assigned more
+    than once; the shapes' branches of one kernel assign the same names (``m0_0``, ``di1``, ...),
+    which made them all such variables.  Names private to each branch leave only the accumulations
+    (``+=``) and ``ok`` (the branches' result); the arithmetic is unchanged, token for token.
+    """
+    names = {m.group(1) for m in map(_ASSIGNED.match, lines) if m} - {"ok", *args}
+
+    def sub(m):
+        return f"{tag}_{m.group(0)}" if m.group(0) in names else m.group(0)
+
+    return [line if line.lstrip().startswith("#") else _IDENT.sub(sub, line) for line in lines]
+
+
 def _accelerations_source(shapes=SPECIALISED_MODES, name="accelerations_k", fore_shapes=None) -> str:
     """Source of :func:`accelerations_k` (as function ``name``): a branch of generated
     code per shape in ``shapes`` (tuples of mode counts), the generic loops otherwise.  The
@@ -973,7 +995,8 @@ def _accelerations_source(shapes=SPECIALISED_MODES, name="accelerations_k", fore
         cond += [f"off[{i}] == {n + sum(modes[:i])}" for i in range(n)]
         cond.append(f"x.shape[0] == {n + sum(modes)}")
         src.append(f"    {kw} " + " and ".join(cond) + ":")
-        src += ["        " + line for line in _specialised_lines(tuple(modes), fore=fore)]
+        tag = "s" + "x".join(map(str, modes))
+        src += ["        " + line for line in _branch_locals(_specialised_lines(tuple(modes), fore=fore), tag, names)]
         kw = "elif"
     call = f"_accelerations_generic({_ARGS})"
     src += ["    else:", f"        ok = {call}"] if shapes else [f"    ok = {call}"]
@@ -1030,7 +1053,8 @@ def _slow_mass_bias_source(shapes=SPECIALISED_MODES) -> str:
         cond = [f"n == {n}"] + [f"nmodes[{i}] == {m}" for i, m in enumerate(modes)]
         cond += [f"off[{i}] == {n + sum(modes[:i])}" for i in range(n)] + [f"x.shape[0] == {n + sum(modes)}"]
         src.append(f"    {kw} " + " and ".join(cond) + ":")
-        src += ["        " + line for line in _specialised_lines(tuple(modes), rigid=True)]
+        tag = "s" + "x".join(map(str, modes))
+        src += ["        " + line for line in _branch_locals(_specialised_lines(tuple(modes), rigid=True), tag, _SLOW_ARGS.split(", "))]
         kw = "elif"
     src += ["    else:", f"        mass_bias_k({_SLOW_ARGS})", ""]
     return "\n".join(src)
