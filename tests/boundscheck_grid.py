@@ -27,9 +27,48 @@ success; any exception propagates (non-zero exit status, traceback on stderr).
 from __future__ import annotations
 
 import json
+import os
+import subprocess
 import sys
+import time
+from pathlib import Path
 
 import numpy as np
+
+#: Set by tests/conftest.py when it started the grid with the session: the run's directory.
+BACKGROUND_ENV = "FLEXARM_TEST_BOUNDSCHECK_RUN"
+
+
+def start(run: Path, nice: int = 0) -> subprocess.Popen:
+    """Start this script in a subprocess with bounds checking, writing into the directory ``run``.
+
+    ``run/numba-cache`` is its fresh numba cache; ``stdout``, ``stderr`` and, once it has exited, ``rc`` (its exit
+    status, written by a shell around it, so that a crash is reported too) are files there (:func:`wait`).
+    ``NUMBA_OPT=0``: the bounds checks are emitted when numba lowers the code, before LLVM optimises it, so the
+    unoptimised machine code checks the same accesses; it compiles ~20 % faster (and runs slower, which the grid's
+    4-step runs do not notice).  ``nice``: a lower scheduling priority (the session's start runs it beside the
+    simulator's precompile, which every other test waits for).
+    """
+    run = Path(run)
+    run.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ, NUMBA_BOUNDSCHECK="1", NUMBA_OPT="0", NUMBA_CACHE_DIR=str(run / "numba-cache"))
+    env.pop(BACKGROUND_ENV, None)
+    script = '"$0" "$1" > "$2/stdout" 2> "$2/stderr"; echo $? > "$2/rc.part" && mv "$2/rc.part" "$2/rc"'
+    return subprocess.Popen(["sh", "-c", script, sys.executable, str(Path(__file__).resolve()), str(run)], env=env,
+                            start_new_session=True, preexec_fn=(lambda: os.nice(nice)) if nice else None,
+                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def wait(run: Path, timeout: float) -> tuple[int, str, str]:
+    """``(exit status, stdout, stderr)`` of the run started by :func:`start`, once it has ended; ``TimeoutError``
+    if it has not within ``timeout`` seconds (from now)."""
+    run = Path(run)
+    deadline = time.monotonic() + timeout
+    while not (run / "rc").is_file():
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"the bounds-checked grid in {run} has not finished within {timeout} s")
+        time.sleep(0.2)
+    return int((run / "rc").read_text()), (run / "stdout").read_text(), (run / "stderr").read_text()
 
 
 def _arm(n: int, modes):

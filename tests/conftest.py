@@ -42,10 +42,54 @@ def pytest_sessionstart(session):
         return
     from flexarm.simulation.compilation import compile_simulator
 
+    _start_boundscheck_grid(session.config)
     global _PRECOMPILE_S
     t0 = time.monotonic()
     compile_simulator(workers=2, progress=False)
     _PRECOMPILE_S = time.monotonic() - t0
+
+
+_GRID = {}
+
+
+def _start_boundscheck_grid(config):
+    """Start tests/boundscheck_grid.py (one serial subprocess, ~60 CPU-s, mostly compilation with bounds checks)
+    with the session, at a lower priority, when the session runs tests/test_boundscheck.py whole: beside the
+    precompile, whose two processes leave a core idle while one waits for the other's plant step, instead of as
+    the longest test of one worker.  The test waits for it (``boundscheck_grid.BACKGROUND_ENV`` names the run's
+    directory, for the xdist workers too); otherwise the test starts it itself."""
+    import tempfile
+    from pathlib import Path
+
+    import boundscheck_grid
+
+    test = Path(boundscheck_grid.__file__).resolve().with_name("test_boundscheck.py")
+    if config.option.keyword or config.option.markexpr:
+        return
+    if not any("::" not in a and (Path(a).resolve() == test or Path(a).resolve() in test.parents)
+               for a in map(str, config.args)):
+        return
+    run = Path(tempfile.mkdtemp(prefix="flexarm-boundscheck-"))
+    _GRID["run"], _GRID["proc"] = run, boundscheck_grid.start(run, nice=10)
+    os.environ[boundscheck_grid.BACKGROUND_ENV] = str(run)
+
+
+def pytest_sessionfinish(session):
+    """Stop the background bounds-checked grid if the session ended before its test waited for it; remove its
+    directory."""
+    proc = _GRID.pop("proc", None)
+    if proc is None:
+        return
+    import shutil
+    import signal
+
+    if proc.poll() is None:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    proc.wait()
+    shutil.rmtree(_GRID.pop("run"), ignore_errors=True)
 
 
 def pytest_terminal_summary(terminalreporter):
@@ -59,8 +103,10 @@ def pytest_terminal_summary(terminalreporter):
 
 #: The longest test groups (module files; ``quick_report``), longest first, from ``--durations=0`` of a cold run:
 #: under pytest-xdist (with ``--no-loadscope-reorder``, which keeps this order instead of xdist's own by number of
-#: tests) they are handed out first, so no worker is left with a long group at the end.
-LONG_GROUPS = ("tests/test_boundscheck.py", "tests/test_builtin_controllers.py", "quick_report",
+#: tests) they are handed out first, so no worker is left with a long group at the end.  Not among them:
+#: tests/test_boundscheck.py, whose long test waits for the grid started with the session (best late, when the grid
+#: has finished; :func:`_start_boundscheck_grid`).
+LONG_GROUPS = ("tests/test_builtin_controllers.py", "quick_report",
                "tests/test_input_shaping.py", "tests/test_dynamics_kernels.py", "tests/test_reproduce.py",
                "tests/test_contract.py", "tests/test_tune.py", "tests/test_examples.py", "tests/test_payload.py",
                "tests/test_fuzz_cli.py", "tests/test_fe_validation.py", "tests/test_simulation.py",

@@ -15,27 +15,29 @@ numbers, in the normal process).
 
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-SCRIPT = Path(__file__).with_name("boundscheck_grid.py")
+import boundscheck_grid
 
 
 @pytest.mark.slow
 def test_kernels_in_bounds_over_the_shape_grid(tmp_path):
-    # NUMBA_OPT=0: the bounds checks are emitted when numba lowers the code, before LLVM optimises it, so the
-    # unoptimised machine code checks the same accesses; it compiles ~20 % faster (and runs slower, which the
-    # grid's 4-step runs do not notice)
-    env = dict(os.environ, NUMBA_BOUNDSCHECK="1", NUMBA_OPT="0", NUMBA_CACHE_DIR=str(tmp_path / "numba-cache"))
+    # the grid's subprocess starts with the session when the whole suite runs (tests/conftest.py, next to the
+    # simulator's precompile, whose two processes leave a core idle while one waits for the other); otherwise here
+    background = os.environ.get(boundscheck_grid.BACKGROUND_ENV)
+    if background:
+        run = Path(background)
+    else:
+        run = tmp_path
+        boundscheck_grid.start(run)
     try:
-        proc = subprocess.run([sys.executable, str(SCRIPT)], env=env, capture_output=True, text=True, timeout=900)
-    except subprocess.TimeoutExpired:  # a hang in a kernel is a failure too
+        rc, stdout, stderr = boundscheck_grid.wait(run, timeout=900)
+    except TimeoutError:  # a hang in a kernel is a failure too
         pytest.fail("the bounds-checked shape grid did not finish within 900 s (a kernel hangs?)")
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    report = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert rc == 0, stderr[-3000:]
+    report = json.loads(stdout.strip().splitlines()[-1])
     assert report["boundscheck"] is True and report["opt"] == 0  # the subprocess ran with bounds checking
     # 20 shapes x (pd + 2 ADRC x 3 ESO orders) + 4 variants; 6 arm kernels on 21 arms
     assert report["runs"] == 20 * 7 + 4 and report["arm_calls"] == 21 * 6
@@ -44,7 +46,7 @@ def test_kernels_in_bounds_over_the_shape_grid(tmp_path):
     # by any loop of the grid (their argument types are the loops')
     assert report["callee_compiles"] == {"advance_k": 1, "design_model_k": 1}, report["callee_compiles"]
     # the checked code was written to the fresh cache, not next to the sources
-    assert any((tmp_path / "numba-cache").rglob("*.nbi"))
+    assert any((run / "numba-cache").rglob("*.nbi"))
 
 
 @pytest.mark.parametrize("links, modes, ext", [(1, 1, 1), (1, 1, 3), (2, 1, 3), (1, 2, 3)])
