@@ -47,16 +47,19 @@ def start(run: Path, nice: int = 0) -> subprocess.Popen:
     ``NUMBA_OPT=0``: the bounds checks are emitted when numba lowers the code, before LLVM optimises it, so the
     unoptimised machine code checks the same accesses; it compiles ~20 % faster (and runs slower, which the grid's
     4-step runs do not notice).  ``nice``: a lower scheduling priority (the session's start runs it beside the
-    simulator's precompile, which every other test waits for).
+    simulator's precompile, which every other test waits for).  Its own process group (for a kill of the shell and
+    the script), not its own session: with the kernel's autogroup scheduling a new session would get an equal
+    share of the CPU whatever its nice value.
     """
     run = Path(run)
     run.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, NUMBA_BOUNDSCHECK="1", NUMBA_OPT="0", NUMBA_CACHE_DIR=str(run / "numba-cache"))
     env.pop(BACKGROUND_ENV, None)
-    script = '"$0" "$1" > "$2/stdout" 2> "$2/stderr"; echo $? > "$2/rc.part" && mv "$2/rc.part" "$2/rc"'
-    return subprocess.Popen(["sh", "-c", script, sys.executable, str(Path(__file__).resolve()), str(run)], env=env,
-                            start_new_session=True, preexec_fn=(lambda: os.nice(nice)) if nice else None,
-                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    script = ('nice -n "$3" "$0" "$1" > "$2/stdout" 2> "$2/stderr"; echo $? > "$2/rc.part" && '
+              'mv "$2/rc.part" "$2/rc"')
+    return subprocess.Popen(["sh", "-c", script, sys.executable, str(Path(__file__).resolve()), str(run), str(nice)],
+                            env=env, process_group=0, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
 
 
 def wait(run: Path, timeout: float) -> tuple[int, str, str]:
