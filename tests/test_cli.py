@@ -133,3 +133,28 @@ def test_simulate_as_the_issue_tried_it_tracks_on_the_default_arm(capsys):
     # the end of the 3 s run (the reference arrives at 0.52 s), with an overshoot (%) and a finite settling time
     assert all(m["overshoot"] is not None for m in report["metrics"])
     assert all(m["settling_time"] is not None and 0.5 < m["settling_time"] < 3.0 for m in report["metrics"])
+
+
+def test_the_parser_of_one_command_is_the_full_parser_s():
+    # main() builds only the command it runs (flexarm.cli.build_parser(command)): that command's options, help and
+    # defaults, and the top level (the list of commands), must be those of the parser with every command
+    import argparse
+
+    from flexarm import cli
+
+    def commands(parser):
+        return next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices
+
+    full = cli.build_parser()
+    assert sorted(commands(full)) == sorted(cli.COMMANDS)
+    for name in cli.COMMANDS:
+        one = cli.build_parser(name)
+        assert one.format_help() == full.format_help()
+        assert list(commands(one)) == list(commands(full))
+        assert commands(one)[name].format_help() == commands(full)[name].format_help()
+        assert commands(one)[name]._defaults == commands(full)[name]._defaults
+        assert [a.dest for a in commands(one)[name]._actions] == [a.dest for a in commands(full)[name]._actions]
+        others = [c for c in cli.COMMANDS if c != name]
+        assert all(len(commands(one)[c]._actions) == 0 for c in others)  # built without their options
+    assert cli._command_of(["simulate", "--speed", "2"]) == "simulate"
+    assert cli._command_of(["--help"]) is None and cli._command_of(["nonsense", "x"]) is None

@@ -309,13 +309,55 @@ def _controller_names():
     return controller_names()
 
 
-def build_parser() -> argparse.ArgumentParser:
+class _CommandOnly:
+    """The sub-parser collection of :func:`build_parser` when one command is asked for: that command's parser is
+    built with its options; every other one only registered (name and help: ``flexarm --help`` and argparse's
+    invalid-choice message are unchanged), its options dropped (:class:`_Dropped`)."""
+
+    def __init__(self, sub, command):
+        self._sub, self._command = sub, command
+
+    def add_parser(self, name, **kwargs):
+        if name == self._command:
+            return self._sub.add_parser(name, **kwargs)
+        self._sub.add_parser(name, help=kwargs.get("help"), add_help=False)
+        return _Dropped()
+
+
+class _Dropped:
+    """Stands for the parser of a command that will not run: accepts and ignores every call (``add_argument``,
+    ``add_argument_group``, ``set_defaults``, ...)."""
+
+    def __getattr__(self, name):
+        return self._ignore
+
+    def _ignore(self, *args, **kwargs):
+        return self
+
+
+#: The commands of :func:`build_parser` (a name not here makes :func:`main` build every command's parser).
+COMMANDS = ("analyze", "simulate", "reproduce", "compare", "sweep", "results", "tune")
+
+
+def _command_of(argv):
+    """The command word of ``argv`` (the first argument that is not an option) if it is one of :data:`COMMANDS`."""
+    for token in sys.argv[1:] if argv is None else argv:
+        if not str(token).startswith("-"):
+            return token if token in COMMANDS else None
+    return None
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``flexarm`` parser; ``command``: build only that command's options (the others are listed, without
+    theirs), which is what :func:`main` runs: building every command's ~120 options took ~6 ms per call."""
     parser = CommandParser(prog="flexarm", description=__doc__.split("\n\n")[0],
                             epilog="Exit status: 0 ok, 1 run diverged / chunks lost, 2 invalid input, 3 I/O error, "
                                    "4 sweep store locked, 130 Ctrl-C, 143 SIGTERM (docs/reliability.md).")
     # not required=True: argparse would then report a missing command before an unknown option ("flexarm --nonsense"
     # said "the following arguments are required: command"); run_parser asks for the command itself
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=ArgumentParser)
+    if command is not None:
+        sub = _CommandOnly(sub, command)
     p = sub.add_parser("analyze", help="modes, natural frequencies, perturbation parameter mu, fast subsystem")
     from .model.cases import DEFAULT_CASE
 
@@ -388,7 +430,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     """The ``flexarm`` command; returns its exit status (:data:`EXIT_CODES`)."""
-    return interrupted_exit(run_parser(build_parser, argv))
+    return interrupted_exit(run_parser(lambda: build_parser(_command_of(argv)), argv))
 
 
 if __name__ == "__main__":  # pragma: no cover
