@@ -15,6 +15,7 @@ numbers, in the normal process).
 
 import json
 import os
+import signal
 from pathlib import Path
 
 import pytest
@@ -27,15 +28,16 @@ def test_kernels_in_bounds_over_the_shape_grid(tmp_path):
     # the grid's subprocess starts with the session when the whole suite runs (tests/conftest.py, next to the
     # simulator's precompile, whose two processes leave a core idle while one waits for the other); otherwise here
     background = os.environ.get(boundscheck_grid.BACKGROUND_ENV)
-    if background:
-        run = Path(background)
-    else:
-        run = tmp_path
-        boundscheck_grid.start(run)
+    run = Path(background) if background else tmp_path
+    proc = None if background else boundscheck_grid.start(run)
     try:
         rc, stdout, stderr = boundscheck_grid.wait(run, timeout=900)
     except TimeoutError:  # a hang in a kernel is a failure too
         pytest.fail("the bounds-checked shape grid did not finish within 900 s (a kernel hangs?)")
+    finally:
+        if proc is not None and proc.poll() is None:  # (the session's own run is stopped by tests/conftest.py)
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
     assert rc == 0, stderr[-3000:]
     report = json.loads(stdout.strip().splitlines()[-1])
     assert report["boundscheck"] is True and report["opt"] == 0  # the subprocess ran with bounds checking

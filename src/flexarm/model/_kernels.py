@@ -996,7 +996,8 @@ def _accelerations_source(shapes=SPECIALISED_MODES, name="accelerations_k", fore
         cond.append(f"x.shape[0] == {n + sum(modes)}")
         src.append(f"    {kw} " + " and ".join(cond) + ":")
         tag = "s" + "x".join(map(str, modes))
-        src += ["        " + line for line in _branch_locals(_specialised_lines(tuple(modes), fore=fore), tag, names)]
+        lines = _branch_locals(_specialised_lines(tuple(modes), fore=fore), tag, names)
+        src += ["        " + line for line in lines]
         kw = "elif"
     call = f"_accelerations_generic({_ARGS})"
     src += ["    else:", f"        ok = {call}"] if shapes else [f"    ok = {call}"]
@@ -1054,7 +1055,8 @@ def _slow_mass_bias_source(shapes=SPECIALISED_MODES) -> str:
         cond += [f"off[{i}] == {n + sum(modes[:i])}" for i in range(n)] + [f"x.shape[0] == {n + sum(modes)}"]
         src.append(f"    {kw} " + " and ".join(cond) + ":")
         tag = "s" + "x".join(map(str, modes))
-        src += ["        " + line for line in _branch_locals(_specialised_lines(tuple(modes), rigid=True), tag, _SLOW_ARGS.split(", "))]
+        lines = _branch_locals(_specialised_lines(tuple(modes), rigid=True), tag, _SLOW_ARGS.split(", "))
+        src += ["        " + line for line in lines]
         kw = "elif"
     src += ["    else:", f"        mass_bias_k({_SLOW_ARGS})", ""]
     return "\n".join(src)
