@@ -1,4 +1,5 @@
 import os
+import sys
 import time
 
 import pytest
@@ -9,6 +10,11 @@ _IMPORTED = time.monotonic()
 _PRECOMPILE_S = None
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+# Python's default, bytecode cached in __pycache__: an environment that turns it off (this sandbox sets
+# PYTHONDONTWRITEBYTECODE=1) makes every test subprocess (README commands, CLI runs, examples, workers) compile
+# flexarm's ~90 modules from source again, ~0.2 s of CPU each
+os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
+sys.dont_write_bytecode = False
 
 import flexarm  # noqa: E402
 
