@@ -72,8 +72,8 @@ def _start_boundscheck_grid(config):
     test = Path(boundscheck_grid.__file__).resolve().with_name("test_boundscheck.py")
     if config.option.keyword or config.option.markexpr:
         return
-    if not any("::" not in a and (Path(a).resolve() == test or Path(a).resolve() in test.parents)
-               for a in map(str, config.args)):
+    whole = [Path(a).resolve() for a in map(str, config.args) if "::" not in a]  # files and folders, not test ids
+    if not any(p == test or p in test.parents for p in whole):
         return
     run = Path(tempfile.mkdtemp(prefix="flexarm-boundscheck-"))
     _GRID["run"], _GRID["proc"] = run, boundscheck_grid.start(run, nice=10)

@@ -959,8 +959,14 @@ _ASSIGNED = re.compile(r"^\s*([A-Za-z_]\w*)\s*(?:=|\+=|-=)[^=]")
 _IDENT = re.compile(r"(?<![\w.])[A-Za-z_]\w*")
 
 
-def _branch_locals(lines, tag, args):
-    """``lines`` with every local they assign (but ``ok`` and the kernel's ``args``) renamed ``{tag}_{name}``.
+def _shape_tag(modes) -> str:
+    """``"2x3x1"`` for modes (2, 3, 1): names the generated code of a shape."""
+    return "x".join(map(str, modes))
+
+
+def _branch_locals(lines, modes, args):
+    """``lines`` (the branch of the shape ``modes``) with every local they assign (but ``ok`` and the kernel's
+    ``args``) renamed ``s{shape tag}_{name}`` (``s2x2_m0_0``).
 
     numba's SSA reconstruction visits the whole function once for every variable assigned more
     than once; the shapes' branches of one kernel assign the same names (``m0_0``, ``di1``, ...),
@@ -968,6 +974,8 @@ def _branch_locals(lines, tag, args):
     (``+=``) and ``ok`` (the branches' result); the arithmetic is unchanged, token for token.
     """
     names = {m.group(1) for m in map(_ASSIGNED.match, lines) if m} - {"ok", *args}
+
+    tag = "s" + _shape_tag(modes)
 
     def sub(m):
         return f"{tag}_{m.group(0)}" if m.group(0) in names else m.group(0)
@@ -995,8 +1003,7 @@ def _accelerations_source(shapes=SPECIALISED_MODES, name="accelerations_k", fore
         cond += [f"off[{i}] == {n + sum(modes[:i])}" for i in range(n)]
         cond.append(f"x.shape[0] == {n + sum(modes)}")
         src.append(f"    {kw} " + " and ".join(cond) + ":")
-        tag = "s" + "x".join(map(str, modes))
-        lines = _branch_locals(_specialised_lines(tuple(modes), fore=fore), tag, names)
+        lines = _branch_locals(_specialised_lines(tuple(modes), fore=fore), modes, names)
         src += ["        " + line for line in lines]
         kw = "elif"
     call = f"_accelerations_generic({_ARGS})"
@@ -1020,9 +1027,9 @@ def _accelerations_kernel(shapes=SPECIALISED_MODES, cache=True, fore_shapes=None
     if cache and shapes == SPECIALISED_MODES and fore_shapes == shapes:
         name = "accelerations_k"
     else:
-        tag = "_".join("x".join(map(str, modes)) for modes in shapes) or "generic"
+        tag = "_".join(map(_shape_tag, shapes)) or "generic"
         if fore_shapes != shapes:
-            tag += "_fore_" + ("_".join("x".join(map(str, modes)) for modes in fore_shapes) or "generic")
+            tag += "_fore_" + ("_".join(map(_shape_tag, fore_shapes)) or "generic")
         name = f"_accelerations_k_{tag}" + ("" if cache else "_uncached")
     ns = dict(globals(), _OPTS=dict(_OPTS, cache=cache))
     exec(compile("\n" * 100_000 + _accelerations_source(shapes, name, fore_shapes), __file__, "exec"), ns)
@@ -1054,8 +1061,7 @@ def _slow_mass_bias_source(shapes=SPECIALISED_MODES) -> str:
         cond = [f"n == {n}"] + [f"nmodes[{i}] == {m}" for i, m in enumerate(modes)]
         cond += [f"off[{i}] == {n + sum(modes[:i])}" for i in range(n)] + [f"x.shape[0] == {n + sum(modes)}"]
         src.append(f"    {kw} " + " and ".join(cond) + ":")
-        tag = "s" + "x".join(map(str, modes))
-        lines = _branch_locals(_specialised_lines(tuple(modes), rigid=True), tag, _SLOW_ARGS.split(", "))
+        lines = _branch_locals(_specialised_lines(tuple(modes), rigid=True), modes, _SLOW_ARGS.split(", "))
         src += ["        " + line for line in lines]
         kw = "elif"
     src += ["    else:", f"        mass_bias_k({_SLOW_ARGS})", ""]
