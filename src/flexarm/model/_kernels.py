@@ -983,16 +983,14 @@ def _branch_locals(lines, modes, args):
     return [line if line.lstrip().startswith("#") else _IDENT.sub(sub, line) for line in lines]
 
 
-def _accelerations_source(shapes=SPECIALISED_MODES, name="accelerations_k", fore_shapes=None) -> str:
-    """Source of :func:`accelerations_k` (as function ``name``): a branch of generated
-    code per shape in ``shapes`` (tuples of mode counts), the generic loops otherwise.  The
-    branches of the shapes in ``fore_shapes`` (default: all) also hold the foreshortening
-    terms, under a run-time test; the others serve arms without it only."""
+def _accelerations_body(shapes=SPECIALISED_MODES, fore_shapes=None) -> list:
+    """The statements of :func:`accelerations_k` after its arguments are borrowed, at the indentation of a
+    function body (four spaces): the shape test, a branch of generated code per shape in ``shapes`` (tuples of
+    mode counts), the generic loops otherwise.  They read the arguments by the names of ``_ARGS``, write
+    ``xdd`` and set ``ok``; :func:`flexarm.simulation._kernels.advance_k` pastes them into its RK4 stages."""
     fore_shapes = shapes if fore_shapes is None else tuple(tuple(m) for m in fore_shapes)
-    src = ["@njit(**_OPTS)", f"def {name}({_ARGS}):", "    " + _ACCELERATIONS_DOC]
     names = _ARGS.split(", ")
-    src += [f"    {name} = _borrow({name})" for name in names]
-    src.append("    n = nmodes.shape[0]")
+    src = ["    n = nmodes.shape[0]"]
     kw = "if"
     for modes in shapes:
         n = len(modes)
@@ -1008,6 +1006,17 @@ def _accelerations_source(shapes=SPECIALISED_MODES, name="accelerations_k", fore
         kw = "elif"
     call = f"_accelerations_generic({_ARGS})"
     src += ["    else:", f"        ok = {call}"] if shapes else [f"    ok = {call}"]
+    return src
+
+
+def _accelerations_source(shapes=SPECIALISED_MODES, name="accelerations_k", fore_shapes=None) -> str:
+    """Source of :func:`accelerations_k` (as function ``name``): a branch of generated
+    code per shape in ``shapes`` (tuples of mode counts), the generic loops otherwise.  The
+    branches of the shapes in ``fore_shapes`` (default: all) also hold the foreshortening
+    terms, under a run-time test; the others serve arms without it only."""
+    src = ["@njit(**_OPTS)", f"def {name}({_ARGS}):", "    " + _ACCELERATIONS_DOC]
+    src += [f"    {name} = _borrow({name})" for name in _ARGS.split(", ")]
+    src += _accelerations_body(shapes, fore_shapes)
     src += ["    return ok", ""]
     return "\n".join(src)
 
@@ -1042,6 +1051,24 @@ _SLOW_ARGS = ("x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v
               "fore2, fore3, fore4, M, H, work")
 
 
+def _slow_mass_bias_body(shapes=SPECIALISED_MODES) -> list:
+    """The statements of :func:`slow_mass_bias_k` after its arguments are borrowed (function-body indentation):
+    generated code per shape, :func:`mass_bias_k` otherwise.  They read the arguments by the names of
+    ``_SLOW_ARGS`` and write ``M`` and ``H``; :func:`flexarm.simulation._kernels.design_model_k` pastes them."""
+    src = ["    n = nmodes.shape[0]"]
+    kw = "if"
+    for modes in shapes:
+        n = len(modes)
+        cond = [f"n == {n}"] + [f"nmodes[{i}] == {m}" for i, m in enumerate(modes)]
+        cond += [f"off[{i}] == {n + sum(modes[:i])}" for i in range(n)] + [f"x.shape[0] == {n + sum(modes)}"]
+        src.append(f"    {kw} " + " and ".join(cond) + ":")
+        lines = _branch_locals(_specialised_lines(tuple(modes), rigid=True), modes, _SLOW_ARGS.split(", "))
+        src += ["        " + line for line in lines]
+        kw = "elif"
+    src += ["    else:", f"        mass_bias_k({_SLOW_ARGS})"]
+    return src
+
+
 def _slow_mass_bias_source(shapes=SPECIALISED_MODES) -> str:
     """Source of :func:`slow_mass_bias_k`: generated code per shape, :func:`mass_bias_k` otherwise."""
     src = ["@njit(**_OPTS)", f"def slow_mass_bias_k({_SLOW_ARGS}):",
@@ -1054,17 +1081,8 @@ def _slow_mass_bias_source(shapes=SPECIALISED_MODES) -> str:
            "    design model every control period (decoupling law, slow manifold).",
            '    """']
     src += [f"    {name} = _borrow({name})" for name in _SLOW_ARGS.split(", ")]
-    src.append("    n = nmodes.shape[0]")
-    kw = "if"
-    for modes in shapes:
-        n = len(modes)
-        cond = [f"n == {n}"] + [f"nmodes[{i}] == {m}" for i, m in enumerate(modes)]
-        cond += [f"off[{i}] == {n + sum(modes[:i])}" for i in range(n)] + [f"x.shape[0] == {n + sum(modes)}"]
-        src.append(f"    {kw} " + " and ".join(cond) + ":")
-        lines = _branch_locals(_specialised_lines(tuple(modes), rigid=True), modes, _SLOW_ARGS.split(", "))
-        src += ["        " + line for line in lines]
-        kw = "elif"
-    src += ["    else:", f"        mass_bias_k({_SLOW_ARGS})", ""]
+    src += _slow_mass_bias_body(shapes)
+    src.append("")
     return "\n".join(src)
 
 

@@ -4,12 +4,16 @@ Private module.  The closed loop itself is generated for each controller
 composition by :mod:`flexarm.simulation._loopgen` (the parts' compiled steps
 called directly) and calls these kernels, compiled once and cached on disk:
 
-* :func:`rk4_step_k` / :func:`advance_k` -- one classical RK4 step of the plant
-  (Eq. 1) with the torque held, and the divergence checks;
+* :func:`advance_k` -- one classical RK4 step of the plant (Eq. 1) with the torque
+  held, and the divergence checks: generated source, the statements of the dynamics
+  kernel pasted into the four stages (:func:`_advance_source`); :func:`rk4_step_k`
+  is the same step written around calls of ``accelerations_k`` (the readable form,
+  which the tests compare it with bit for bit);
 * :func:`measure_k` -- the sensors of :mod:`flexarm.simulation.sensing`
   (quantisation, noise, delay) and the strain-gauge fit ``q_d = C_q q``;
 * :func:`design_model_k` -- the design model's slow quantities ``M(theta_m, 0)``,
-  ``H(theta_m, xhat_2, 0, 0)`` (Eqs. 5-8) for the parts that need them;
+  ``H(theta_m, xhat_2, 0, 0)`` (Eqs. 5-8) for the parts that need them (generated
+  the same way around the statements of ``slow_mass_bias_k``);
 * :func:`limit_slow_k`, :func:`actuate_k` -- the actuator model of
   :mod:`flexarm.simulation.actuation` (rate limit then saturation) and the
   limit-aware bookkeeping of the ESO's input;
@@ -17,8 +21,9 @@ called directly) and calls these kernels, compiled once and cached on disk:
 
 Arrays are passed as borrowed views (:func:`borrow_all`): numba emits no
 reference counting for them, which costs more than the arithmetic otherwise.
-The plant's arrays come as the tuple ``ArmArrays.dynamics_args()`` and are
-passed on with ``*``: their number is not hard-coded here.
+The plant's arrays come as the tuple ``ArmArrays.dynamics_args()``; the generated
+kernels unpack it by the names of the dynamics kernels' arguments (``_ARGS`` of
+:mod:`flexarm.model._kernels`), so their number is not hard-coded here.
 
 Status codes: 0 finished, 1 state not finite, 2 state beyond its limit,
 3 plant mass matrix not positive definite, ``10 + j``: part ``j`` of the
@@ -28,11 +33,14 @@ returned False (:attr:`Part.failure`), ``30``: the decoupling's inverse did.
 
 from __future__ import annotations
 
+import hashlib
+
 import numpy as np
 from numba import njit, types
 from numba.extending import intrinsic
 from numba.np.arrayobj import populate_array
 
+from ..model import _kernels as _dk
 from ..model._kernels import WORK_ROWS, _borrow, accelerations_k, slow_mass_bias_k
 
 __all__ = ["STATUS_MESSAGES", "PART_STATUS", "INVERSE_STATUS", "borrow_all", "rk4_step_k", "advance_k", "measure_k",
@@ -77,8 +85,9 @@ def rk4_step_k(x, xd, tau, dt, plant, stiff, bufs, stage):
 
     ``plant`` is the tuple of arm arrays (``ArmArrays.dynamics_args()``), ``bufs`` the
     tuple (M, H, rhs, L, work), ``stage`` a (6, N) scratch array.  Returns False if
-    the mass matrix is not positive definite at a stage.  Inlined (numba IR) into
-    :func:`advance_k`: one call level, and one copy of the ~30 array arguments, less per step.
+    the mass matrix is not positive definite at a stage.  The readable form of the
+    plant step: :func:`advance_k` computes the same stages with the dynamics pasted in
+    (no call of ``accelerations_k``), bit for bit the same (tests/test_simulation_kernels.py).
     """
     arm = borrow_all(plant)
     M, H, rhs, L, work = borrow_all(bufs)
@@ -116,18 +125,103 @@ def rk4_step_k(x, xd, tau, dt, plant, stiff, bufs, stage):
     return ok
 
 
-@njit(cache=True)
-def advance_k(x, xd, tau, dt, plant, stiff, bufs, stage, limits, rate_limit):
-    """One RK4 step, then the divergence checks; returns a status code (0: fine, 1-3: see module)."""
-    if not rk4_step_k(x, xd, tau, dt, plant, stiff, bufs, stage):
-        return 3
-    x, xd, limits = _borrow(x), _borrow(xd), _borrow(limits)
-    for r in range(x.shape[0]):
-        if not (np.isfinite(x[r]) and np.isfinite(xd[r])):
-            return 1
-        if abs(x[r]) > limits[r] or abs(xd[r]) > rate_limit:
-            return 2
-    return 0
+def _advance_source(name: str) -> str:
+    """Source of :func:`advance_k`: the RK4 of :func:`rk4_step_k` with the statements of
+    :func:`flexarm.model._kernels.accelerations_k` pasted into one loop over the four stages.
+
+    A call of ``accelerations_k`` passes ~30 arrays (each a struct of 7-9 words) and cost about as
+    much as a third of the dynamics it computes; numba's own inlining (``inline="always"``)
+    deep-copies the IR of the generated dynamics at every step and took ~30 s per compilation.
+    Pasted as text the dynamics are compiled once, inside this function, with the model's
+    error model (``error_model="numpy"``).  The arithmetic of every stage is the same, token for
+    token, as :func:`rk4_step_k` around ``accelerations_k`` (stage 1 reads a copy of the state):
+    the results are bitwise equal (``tests/test_simulation_kernels.py``).
+    """
+    names = _dk._ARGS.split(", ")
+    arm = names[3:names.index("stiff")]
+    body = ["    " + line for line in _dk._accelerations_body()]  # body lines are indented 4: 8 in the loop
+    src = [
+        f"def {name}(x_state, xd_state, tau, dt, plant, stiff, bufs, stage, limits, rate_limit):",
+        '    """One RK4 step of ``M xdd + H + K x = [tau; 0]`` with the torque held, then the divergence checks.',
+        "",
+        "    ``plant`` the tuple of arm arrays (``ArmArrays.dynamics_args()``), ``bufs`` (M, H, rhs, L, work),",
+        "    ``stage`` a (6, N) scratch array; returns a status code (0: fine, 1-3: see the module).",
+        '    """',
+        f"    {', '.join(arm)} = borrow_all(plant)",
+        "    M, H, rhs, L, work = borrow_all(bufs)",
+        "    x_state, xd_state, tau, stiff, limits = _borrow(x_state), _borrow(xd_state), _borrow(tau), "
+        "_borrow(stiff), _borrow(limits)",
+        "    N = x_state.shape[0]",
+        "    xs = _borrow(stage[0])",
+        "    vs = _borrow(stage[1])",
+        "    a1 = _borrow(stage[2])",
+        "    a2 = _borrow(stage[3])",
+        "    a3 = _borrow(stage[4])",
+        "    a4 = _borrow(stage[5])",
+        "    h2 = 0.5 * dt",
+        "    ok_all = True",
+        "    for rk_stage in range(4):",
+        "        # velocities at stages: k1 = xd, k2 = xd + h/2 a1, k3 = xd + h/2 a2, k4 = xd + h a3",
+        "        if rk_stage == 0:",
+        "            for r in range(N):",
+        "                xs[r] = x_state[r]",
+        "                vs[r] = xd_state[r]",
+        "        elif rk_stage == 1:",
+        "            for r in range(N):",
+        "                xs[r] = x_state[r] + h2 * xd_state[r]",
+        "                vs[r] = xd_state[r] + h2 * a1[r]",
+        "        elif rk_stage == 2:",
+        "            for r in range(N):",
+        "                xs[r] = x_state[r] + h2 * (xd_state[r] + h2 * a1[r])",
+        "                vs[r] = xd_state[r] + h2 * a2[r]",
+        "        else:",
+        "            for r in range(N):",
+        "                xs[r] = x_state[r] + dt * (xd_state[r] + h2 * a2[r])",
+        "                vs[r] = xd_state[r] + dt * a3[r]",
+        "        x = xs",
+        "        xd = vs",
+        "        xdd = _borrow(stage[2 + rk_stage])",
+        "        # ---- accelerations_k(x, xd, tau, *plant, stiff, M, H, rhs, L, work, xdd), its statements",
+        *body,
+        "        ok_all &= ok",
+        "    h6 = dt / 6.0",
+        "    for r in range(N):",
+        "        v1 = xd_state[r]",
+        "        v2 = xd_state[r] + h2 * a1[r]",
+        "        v3 = xd_state[r] + h2 * a2[r]",
+        "        v4 = xd_state[r] + dt * a3[r]",
+        "        x_state[r] += h6 * (v1 + 2.0 * v2 + 2.0 * v3 + v4)",
+        "        xd_state[r] += h6 * (a1[r] + 2.0 * a2[r] + 2.0 * a3[r] + a4[r])",
+        "    if not ok_all:",
+        "        return 3",
+        "    for r in range(N):",
+        "        if not (np.isfinite(x_state[r]) and np.isfinite(xd_state[r])):",
+        "            return 1",
+        "        if abs(x_state[r]) > limits[r] or abs(xd_state[r]) > rate_limit:",
+        "            return 2",
+        "    return 0",
+        "",
+    ]
+    return "\n".join(src)
+
+
+def _generated_kernel(prefix: str, source, first_line: int):
+    """The dispatcher of ``source(name)`` (one of this module's generators), named ``prefix`` plus a hash of its
+    source and of the model's kernel file: numba's on-disk cache checks only the stamp of the file a function is
+    attributed to (this one), so an edit of the dynamics in ``flexarm/model/_kernels.py`` gives a new name, hence
+    no stale cached kernel.  Attributed to this file from ``first_line`` on (past its end)."""
+    with open(_dk.__file__, "rb") as f:
+        model_text = f.read()
+    key = hashlib.sha1(source(prefix).encode() + model_text).hexdigest()[:12]
+    name = f"{prefix}_{key}"
+    ns = dict(vars(_dk))
+    ns.update(np=np, borrow_all=borrow_all, _borrow=_borrow)
+    exec(compile("\n" * first_line + source(name), __file__, "exec"), ns)
+    return njit(cache=True, error_model="numpy")(ns[name])
+
+
+#: The plant step of every generated closed loop (:func:`_advance_source`); ``__name__`` carries a hash.
+advance_k = _generated_kernel("advance_k", _advance_source, 100_000)
 
 
 @njit(cache=True)
@@ -193,19 +287,33 @@ def estimator_defaults_k(theta_m, dtheta_m, dq_m, xhat, dq_hat):
         dq_hat[j] = dq_m[j]
 
 
-@njit(cache=True)
-def design_model_k(theta_m, xhat, design, M, H, xs, vs, work):
-    """``M(theta_m, 0)`` and ``H(theta_m, xhat[:, 1], 0, 0)`` of the design model (slow quantities, Eqs. 5-8)."""
-    arm = borrow_all(design)
-    theta_m, xhat, M, H = _borrow(theta_m), _borrow(xhat), _borrow(M), _borrow(H)
-    xs, vs, work = _borrow(xs), _borrow(vs), _borrow(work)
-    for r in range(xs.shape[0]):
-        xs[r] = 0.0
-        vs[r] = 0.0
-    for i in range(theta_m.shape[0]):
-        xs[i] = theta_m[i]
-        vs[i] = xhat[i, 1]
-    slow_mass_bias_k(xs, vs, *arm, M, H, work)
+def _design_model_source(name: str) -> str:
+    """Source of :func:`design_model_k`: the statements of :func:`flexarm.model._kernels.slow_mass_bias_k`
+    pasted after the state is set (one call of ~25 arrays less per control period; see :func:`_advance_source`)."""
+    arm = _dk._SLOW_ARGS.split(", ")[2:-3]
+    src = [
+        f"def {name}(theta_m, xhat, design, M, H, xs, vs, work):",
+        '    """``M(theta_m, 0)`` and ``H(theta_m, xhat[:, 1], 0, 0)`` of the design model (slow quantities, Eqs. 5-8)."""',
+        f"    {', '.join(arm)} = borrow_all(design)",
+        "    theta_m, xhat, M, H = _borrow(theta_m), _borrow(xhat), _borrow(M), _borrow(H)",
+        "    xs, vs, work = _borrow(xs), _borrow(vs), _borrow(work)",
+        "    for r in range(xs.shape[0]):",
+        "        xs[r] = 0.0",
+        "        vs[r] = 0.0",
+        "    for i in range(theta_m.shape[0]):",
+        "        xs[i] = theta_m[i]",
+        "        vs[i] = xhat[i, 1]",
+        "    x = xs",
+        "    xd = vs",
+        "    # ---- slow_mass_bias_k(x, xd, *design, M, H, work), its statements",
+        *_dk._slow_mass_bias_body(),
+        "",
+    ]
+    return "\n".join(src)
+
+
+#: The design model's slow quantities for the controller parts (:func:`_design_model_source`); hashed name.
+design_model_k = _generated_kernel("design_model_k", _design_model_source, 200_000)
 
 
 @njit(inline="always")

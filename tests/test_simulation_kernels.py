@@ -1,0 +1,123 @@
+"""Tests of flexarm.simulation._kernels: the generated plant step against RK4 around the dynamics kernel."""
+
+import numpy as np
+import pytest
+from numba import njit
+
+import flexarm
+from flexarm.model import _kernels as dk
+from flexarm.simulation import _kernels as sk
+
+
+@njit(cache=True)
+def _reference_advance(x, xd, tau, dt, plant, stiff, bufs, stage, limits, rate_limit):
+    """The plant step as it was written before the dynamics were pasted in: rk4_step_k (four calls of
+    accelerations_k), then the divergence checks."""
+    if not sk.rk4_step_k(x, xd, tau, dt, plant, stiff, bufs, stage):
+        return 3
+    for r in range(x.shape[0]):
+        if not (np.isfinite(x[r]) and np.isfinite(xd[r])):
+            return 1
+        if abs(x[r]) > limits[r] or abs(xd[r]) > rate_limit:
+            return 2
+    return 0
+
+
+def _chain(n, modes, fore):
+    links = [flexarm.Link(length=0.9 - 0.1 * i, density=2.0 - 0.3 * i, rigidity=2.0e3 / (i + 1), tip_mass=0.5 / (i + 1),
+                          tip_inertia=1e-3) for i in range(n)]
+    return flexarm.FlexibleArm(links, modes=list(modes), hub_inertia=[0.5 / (i + 1) for i in range(n)],
+                               rotor_inertia=[1e-4] * n, gear_ratio=[30.0] * n, gravity=(0.0, -9.81),
+                               geometric_nonlinearity=fore, damping_ratio=0.01)
+
+
+def _bufs(N):
+    return (np.empty((N, N)), np.empty(N), np.empty(N), np.empty((N, N)), np.empty((dk.WORK_ROWS, N)))
+
+
+# shapes with generated code (2x2, 3x3) and without (generic loops), with and without foreshortening
+@pytest.mark.parametrize("modes, fore", [((2, 2), False), ((2, 2), True), ((3, 3, 3), False), ((1, 3), True),
+                                         ((2, 1, 2), False)])
+def test_plant_step_is_bitwise_rk4_around_the_dynamics_kernel(modes, fore):
+    arm = _chain(len(modes), modes, fore)
+    a = arm.arrays
+    N, n = arm.n_coordinates, arm.n_joints
+    rng = np.random.default_rng(len(modes) * 10 + sum(modes) + fore)
+    plant = a.dynamics_args()
+    for trial in range(4):
+        x = rng.normal(0.0, 0.6, N)
+        x[n:] *= 0.02
+        xd = rng.normal(0.0, 1.0, N)
+        tau = rng.normal(0.0, 2.0, n)
+        states = []
+        for step in (sk.advance_k, _reference_advance):
+            xs, xds = x.copy(), xd.copy()
+            stage = np.zeros((6, N))
+            codes = [step(xs, xds, tau, 5e-4, plant, a.stiff, _bufs(N), stage, np.full(N, 1e3), 1e7)
+                     for _ in range(25)]
+            states.append((xs, xds, stage[2:].copy(), codes))
+        new, ref = states
+        assert new[3] == ref[3] == [0] * 25
+        assert new[0].tobytes() == ref[0].tobytes() and new[1].tobytes() == ref[1].tobytes()
+        assert new[2].tobytes() == ref[2].tobytes()  # the four stages' accelerations too
+        assert not np.array_equal(new[0], x)  # the step moved the state
+
+
+def test_plant_step_reports_what_diverged_as_the_reference_does():
+    arm = _chain(2, (2, 2), False)
+    a = arm.arrays
+    N = arm.n_coordinates
+    limits = np.full(N, 1e3)
+    for x, xd, rate_limit, want in ((np.full(N, np.nan), np.zeros(N), 1e7, 3),  # NaN angles: M fails first
+                                    (np.r_[0.1, 0.1, np.zeros(N - 2)], np.r_[1e200, np.zeros(N - 1)], 1e7, 3),
+                                    (np.r_[0.1, 0.1, np.zeros(N - 2)], np.r_[20.0, np.zeros(N - 1)], 10.0, 2),
+                                    (np.r_[2e3, 0.1, np.zeros(N - 2)], np.zeros(N), 1e7, 2)):
+        got = [step(x.copy(), xd.copy(), np.zeros(2), 5e-4, a.dynamics_args(), a.stiff, _bufs(N), np.zeros((6, N)),
+                    limits, rate_limit) for step in (sk.advance_k, _reference_advance)]
+        assert got == [want, want]
+
+
+def test_plant_step_name_follows_the_dynamics_source():
+    """The cached plant step is named after a hash of its source and of the model's kernel file (numba's cache
+    checks only the stamp of the file the function is attributed to)."""
+    assert sk.advance_k.__name__.startswith("advance_k_")
+    src = sk._advance_source("f")
+    assert src.count("for rk_stage in range(4):") == 1
+    # every line of the dynamics kernel's body is in the plant step, in order, one indentation deeper
+    body = dk._accelerations_body()
+    lines = src.splitlines()
+    start = lines.index("    " + body[0])
+    assert lines[start:start + len(body)] == ["    " + line for line in body]
+
+
+@njit(cache=True)
+def _reference_design_model(theta_m, xhat, design, M, H, xs, vs, work):
+    """The design-model evaluation as written before: the state set, then a call of slow_mass_bias_k."""
+    for r in range(xs.shape[0]):
+        xs[r] = 0.0
+        vs[r] = 0.0
+    for i in range(theta_m.shape[0]):
+        xs[i] = theta_m[i]
+        vs[i] = xhat[i, 1]
+    dk.slow_mass_bias_k(xs, vs, *design, M, H, work)
+
+
+@pytest.mark.parametrize("modes", [(2, 2), (3, 3, 3), (1, 3), (2, 1, 2)])
+def test_design_model_is_bitwise_the_slow_mass_bias_kernel(modes):
+    arm = _chain(len(modes), modes, False)
+    design = arm.arrays.dynamics_args()
+    N, n = arm.n_coordinates, arm.n_joints
+    rng = np.random.default_rng(sum(modes))
+    for trial in range(5):
+        theta, xhat = rng.normal(0.0, 1.0, n), rng.normal(0.0, 2.0, (n, 3))
+        out = []
+        for kern in (sk.design_model_k, _reference_design_model):
+            M, H = np.full((N, N), np.nan), np.full(N, np.nan)
+            kern(theta, xhat, design, M, H, np.empty(N), np.empty(N), np.empty((dk.WORK_ROWS, N)))
+            out.append((M, H))
+        assert np.all(np.isfinite(out[0][0])) and np.all(np.isfinite(out[0][1]))
+        assert out[0][0].tobytes() == out[1][0].tobytes() and out[0][1].tobytes() == out[1][1].tobytes()
+        # and they are the mass matrix and bias of the undeformed arm at (theta, dtheta) (model API, NumPy-level)
+        x, xd = np.zeros(N), np.zeros(N)
+        x[:n], xd[:n] = theta, xhat[:, 1]
+        np.testing.assert_allclose(out[0][0], arm.mass_matrix(x), rtol=1e-12, atol=1e-12)
