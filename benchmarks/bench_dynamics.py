@@ -11,7 +11,8 @@ machine disturb it little.  ``--geometric-nonlinearity`` times instead the
 foreshortening option (``geometric_nonlinearity=True``) against the same arms
 without it, in one process: per call of the accelerations (generated code for
 (2, 2) and (3, 3) modes, the generic loops otherwise) and per step of the compiled
-closed loop (``flexarm.simulate``, RK4, four calls per step, plus the controller).
+closed loop (``flexarm.simulate``, RK4, four evaluations of the dynamics per step, pasted into the
+plant step, plus the controller).
 
     python benchmarks/bench_dynamics.py [--quick] [--geometric-nonlinearity]
 """
