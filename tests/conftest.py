@@ -15,6 +15,14 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 # flexarm's ~90 modules from source again, ~0.2 s of CPU each
 os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
 sys.dont_write_bytecode = False
+# Ctrl-C at Python's default in the session and in every command it starts, as in a terminal: a session started in
+# the background by a shell without job control (`pytest &` in a script) inherits SIGINT ignored, and so would
+# every child (a process that starts with SIGINT ignored keeps it so), which the tests that interrupt a command
+# (tests/test_fuzz_cli.py, test_sweep_interrupt.py, test_tune.py) then cannot interrupt
+import signal  # noqa: E402
+
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 import flexarm  # noqa: E402
 

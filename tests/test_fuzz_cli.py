@@ -437,11 +437,8 @@ def test_real_processes_exit_2_without_a_traceback(args, token):
 def test_ctrl_c_during_start_up_exits_130_without_a_traceback(delay):
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(Path(__file__).resolve().parents[1] / "src"), env.get("PYTHONPATH", "")])
-    # SIGINT at its default in the child, as a terminal starts a command: a test process started in the background
-    # by a shell without job control ignores SIGINT, and a child would inherit that (Python then installs no handler)
     proc = subprocess.Popen([sys.executable, "-m", "flexarm.cli", "analyze", "--resolution", "9"], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(delay)  # flexarm (numba, SciPy, the kernels) is still loading
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=120)
