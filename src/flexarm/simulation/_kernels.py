@@ -129,9 +129,10 @@ def _advance_source(name: str) -> str:
     """Source of :func:`advance_k`: the RK4 of :func:`rk4_step_k` with the statements of
     :func:`flexarm.model._kernels.accelerations_k` pasted into one loop over the four stages.
 
-    A call of ``accelerations_k`` passes ~30 arrays (each a struct of 7-9 words) and cost about as
-    much as a third of the dynamics it computes; numba's own inlining (``inline="always"``)
-    deep-copies the IR of the generated dynamics at every step and took ~30 s per compilation.
+    A call of ``accelerations_k`` passes ~30 arrays (each a struct of 7-9 words): the four calls'
+    argument copies took about a third of the plant step's time (a profile of the compiled loop).
+    numba's own inlining (``inline="always"``) deep-copies the IR of the generated dynamics for
+    each inlining and took ~30 s per compilation.
     Pasted as text the dynamics are compiled once, inside this function, with the model's
     error model (``error_model="numpy"``).  The arithmetic of every stage is the same, token for
     token, as :func:`rk4_step_k` around ``accelerations_k`` (stage 1 reads a copy of the state):
