@@ -167,7 +167,7 @@ def main() -> int:
     runs += _run(one, _controller("pd", one), plant=_arm(1, 5), sensors=flexarm.Sensors(delay=3))
     two = _arm(2, 1)
     runs += _run(two, _controller("adrc-npd", two, lqr_schedule=4), plant=_arm(2, 3))
-    compiles = {name: sum(f.stats.cache_misses.values())  # advance_k's __name__ carries a hash
+    compiles = {name: sum(f.stats.cache_misses.values())  # the generated kernels' __name__ carries a hash
                 for name, f in (("advance_k", sk.advance_k), ("design_model_k", sk.design_model_k))}
     print(json.dumps({"runs": runs, "arm_calls": calls, "boundscheck": bool(config.BOUNDSCHECK), "opt": int(config.OPT),
                       "callee_compiles": compiles}))
