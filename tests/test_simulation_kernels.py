@@ -35,10 +35,12 @@ def _bufs(N):
     return (np.empty((N, N)), np.empty(N), np.empty(N), np.empty((N, N)), np.empty((dk.WORK_ROWS, N)))
 
 
-# shapes with generated code (2x2, 3x3) and without (generic loops), with and without foreshortening
-@pytest.mark.parametrize("modes, fore", [((2, 2), False), ((2, 2), True), ((3, 3, 3), False), ((1, 3), True),
-                                         ((2, 1, 2), False)])
+# mode counts with generated code (two links of 2 or 3 modes: dk.SPECIALISED_MODES) and without (the generic
+# loops), with and without foreshortening
+@pytest.mark.parametrize("modes, fore", [((2, 2), False), ((2, 2), True), ((3, 3), False), ((3, 3), True),
+                                         ((3, 3, 3), False), ((1, 3), True), ((2, 1, 2), False)])
 def test_plant_step_is_bitwise_rk4_around_the_dynamics_kernel(modes, fore):
+    assert (tuple(modes) in dk.SPECIALISED_MODES) == (len(modes) == 2 and modes[0] == modes[1] > 1)
     arm = _chain(len(modes), modes, fore)
     a = arm.arrays
     N, n = arm.n_coordinates, arm.n_joints
@@ -102,7 +104,7 @@ def _reference_design_model(theta_m, xhat, design, M, H, xs, vs, work):
     dk.slow_mass_bias_k(xs, vs, *design, M, H, work)
 
 
-@pytest.mark.parametrize("modes", [(2, 2), (3, 3, 3), (1, 3), (2, 1, 2)])
+@pytest.mark.parametrize("modes", [(2, 2), (3, 3), (3, 3, 3), (1, 3), (2, 1, 2)])
 def test_design_model_is_bitwise_the_slow_mass_bias_kernel(modes):
     arm = _chain(len(modes), modes, False)
     design = arm.arrays.dynamics_args()
