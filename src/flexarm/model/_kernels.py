@@ -121,6 +121,7 @@ compiled :func:`accelerations_k` holds no reference counting.
 
 from __future__ import annotations
 
+import functools
 import re
 
 import numpy as np
@@ -983,7 +984,8 @@ def _branch_locals(lines, modes, args):
     return [line if line.lstrip().startswith("#") else _IDENT.sub(sub, line) for line in lines]
 
 
-def _accelerations_body(shapes=SPECIALISED_MODES, fore_shapes=None) -> list:
+@functools.lru_cache(maxsize=16)
+def _accelerations_body(shapes=SPECIALISED_MODES, fore_shapes=None) -> tuple:
     """The statements of :func:`accelerations_k` after its arguments are borrowed, at the indentation of a
     function body (four spaces): the shape test, a branch of generated code per shape in ``shapes`` (tuples of
     mode counts), the generic loops otherwise.  They read the arguments by the names of ``_ARGS``, write
@@ -1006,7 +1008,7 @@ def _accelerations_body(shapes=SPECIALISED_MODES, fore_shapes=None) -> list:
         kw = "elif"
     call = f"_accelerations_generic({_ARGS})"
     src += ["    else:", f"        ok = {call}"] if shapes else [f"    ok = {call}"]
-    return src
+    return tuple(src)  # memoised (the plant step pastes the same statements): immutable
 
 
 def _accelerations_source(shapes=SPECIALISED_MODES, name="accelerations_k", fore_shapes=None) -> str:
@@ -1051,7 +1053,8 @@ _SLOW_ARGS = ("x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v
               "fore2, fore3, fore4, M, H, work")
 
 
-def _slow_mass_bias_body(shapes=SPECIALISED_MODES) -> list:
+@functools.lru_cache(maxsize=16)
+def _slow_mass_bias_body(shapes=SPECIALISED_MODES) -> tuple:
     """The statements of :func:`slow_mass_bias_k` after its arguments are borrowed (function-body indentation):
     generated code per shape, :func:`mass_bias_k` otherwise.  They read the arguments by the names of
     ``_SLOW_ARGS`` and write ``M`` and ``H``; :func:`flexarm.simulation._kernels.design_model_k` pastes them."""
@@ -1066,7 +1069,7 @@ def _slow_mass_bias_body(shapes=SPECIALISED_MODES) -> list:
         src += ["        " + line for line in lines]
         kw = "elif"
     src += ["    else:", f"        mass_bias_k({_SLOW_ARGS})"]
-    return src
+    return tuple(src)
 
 
 def _slow_mass_bias_source(shapes=SPECIALISED_MODES) -> str:

@@ -213,11 +213,12 @@ def _generated_kernel(prefix: str, source, first_line: int):
     no stale cached kernel.  Attributed to this file from ``first_line`` on (past its end)."""
     with open(_dk.__file__, "rb") as f:
         model_text = f.read()
-    key = hashlib.sha1(source(prefix).encode() + model_text).hexdigest()[:12]
-    name = f"{prefix}_{key}"
+    src = source(prefix)
+    name = f"{prefix}_{hashlib.sha1(src.encode() + model_text).hexdigest()[:12]}"
+    src = src.replace(f"def {prefix}(", f"def {name}(", 1)
     ns = dict(vars(_dk))
     ns.update(np=np, borrow_all=borrow_all, _borrow=_borrow)
-    exec(compile("\n" * first_line + source(name), __file__, "exec"), ns)
+    exec(compile("\n" * first_line + src, __file__, "exec"), ns)
     return njit(cache=True, error_model="numpy")(ns[name])
 
 
