@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -60,6 +61,16 @@ def start(run: Path, nice: int = 0) -> subprocess.Popen:
     return subprocess.Popen(["sh", "-c", script, sys.executable, str(Path(__file__).resolve()), str(run), str(nice)],
                             env=env, process_group=0, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
+
+
+def stop(proc: subprocess.Popen) -> None:
+    """Kill a run started by :func:`start` (the shell and the script: its process group) if it is still running."""
+    if proc.poll() is None:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    proc.wait()
 
 
 def wait(run: Path, timeout: float) -> tuple[int, str, str]:

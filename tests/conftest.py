@@ -95,14 +95,10 @@ def pytest_sessionfinish(session):
     if proc is None:
         return
     import shutil
-    import signal
 
-    if proc.poll() is None:
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-    proc.wait()
+    import boundscheck_grid
+
+    boundscheck_grid.stop(proc)
     shutil.rmtree(_GRID.pop("run"), ignore_errors=True)
 
 

@@ -15,7 +15,6 @@ numbers, in the normal process).
 
 import json
 import os
-import signal
 from pathlib import Path
 
 import pytest
@@ -35,9 +34,8 @@ def test_kernels_in_bounds_over_the_shape_grid(tmp_path):
     except TimeoutError:  # a hang in a kernel is a failure too
         pytest.fail("the bounds-checked shape grid did not finish within 900 s (a kernel hangs?)")
     finally:
-        if proc is not None and proc.poll() is None:  # (the session's own run is stopped by tests/conftest.py)
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+        if proc is not None:  # (the session's own run is stopped by tests/conftest.py)
+            boundscheck_grid.stop(proc)
     assert rc == 0, stderr[-3000:]
     report = json.loads(stdout.strip().splitlines()[-1])
     assert report["boundscheck"] is True and report["opt"] == 0  # the subprocess ran with bounds checking
