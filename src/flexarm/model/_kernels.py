@@ -965,6 +965,14 @@ def _shape_tag(modes) -> str:
     return "x".join(map(str, modes))
 
 
+def _shape_test(modes) -> list:
+    """The run-time test that selects the generated branch of the shape ``modes`` (conditions, to be joined by
+    ``and``): the number of links, each link's mode count, the offsets and the state size."""
+    n = len(modes)
+    return ([f"n == {n}"] + [f"nmodes[{i}] == {m}" for i, m in enumerate(modes)]
+            + [f"off[{i}] == {n + sum(modes[:i])}" for i in range(n)] + [f"x.shape[0] == {n + sum(modes)}"])
+
+
 def _branch_locals(lines, modes, args):
     """``lines`` (the branch of the shape ``modes``) with every local they assign (but ``ok`` and the kernel's
     ``args``) renamed ``s{shape tag}_{name}`` (``s2x2_m0_0``).
@@ -998,11 +1006,7 @@ def _accelerations_body(shapes=SPECIALISED_MODES, fore_shapes=None) -> tuple:
         n = len(modes)
         fore = modes in fore_shapes and sum(_fs_size(m) for m in modes) <= (WORK_ROWS - 8) * (n + sum(modes))
         cond = [] if fore else ["fore2.shape[0] == 0"]  # without foreshortening code: the generic loops for it
-        cond += [f"n == {n}"]
-        cond += [f"nmodes[{i}] == {m}" for i, m in enumerate(modes)]
-        cond += [f"off[{i}] == {n + sum(modes[:i])}" for i in range(n)]
-        cond.append(f"x.shape[0] == {n + sum(modes)}")
-        src.append(f"    {kw} " + " and ".join(cond) + ":")
+        src.append(f"    {kw} " + " and ".join(cond + _shape_test(modes)) + ":")
         lines = _branch_locals(_specialised_lines(tuple(modes), fore=fore), modes, names)
         src += ["        " + line for line in lines]
         kw = "elif"
@@ -1061,10 +1065,7 @@ def _slow_mass_bias_body(shapes=SPECIALISED_MODES) -> tuple:
     src = ["    n = nmodes.shape[0]"]
     kw = "if"
     for modes in shapes:
-        n = len(modes)
-        cond = [f"n == {n}"] + [f"nmodes[{i}] == {m}" for i, m in enumerate(modes)]
-        cond += [f"off[{i}] == {n + sum(modes[:i])}" for i in range(n)] + [f"x.shape[0] == {n + sum(modes)}"]
-        src.append(f"    {kw} " + " and ".join(cond) + ":")
+        src.append(f"    {kw} " + " and ".join(_shape_test(modes)) + ":")
         lines = _branch_locals(_specialised_lines(tuple(modes), rigid=True), modes, _SLOW_ARGS.split(", "))
         src += ["        " + line for line in lines]
         kw = "elif"

@@ -33,6 +33,7 @@ returned False (:attr:`Part.failure`), ``30``: the decoupling's inverse did.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 
 import numpy as np
@@ -41,7 +42,7 @@ from numba.extending import intrinsic
 from numba.np.arrayobj import populate_array
 
 from ..model import _kernels as _dk
-from ..model._kernels import WORK_ROWS, _borrow, accelerations_k, slow_mass_bias_k
+from ..model._kernels import WORK_ROWS, _borrow, accelerations_k
 
 __all__ = ["STATUS_MESSAGES", "PART_STATUS", "INVERSE_STATUS", "borrow_all", "rk4_step_k", "advance_k", "measure_k",
            "design_model_k", "limit_slow_k", "actuate_k", "save_k", "record_k", "WORK_ROWS"]
@@ -206,15 +207,20 @@ def _advance_source(name: str) -> str:
     return "\n".join(src)
 
 
+@functools.cache
+def _model_text() -> bytes:
+    """The bytes of ``flexarm/model/_kernels.py`` (read once: both generated kernels' names hash it)."""
+    with open(_dk.__file__, "rb") as f:
+        return f.read()
+
+
 def _generated_kernel(prefix: str, source, first_line: int):
     """The dispatcher of ``source(name)`` (one of this module's generators), named ``prefix`` plus a hash of its
     source and of the model's kernel file: numba's on-disk cache checks only the stamp of the file a function is
     attributed to (this one), so an edit of the dynamics in ``flexarm/model/_kernels.py`` gives a new name, hence
     no stale cached kernel.  Attributed to this file from ``first_line`` on (past its end)."""
-    with open(_dk.__file__, "rb") as f:
-        model_text = f.read()
     src = source(prefix)
-    name = f"{prefix}_{hashlib.sha1(src.encode() + model_text).hexdigest()[:12]}"
+    name = f"{prefix}_{hashlib.sha1(src.encode() + _model_text()).hexdigest()[:12]}"
     src = src.replace(f"def {prefix}(", f"def {name}(", 1)
     ns = dict(vars(_dk))
     ns.update(np=np, borrow_all=borrow_all, _borrow=_borrow)
