@@ -8,6 +8,7 @@ import warnings
 from dataclasses import dataclass
 from math import pi
 
+import numba
 import numpy as np
 import pytest
 from conftest import stiff_geared_arm
@@ -86,6 +87,43 @@ def test_a_new_composition_of_builtin_parts_runs_compiled_and_equals_the_referen
     # the options were active: the torque limit was reached on both joints, the prefilter shaped the reference
     np.testing.assert_allclose(np.abs(comp.tau_applied).max(axis=0), 30.0)
     assert np.all(np.abs(comp.theta_d_hat - comp.theta_d).max(axis=0) > 0.1)
+
+
+@numba.njit(cache=True)
+def _copy_reference_allocating_k(k, t, bus):
+    """NoPrefilter's step, after allocating temporaries filled with NaN of the sizes of the loop's own scratch
+    arrays (the bus fields, the plant step's and the design model's buffers, the delay ring), 16 of each at once
+    (any freed chunk of the allocator's lists would be handed out)."""
+    n, N = bus.ref.shape[0], bus.M.shape[0]
+    for size in (n, 3 * n, N, N * N, 2 * N, 6 * N, 24 * N, 64, 256, 1024):
+        tmps = [np.full(size, np.nan) for _ in range(16)]
+        tmps[0][0] = 1.0
+    for i in range(n):
+        for c in range(3):
+            bus.r[i, c] = bus.ref[i, c]
+    return True
+
+
+@dataclass(frozen=True, kw_only=True)
+class _AllocatingNoPrefilter(NoPrefilter):
+    compiled_step = staticmethod(_copy_reference_allocating_k)
+
+
+def test_a_step_that_allocates_does_not_reach_the_loop_s_memory(arm):
+    # the contract asks for allocation-free steps (speed); one that allocates must still give the same numbers: the
+    # loop's scratch and bus arrays stay allocated while it runs (numba frees an array after its last use, and the
+    # loop uses them through borrowed views that hold no reference), so a temporary never lands on them
+    paper = from_paper("adrc-npd", arm, mu_resolution=19)
+    runs = []
+    for pre in (NoPrefilter(), _AllocatingNoPrefilter()):
+        ctrl = Controller(name="copy", design_arm=arm, prefilter=pre, estimator=paper.estimator,
+                          slow_law=paper.slow_law, decoupling=paper.decoupling, fast_law=paper.fast_law)
+        runs.append(flexarm.simulate(arm, ctrl, FAST, duration=0.1, sensors=flexarm.Sensors(delay=3),
+                                     actuators=flexarm.Actuators(torque_limit=(40.0, 15.0))))
+    plain, allocating = runs
+    for name in ("theta", "q", "dtheta", "tau_s", "tau_f", "tau_applied", "eso"):
+        assert np.array_equal(getattr(plain, name), getattr(allocating, name)), name
+    assert np.abs(plain.tau_applied).max() > 1.0  # a run that moved
 
 
 def test_loop_is_generated_once_per_composition_and_loaded_from_disk_in_another_process(arm):
