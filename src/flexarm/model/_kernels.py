@@ -140,8 +140,10 @@ SPECIALISED_MODES = ((2, 2), (3, 3))
 # No fastmath: contraction into FMA and reassociation depend on how LLVM inlines a kernel into
 # its caller, which made results differ in the last bits between processes that compiled the
 # loop differently (cold vs warm cache) -- visible in chaotic (diverging) runs.  Bitwise
-# reproducible results across workers and engines are worth more than the few percent.
-_OPTS = dict(cache=True, error_model="numpy")
+# reproducible results across workers and engines are worth more than the few percent.  No C-callable wrapper
+# (``no_cfunc_wrapper``): it serves numba's first-class function values, which flexarm does not use, and costs compile
+# time for kernels with tens of array arguments.
+_OPTS = dict(cache=True, error_model="numpy", no_cfunc_wrapper=True)
 
 # work rows of the generic assembly (internal order, length N)
 _A, _PX, _PY, _FX, _FY, _FA, _X, _Y = range(8)

@@ -315,7 +315,8 @@ def compiled_loop(plan: LoopPlan):
     ns["_inverse"] = _inlined(plan.inverse[0])
     src = loop_source(plan, name)
     exec(compile("\n" * _LINE_OFFSET + src, __file__, "exec"), ns)
-    loop = numba.njit(cache=plan.cacheable, nogil=True)(ns[name])
+    # no C-callable wrapper (numba's first-class function values; unused): ~0.5 s less compile time per loop
+    loop = numba.njit(cache=plan.cacheable, nogil=True, no_cfunc_wrapper=True)(ns[name])
     _LOOPS[plan.key] = loop
     return loop
 
