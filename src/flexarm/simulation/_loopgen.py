@@ -29,7 +29,9 @@ from dataclasses import dataclass
 
 import numba
 from numba import types
+from numba.core import cgutils
 from numba.extending import intrinsic
+from numba.np.arrayobj import make_array, populate_array
 
 from ..control.contract import BUS_FIELDS, Bus
 
@@ -149,7 +151,7 @@ def _loop_plan(controller, array_names) -> LoopPlan:
 
 @intrinsic
 def keep_alive(typingctx, arrays):
-    """A use of the tuple ``arrays`` (of arrays, or tuples of them) that does nothing.
+    """A use of the tuple ``arrays`` (of arrays, or tuples of them) that does nothing (the loop: ``(scratch,)``).
 
     numba releases an array after its last use.  An array that a function allocates and only reads and writes
     through borrowed views (:func:`flexarm.model._kernels._borrow`, which hold no reference) would so be freed
@@ -183,17 +185,11 @@ _HEADER = '''def {name}(plant, p_stiff, design, Cq, ipar, fpar, ref, x, xd, limi
     Tc = fpar[1]
     quantum = fpar[2]
     rate_limit = fpar[3]
-    # every scratch array sized exactly (plant: Np; design model: Nd; joints: n; modes: nqd).  The loop uses them
-    # through borrowed views, which hold no reference: keep_alive, after the loop, keeps the arrays allocated until
-    # the loop returns (numba frees an array after its last use)
-    pb = (np.empty((Np, Np)), np.empty(Np), np.empty(Np), np.empty((Np, Np)), np.empty((WORK_ROWS, Np)))
-    stage = np.empty((6, Np))
-    ring = np.zeros((delay + 1, 2 * Nd))
-    xs = np.zeros(Nd)
-    vs = np.zeros(Nd)
-    dwork = np.zeros((WORK_ROWS, Nd))
-    dtau = np.zeros(n)
-{bus_alloc}
+    # every scratch and bus array sized exactly (plant: Np; design model: Nd; joints: n; modes: nqd), a borrowed
+    # view of one zeroed block (_scratch_source); keep_alive, after the loop, keeps the block allocated until the
+    # loop returns (numba frees an array after its last use, and the views hold no reference)
+{scratch}
+    pb = (pb_0, pb_1, pb_2, pb_3, pb_4)
     bus = Bus({bus_args})
     plant_b, design_b, pb_b = borrow_all(plant), borrow_all(design), borrow_all(pb)
     p_stiff_b, Cq_b, ref_b, x_b, xd_b = _borrow(p_stiff), _borrow(Cq), _borrow(ref), _borrow(x), _borrow(xd)
@@ -225,17 +221,86 @@ _HEADER = '''def {name}(plant, p_stiff, design, Cq, ipar, fpar, ref, x, xd, limi
         st = advance_k(x_b, xd_b, bus.tau, dt, plant_b, p_stiff_b, pb_b, stage_b, limits_b, rate_limit)
         if st != 0:
             return st, k + 1
-    keep_alive((pb, stage, ring, xs, vs, dwork, dtau, {bus_owners}))
+    keep_alive((scratch,))
     return 0, n_steps
 '''
 
 
+#: The loop's own scratch arrays after the bus fields, ``(name, shape)`` in the block's order: the plant step's
+#: M, H, rhs, L and work rows, the RK4 stages, the design model's state, rates and work rows, the slow torque
+#: limit's increment, the sensor delay ring (last: its length is the delay's).
+_SCRATCH = (("pb_0", "(Np, Np)"), ("pb_1", "(Np,)"), ("pb_2", "(Np,)"), ("pb_3", "(Np, Np)"),
+            ("pb_4", "(WORK_ROWS, Np)"), ("stage", "(6, Np)"), ("xs", "(Nd,)"), ("vs", "(Nd,)"), ("dwork", "(WORK_ROWS, Nd)"), ("dtau", "(n,)"),
+            ("ring", "(delay + 1, 2 * Nd)"))
+
+
+def _scratch_source() -> str:
+    """The template's scratch and bus arrays as borrowed views of one zeroed block ``scratch`` (see :data:`_HEADER`).
+
+    One allocation, so that numba releases one array, not 26, at every return of the loop. Each view starts on a
+    64-byte line, the bus fields first, then :data:`_SCRATCH`. Allocated one by one and used only through borrowed
+    views, the arrays were freed by numba after their last use, the borrow before the loop: a later allocation
+    (a part's temporary) could land on them (tests/test_contract.py). Measured against that form with
+    ``keep_alive`` on the 26 arrays (docs/performance.md, section 1): PD and CT-LQR 10-25 % faster per step, the
+    rest within the noise.
+    """
+    shapes = {"(n, 3)": "(n, 3)", "(n,)": "n", "(nq,)": "nqd", "(Nd, Nd)": "(Nd, Nd)", "(Nd,)": "Nd"}
+    arrays = [(f"bus_{f}", shapes[s]) for f, s, _ in BUS_FIELDS] + list(_SCRATCH)
+    lines, prev = [], None
+    for name, shape in arrays:
+        dims = shape.strip("()").rstrip(",").split(", ")
+        size = " * ".join(f"({d})" if " " in d else d for d in dims)
+        lines.append(f"    o_{name} = 0" if prev is None else f"    o_{name} = o_{prev[0]} + ({prev[1]} + 7) // 8 * 8")
+        prev = (name, size)
+    lines.append(f"    scratch = np.zeros(o_{prev[0]} + {prev[1]})")
+    for name, shape in arrays:
+        dims = shape.strip("()").rstrip(",").split(", ")
+        lines.append(f"    {name} = scratch_view(scratch, o_{name}, {dims[0] if len(dims) == 1 else shape})")
+    return "\n".join(lines)
+
+
+@intrinsic
+def scratch_view(typingctx, block, offset, shape):
+    """The C-contiguous float64 array of ``shape`` (an integer or a tuple of them) that starts ``offset`` elements into
+    the 1-D float64 array ``block``, as a borrowed view (no reference: valid while ``block`` lives, see
+    :func:`keep_alive`).  Unchecked: the caller sizes ``block``.  A few instructions, where a slice and a reshape
+    would compile numba's general checks (~2.7 s more compile time per loop for the template's 26 views)."""
+    if not (isinstance(block, types.Array) and block.ndim == 1 and block.dtype == types.float64
+            and block.layout == "C" and isinstance(offset, types.Integer)):
+        return None
+    if isinstance(shape, types.Integer):
+        ndim = 1
+    elif isinstance(shape, types.UniTuple) and isinstance(shape.dtype, types.Integer):
+        ndim = shape.count
+    else:
+        return None
+    out = types.Array(types.float64, ndim, "C")
+
+    def codegen(context, builder, sig, args):
+        base = make_array(sig.args[0])(context, builder, args[0])
+        intp = context.get_value_type(types.intp)
+        off = context.cast(builder, args[1], sig.args[1], types.intp)
+        if ndim == 1:
+            dims = [context.cast(builder, args[2], sig.args[2], types.intp)]
+        else:
+            dims = [context.cast(builder, v, sig.args[2].dtype, types.intp)
+                    for v in cgutils.unpack_tuple(builder, args[2], ndim)]
+        itemsize = context.get_constant(types.intp, 8)
+        strides, acc = [], itemsize
+        for d in reversed(dims):
+            strides.insert(0, acc)
+            acc = builder.mul(acc, d)
+        view = make_array(out)(context, builder)
+        populate_array(view, data=builder.gep(base.data, [off]), shape=cgutils.pack_array(builder, dims, intp),
+                       strides=cgutils.pack_array(builder, strides, intp), itemsize=itemsize, meminfo=None)
+        return view._getvalue()
+
+    return out(block, offset, shape), codegen
+
+
 def loop_source(plan: LoopPlan, name: str) -> str:
     """Python source of the generated loop ``name`` for ``plan`` (readable; see :func:`compiled_loop`)."""
-    shapes = {"(n, 3)": "(n, 3)", "(n,)": "n", "(nq,)": "nqd", "(Nd, Nd)": "(Nd, Nd)", "(Nd,)": "Nd"}
-    bus_alloc = "\n".join(f"    bus_{f} = np.zeros({shapes[s]})" for f, s, _ in BUS_FIELDS)
     bus_args = ", ".join(f"_borrow(bus_{f})" for f, _, _ in BUS_FIELDS)
-    bus_owners = ", ".join(f"bus_{f}" for f, _, _ in BUS_FIELDS)
     part_borrow = "\n".join(f"    p{j} = borrow_all(parts[{j}])" + "".join(f"\n    p{j}_{a} = p{j}[{a}]" for a in range(m))
                             for j, (_, _, m) in enumerate(plan.slots))
     ctl = []
@@ -274,7 +339,7 @@ def loop_source(plan: LoopPlan, name: str) -> str:
     ctl.append(f"{ind}if aware:\n{ind}    if not _inverse(k_ctrl, t, bus, dtau_b{arrays(dec)}):\n{ind}        return 30, k\n"
                f"{ind}    for i in range(n):\n{ind}        b_u[i] += dtau_b[i]")
     rec = "\n".join(f"            record_k(sig_src[{s}], sig_out[{s}], row)" for s in range(len(plan.signals)))
-    return _HEADER.format(name=name, bus_alloc=bus_alloc, bus_args=bus_args, bus_owners=bus_owners,
+    return _HEADER.format(name=name, scratch=_scratch_source(), bus_args=bus_args,
                           part_borrow=part_borrow, control="\n".join(ctl), record=rec or "            pass")
 
 
@@ -303,7 +368,8 @@ def compiled_loop(plan: LoopPlan):
     ns = {"__name__": __name__, "np": __import__("numpy"), "Bus": Bus, "WORK_ROWS": WORK_ROWS, "_borrow": _borrow,
           "borrow_all": sk.borrow_all, "measure_k": sk.measure_k, "estimator_defaults_k": sk.estimator_defaults_k,
           "design_model_k": sk.design_model_k, "limit_slow_k": sk.limit_slow_k, "actuate_k": sk.actuate_k,
-          "save_k": sk.save_k, "record_k": sk.record_k, "advance_k": sk.advance_k, "keep_alive": keep_alive}
+          "save_k": sk.save_k, "record_k": sk.record_k, "advance_k": sk.advance_k, "keep_alive": keep_alive,
+          "scratch_view": scratch_view}
     # the loop's own bookkeeping kernels inlined too (numba IR): each call passed the bus or the outputs, tens of
     # arrays, by value; inlined, the eight built-in compositions run 7-39 % faster per step (the paper's three
     # 19-39 %) for ~1.2 s more compile time
