@@ -230,8 +230,8 @@ _HEADER = '''def {name}(plant, p_stiff, design, Cq, ipar, fpar, ref, x, xd, limi
 #: M, H, rhs, L and work rows, the RK4 stages, the design model's state, rates and work rows, the slow torque
 #: limit's increment, the sensor delay ring (last: its length is the delay's).
 _SCRATCH = (("pb_0", "(Np, Np)"), ("pb_1", "(Np,)"), ("pb_2", "(Np,)"), ("pb_3", "(Np, Np)"),
-            ("pb_4", "(WORK_ROWS, Np)"), ("stage", "(6, Np)"), ("xs", "(Nd,)"), ("vs", "(Nd,)"), ("dwork", "(WORK_ROWS, Nd)"), ("dtau", "(n,)"),
-            ("ring", "(delay + 1, 2 * Nd)"))
+            ("pb_4", "(WORK_ROWS, Np)"), ("stage", "(6, Np)"), ("xs", "(Nd,)"), ("vs", "(Nd,)"),
+            ("dwork", "(WORK_ROWS, Nd)"), ("dtau", "(n,)"), ("ring", "(delay + 1, 2 * Nd)"))
 
 
 def _scratch_source() -> str:
