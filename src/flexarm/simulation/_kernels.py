@@ -225,7 +225,7 @@ def _generated_kernel(prefix: str, source, first_line: int):
     ns = dict(vars(_dk))
     ns.update(np=np, borrow_all=borrow_all, _borrow=_borrow)
     exec(compile("\n" * first_line + src, __file__, "exec"), ns)
-    return njit(cache=True, error_model="numpy", no_cfunc_wrapper=True)(ns[name])
+    return njit(**_dk._OPTS)(ns[name])  # the dynamics kernels' own options
 
 
 #: The plant step of every generated closed loop (:func:`_advance_source`); ``__name__`` carries a hash.

@@ -150,21 +150,21 @@ def _loop_plan(controller, array_names) -> LoopPlan:
 
 
 @intrinsic
-def keep_alive(typingctx, arrays):
-    """A use of the tuple ``arrays`` (of arrays, or tuples of them) that does nothing (the loop: ``(scratch,)``).
+def keep_alive(typingctx, arr):
+    """A use of the array ``arr`` that does nothing.
 
     numba releases an array after its last use.  An array that a function allocates and only reads and writes
-    through borrowed views (:func:`flexarm.model._kernels._borrow`, which hold no reference) would so be freed
-    before those views are used, and a later allocation (a part's temporary, another thread) could reuse its
-    memory.  A call of ``keep_alive`` after the last use of the views keeps the arrays until then.
+    through borrowed views (:func:`flexarm.model._kernels._borrow`, :func:`scratch_view`: they hold no reference)
+    would so be freed before those views are used, and a later allocation (a part's temporary, another thread)
+    could reuse its memory.  A call of ``keep_alive`` after the last use of the views keeps the array until then.
     """
-    if not isinstance(arrays, types.BaseTuple):
+    if not isinstance(arr, types.Array):
         return None
 
     def codegen(context, builder, sig, args):
         return context.get_dummy_value()
 
-    return types.none(arrays), codegen
+    return types.none(arr), codegen
 
 
 _HEADER = '''def {name}(plant, p_stiff, design, Cq, ipar, fpar, ref, x, xd, limits, noise_theta, noise_q, tau_max, tau_rate,
@@ -221,7 +221,7 @@ _HEADER = '''def {name}(plant, p_stiff, design, Cq, ipar, fpar, ref, x, xd, limi
         st = advance_k(x_b, xd_b, bus.tau, dt, plant_b, p_stiff_b, pb_b, stage_b, limits_b, rate_limit)
         if st != 0:
             return st, k + 1
-    keep_alive((scratch,))
+    keep_alive(scratch)
     return 0, n_steps
 '''
 
@@ -246,16 +246,14 @@ def _scratch_source() -> str:
     """
     shapes = {"(n, 3)": "(n, 3)", "(n,)": "n", "(nq,)": "nqd", "(Nd, Nd)": "(Nd, Nd)", "(Nd,)": "Nd"}
     arrays = [(f"bus_{f}", shapes[s]) for f, s, _ in BUS_FIELDS] + list(_SCRATCH)
-    lines, prev = [], None
-    for name, shape in arrays:
-        dims = shape.strip("()").rstrip(",").split(", ")
-        size = " * ".join(f"({d})" if " " in d else d for d in dims)
-        lines.append(f"    o_{name} = 0" if prev is None else f"    o_{name} = o_{prev[0]} + ({prev[1]} + 7) // 8 * 8")
-        prev = (name, size)
-    lines.append(f"    scratch = np.zeros(o_{prev[0]} + {prev[1]})")
-    for name, shape in arrays:
-        dims = shape.strip("()").rstrip(",").split(", ")
-        lines.append(f"    {name} = scratch_view(scratch, o_{name}, {dims[0] if len(dims) == 1 else shape})")
+    dims = [shape.strip("()").rstrip(",").split(", ") for _, shape in arrays]
+    sizes = [" * ".join(f"({d})" if " " in d else d for d in ds) for ds in dims]
+    lines = ["    o_" + arrays[0][0] + " = 0"]
+    lines += [f"    o_{name} = o_{prev} + ({size} + 7) // 8 * 8"
+              for (name, _), (prev, _), size in zip(arrays[1:], arrays, sizes)]
+    lines.append(f"    scratch = np.zeros(o_{arrays[-1][0]} + {sizes[-1]})")
+    lines += [f"    {name} = scratch_view(scratch, o_{name}, {ds[0] if len(ds) == 1 else shape})"
+              for (name, shape), ds in zip(arrays, dims)]
     return "\n".join(lines)
 
 
