@@ -23,7 +23,7 @@ the ratios less than the absolute times; the load average is printed before and 
    and plant) and warm (the cases of a sweep after the first).
 4. **Shapes**: for n = 1..6 links x m = 1..5 modes per link: per step of the closed loop
    (``--table-controller``, default adrc-npd), per call of the dynamics alone (compiled,
-   called from compiled code) and the ratio ``CL(n, m) / (CL(2, 2) * dyn(n, m) / dyn(2, 2))``:
+   called from compiled code; the two interleaved, so that a slow spell of the host hits both) and the ratio ``CL(n, m) / (CL(2, 2) * dyn(n, m) / dyn(2, 2))``:
    how the closed loop scales against the dynamics it integrates (issue 14 target <= 1.5);
    ``*`` marks shapes with generated straight-line dynamics.
 
@@ -310,15 +310,28 @@ def chain(n, m):
     return flexarm.FlexibleArm(links, modes=m)
 
 
-def dynamics_cost(arm, calls=20_000):
-    """Seconds per call of the compiled accelerations (from compiled code), best of batches."""
+def _dynamics_runner(arm, calls):
+    """A function making ``calls`` calls of the compiled accelerations from compiled code (the loop of
+    ``benchmarks/bench_dynamics.py``) at a fixed random state."""
     import sys
     from pathlib import Path
 
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from bench_dynamics import compiled_cost
+    from bench_dynamics import _loop
 
-    return compiled_cost(arm, reps=calls)
+    N, n = arm.n_coordinates, arm.n_joints
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=N) * 0.3
+    x[n:] *= 0.01
+    xd, tau = rng.normal(size=N), rng.normal(size=n)
+    a = arm.arrays
+    args = (x, xd, tau, *a.dynamics_args(), a.stiff, np.empty((N, N)), np.empty(N), np.empty(N), np.empty((N, N)),
+            np.empty((dk.WORK_ROWS, N)), np.empty(N))
+
+    def run():
+        _loop(calls, *args)
+
+    return run
 
 
 def section_table(ctrl_name, quick):
@@ -327,7 +340,7 @@ def section_table(ctrl_name, quick):
         shapes = [(1, 1), (1, 2), (2, 1), (2, 2), (2, 3), (3, 2), (3, 3), (4, 4)]
     print(f"\n4. per-step cost by shape ({ctrl_name}, holding its initial configuration): closed loop (CL, us/step), "
           "dynamics alone (us/call), ratio CL / (CL(2,2) dyn / dyn(2,2)); target <= 1.5; * generated dynamics")
-    res = {}
+    runners = {}
     for n, m in shapes:
         arm = chain(n, m)
         duration = 0.5 if n * (m + 1) <= 12 else 0.1
@@ -336,9 +349,18 @@ def section_table(ctrl_name, quick):
         # at rest at the held configuration (the default gains are not tuned for every shape: from an
         # offset some diverge); the work per step is the same arithmetic
         setup = prepare(arm, ctrl, hold(arm), duration=duration, dt=DT)
-        # best of 7 (3 with --quick): with 3 the table moved by 2x between runs on the idle machine
-        best = per_step({"cl": _kernel_runner(setup)}, n_steps, 3 if quick else 7)["cl"]
-        res[(n, m)] = (best, dynamics_cost(arm))
+        # the closed loop and its dynamics alone (4 calls per step, as in the plant step)
+        runners[(n, m)] = (n_steps, {"cl": _kernel_runner(setup), "dyn": _dynamics_runner(arm, 4 * n_steps)})
+    # The host has slow spells that last from tens of ms to seconds and slow the closed loop more than its
+    # dynamics (up to ~3x against ~1.5x, measured at the same moments: a larger working set), so the two are
+    # interleaved (5 rounds) and the whole table is measured in 4 passes (1 with --quick), a shape's figures the
+    # best over all of them.  Measured once per shape, one side after the other, the ratio came out bimodal
+    # (~6x or ~10-12x the dynamics, a different set of shapes in each run)
+    res = {shape: [np.inf, np.inf] for shape in shapes}
+    for _ in range(1 if quick else 4):
+        for shape, (n_steps, pair) in runners.items():
+            best = per_step(pair, n_steps, 5)
+            res[shape] = [min(res[shape][0], best["cl"]), min(res[shape][1], best["dyn"] / 4)]
     cl22, dyn22 = res[(2, 2)]
     print(f"{'n x m':<8}{'N':>4}{'CL us':>10}{'dyn us':>10}{'CL/dyn':>8}{'ratio':>8}")
     worst = 0.0
