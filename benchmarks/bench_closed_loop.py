@@ -23,8 +23,8 @@ the ratios less than the absolute times; the load average is printed before and 
    and plant) and warm (the cases of a sweep after the first).
 4. **Shapes**: for n = 1..6 links x m = 1..5 modes per link: per step of the closed loop
    (``--table-controller``, default adrc-npd), per call of the dynamics alone (compiled,
-   called from compiled code; the two interleaved, so that a slow spell of the host hits both) and the ratio ``CL(n, m) / (CL(2, 2) * dyn(n, m) / dyn(2, 2))``:
-   how the closed loop scales against the dynamics it integrates (issue 14 target <= 1.5);
+   called from compiled code; the two interleaved, so that a slow spell of the host hits both) and
+   the ratio ``CL(n, m) / (CL(2, 2) * dyn(n, m) / dyn(2, 2))``: how the closed loop scales against the dynamics it integrates (issue 14 target <= 1.5);
    ``*`` marks shapes with generated straight-line dynamics.
 
     python benchmarks/bench_closed_loop.py [--quick] [--no-table] [--table-controller NAME]
@@ -316,7 +316,9 @@ def _dynamics_runner(arm, calls):
     import sys
     from pathlib import Path
 
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    here = str(Path(__file__).resolve().parent)
+    if here not in sys.path:
+        sys.path.insert(0, here)
     from bench_dynamics import _loop
 
     N, n = arm.n_coordinates, arm.n_joints
