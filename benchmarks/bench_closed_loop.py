@@ -24,7 +24,8 @@ the ratios less than the absolute times; the load average is printed before and 
 4. **Shapes**: for n = 1..6 links x m = 1..5 modes per link: per step of the closed loop
    (``--table-controller``, default adrc-npd), per call of the dynamics alone (compiled,
    called from compiled code; the two interleaved, so that a slow spell of the host hits both) and
-   the ratio ``CL(n, m) / (CL(2, 2) * dyn(n, m) / dyn(2, 2))``: how the closed loop scales against the dynamics it integrates (issue 14 target <= 1.5);
+   the ratio ``CL(n, m) / (CL(2, 2) * dyn(n, m) / dyn(2, 2))``: how the closed loop scales against
+   the dynamics it integrates (issue 14 target <= 1.5);
    ``*`` marks shapes with generated straight-line dynamics.
 
     python benchmarks/bench_closed_loop.py [--quick] [--no-table] [--table-controller NAME]
