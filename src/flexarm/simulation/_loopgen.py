@@ -186,16 +186,15 @@ _HEADER = '''def {name}(plant, p_stiff, design, Cq, ipar, fpar, ref, x, xd, limi
     quantum = fpar[2]
     rate_limit = fpar[3]
     # every scratch and bus array sized exactly (plant: Np; design model: Nd; joints: n; modes: nqd), a borrowed
-    # view of one zeroed block (_scratch_source); keep_alive, after the loop, keeps the block allocated until the
-    # loop returns (numba frees an array after its last use, and the views hold no reference)
+    # view of one zeroed block (_scratch_source: no reference of their own, so no _borrow); keep_alive, after the
+    # loop, keeps the block allocated until the loop returns (numba frees an array after its last use)
 {scratch}
-    pb = (pb_0, pb_1, pb_2, pb_3, pb_4)
+    pb_b = (pb_0, pb_1, pb_2, pb_3, pb_4)
     bus = Bus({bus_args})
-    plant_b, design_b, pb_b = borrow_all(plant), borrow_all(design), borrow_all(pb)
+    plant_b, design_b = borrow_all(plant), borrow_all(design)
     p_stiff_b, Cq_b, ref_b, x_b, xd_b = _borrow(p_stiff), _borrow(Cq), _borrow(ref), _borrow(x), _borrow(xd)
     limits_b, noise_theta_b, noise_q_b = _borrow(limits), _borrow(noise_theta), _borrow(noise_q)
-    tau_max_b, tau_rate_b, stage_b, ring_b = _borrow(tau_max), _borrow(tau_rate), _borrow(stage), _borrow(ring)
-    xs_b, vs_b, dwork_b, dtau_b = _borrow(xs), _borrow(vs), _borrow(dwork), _borrow(dtau)
+    tau_max_b, tau_rate_b = _borrow(tau_max), _borrow(tau_rate)
     outs_b = borrow_all(outs)
 {part_borrow}
     b_ref, b_r, b_v, b_u = bus.ref, bus.r, bus.v, bus.u_prev
@@ -230,8 +229,8 @@ _HEADER = '''def {name}(plant, p_stiff, design, Cq, ipar, fpar, ref, x, xd, limi
 #: M, H, rhs, L and work rows, the RK4 stages, the design model's state, rates and work rows, the slow torque
 #: limit's increment, the sensor delay ring (last: its length is the delay's).
 _SCRATCH = (("pb_0", "(Np, Np)"), ("pb_1", "(Np,)"), ("pb_2", "(Np,)"), ("pb_3", "(Np, Np)"),
-            ("pb_4", "(WORK_ROWS, Np)"), ("stage", "(6, Np)"), ("xs", "(Nd,)"), ("vs", "(Nd,)"),
-            ("dwork", "(WORK_ROWS, Nd)"), ("dtau", "(n,)"), ("ring", "(delay + 1, 2 * Nd)"))
+            ("pb_4", "(WORK_ROWS, Np)"), ("stage_b", "(6, Np)"), ("xs_b", "(Nd,)"), ("vs_b", "(Nd,)"),
+            ("dwork_b", "(WORK_ROWS, Nd)"), ("dtau_b", "(n,)"), ("ring_b", "(delay + 1, 2 * Nd)"))
 
 
 def _scratch_source() -> str:
@@ -298,7 +297,7 @@ def scratch_view(typingctx, block, offset, shape):
 
 def loop_source(plan: LoopPlan, name: str) -> str:
     """Python source of the generated loop ``name`` for ``plan`` (readable; see :func:`compiled_loop`)."""
-    bus_args = ", ".join(f"_borrow(bus_{f})" for f, _, _ in BUS_FIELDS)
+    bus_args = ", ".join(f"bus_{f}" for f, _, _ in BUS_FIELDS)
     part_borrow = "\n".join(f"    p{j} = borrow_all(parts[{j}])" + "".join(f"\n    p{j}_{a} = p{j}[{a}]" for a in range(m))
                             for j, (_, _, m) in enumerate(plan.slots))
     ctl = []
