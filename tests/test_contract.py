@@ -19,6 +19,7 @@ from flexarm.control import _kernels as ck
 from flexarm.control.composite import (ADRCFeedback, Controller, DeflectionRateTD, ExtendedStateObserver, JointPD,
                                  LQRFastLaw, MassDecoupling, NoDecoupling, NoFastLaw, NoPrefilter, SlowLaw,
                                  SlowPathWarning, TDPrefilter, build, from_paper)
+from flexarm.model._kernels import WORK_ROWS
 from flexarm.simulation._reference import simulate_reference
 from flexarm.simulation.loop import _build_result, prepare, run_compiled
 
@@ -96,7 +97,7 @@ def _td_prefilter_allocating_k(k, t, bus, par, h, state):
     arrays (the bus fields, the plant step's and the design model's buffers, the delay ring), 16 of each at once
     (any freed chunk of the allocator's lists would be handed out)."""
     n, N = bus.ref.shape[0], bus.M.shape[0]
-    for size in (n, 3 * n, N, N * N, 2 * N, 6 * N, 24 * N, 64, 256, 1024):
+    for size in (n, 3 * n, N, N * N, 2 * N, 6 * N, WORK_ROWS * N, 64, 256, 1024):
         tmps = [np.full(size, np.nan) for _ in range(16)]
         tmps[0][0] = 1.0
     return ck.td_prefilter_step_k(k, t, bus, par, h, state)
