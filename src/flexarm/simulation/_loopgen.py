@@ -243,16 +243,16 @@ def _scratch_source() -> str:
     ``keep_alive`` on the 26 arrays (docs/performance.md, section 1): PD and CT-LQR 10-25 % faster per step, the
     rest within the noise.
     """
-    shapes = {"(n, 3)": "(n, 3)", "(n,)": "n", "(nq,)": "nqd", "(Nd, Nd)": "(Nd, Nd)", "(Nd,)": "Nd"}
-    arrays = [(f"bus_{f}", shapes[s]) for f, s, _ in BUS_FIELDS] + list(_SCRATCH)
-    dims = [shape.strip("()").rstrip(",").split(", ") for _, shape in arrays]
+    arrays = [(f"bus_{f}", s) for f, s, _ in BUS_FIELDS] + list(_SCRATCH)
+    # the bus fields' shapes name the design model's mode count nq; the loop calls it nqd
+    dims = [[{"nq": "nqd"}.get(d, d) for d in shape.strip("()").rstrip(",").split(", ")] for _, shape in arrays]
     sizes = [" * ".join(f"({d})" if " " in d else d for d in ds) for ds in dims]
     lines = ["    o_" + arrays[0][0] + " = 0"]
     lines += [f"    o_{name} = o_{prev} + ({size} + 7) // 8 * 8"
               for (name, _), (prev, _), size in zip(arrays[1:], arrays, sizes)]
     lines.append(f"    scratch = np.zeros(o_{arrays[-1][0]} + {sizes[-1]})")
-    lines += [f"    {name} = scratch_view(scratch, o_{name}, {ds[0] if len(ds) == 1 else shape})"
-              for (name, shape), ds in zip(arrays, dims)]
+    lines += [f"    {name} = scratch_view(scratch, o_{name}, {ds[0] if len(ds) == 1 else '(' + ', '.join(ds) + ')'})"
+              for (name, _), ds in zip(arrays, dims)]
     return "\n".join(lines)
 
 
