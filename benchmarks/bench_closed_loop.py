@@ -320,16 +320,9 @@ def _dynamics_runner(arm, calls):
     here = str(Path(__file__).resolve().parent)
     if here not in sys.path:
         sys.path.insert(0, here)
-    from bench_dynamics import _loop
+    from bench_dynamics import _loop, kernel_args
 
-    N, n = arm.n_coordinates, arm.n_joints
-    rng = np.random.default_rng(0)
-    x = rng.normal(size=N) * 0.3
-    x[n:] *= 0.01
-    xd, tau = rng.normal(size=N), rng.normal(size=n)
-    a = arm.arrays
-    args = (x, xd, tau, *a.dynamics_args(), a.stiff, np.empty((N, N)), np.empty(N), np.empty(N), np.empty((N, N)),
-            np.empty((dk.WORK_ROWS, N)), np.empty(N))
+    args = kernel_args(arm)
 
     def run():
         _loop(calls, *args)

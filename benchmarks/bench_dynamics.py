@@ -48,9 +48,9 @@ def _make_loop(kernel):
 _loop = _make_loop(k.accelerations_k)
 
 
-def compiled_cost(arm, reps=200_000, loop=None) -> float:
-    """Best seconds per call over batches of ~1 ms, ``reps`` calls in all."""
-    loop = _loop if loop is None else loop
+def kernel_args(arm) -> tuple:
+    """The arguments of an accelerations kernel after ``reps`` in :data:`_loop`: a fixed random state and torque,
+    the arm's arrays, scratch buffers."""
     N, n = arm.n_coordinates, arm.n_joints
     rng = np.random.default_rng(0)
     x = rng.normal(size=N) * 0.3
@@ -59,7 +59,13 @@ def compiled_cost(arm, reps=200_000, loop=None) -> float:
     tau = rng.normal(size=n)
     a = arm.arrays
     bufs = (np.empty((N, N)), np.empty(N), np.empty(N), np.empty((N, N)), np.empty((k.WORK_ROWS, N)), np.empty(N))
-    args = (x, xd, tau, *a.dynamics_args(), a.stiff, *bufs)
+    return (x, xd, tau, *a.dynamics_args(), a.stiff, *bufs)
+
+
+def compiled_cost(arm, reps=200_000, loop=None) -> float:
+    """Best seconds per call over batches of ~1 ms, ``reps`` calls in all."""
+    loop = _loop if loop is None else loop
+    args = kernel_args(arm)
     loop(10, *args)
     t0 = time.perf_counter()
     loop(100, *args)
