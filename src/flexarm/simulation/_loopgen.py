@@ -2,8 +2,12 @@
 
 For a :class:`flexarm.controllers.Controller` the loop is generated as Python
 source in which every part's compiled step is called directly (numba then
-compiles the whole loop as one function: the parts' code is linked in and can
-be inlined; no indirection at run time), ``exec``-ed with this file as its
+compiles the whole loop as one function: the parts' code is inlined; no
+indirection at run time) and the plant step and the design model, each called
+once per step and too large to inline, are called by address
+(:mod:`flexarm.simulation._callee_table`: linked in, LLVM optimised and
+generated their machine code again in every loop, 25-29 % of a loop's
+compilation), ``exec``-ed with this file as its
 source file (past its last line) and compiled with ``numba.njit(cache=True)``:
 numba's on-disk cache then holds it across processes (sweep and reproduction
 workers load it instead of compiling).  The function's name carries a hash of
@@ -34,8 +38,9 @@ from numba.extending import intrinsic
 from numba.np.arrayobj import make_array, populate_array
 
 from ..control.contract import BUS_FIELDS, Bus
+from ._callee_table import register, table_call
 
-__all__ = ["LoopPlan", "loop_plan", "compiled_loop", "loop_source", "compile_callees"]
+__all__ = ["LoopPlan", "loop_plan", "compiled_loop", "loop_source", "compile_callees", "register_callees"]
 
 # generated code is attributed to this file from this line on (numba's cache keys on file and line)
 _LINE_OFFSET = 100_000
@@ -90,9 +95,10 @@ def _own_stamps():
     if _OWN_FILES is None:
         from ..control import _kernels as ck
         from ..model import _kernels as dk
+        from . import _callee_table as ct
         from . import _kernels as sk
 
-        _OWN_FILES = (__file__, sk.__file__, ck.__file__, dk.__file__)
+        _OWN_FILES = (__file__, sk.__file__, ck.__file__, dk.__file__, ct.__file__)
     return tuple(_stamp(p) for p in _OWN_FILES)
 
 
@@ -364,13 +370,14 @@ def compiled_loop(plan: LoopPlan):
     name = "closed_loop_" + plan.key
     ns = {"__name__": __name__, "np": __import__("numpy"), "Bus": Bus, "WORK_ROWS": WORK_ROWS, "_borrow": _borrow,
           "borrow_all": sk.borrow_all, "measure_k": sk.measure_k, "estimator_defaults_k": sk.estimator_defaults_k,
-          "design_model_k": sk.design_model_k, "limit_slow_k": sk.limit_slow_k, "actuate_k": sk.actuate_k,
-          "save_k": sk.save_k, "record_k": sk.record_k, "advance_k": sk.advance_k, "keep_alive": keep_alive,
+          "design_model_k": table_call(sk.design_model_k), "limit_slow_k": sk.limit_slow_k, "actuate_k": sk.actuate_k,
+          "save_k": sk.save_k, "record_k": sk.record_k, "advance_k": table_call(sk.advance_k), "keep_alive": keep_alive,
           "scratch_view": scratch_view}
     # the loop's own bookkeeping kernels inlined too (numba IR): each call passed the bus or the outputs, tens of
     # arrays, by value; inlined, the eight built-in compositions run 7-39 % faster per step (the paper's three
     # 19-39 %) for ~1.2 s more compile time
-    # (docs/performance.md, section 1).  The plant step (advance_k) and the design model stay calls.
+    # (docs/performance.md, section 1).  The plant step (advance_k) and the design model stay calls, by address
+    # (flexarm.simulation._callee_table; register_callees enters them before a loop from the cache runs).
     for nm in _INLINED_KERNELS:
         ns[nm] = _inlined(ns[nm])
     for j, (_, step, _) in enumerate(plan.slots):
@@ -385,18 +392,54 @@ def compiled_loop(plan: LoopPlan):
 
 
 def compile_callees(setup, which: str) -> None:
-    """Compile (or load from numba's cache) one of the loop's plant-side callees alone, before the loop.
+    """Compile (or load from numba's cache) one of the loop's plant-side callees alone, and enter it in the table
+    the loop calls it through (:mod:`flexarm.simulation._callee_table`).
 
     ``which``: ``"plant"`` -- the plant step :func:`flexarm.simulation._kernels.advance_k` (RK4 on Eq. 1; most of
-    the first compilation: it links the dynamics kernels); ``"design"`` -- the design-model evaluation
-    :func:`~flexarm.simulation._kernels.design_model_k` (only if the composition calls it).  The arguments have
-    the numba types that the template :data:`_HEADER` passes (borrowed views have their array's type), so that
-    compiling the loop afterwards, in this or another process, loads them from the cache instead of compiling
-    them again; :func:`flexarm.simulation.compilation.compile_simulator` compiles the two in two processes at
-    once.  The calls run on scratch copies (one RK4 step of the initial state; the design model at rest) and
-    change nothing of ``setup``.  A type that no longer matched the template would only cost a second
-    compilation (tests/test_boundscheck.py checks that no loop of its grid compiles them again).
+    the first compilation: it holds the dynamics); ``"design"`` -- the design-model evaluation
+    :func:`~flexarm.simulation._kernels.design_model_k` (only if the composition calls it).  The argument types
+    are those that the template :data:`_HEADER` passes (borrowed views have their array's type), the types the
+    loop's calls look up; :func:`flexarm.simulation.compilation.compile_simulator` compiles the two in two
+    processes at once, before the loops.  Nothing of ``setup`` is run or changed.  A type that no longer matched
+    the template would cost a second compilation, in the loop's own (tests/test_boundscheck.py checks that no loop
+    of its grid compiles them again).
     """
+    args = _callee_args(setup, which)
+    if args is not None:
+        register(args[0], tuple(numba.typeof(a) for a in args[1]))
+
+
+#: The loop arguments that the callees' argument types depend on (the rest are the loop's own scratch views).
+_CALLEE_INPUTS = ("x", "xd", "fpar", "plant", "p_stiff", "limits", "tau_max", "design", "Cq")
+#: numba's fingerprints of those arguments' types whose callees this process has entered (bounded).
+_REGISTERED: set = set()
+_REGISTERED_SIZE = 256
+
+
+def register_callees(setup) -> None:
+    """Enter the plant step and, if the composition calls it, the design model in the table the loop of ``setup``
+    calls them through (:mod:`flexarm.simulation._callee_table`), for the argument types the loop passes them;
+    compiles them or loads them from numba's cache if this process has not.  Needed before a loop loaded from
+    numba's cache runs (:func:`flexarm.simulation.loop.compiled_loop_for` calls it).  A second call for arguments
+    of the same types costs one fingerprint of them (~1 us), not the ~0.7 ms of typing them."""
+    try:
+        from numba._dispatcher import compute_fingerprint
+
+        token = (setup.controller.needs_design_model, compute_fingerprint(tuple(setup.arg(a) for a in _CALLEE_INPUTS)))
+    except (ImportError, TypeError, ValueError):  # numba without it, or an argument it cannot fingerprint
+        token = None
+    if token is not None and token in _REGISTERED:
+        return
+    for which in ("plant", "design"):
+        compile_callees(setup, which)
+    if token is not None:
+        if len(_REGISTERED) >= _REGISTERED_SIZE:
+            _REGISTERED.clear()
+        _REGISTERED.add(token)
+
+
+def _callee_args(setup, which):
+    """``(kernel, arguments)``: the callee ``which`` and arguments of the numba types the template passes it."""
     import numpy as np
 
     from ..model._kernels import WORK_ROWS
@@ -405,16 +448,15 @@ def compile_callees(setup, which: str) -> None:
     n = setup.arg("tau_max").shape[0]
     fpar = setup.arg("fpar")
     if which == "plant":
-        x, xd = setup.arg("x").copy(), setup.arg("xd").copy()
+        x, xd = setup.arg("x"), setup.arg("xd")
         Np = x.shape[0]
         pb = (np.empty((Np, Np)), np.empty(Np), np.empty(Np), np.empty((Np, Np)), np.empty((WORK_ROWS, Np)))
-        sk.advance_k(x, xd, np.zeros(n), fpar[0], setup.arg("plant"), setup.arg("p_stiff"), pb, np.empty((6, Np)),
-                     setup.arg("limits"), fpar[3])
-    elif which == "design":
+        return sk.advance_k, (x, xd, np.zeros(n), fpar[0], setup.arg("plant"), setup.arg("p_stiff"), pb,
+                              np.empty((6, Np)), setup.arg("limits"), fpar[3])
+    if which == "design":
         if not setup.controller.needs_design_model:
-            return
+            return None
         Nd = n + setup.arg("Cq").shape[0]
-        sk.design_model_k(np.zeros(n), np.zeros((n, 3)), setup.arg("design"), np.zeros((Nd, Nd)), np.zeros(Nd),
-                          np.zeros(Nd), np.zeros(Nd), np.zeros((WORK_ROWS, Nd)))
-    else:
-        raise ValueError(f"which = {which!r} is not allowed: must be 'plant' or 'design'")
+        return sk.design_model_k, (np.zeros(n), np.zeros((n, 3)), setup.arg("design"), np.zeros((Nd, Nd)),
+                                   np.zeros(Nd), np.zeros(Nd), np.zeros(Nd), np.zeros((WORK_ROWS, Nd)))
+    raise ValueError(f"which = {which!r} is not allowed: must be 'plant' or 'design'")

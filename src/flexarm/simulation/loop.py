@@ -543,7 +543,9 @@ def compiled_loop_for(setup: LoopSetup):
     from . import _loopgen
 
     plan = _loopgen.loop_plan(setup.controller, [tuple(a) for a in setup.part_arrays])
-    return _loopgen.compiled_loop(plan)
+    loop = _loopgen.compiled_loop(plan)
+    _loopgen.register_callees(setup)
+    return loop
 
 
 def loop_is_cached(setup: LoopSetup) -> bool:
