@@ -4,8 +4,8 @@ A numba function that calls another one links the callee's LLVM module into its 
 generates machine code for it again: every generated closed loop (:mod:`flexarm.simulation._loopgen`) carried a
 copy of the plant step :func:`~flexarm.simulation._kernels.advance_k` and of the design model
 :func:`~flexarm.simulation._kernels.design_model_k` (with the mass matrix kernel it calls), about 60 % of the
-loop's machine code and of its compilation's LLVM time, although each is called once per step, too large to be
-inlined.  :func:`table_call` gives a function that the loop calls in their place: it looks the callee's address
+loop's LLVM module (8-29 % of its compilation time), although each is called once per step and is too large
+to be inlined.  :func:`table_call` gives a function that the loop calls in their place: it looks the callee's address
 up in a table and calls it with numba's own calling convention (the same arguments and status as the direct
 call), so a loop compiles only its own code, and its cached machine code refers to the table (an external
 symbol, resolved in every process) rather than to a callee's address or symbol name (which numba's cache does
@@ -13,8 +13,8 @@ not keep stable across processes).
 
 Contract: before a loop that calls a kernel this way runs, :func:`register` must have entered the kernel for the
 argument types of the call (the loop's Python side does it, :func:`flexarm.simulation._loopgen.register_callees`;
-compiling the loop in this process enters them too).  A loop that finds no entry raises ``RuntimeError`` before it
-calls anything.  Entries are keyed on the kernel's module, name and argument types, so a loop never calls code
+compiling the loop in this process enters them too).  A call that finds no entry raises ``RuntimeError`` naming the
+kernel instead of calling it (a loop so stops at its first control step or before its first plant step).  Entries are keyed on the kernel's module, name and argument types, so a loop never calls code
 compiled for other types; the address is always that of the kernel as compiled (or loaded from numba's cache) in
 this process.
 """
@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import hashlib
 import inspect
+import threading
 
 import llvmlite.binding as ll
 import numba
@@ -42,6 +43,7 @@ ROWS = 64
 _TABLE = np.zeros((ROWS, 2), dtype=np.int64)
 ll.add_symbol(TABLE_SYMBOL, _TABLE.ctypes.data)
 _ROWS: dict = {}  # key -> row
+_LOCK = threading.Lock()  # entries from several threads (a threaded Dask worker) take distinct rows
 
 
 def callee_key(dispatcher, argtypes) -> int:
@@ -59,17 +61,19 @@ def register(dispatcher, argtypes) -> int:
     key = callee_key(dispatcher, argtypes)
     if key in _ROWS:
         return key
-    if len(_ROWS) >= ROWS:
-        raise RuntimeError(f"flexarm's table of compiled callees is full ({ROWS} kernels and argument types)")
     cres = dispatcher.overloads.get(argtypes)
     if cres is None:
         dispatcher.compile(argtypes)
         cres = dispatcher.overloads[argtypes]
     address = cres.library.get_pointer_to_function(cres.fndesc.mangled_name)
-    row = len(_ROWS)
-    _TABLE[row, 1] = address
-    _TABLE[row, 0] = key  # the key last: a row with a key always has its address
-    _ROWS[key] = row
+    with _LOCK:
+        if key not in _ROWS:
+            if len(_ROWS) >= ROWS:
+                raise RuntimeError(f"flexarm's table of compiled callees is full ({ROWS} kernels and argument types)")
+            row = len(_ROWS)
+            _TABLE[row, 1] = address
+            _TABLE[row, 0] = key  # the key last: a row with a key always has its address
+            _ROWS[key] = row
     return key
 
 

@@ -6,7 +6,7 @@ compiles the whole loop as one function: the parts' code is inlined; no
 indirection at run time) and the plant step and the design model, each called
 once per step and too large to inline, are called by address
 (:mod:`flexarm.simulation._callee_table`: linked in, LLVM optimised and
-generated their machine code again in every loop, 25-29 % of a loop's
+generated their machine code again in every loop: 8-29 % of a loop's
 compilation), ``exec``-ed with this file as its
 source file (past its last line) and compiled with ``numba.njit(cache=True)``:
 numba's on-disk cache then holds it across processes (sweep and reproduction
