@@ -230,6 +230,12 @@ MUTATIONS: tuple[Mutation, ...] = (
       "RK4 velocity update (the generated plant step) with the stage weights 1-2-1-2 instead of 1-2-2-1 (still "
       "consistent: first order only)",
       ("tests/test_simulation.py", "tests/test_simulation_kernels.py")),
+    M("callee-table-scan-stops-early", "simulation/_callee_table.py",
+      'with builder.if_then(builder.icmp_unsigned("==", k, ir.Constant(i64, 0))):\n                        loop.do_break()',
+      'with builder.if_then(builder.icmp_unsigned("!=", k, ir.Constant(i64, key))):\n                        loop.do_break()',
+      "the generated loop's look-up of a callee's address stops at the first row that is not its own instead of the "
+      "first free one (a kernel entered after another is never found)",
+      ("tests/test_callee_table.py", "tests/test_simulation.py")),
     M("control-every-phase", "simulation/_loopgen.py",
       "        if k % control_every == 0:\n            measure_k",
       "        if (k + 1) % control_every == 0:\n            measure_k",

@@ -426,7 +426,7 @@ def register_callees(setup) -> None:
         from numba._dispatcher import compute_fingerprint
 
         token = (setup.controller.needs_design_model, compute_fingerprint(tuple(setup.arg(a) for a in _CALLEE_INPUTS)))
-    except (ImportError, TypeError, ValueError):  # numba without it, or an argument it cannot fingerprint
+    except (ImportError, NotImplementedError, TypeError, ValueError):  # no such numba API, or a value it cannot type
         token = None
     if token is not None and token in _REGISTERED:
         return
