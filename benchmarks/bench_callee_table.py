@@ -30,19 +30,7 @@ import numpy as np
 import flexarm
 from flexarm.simulation import _kernels as sk
 from flexarm.simulation import _loopgen
-from flexarm.simulation.loop import LOOP_ARGUMENTS, compiled_loop_for, prepare
-
-
-def loop_args(setup):
-    """The loop's arguments as ``run_compiled`` passes them (fresh state and part arrays)."""
-    args = list(setup.args)
-    parts = setup.fresh_part_arrays()
-    args[LOOP_ARGUMENTS.index("parts")] = parts
-    args[LOOP_ARGUMENTS.index("sig_src")] = tuple(parts[j][list(setup.part_arrays[j]).index(key)].reshape(-1)
-                                                  for _, j, key in setup.signals)
-    for name in ("x", "xd"):
-        args[LOOP_ARGUMENTS.index(name)] = args[LOOP_ARGUMENTS.index(name)].copy()
-    return args
+from flexarm.simulation.loop import LOOP_ARGUMENTS, compiled_loop_for, loop_arguments, prepare
 
 
 def loop_forms(setup):
@@ -78,14 +66,14 @@ def main() -> None:
     for name in opts.controllers.split(","):
         setup = prepare(arm, flexarm.controllers.build(name, arm), traj, duration=2.0)
         table, fresh = loop_forms(setup)
-        table(*loop_args(setup))  # callees registered, the table form compiled or loaded
+        table(*loop_arguments(setup))  # callees registered, the table form compiled or loaded
         compile_s = {True: [], False: []}
         linked = None
         for r in range(opts.compile_rounds):
             for form in ((True, False) if r % 2 == 0 else (False, True)):
                 disp = fresh(form)
                 t = time.process_time()
-                disp(*loop_args(setup))
+                disp(*loop_arguments(setup))
                 compile_s[form].append(time.process_time() - t)
                 if form:
                     linked = disp
@@ -94,7 +82,7 @@ def main() -> None:
         outs = {}
         for r in range(opts.rounds):
             for form, disp in (((True, linked), (False, table)) if r % 2 == 0 else ((False, table), (True, linked))):
-                args = loop_args(setup)
+                args = loop_arguments(setup)
                 t = time.process_time()
                 disp(*args)
                 best[form] = min(best[form], (time.process_time() - t) / n_steps * 1e6)

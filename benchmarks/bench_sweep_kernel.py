@@ -38,24 +38,12 @@ from pathlib import Path
 
 from flexarm.experiments.sweep import build_spec, run_sweep
 from flexarm.experiments.sweep.worker import blas_threads, build_case_inputs, case_realism, run_chunk, warmup
-from flexarm.simulation.loop import LOOP_ARGUMENTS, compiled_loop_for, prepare
+from flexarm.simulation.loop import compiled_loop_for, loop_arguments, prepare
 
 
 def bench_spec(cases: int, duration: float, speeds: tuple[float, float], controller: str):
     return build_spec(case="geared_two_link", controller=controller, speed=f"{speeds[0]}:{speeds[1]}:{cases}",
                       duration=duration)
-
-
-def _loop_args(setup):
-    """The arguments :func:`flexarm.simulation.loop.run_compiled` passes the loop (fresh state copies)."""
-    args = list(setup.args)
-    args[LOOP_ARGUMENTS.index("x")] = setup.arg("x").copy()
-    args[LOOP_ARGUMENTS.index("xd")] = setup.arg("xd").copy()
-    parts = setup.fresh_part_arrays()
-    args[LOOP_ARGUMENTS.index("parts")] = parts
-    args[LOOP_ARGUMENTS.index("sig_src")] = tuple(parts[j][list(setup.part_arrays[j]).index(key)].reshape(-1)
-                                                  for _, j, key in setup.signals)
-    return args
 
 
 def kernel_only(spec, every: int = 1) -> tuple[float, float, int, int]:
@@ -72,7 +60,7 @@ def kernel_only(spec, every: int = 1) -> tuple[float, float, int, int]:
                             sim["save_every"], divergence_limit=sim.get("divergence_limit"), sensors=sensors,
                             actuators=actuators)
             loop = compiled_loop_for(setup)
-            args = _loop_args(setup)
+            args = loop_arguments(setup)
             c0, t0 = time.process_time(), time.perf_counter()
             status, _ = loop(*args)
             total += time.perf_counter() - t0

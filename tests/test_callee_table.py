@@ -9,7 +9,7 @@ import flexarm
 from flexarm.simulation import _callee_table as ct
 from flexarm.simulation import _kernels as sk
 from flexarm.simulation import _loopgen
-from flexarm.simulation.loop import LOOP_ARGUMENTS, compiled_loop_for, prepare, run_compiled
+from flexarm.simulation.loop import LOOP_ARGUMENTS, compiled_loop_for, loop_arguments, prepare, run_compiled
 
 
 @pytest.fixture(scope="module")
@@ -18,18 +18,6 @@ def setup():
     arm = flexarm.cases.get_case(flexarm.cases.DEFAULT_CASE)
     ctrl = flexarm.controllers.from_paper("adrc-npd", arm)
     return prepare(arm, ctrl, flexarm.trajectories.Maneuver(final=[0.4, 0.3], speed=[20.0, 20.0]), duration=0.05)
-
-
-def _loop_args(setup):
-    """The loop's arguments as run_compiled passes them (fresh state and part arrays)."""
-    args = list(setup.args)
-    parts = setup.fresh_part_arrays()
-    args[LOOP_ARGUMENTS.index("parts")] = parts
-    args[LOOP_ARGUMENTS.index("sig_src")] = tuple(parts[j][list(setup.part_arrays[j]).index(key)].reshape(-1)
-                                                  for _, j, key in setup.signals)
-    for name in ("x", "xd"):
-        args[LOOP_ARGUMENTS.index(name)] = args[LOOP_ARGUMENTS.index(name)].copy()
-    return args
 
 
 def test_a_loop_whose_callees_are_not_registered_raises_and_runs_once_they_are(setup):
@@ -44,7 +32,7 @@ def test_a_loop_whose_callees_are_not_registered_raises_and_runs_once_they_are(s
         ct._TABLE[:] = 0
         ct._ROWS.clear()
         _loopgen._REGISTERED.clear()
-        args = _loop_args(setup)
+        args = loop_arguments(setup)
         with pytest.raises(RuntimeError, match=r"compiled (advance_k|design_model_k)\w* for this loop's argument "
                                                r"types is not registered"):
             loop(*args)

@@ -34,7 +34,7 @@ from .results import SimulationResult
 from ..control.trajectories import Trajectory
 
 __all__ = ["simulate", "SimulationDiverged", "measurement_matrix", "clear_setup_caches", "LoopSetup", "LOOP_ARGUMENTS", "OUTPUTS", "prepare",
-           "run_compiled", "compiled_loop_for", "loop_is_cached", "status_message", "check_run_settings",
+           "run_compiled", "loop_arguments", "compiled_loop_for", "loop_is_cached", "status_message", "check_run_settings",
            "run_memory_bytes", "MEMORY_BUDGET", "saved_rows", "diverged_error", "output_metrics"]
 
 #: Default memory budget of one run's arrays (bytes): 2 GiB.  ``simulate(..., memory_budget=...)`` overrides it.
@@ -567,17 +567,25 @@ def run_compiled(setup: LoopSetup):
         raise TypeError(f"part(s) {', '.join(missing) or 'decoupling inverse'} have no compiled step: use "
                         "flexarm.simulate (which takes the slow path) or flexarm.simulation._reference")
     loop = compiled_loop_for(setup)
+    args = loop_arguments(setup)
+    status, step = loop(*args)
+    return int(status), int(step), args[LOOP_ARGUMENTS.index("x")], args[LOOP_ARGUMENTS.index("xd")]
+
+
+def loop_arguments(setup: LoopSetup) -> list:
+    """The compiled loop's arguments for one run of ``setup`` (:data:`LOOP_ARGUMENTS` order), as
+    :func:`run_compiled` passes them: fresh copies of the initial plant state (``x``, ``xd``; the loop advances
+    them in place) and of every part's arrays, the recorded signals as flat views of those; the rest is
+    ``setup``'s own.  ``compiled_loop_for(setup)(*loop_arguments(setup))`` runs the loop once."""
     args = list(setup.args)
     ix, ixd = LOOP_ARGUMENTS.index("x"), LOOP_ARGUMENTS.index("xd")
-    x, xd = args[ix].copy(), args[ixd].copy()
-    args[ix], args[ixd] = x, xd
+    args[ix], args[ixd] = args[ix].copy(), args[ixd].copy()
     parts = setup.fresh_part_arrays()
     args[LOOP_ARGUMENTS.index("parts")] = parts
     # recorded signals: flat views of the run's part arrays
     args[LOOP_ARGUMENTS.index("sig_src")] = tuple(parts[j][list(setup.part_arrays[j]).index(key)].reshape(-1)
                                                   for _, j, key in setup.signals)
-    status, step = loop(*args)
-    return int(status), int(step), x, xd
+    return args
 
 
 def status_message(setup: LoopSetup, status: int) -> str:
