@@ -22,8 +22,8 @@ def setup():
 
 def test_a_loop_whose_callees_are_not_registered_raises_and_runs_once_they_are(setup):
     """A loop loaded from numba's cache in a process that has not entered its callees (the table empty) raises a
-    RuntimeError naming the callee, before any step, instead of calling address 0; registering them (what
-    compiled_loop_for does) makes it run, with the same numbers as before."""
+    RuntimeError naming the callee instead of calling address 0, before its first plant step; registering them
+    (what compiled_loop_for does) makes it run, with the same numbers as before."""
     status, step, x_before, xd_before = run_compiled(setup)
     assert status == 0 and step == setup.arg("ipar")[0]
     loop = compiled_loop_for(setup)
