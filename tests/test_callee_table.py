@@ -9,7 +9,8 @@ import flexarm
 from flexarm.simulation import _callee_table as ct
 from flexarm.simulation import _kernels as sk
 from flexarm.simulation import _loopgen
-from flexarm.simulation.loop import LOOP_ARGUMENTS, compiled_loop_for, loop_arguments, prepare, run_compiled
+from flexarm.simulation.loop import (LOOP_ARGUMENTS, compiled_loop_for, loop_arguments, loop_is_cached, prepare,
+                                     run_compiled)
 
 
 @pytest.fixture(scope="module")
@@ -32,6 +33,8 @@ def test_a_loop_whose_callees_are_not_registered_raises_and_runs_once_they_are(s
         ct._TABLE[:] = 0
         ct._ROWS.clear()
         _loopgen._REGISTERED.clear()
+        # asking whether the loop is cached (before the first-run notice) enters, compiles and loads nothing
+        assert loop_is_cached(setup) and not ct._ROWS and not ct._TABLE.any()
         args = loop_arguments(setup)
         with pytest.raises(RuntimeError, match=r"compiled (advance_k|design_model_k)\w* for this loop's argument "
                                                r"types is not registered"):

@@ -549,9 +549,13 @@ def compiled_loop_for(setup: LoopSetup):
 
 
 def loop_is_cached(setup: LoopSetup) -> bool:
-    """Whether numba's on-disk cache holds the compiled loop of ``setup``'s controller (heuristic)."""
+    """Whether numba's on-disk cache holds the compiled loop of ``setup``'s controller (heuristic).  Loads and
+    compiles nothing (not the loop's callees either, which :func:`compiled_loop_for` enters)."""
+    from . import _loopgen
+
     try:
-        return bool(compiled_loop_for(setup)._cache._cache_file._load_index())
+        loop = _loopgen.compiled_loop(_loopgen.loop_plan(setup.controller, [tuple(a) for a in setup.part_arrays]))
+        return bool(loop._cache._cache_file._load_index())
     except Exception:  # pragma: no cover - numba internals changed, or an uncacheable loop
         return False
 
