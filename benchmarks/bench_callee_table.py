@@ -30,6 +30,7 @@ import numpy as np
 import flexarm
 from flexarm.simulation import _kernels as sk
 from flexarm.simulation import _loopgen
+from flexarm.simulation import loop as sim_loop
 from flexarm.simulation.loop import LOOP_ARGUMENTS, compiled_loop_for, loop_arguments, prepare
 
 
@@ -38,9 +39,8 @@ def loop_forms(setup):
     returns a fresh, uncached dispatcher of the same source whose plant step and design model are the kernels
     themselves (with ``linked=False``: of the table form)."""
     table = compiled_loop_for(setup)
-    plan = _loopgen.loop_plan(setup.controller, [tuple(a) for a in setup.part_arrays])
     name = table.py_func.__name__
-    src = _loopgen.loop_source(plan, name)
+    src = _loopgen.loop_source(sim_loop._loop_plan_of(setup), name)
 
     def fresh(linked):
         ns = dict(table.py_func.__globals__)

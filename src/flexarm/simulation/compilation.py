@@ -100,7 +100,7 @@ def _wait_for_plant_step(marker, timeout: float) -> bool:
 def _compile_one(arm, controller, role=None, marker=None) -> tuple[str, float, float]:
     """Compile (or load) the loop of ``controller`` with a 4-step run; ``(name, wall s, CPU s)``.
 
-    ``role`` splits the plant-side kernels that every loop links between two processes that start together:
+    ``role`` splits the plant-side kernels that every loop calls between two processes that start together:
     ``"plant"`` compiles the plant step (``advance_k``, with the dynamics: ~40 % of a cold compilation) first and
     then creates the file ``marker``, ``"design"`` the design-model evaluation first, then waits until the plant
     step is in the on-disk cache or ``marker`` exists (the plant step could not be cached, or its compilation

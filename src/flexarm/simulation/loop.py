@@ -542,10 +542,16 @@ def compiled_loop_for(setup: LoopSetup):
     """The generated, compiled loop of ``setup``'s controller (:mod:`flexarm.simulation._loopgen`)."""
     from . import _loopgen
 
-    plan = _loopgen.loop_plan(setup.controller, [tuple(a) for a in setup.part_arrays])
-    loop = _loopgen.compiled_loop(plan)
+    loop = _loopgen.compiled_loop(_loop_plan_of(setup))
     _loopgen.register_callees(setup)
     return loop
+
+
+def _loop_plan_of(setup: LoopSetup):
+    """The :class:`~flexarm.simulation._loopgen.LoopPlan` of ``setup``'s controller and part arrays."""
+    from . import _loopgen
+
+    return _loopgen.loop_plan(setup.controller, [tuple(a) for a in setup.part_arrays])
 
 
 def loop_is_cached(setup: LoopSetup) -> bool:
@@ -554,8 +560,7 @@ def loop_is_cached(setup: LoopSetup) -> bool:
     from . import _loopgen
 
     try:
-        loop = _loopgen.compiled_loop(_loopgen.loop_plan(setup.controller, [tuple(a) for a in setup.part_arrays]))
-        return bool(loop._cache._cache_file._load_index())
+        return bool(_loopgen.compiled_loop(_loop_plan_of(setup))._cache._cache_file._load_index())
     except Exception:  # pragma: no cover - numba internals changed, or an uncacheable loop
         return False
 
