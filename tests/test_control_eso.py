@@ -6,7 +6,6 @@ Paper: Liu, Liu & Meng (2018), section 3.1 (ESO) and 4.1 (omega0 = 20).
 
 import math
 
-import control
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -47,6 +46,8 @@ def test_continuous_matrices_and_state_space(m):
     assert np.array_equal(B, 2.5 * np.eye(n)[1])
     assert np.array_equal(C, np.eye(n)[0])
     assert np.array_equal(L, eso_gains(20.0, n))
+    import control  # here, not at collection (~2 s in every xdist worker)
+
     ss = eso.state_space()
     assert isinstance(ss, control.StateSpace)
     assert ss.ninputs == 2 and ss.noutputs == n

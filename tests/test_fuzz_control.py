@@ -33,6 +33,7 @@ fuzzed.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import tempfile
@@ -640,19 +641,24 @@ def _cases():
     return cases
 
 
-CASES = _cases()
+@functools.cache
+def all_cases():
+    """The cases, built once in the process that runs these tests (not at collection: building them writes the
+    damaged result files, ~2 s, in every xdist worker)."""
+    return _cases()
 
 
 # =========================================================================== the tests
 def test_there_are_several_hundred_invalid_inputs():
-    assert len(CASES) >= 1000, len(CASES)
-    assert len({c.label for c in CASES}) > 0.9 * len(CASES)  # (nearly) all distinct
+    cases = all_cases()
+    assert len(cases) >= 1000, len(cases)
+    assert len({c.label for c in cases}) > 0.9 * len(cases)  # (nearly) all distinct
 
 
 def test_every_registered_controller_parameter_is_fuzzed():
     from flexarm.control.composite import _WRAPPERS, _wrapped
 
-    labels = {c.label for c in CASES}
+    labels = {c.label for c in all_cases()}
     for name in FUZZED_NAMES:
         assert f"build({name}, arm=None)" in labels
         for param in C.controller_parameters(name) or ():
@@ -690,8 +696,9 @@ def test_valid_baselines_are_accepted():
 
 
 def test_every_invalid_input_is_refused_before_any_work_with_an_error_naming_the_field():
-    problems, seconds = run_cases(CASES, "Controller/simulate/analysis/experiments fuzz")
-    assert not problems, f"{len(problems)} of {len(CASES)}:\n" + "\n".join(problems[:100])
+    cases = all_cases()
+    problems, seconds = run_cases(cases, "Controller/simulate/analysis/experiments fuzz")
+    assert not problems, f"{len(problems)} of {len(cases)}:\n" + "\n".join(problems[:100])
     assert seconds < 60.0  # the refusals are cheap (about 10 s on the shared 2-core machine)
 
 
