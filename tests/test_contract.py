@@ -320,6 +320,11 @@ def test_numerical_linearisation_of_a_new_composition_predicts_its_stability(arm
     # stable and a small initial joint error in the nonlinear simulation decays at its slowest rate
     ctrl = Controller(name="weak-pd", design_arm=arm, slow_law=JointPD(kp=(40.0, 8.0), kd=(12.0, 2.5)),
                       fast_law=from_paper("pd", arm, mu_resolution=19).fast_law)
+    # true deflection rates (no rate TD: the fast law reads the loop's copy of the plant's rates), compiled as in
+    # the Python loop; the loop of registered_weak_pd below, the same composition
+    assert not any(isinstance(e, DeflectionRateTD) for e in ctrl.estimator)
+    comp, _, _ = _compare(prepare(arm, ctrl, FAST, duration=0.1))
+    assert np.abs(comp.tau_f).max() > 1.0  # the fast loop acted on the true rates
     th = np.array([0.0, pi / 2])
     lin = linearize_sampled(ctrl, th)
     assert lin.is_stable

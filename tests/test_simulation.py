@@ -54,8 +54,10 @@ def test_compiled_loop_equals_python_loop(arm, controllers, name):
 
 
 def test_compiled_loop_equals_python_loop_with_numpy_plant_and_options(arm):
-    # Euler ESO, true deflection rates, control every 2 steps, a plant with 3 modes per link and extra payload
-    ctrl = from_paper("adrc-npd", arm, eso_discretization="euler", rate_source="true", mu_resolution=19)
+    # Euler ESO, control every 2 steps, a plant with 3 modes per link and extra payload, on the paper's ADRC loop
+    # (compiled by the session's precompile; the true-deflection-rate option, a loop without the rate TD, is compared
+    # with the Python loop in tests/test_contract.py, on a composition compiled there anyway)
+    ctrl = from_paper("adrc-npd", arm, eso_discretization="euler", mu_resolution=19)
     plant = flexarm.cases.liu2018(payload_increase=5.0, modes=3)
     traj = flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(10.0, 10.0))
     setup = prepare(arm, ctrl, traj, duration=0.01, dt=5e-4, plant=plant, control_every=2, save_every=2)
