@@ -417,3 +417,12 @@ def test_reproduction_runs_them_next_to_the_paper_s(tmp_path):
     lin = {r["controller"] for r in summary["design"]["linear_stability"]["rows"]}
     assert set(NEW) <= lin
     assert (tmp_path / "rep" / "report.html").is_file()
+    # the figures with four controllers: every one drawn, no legend over data, nothing clipped (the layout check
+    # each figure records in its PNG; tests/test_reproduce.py reads it for the paper's three)
+    from PIL import Image
+
+    from flexarm.report.reproduction.figures import LAYOUT_KEY
+
+    for fig, entry in summary["figures"].items():
+        with Image.open(tmp_path / "rep" / entry["file"]) as im:
+            assert im.text.get(LAYOUT_KEY) == "ok", (fig, im.text.get(LAYOUT_KEY))

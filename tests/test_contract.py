@@ -377,13 +377,14 @@ def test_cli_and_sweep_specs_accept_a_registered_controller(registered_weak_pd, 
 
 
 def test_reproduction_runs_a_registered_controller_next_to_the_paper_s(registered_weak_pd, tmp_path):
-    from flexarm.experiments.reproduce import default_settings
-    from flexarm.report.reproduction import run_reproduction
+    # the experiments stage (runs, linear analysis, claims); the report of added controllers, figures included,
+    # is tests/test_builtin_controllers.py's
+    from flexarm.experiments.reproduce import compute_reproduction, default_settings
 
     s = default_settings(True).replace(speed_grid=(2.0, 50.0), payload_levels=(0.0,), payload_speed_grid=(2.0,),
                                        duration=1.0)
-    summary = run_reproduction(tmp_path / "rep", settings=s, workers=1, progress=False, case="geared_two_link",
-                               controllers=("adrc-npd", "test-weak-pd"))
+    summary = compute_reproduction(tmp_path / "rep", settings=s, workers=1, progress=False, case="geared_two_link",
+                                   controllers=("adrc-npd", "test-weak-pd"))
     assert summary["settings"]["controllers"] == ["adrc-npd", "test-weak-pd"]
     assert set(summary["counts"]["runs_by_controller"]) == {"adrc-npd", "test-weak-pd"}
     lin = [r for r in summary["design"]["linear_stability"]["rows"] if r["controller"] == "test-weak-pd"]
@@ -392,4 +393,4 @@ def test_reproduction_runs_a_registered_controller_next_to_the_paper_s(registere
     verdicts = {c["id"]: c["verdict"] for c in summary["claims"]}
     assert verdicts["4.2a"] == "not evaluated"  # compares ADRC-PD and ADRC-NPD with PD: neither PD nor ADRC-PD ran
     assert any(v != "not evaluated" for v in verdicts.values())
-    assert (tmp_path / "rep" / "report.html").is_file()
+    assert (tmp_path / "rep" / "runs.csv").is_file() and not (tmp_path / "rep" / "report.html").exists()
