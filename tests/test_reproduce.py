@@ -736,13 +736,10 @@ def test_compute_reproduction_writes_the_data_and_no_report(tmp_path):
 
 def test_case_liu2018_redoes_the_whole_case_study_on_it(tmp_path):
     """--case liu2018: every run on liu2018 (its loops diverge), claims resting on them not testable, and the
-    stated-arm section reuses the case study's own runs (no extra maneuver runs).  The experiments stage alone
-    (the numbers and data files that ``flexarm reproduce --case liu2018`` reports; its figures of diverged runs
-    are those of the quick report's stated-arm section, checked above)."""
-    from flexarm.experiments.reproduce import compute_reproduction
-
+    stated-arm section reuses the case study's own runs (no extra maneuver runs).  The whole report, figures
+    included (kept: the report stage drawn from a case study whose PD runs all diverge)."""
     tiny = _tiny_settings(duration=0.5)  # PD diverges within 10 ms, the ADRC loops after ~1 s
-    summary = compute_reproduction(tmp_path, workers=2, case="liu2018", settings=tiny, progress=False)
+    summary = flexarm.reproduce(tmp_path, workers=2, case="liu2018", settings=tiny, progress=False)
     assert summary["case"]["name"] == "liu2018"
     plan = experiment_specs(tiny)
     assert summary["counts"]["runs"] == len(plan["specs"])
