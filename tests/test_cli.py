@@ -158,3 +158,30 @@ def test_the_parser_of_one_command_is_the_full_parser_s():
         assert all(len(commands(one)[c]._actions) == 0 for c in others)  # built without their options
     assert cli._command_of(["simulate", "--speed", "2"]) == "simulate"
     assert cli._command_of(["--help"]) is None and cli._command_of(["nonsense", "x"]) is None
+
+
+def test_main_builds_a_command_s_parser_once_and_again_for_a_new_controller(capsys, monkeypatch):
+    # main() keeps the parser of a command (3,500 command lines of tests/test_fuzz_cli.py built one each, most of
+    # that file's time); a controller registered later is listed by the next --help and accepted by the next run
+    import flexarm
+    from flexarm import cli
+
+    built = []
+    monkeypatch.setattr(cli, "_PARSERS", {})
+    real = cli.build_parser
+    monkeypatch.setattr(cli, "build_parser", lambda command=None: built.append(command) or real(command))
+    for _ in range(3):
+        assert main(["simulate", "--set", "kp=abc"]) == 2
+    assert main(["analyze", "nosuchcase"]) == 2
+    assert built == ["simulate", "analyze"]
+    capsys.readouterr()
+    flexarm.controllers.register("test-cli-late", lambda a, **p: flexarm.controllers.from_paper("pd", a, **p),
+                                 parameters=flexarm.controllers.controller_parameters("pd"))
+    try:
+        with pytest.raises(SystemExit):
+            cli._parser("simulate").parse_args(["simulate", "--help"])
+        assert "test-cli-late" in capsys.readouterr().out and built[-1] == "simulate"
+        assert main(["simulate", "--controller", "test-cli-late", "--duration", "0.01", "--json"]) == 0
+        assert json.loads(capsys.readouterr().out)["controller"] == "test-cli-late"
+    finally:
+        flexarm.controllers._REGISTRY.pop("test-cli-late")

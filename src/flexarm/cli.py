@@ -428,9 +428,27 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+#: Parsers :func:`main` built, by command and the registered controller names their help lists (bounded).
+_PARSERS: dict = {}
+_PARSERS_SIZE = 16
+
+
+def _parser(command):
+    """:func:`build_parser` of ``command``, built once per process for the controllers registered now (an
+    ``argparse`` parser keeps no state between ``parse_args`` calls)."""
+    key = (command, tuple(_controller_names()))
+    parser = _PARSERS.get(key)
+    if parser is None:
+        parser = build_parser(command)
+        if len(_PARSERS) >= _PARSERS_SIZE:
+            _PARSERS.pop(next(iter(_PARSERS)))
+        _PARSERS[key] = parser
+    return parser
+
+
 def main(argv=None) -> int:
     """The ``flexarm`` command; returns its exit status (:data:`EXIT_CODES`)."""
-    return interrupted_exit(run_parser(lambda: build_parser(_command_of(argv)), argv))
+    return interrupted_exit(run_parser(lambda: _parser(_command_of(argv)), argv))
 
 
 if __name__ == "__main__":  # pragma: no cover
