@@ -167,7 +167,7 @@ def test_main_builds_a_command_s_parser_once_and_again_for_a_new_controller(caps
     from flexarm import cli
 
     built = []
-    monkeypatch.setattr(cli, "_PARSERS", {})
+    cli._parser_for.cache_clear()
     real = cli.build_parser
     monkeypatch.setattr(cli, "build_parser", lambda command=None: built.append(command) or real(command))
     for _ in range(3):

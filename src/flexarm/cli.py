@@ -16,6 +16,7 @@ from ._startup import quiet_interrupt as _quiet_interrupt
 
 with _quiet_interrupt():  # Ctrl-C while the command line loads: exit 130 (flexarm._startup)
     import argparse
+    import functools
     import json
     import os
     import sys
@@ -428,22 +429,16 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
-#: Parsers :func:`main` built, by command and the registered controller names their help lists (bounded).
-_PARSERS: dict = {}
-_PARSERS_SIZE = 16
-
-
 def _parser(command):
     """:func:`build_parser` of ``command``, built once per process for the controllers registered now (an
     ``argparse`` parser keeps no state between ``parse_args`` calls)."""
-    key = (command, tuple(_controller_names()))
-    parser = _PARSERS.get(key)
-    if parser is None:
-        parser = build_parser(command)
-        if len(_PARSERS) >= _PARSERS_SIZE:
-            _PARSERS.pop(next(iter(_PARSERS)))
-        _PARSERS[key] = parser
-    return parser
+    return _parser_for(command, tuple(_controller_names()))
+
+
+@functools.lru_cache(maxsize=16)
+def _parser_for(command, controller_names):
+    """The parser of ``command`` while ``controller_names`` are registered (its help lists them)."""
+    return build_parser(command)
 
 
 def main(argv=None) -> int:
