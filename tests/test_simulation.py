@@ -96,8 +96,10 @@ def test_compiled_loop_equals_python_loop_with_sensors_actuators_and_schedule(na
 
 
 def test_rk4_fourth_order_on_the_same_sampled_data_loop(arm):
-    # fixed control period 1 ms; RK4 step dt = Tc / k; reference: DOP853 (rtol 1e-11) between samples
-    ctrl = from_paper("adrc-pd", arm, rate_source="true", mu_resolution=19)
+    # fixed control period 1 ms; RK4 step dt = Tc / k; reference: DOP853 (rtol 1e-11) between samples.  The paper's
+    # ADRC-PD as it is (the deflection-rate TD included: it, like every part, runs on the samples only, the same
+    # discrete-time system for every k), so the loop is the one the session compiled
+    ctrl = from_paper("adrc-pd", arm, mu_resolution=19)
     traj = flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(50.0, 50.0))
     Tc, T = 1e-3, 0.04
     ref_setup = prepare(arm, ctrl, traj, duration=T, dt=Tc, control_every=1)
