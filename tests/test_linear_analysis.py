@@ -170,6 +170,30 @@ def test_margins_agree_with_the_polynomial_method_where_it_is_well_conditioned(s
     assert 6.2 < m.wms[0] < 20.0 and m.wms[1] == np.inf
 
 
+@pytest.mark.parametrize("name", ["adrc-pd", "pd"])
+def test_sampled_margins_are_python_control_s_frd_method_solved_on_the_exact_response(stiff_arm, name):
+    # loop_margins takes python-control's rules for an interpolating FRD (sign changes of arg(-L) where Re L <= 0
+    # and of |L| - 1, local minima of |1 + L|) but applies them to the exact response: the crossovers it picks are
+    # among those stability_margins finds on the spline of the same grid, with the same margins to the spline's
+    # accuracy; its vector margin (an exact minimum) is never above the spline's
+    from flexarm.analysis.linearization import _frequency_grid, _response, joint_loop_margins, loop_margins
+
+    m = joint_loop_margins(from_paper(name, stiff_arm), THETA, sampled=True)
+    for L in m.loops:
+        w_min, points = 1e-2, 2000
+        out = loop_margins(L, w_min, None, points)
+        grid = _frequency_grid(L, w_min, np.pi / L.dt * (1 - 1e-9), points)
+        resp = _response(L, grid)
+        gms, pms, sms, wpcs, wgcs, wmss = control.stability_margins(control.frd(resp, grid, smooth=True),
+                                                                    returnall=True)
+        assert np.isfinite(out["wgc"]) and np.min(np.abs(np.asarray(wgcs) - out["wgc"])) <= 1e-6 * out["wgc"]
+        assert out["pm"] == pytest.approx(pms[np.argmin(np.abs(np.asarray(wgcs) - out["wgc"]))], abs=1e-4)
+        if np.isfinite(out["wpc"]) and out["wpc"] < np.pi / L.dt:
+            k = np.argmin(np.abs(np.asarray(wpcs) - out["wpc"]))
+            assert abs(wpcs[k] - out["wpc"]) <= 1e-6 * out["wpc"] and out["gm"] == pytest.approx(gms[k], rel=1e-5)
+        assert out["sm"] <= np.min(sms) * (1 + 1e-9) and out["sm"] == pytest.approx(np.min(sms), rel=1e-6)
+
+
 def _closed_with_gain(L, k):
     # negative feedback v = -k y around L: characteristic polynomial det(sI - A) (1 + k L)
     return np.linalg.eigvals(L.A - k * L.B @ L.C)

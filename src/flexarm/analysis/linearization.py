@@ -389,12 +389,44 @@ def broken_loop(matrix, B_tau, G_tau, joint, period=None):
     return control.ss(A - b @ g, b, -g, np.zeros((1, 1)), period if period is not None else 0)
 
 
+#: Frequencies per batch of :func:`_response` (bounds its ``(batch, ns, ns)`` complex work array: 12 MiB at 30 states)
+_RESPONSE_BATCH = 1024
+
+
 def _response(L, w):
+    """``L(s) = C (s I - A)^-1 B + D`` of a SISO state-space ``L`` at ``s = j w`` (``z = exp(j w T)`` if sampled).
+
+    The same exact evaluation as ``L(s)`` of python-control without Slycot (an LU solve of ``s I - A`` per
+    frequency; equal to 3e-16 relative), with the solves batched in LAPACK instead of a Python loop per frequency:
+    about twice as fast (the 26-state sampled ADRC-NPD loop of the default arm: 37 against 76 ms on a 2,500-point
+    grid, 52 against 131 us at one frequency, as the root solving calls it).  At an exact pole (a singular
+    ``s I - A``) the value is ``inf``, which callers drop.
+    """
     w = np.asarray(w, float)
-    s = np.exp(1j * w * L.dt) if L.isdtime(strict=True) else 1j * w
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # exactly at an undamped pole: inf, dropped by the caller
-        return np.atleast_1d(np.asarray(L(s), complex)).reshape(w.shape)
+    flat = w.ravel()
+    s = np.exp(1j * flat * L.dt) if L.isdtime(strict=True) else 1j * flat
+    A = np.asarray(L.A, float)
+    b = np.asarray(L.B, float)[:, 0]
+    c = np.asarray(L.C, float)[0]
+    d = complex(np.asarray(L.D, float)[0, 0])
+    n = A.shape[0]
+    if n == 0:
+        return np.full(w.shape, d, complex)
+    out = np.empty(flat.size, complex)
+    eye = np.eye(n)
+    for lo in range(0, flat.size, _RESPONSE_BATCH):
+        sk = s[lo:lo + _RESPONSE_BATCH]
+        M = sk[:, None, None] * eye - A
+        try:
+            x = np.linalg.solve(M, np.broadcast_to(b[:, None], (sk.size, n, 1)))[..., 0]
+            out[lo:lo + sk.size] = x @ c + d
+        except np.linalg.LinAlgError:  # a frequency exactly at a pole: one at a time, inf there
+            for j in range(sk.size):
+                try:
+                    out[lo + j] = np.linalg.solve(M[j], b) @ c + d
+                except np.linalg.LinAlgError:
+                    out[lo + j] = complex(np.inf, np.nan)
+    return out.reshape(w.shape)
 
 
 def _continuous_eigenvalues(A, period):
@@ -427,16 +459,18 @@ def _frequency_grid(L, w_min, w_max, points):
     return w[np.concatenate([[True], np.diff(w) > 1e-12 * w[1:]])]
 
 
-def _polish_root(f, w, grid):
-    """Refine a root of ``f`` near ``w`` by Brent's method in a bracketing grid interval."""
-    j = int(np.clip(np.searchsorted(grid, w) - 1, 0, grid.size - 2))
-    for k in (j, j - 1, j + 1):
-        if 0 <= k < grid.size - 1:
-            a, b = grid[k], grid[k + 1]
-            fa, fb = f(a), f(b)
-            if np.isfinite(fa) and np.isfinite(fb) and fa * fb <= 0.0:
-                return float(scipy.optimize.brentq(f, a, b, xtol=1e-14 * b, rtol=1e-13))
-    return float(w)
+def _bracketed_root(f, a, b):
+    """The root of ``f`` in the grid interval ``[a, b]`` (a sign change of ``f`` there) by Brent's method; the end
+    nearer to zero if ``f`` evaluated alone lost the sign change (a grid value within rounding of zero)."""
+    fa, fb = f(a), f(b)
+    if not (np.isfinite(fa) and np.isfinite(fb) and fa * fb <= 0.0):
+        return float(a if abs(fa) <= abs(fb) else b)
+    return float(scipy.optimize.brentq(f, a, b, xtol=1e-14 * b, rtol=1e-13))
+
+
+def _sign_changes(values):
+    """Indices ``i`` with a sign change (or a zero) of ``values`` between grid points ``i`` and ``i + 1``."""
+    return np.flatnonzero(np.diff(np.sign(values)))
 
 
 _NEGLIGIBLE_LOOP_GAIN = 1e-12
@@ -445,12 +479,26 @@ _NEGLIGIBLE_LOOP_GAIN = 1e-12
 def loop_margins(L, w_min, w_max=None, points=2000):
     """Gain, phase and vector margins of a SISO loop transfer, with their frequencies.
 
-    The crossings are located by :func:`control.stability_margins` on an
-    interpolating :class:`control.FrequencyResponseData` of the *exact*
-    state-space frequency response of ``L`` (``C (j w I - A)^-1 B + D``, or
-    ``z = exp(j w T)``) on a logarithmic grid over ``[w_min, w_max]``, refined
-    around every lightly damped pole and zero; each crossing is then polished
-    by Brent's method on the exact response.  (The polynomial method of
+    The crossings are located on the *exact* state-space frequency response
+    of ``L`` (``C (j w I - A)^-1 B + D``, or ``z = exp(j w T)``) at the points
+    of a logarithmic grid over ``[w_min, w_max]``, refined around every lightly
+    damped pole and zero, by the rules of the interpolating
+    (:class:`control.FrequencyResponseData`) method of
+    :func:`control.stability_margins`: a sign change of ``arg(-L)`` between two
+    grid points where ``Re L <= 0`` (phase crossover), of ``|L| - 1`` (gain
+    crossover), a local minimum of ``|1 + L|`` over the grid points (vector
+    margin); each is then solved on the exact response, by Brent's method in
+    its grid interval (:func:`scipy.optimize.brentq`) or by a bounded scalar
+    minimisation between the neighbouring grid points.  python-control's
+    method finds the same grid intervals (its spline interpolates the grid
+    values) and then solves on the spline, which it evaluates frequency by
+    frequency in Python: 70 % of this function's time when it was called here.
+    Solved on the exact response directly, the crossover frequencies and
+    margins are the ones its spline route gave after polishing (bitwise for
+    the gain and phase margins and crossovers of 96 loops: the paper's three
+    schemes, ``ct-lqr`` and ``adrc-bw`` on four arms, continuous and sampled;
+    vector margins within 7e-12, their frequencies within 6e-7 relative), 3.2
+    times faster (0.95 -> 0.30 s for four sampled loops of the default arm).  (The polynomial method of
     python-control, through a transfer function, is ill-conditioned for the
     10-30-state sampled loops of the arm: it gave ``|L(j w_gc)| = 0.85`` at
     its "gain crossover" on a 14-state sampled loop.)  Definitions, as in python-control:
@@ -515,27 +563,31 @@ def loop_margins(L, w_min, w_max=None, points=2000):
     resp = _response(L, grid)
     ok = np.isfinite(resp)
     grid, resp = grid[ok], resp[ok]
-    gms, pms, sms, wpcs, wgcs, wmss = control.stability_margins(control.frd(resp, grid, smooth=True), returnall=True)
 
     def one(w):
         return _response(L, np.array([w]))[0]
 
-    wpc = [_polish_root(lambda w: float(np.angle(-one(w))), w, grid) for w in np.atleast_1d(wpcs)]
+    # phase crossovers: arg(-L) = 0 with L on the negative real axis (a sign change through +-pi is L crossing the
+    # positive real axis, dropped by the Re L test at the interval's start or at the root)
+    idx = _sign_changes(np.angle(-resp))
+    idx = idx[resp[idx].real <= 0.0]
+    wpc = [_bracketed_root(lambda w: float(np.angle(-one(w))), grid[i], grid[i + 1]) for i in idx]
     wpc = [w for w in wpc if np.isfinite(one(w)) and one(w).real < 0.0]
     if T is not None and w_max == nyquist:
         end = one(nyquist)
         if np.isfinite(end) and end.real < 0.0:
             wpc.append(nyquist)
-    wgc = [_polish_root(lambda w: float(np.log(abs(one(w)))), w, grid) for w in np.atleast_1d(wgcs)]
+    mag = np.abs(resp)
+    wgc = [_bracketed_root(lambda w: float(np.log(abs(one(w)))), grid[i], grid[i + 1])
+           for i in _sign_changes(mag - 1.0)]
+    dist = np.abs(1.0 + resp)
     wms = []
-    for w in np.atleast_1d(wmss):
-        j = int(np.clip(np.searchsorted(grid, w), 1, grid.size - 2))
-        r = scipy.optimize.minimize_scalar(lambda x: abs(1.0 + one(x)), bounds=(grid[j - 1], grid[j + 1]), method="bounded",
-                                           options={"xatol": 1e-12 * grid[j + 1]})
-        wms.append(float(r.x) if abs(1.0 + one(r.x)) <= abs(1.0 + one(w)) else float(w))
-    # the grid's own minimum of |1 + L| guards against an interior minimum the spline missed
-    jmin = int(np.argmin(np.abs(1.0 + resp)))
-    wms.append(float(grid[jmin]))
+    for j in np.flatnonzero(np.diff(np.sign(np.diff(dist))) > 0) + 1:  # grid points below both neighbours
+        r = scipy.optimize.minimize_scalar(lambda x: abs(1.0 + one(x)), bounds=(grid[j - 1], grid[j + 1]),
+                                           method="bounded", options={"xatol": 1e-12 * grid[j + 1]})
+        wms.append(float(r.x) if abs(1.0 + one(r.x)) <= dist[j] else float(grid[j]))
+    # and the grid's own minimum (at an end of the grid, which the neighbours' test leaves out)
+    wms.append(float(grid[int(np.argmin(dist))]))
 
     out = {"gm": np.inf, "pm": np.inf, "sm": np.inf, "wpc": np.nan, "wgc": np.nan, "wms": np.nan,
            "gm_lower": 0.0, "gm_upper": np.inf}
