@@ -82,12 +82,17 @@ def _linear(ctrl, arm, payload, dt, initial_payload=None):
 
     plant = arm.with_payload_increase(payload) if payload else arm
     worst = -math.inf
-    for t2 in theta2_grid(THETA2_POINTS):
-        worst = max(worst, float(linearize_sampled(ctrl, (0.0, float(t2)), plant=plant, dt=dt).spectral_abscissa))
     sm = [math.inf, math.inf]
-    for t2 in (0.0, pi):
-        m = joint_loop_margins(ctrl, (0.0, t2), plant=plant, sampled=True, dt=dt, points=600, method="numerical")
-        sm = [min(a, float(b)) for a, b in zip(sm, m.sm)]
+    grid = [float(t) for t in theta2_grid(THETA2_POINTS)]
+    for t2 in sorted(set(grid) | {0.0, pi}):
+        if t2 in (0.0, pi):  # the margins' linearisation gives the spectral abscissa there too (one, not two)
+            m = joint_loop_margins(ctrl, (0.0, t2), plant=plant, sampled=True, dt=dt, points=600, method="numerical")
+            sm = [min(a, float(b)) for a, b in zip(sm, m.sm)]
+            abscissa = m.spectral_abscissa
+        else:
+            abscissa = linearize_sampled(ctrl, (0.0, t2), plant=plant, dt=dt).spectral_abscissa
+        if t2 in grid:
+            worst = max(worst, float(abscissa))
     return {"spectral_abscissa": worst, "stable": worst < 0, "vector_margin": sm}
 
 
