@@ -47,8 +47,10 @@ def test_plant_linearization_keeps_the_modal_damping():
 
 def test_sampled_linearization_predicts_the_simulated_growth_rate(arm):
     # ADRC-PD with the paper's settings on the substitute arm: the linearisation predicts a
-    # growing oscillation; a tiny perturbation in the nonlinear simulation grows at that rate
-    ctrl = from_paper("adrc-pd", arm, rate_source="true", mu_resolution=19)
+    # growing oscillation; a tiny perturbation in the nonlinear simulation grows at that rate.  The scheme as it
+    # is, the deflection-rate TD included (in its linear zone: the perturbation is 1e-7), so the loop is the one
+    # the session compiles (measured 4.81 1/s and 83.03 rad/s, predicted 4.89 1/s and 82.99 rad/s)
+    ctrl = from_paper("adrc-pd", arm, mu_resolution=19)
     lin = linearize_closed_loop(ctrl, [0.0, 0.0], sampled=True)
     lead = lin.table()[0]
     assert lead["real"] > 0
