@@ -397,10 +397,10 @@ def _response(L, w):
     """``L(s) = C (s I - A)^-1 B + D`` of a SISO state-space ``L`` at ``s = j w`` (``z = exp(j w T)`` if sampled).
 
     The same exact evaluation as ``L(s)`` of python-control without Slycot (an LU solve of ``s I - A`` per
-    frequency; equal to 3e-16 relative), with the solves batched in LAPACK instead of a Python loop per frequency:
-    about twice as fast (the 26-state sampled ADRC-NPD loop of the default arm: 37 against 76 ms on a 2,500-point
-    grid, 52 against 131 us at one frequency, as the root solving calls it).  At an exact pole (a singular
-    ``s I - A``) the value is ``inf``, which callers drop.
+    frequency; equal to 4e-16 relative), with the solves batched in LAPACK instead of a Python loop per frequency:
+    1.4 times as fast on the grids of the 18 sampled loops of ``benchmarks/bench_margins.py`` (2 times on the
+    26-state ADRC-NPD loop alone, and at a single frequency, as the root solving calls it: 52 against 131 us).
+    At an exact pole (a singular ``s I - A``) the value is ``inf``, which callers drop.
     """
     w = np.asarray(w, float)
     flat = w.ravel()
@@ -497,8 +497,9 @@ def loop_margins(L, w_min, w_max=None, points=2000):
     margins are the ones its spline route gave after polishing (bitwise for
     the gain and phase margins and crossovers of 96 loops: the paper's three
     schemes, ``ct-lqr`` and ``adrc-bw`` on four arms, continuous and sampled;
-    vector margins within 7e-12, their frequencies within 6e-7 relative), 3.2
-    times faster (0.95 -> 0.30 s for four sampled loops of the default arm).  (The polynomial method of
+    vector margins within 7e-12, their frequencies within 6e-7 relative); the
+    spline route alone took 3.2 times as long as this whole function now
+    (``benchmarks/bench_margins.py``).  (The polynomial method of
     python-control, through a transfer function, is ill-conditioned for the
     10-30-state sampled loops of the arm: it gave ``|L(j w_gc)| = 0.85`` at
     its "gain crossover" on a 14-state sampled loop.)  Definitions, as in python-control:
