@@ -172,6 +172,29 @@ def test_margins_agree_with_the_polynomial_method_where_it_is_well_conditioned(s
     assert 6.2 < m.wms[0] < 20.0 and m.wms[1] == np.inf
 
 
+def test_exact_response_is_python_control_s_evaluation_batched():
+    # _response (batched LU solves, in chunks) equals L(s) of python-control on random loops, continuous and
+    # sampled, across a chunk boundary; exactly at a pole both give inf (which loop_margins drops)
+    import warnings
+
+    from flexarm.analysis import linearization as la
+
+    rng = np.random.default_rng(5)
+    for ns, dt in ((1, 0), (7, 0), (12, 5e-4)):
+        L = control.ss(rng.normal(size=(ns, ns)), rng.normal(size=(ns, 1)), rng.normal(size=(1, ns)),
+                       rng.normal(size=(1, 1)), dt)
+        w = np.geomspace(1e-2, 0.99 * np.pi / dt if dt else 1e4, la._RESPONSE_BATCH + 37)
+        s = np.exp(1j * w * dt) if dt else 1j * w
+        expect = np.ravel(L(s))
+        assert np.abs(la._response(L, w) - expect).max() <= 1e-12 * np.abs(expect).max()
+    pole = control.ss([[0.0, 1.0], [-4.0, 0.0]], [[0.0], [1.0]], [[1.0, 0.0]], [[0.5]])  # poles at +-2j
+    got = la._response(pole, np.array([1.0, 2.0, 3.0]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        np.testing.assert_allclose(got[[0, 2]], np.ravel(pole(1j * np.array([1.0, 3.0]))), rtol=1e-14)
+    assert np.isinf(got[1])
+
+
 @pytest.mark.parametrize("name", ["adrc-pd", "pd"])
 def test_sampled_margins_are_python_control_s_frd_method_solved_on_the_exact_response(stiff_arm, name):
     # loop_margins takes python-control's rules for an interpolating FRD (sign changes of arg(-L) where Re L <= 0

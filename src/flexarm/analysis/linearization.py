@@ -389,7 +389,7 @@ def broken_loop(matrix, B_tau, G_tau, joint, period=None):
     return control.ss(A - b @ g, b, -g, np.zeros((1, 1)), period if period is not None else 0)
 
 
-#: Frequencies per batch of :func:`_response` (bounds its ``(batch, ns, ns)`` complex work array: 12 MiB at 30 states)
+#: Frequencies per batch of :func:`_response` (bounds its ``(batch, ns, ns)`` complex work array: 14 MiB at 30 states)
 _RESPONSE_BATCH = 1024
 
 
