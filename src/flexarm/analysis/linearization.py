@@ -36,7 +36,6 @@ paper's schemes it gives the analytic sampled loop's spectrum and margins
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
