@@ -81,18 +81,15 @@ def _linear(ctrl, arm, payload, dt, initial_payload=None):
     from ...analysis.linearization import joint_loop_margins, linearize_sampled
 
     plant = arm.with_payload_increase(payload) if payload else arm
+    margins = {t2: joint_loop_margins(ctrl, (0.0, t2), plant=plant, sampled=True, dt=dt, points=600,
+                                      method="numerical") for t2 in (0.0, pi)}
     worst = -math.inf
-    sm = [math.inf, math.inf]
-    grid = [float(t) for t in theta2_grid(THETA2_POINTS)]
-    for t2 in sorted(set(grid) | {0.0, pi}):
-        if t2 in (0.0, pi):  # the margins' linearisation gives the spectral abscissa there too (one, not two)
-            m = joint_loop_margins(ctrl, (0.0, t2), plant=plant, sampled=True, dt=dt, points=600, method="numerical")
-            sm = [min(a, float(b)) for a, b in zip(sm, m.sm)]
-            abscissa = m.spectral_abscissa
-        else:
-            abscissa = linearize_sampled(ctrl, (0.0, t2), plant=plant, dt=dt).spectral_abscissa
-        if t2 in grid:
-            worst = max(worst, float(abscissa))
+    for t2 in theta2_grid(THETA2_POINTS):
+        t2 = float(t2)
+        # where the margins were taken their linearisation gives the spectral abscissa too (one, not two)
+        lin = margins[t2] if t2 in margins else linearize_sampled(ctrl, (0.0, t2), plant=plant, dt=dt)
+        worst = max(worst, float(lin.spectral_abscissa))
+    sm = [min(float(m.sm[j]) for m in margins.values()) for j in range(arm.n_joints)]
     return {"spectral_abscissa": worst, "stable": worst < 0, "vector_margin": sm}
 
 
