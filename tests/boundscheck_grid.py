@@ -12,7 +12,11 @@ baseline has no ESO), a few control steps each; plus the paths the grid does not
 reach (unequal mode counts, a plant with more modes than the design model, sensor
 delay and noise, torque limits, a control period of 2 steps, the Euler ESO, the
 commanded ESO input, an LQR schedule) and the public :class:`flexarm.FlexibleArm`
-methods backed by compiled kernels.  Two compiled loops serve all of it (the PD one and
+methods backed by compiled kernels, but for ``accelerations``: its kernel, ``accelerations_k``, runs the
+statements that the plant step ``advance_k`` runs at each RK4 stage (both are generated from
+``flexarm.model._kernels._accelerations_body``; tests/test_simulation_kernels.py checks the plant step's copy line
+by line), on arrays of the same shapes, and every run of the grid runs the plant step, so a second bounds-checked
+compilation of them (~21 s of CPU) would check no access the plant step's does not.  Two compiled loops serve all of it (the PD one and
 the ADRC one).  Not compiled a third time: the true-rate source (``rate_source="true"``),
 a composition that differs from the ADRC one only by the missing ``DeflectionRateTD``
 part, i.e. by ``estimator_defaults_k``'s copy of the true rates, which every loop runs
@@ -118,18 +122,17 @@ def _run(arm, ctrl, steps=4, **kwargs):
 
 def _arm_methods(arm) -> int:
     rng = np.random.default_rng(arm.n_coordinates)
-    N, n = arm.n_coordinates, arm.n_joints
+    N = arm.n_coordinates
     x = rng.normal(size=N) * 0.1
     xd = rng.normal(size=N) * 0.1
     M = arm.mass_matrix(x)
     if M.shape != (N, N):
         raise AssertionError("mass matrix shape")
     arm.bias_forces(x, xd)
-    arm.accelerations(x, xd, np.zeros(n))
     arm.energy(x, xd)
     arm.tip_positions(x)
     arm.tip_deflections(x)
-    return 6
+    return 5
 
 
 def _compile_callees_first():

@@ -39,8 +39,9 @@ def test_kernels_in_bounds_over_the_shape_grid(tmp_path):
     assert rc == 0, stderr[-3000:]
     report = json.loads(stdout.strip().splitlines()[-1])
     assert report["boundscheck"] is True and report["opt"] == 0  # the subprocess ran with bounds checking
-    # 20 shapes x (pd + 2 ADRC x 3 ESO orders) + 4 variants; 6 arm kernels on 21 arms
-    assert report["runs"] == 20 * 7 + 4 and report["arm_calls"] == 21 * 6
+    # 20 shapes x (pd + 2 ADRC x 3 ESO orders) + 4 variants; 5 arm methods on 21 arms (not `accelerations`: the
+    # plant step runs its statements, see tests/boundscheck_grid.py)
+    assert report["runs"] == 20 * 7 + 4 and report["arm_calls"] == 21 * 5
     # compile_simulator's split of the plant-side kernels between two processes works: compiled alone first
     # (flexarm.simulation._loopgen.compile_callees), the plant step and the design model were not compiled again
     # by any loop of the grid (their argument types are the loops')
