@@ -375,9 +375,20 @@ def test_spillover_instability_predicted_with_and_without_the_deflection_td(rate
     x0 = plant.configuration(theta0)
     x0[plant.coordinate_labels().index("q13")] = 1e-7
     hold = flexarm.trajectories.Step(final=theta0, initial=theta0)
-    res = flexarm.simulate(arm, ctrl, hold, duration=1.0, dt=1e-4, control_every=5, plant=plant, x0=x0)
-    q = np.abs(res.q[:, 2])
-    early, late = q[(res.t > 0.1) & (res.t < 0.3)].max(), q[res.t > 0.8].max()
+    run = dict(duration=1.0, dt=1e-4, control_every=5, plant=plant, x0=x0)
+    if rate_source == "td":
+        res = flexarm.simulate(arm, ctrl, hold, **run)
+        t, q = res.t, np.abs(res.q[:, 2])
+    else:
+        # the plain-Python loop of the same sampled-data maths (tests/test_simulation.py compares the two to
+        # 1e-9; here they gave the same growth rate to 1e-12): no other test compiles this composition (the
+        # paper's ADRC without its deflection-rate TD), ~10 s of CPU, against 2-4 s for this run in Python
+        from flexarm.simulation._reference import simulate_reference
+        from flexarm.simulation.loop import prepare
+
+        ref = simulate_reference(prepare(arm, ctrl, hold, **run))
+        t, q = ref["t"], np.abs(ref["x"][:, plant.n_joints + 2])
+    early, late = q[(t > 0.1) & (t < 0.3)].max(), q[t > 0.8].max()
     growth = np.log(late / early) / 0.7  # envelope growth rate (1/s), window maxima 0.7 s apart
     if rate_source == "true":
         assert worst.real > 5 and 2000 < abs(worst.imag) < 3200
