@@ -12,8 +12,18 @@ from flexarm.model import _kernels as k
 from flexarm.model import _reference as ref
 from conftest import random_state, three_link_arm
 
-# one extra kernel with generated code for more shapes (and the generic assembly for the shapes of the production kernel)
-EXTRA_SHAPES = ((2, 3, 1), (2,))
+# one extra kernel with generated code for more shapes (and the generic assembly for the shapes of the production
+# kernel): three links with unequal mode counts, one link.  (1, 2, 1) rather than conftest's (2, 3, 1): still a
+# chain of three links and unequal counts, and the kernel compiles in a fifth less CPU time (25.8 against 32.1 s,
+# one pair on a busy host)
+EXTRA_SHAPES = ((1, 2, 1), (2,))
+
+
+def three_link(**kwargs):
+    """conftest's three-link arm with the extra kernel's three-link mode counts."""
+    return three_link_arm(**kwargs).replace(modes=list(EXTRA_SHAPES[0]))
+
+
 SPECIALISED_ARMS = {
     "liu2018": lambda: flexarm.cases.liu2018(),
     "liu2018_gravity_damped_hubs": lambda: flexarm.cases.liu2018(damping_ratio=0.03).replace(
@@ -23,8 +33,8 @@ SPECIALISED_ARMS = {
     "deluca_3_modes": lambda: flexarm.cases.deluca_siciliano1991(modes=3),
     "deluca_3_modes_geared": lambda: flexarm.cases.deluca_siciliano1991(modes=3).replace(
         rotor_inertia=[1e-5, 2e-6], gear_ratio=[50.0, 80.0]),
-    "three_link": lambda: three_link_arm(gravity=[0.0, -9.81], damping_ratio=0.02),
-    "three_link_geared": lambda: three_link_arm(gravity=[0.3, -9.81], damping_ratio=0.02, boundary="carried").replace(
+    "three_link": lambda: three_link(gravity=[0.0, -9.81], damping_ratio=0.02),
+    "three_link_geared": lambda: three_link(gravity=[0.3, -9.81], damping_ratio=0.02, boundary="carried").replace(
         rotor_inertia=[2e-5, 1e-5, 5e-6], gear_ratio=[50.0, -30.0, 20.0]),
     "one_link": lambda: flexarm.FlexibleArm(
         [flexarm.Link(length=0.8, density=1.5, rigidity=20.0, tip_mass=0.4, tip_inertia=0.003)],
@@ -86,7 +96,7 @@ def test_generated_and_generic_match_reference(name, extra_kernel):
 
 def test_generated_code_keeps_general_tip_values(extra_kernel):
     # phi(l) = 1 for the shipped modes, but the kernels must not rely on it
-    arm = three_link_arm(gravity=[0.2, -9.81])
+    arm = three_link(gravity=[0.2, -9.81])
     generated, generic_kernel = kernels_for(arm, extra_kernel)
     assert generated is extra_kernel
     a = arm.arrays
@@ -104,7 +114,7 @@ def test_generated_code_keeps_general_tip_values(extra_kernel):
 @pytest.mark.parametrize("fore", [False, True])
 @pytest.mark.parametrize("fill", [0.0, np.nan, 1e300])
 def test_scratch_contents_do_not_matter(fill, fore, extra_kernel):
-    arm = three_link_arm(gravity=[0.0, -9.81], damping_ratio=0.02).replace(geometric_nonlinearity=fore)
+    arm = three_link(gravity=[0.0, -9.81], damping_ratio=0.02).replace(geometric_nonlinearity=fore)
     rng = np.random.default_rng(13)
     x, xd = random_state(arm, rng)
     tau = rng.normal(size=arm.n_joints)
