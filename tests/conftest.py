@@ -111,16 +111,22 @@ def pytest_terminal_summary(terminalreporter):
                                 f"(simulator precompile {pre}; pytest's figure below starts after it)")
 
 
-#: The longest test groups (module files; ``quick_report``), longest first, from ``--durations=0`` of a cold run:
-#: under pytest-xdist (with ``--no-loadscope-reorder``, which keeps this order instead of xdist's own by number of
-#: tests) they are handed out first, so no worker is left with a long group at the end.  Not among them:
-#: tests/test_boundscheck.py, whose long test waits for the grid started with the session (best late, when the grid
-#: has finished; :func:`_start_boundscheck_grid`).
+#: The test groups (module files; ``quick_report``) that take more than ~3 s, longest first (by ``--durations=0`` of
+#: cold runs; the first six kept in their earlier order, which decides which worker compiles which kernels): under
+#: pytest-xdist (with ``--no-loadscope-reorder``, which keeps this order instead of xdist's own by number of tests)
+#: they are handed out first and the short groups last, so that no worker is left with a long group while the other
+#: has finished (a cold run ended with a 10 s group in one worker alone, when only the first 15 were listed here).
+#: Not among them: tests/test_boundscheck.py, whose long test waits for the grid started with the session (best
+#: late, when the grid has finished; :func:`_start_boundscheck_grid`): it comes first of the short groups.
 LONG_GROUPS = ("tests/test_builtin_controllers.py", "quick_report",
                "tests/test_input_shaping.py", "tests/test_dynamics_kernels.py", "tests/test_reproduce.py",
-               "tests/test_contract.py", "tests/test_tune.py", "tests/test_examples.py", "tests/test_payload.py",
-               "tests/test_fuzz_cli.py", "tests/test_fe_validation.py", "tests/test_simulation.py",
-               "tests/test_strain_feedback.py", "tests/test_exudyn_validation.py", "tests/test_sweep_batch.py")
+               "tests/test_contract.py", "tests/test_examples.py", "tests/test_readme.py",
+               "tests/test_exudyn_validation.py", "tests/test_strain_feedback.py", "tests/test_linear_analysis.py",
+               "tests/test_tune.py", "tests/test_arm.py", "tests/test_fuzz_cli.py", "tests/test_fe_validation.py",
+               "tests/test_layout.py", "tests/test_sweep_interrupt.py", "tests/test_simulation_kernels.py",
+               "tests/test_sweep_dask.py", "tests/test_foreshortening.py", "tests/test_sweep_batch.py",
+               "tests/test_compare.py", "tests/test_sweep_store.py", "tests/test_fuzz_control.py",
+               "tests/test_sweep_run.py")
 
 
 def pytest_collection_modifyitems(config, items):
