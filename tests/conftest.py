@@ -44,6 +44,21 @@ def three_link_arm(gravity=None, damping_ratio=0.0, boundary="payload"):
     )
 
 
+def pytest_configure(config):
+    """In a pytest-xdist worker, one garbage collection instead of pytest's five at the end of the session (its
+    ``unraisableexception`` plugin collects "harder" there to surface exceptions raised in ``__del__``; each test's
+    own are reported with it, and a worker has sent every report by then).  A full collection of a worker's heap
+    (every test module, hundreds of compiled kernels) takes ~0.5 s: the five were seconds at the end of a cold
+    run in which both workers had finished their tests.  A private pytest name, hence the guard."""
+    if not hasattr(config, "workerinput"):
+        return
+    try:
+        from _pytest.unraisableexception import gc_collect_iterations_key
+    except ImportError:  # another pytest: its default
+        return
+    config.stash[gc_collect_iterations_key] = 1
+
+
 def pytest_sessionstart(session):
     """From a cold numba cache, compile the closed-loop simulator of the paper's schemes once, before any test,
     its compositions in two processes at once (flexarm.simulation.compilation), instead of serially in the first

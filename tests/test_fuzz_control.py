@@ -33,9 +33,11 @@ fuzzed.
 
 from __future__ import annotations
 
+import atexit
 import functools
 import math
 import os
+import shutil
 import tempfile
 
 import numpy as np
@@ -54,7 +56,10 @@ N, NQ, NP = ARM.n_joints, ARM.n_modes, ARM.n_coordinates
 THREE = FlexibleArm(links=list(ARM.links) + [ARM.links[-1]], modes=1)  # a 3-link arm, for length mismatches
 ONE = FlexibleArm(links=[ARM.links[0]], modes=1)
 TRAJ = Maneuver(final=[1.0, 0.5], speed=2.0)
+#: a directory for the file-path cases, made when the module is imported (the cases are built then, in every process
+#: that collects this module) and removed when that process exits
 SCRATCH = tempfile.mkdtemp(prefix="flexarm-fuzz-control-")
+atexit.register(shutil.rmtree, SCRATCH, ignore_errors=True)
 
 # --------------------------------------------------------------------------- value pools
 NAN, INF = math.nan, math.inf
