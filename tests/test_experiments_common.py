@@ -1,11 +1,11 @@
-"""flexarm.experiments.common: the parallel map's ``meanwhile`` hook."""
+"""flexarm.experiments.common: the parallel map's ``meanwhile`` hook; the default number of workers."""
 
 import os
 import time
 
 import pytest
 
-from flexarm.experiments.common import parallel_map
+from flexarm.experiments.common import default_workers, parallel_map
 
 
 def _wait_for(paths, timeout=30.0):
@@ -53,3 +53,16 @@ def test_meanwhile_runs_first_with_one_worker(tmp_path):
     out = parallel_map([(f"t{i}", _mark, (p,)) for i, p in enumerate(paths)], 1, False, "test", meanwhile=meanwhile)
     assert [tag for tag, _ in out] == ["t0", "t1"]
     assert all(before and pid == os.getpid() for _, (before, pid) in out)
+
+
+def test_default_workers_are_the_cores_this_process_may_use(monkeypatch):
+    # not os.cpu_count(): the CPU affinity and LOKY_MAX_CPU_COUNT limit it (and a container's quota, not set here)
+    monkeypatch.delenv("LOKY_MAX_CPU_COUNT", raising=False)
+    assert 1 <= default_workers() <= len(os.sched_getaffinity(0))
+    monkeypatch.setenv("LOKY_MAX_CPU_COUNT", "1")
+    assert default_workers() == 1
+    # every study takes its default from here
+    from flexarm.experiments import sweep
+    from flexarm.experiments.reproduce import pipeline
+
+    assert sweep.default_workers is default_workers and pipeline.default_workers is default_workers

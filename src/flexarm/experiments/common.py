@@ -1,5 +1,7 @@
 """[experiments] What every study shares: the arm from a case argument, and one parallel map for mixed tasks.
 
+* :func:`default_workers` -- how many worker processes a study starts when it is not told (the cores this process
+  may use);
 * :func:`resolve_case` -- ``(arm, name)`` from a built-in case name, an ``ARM.toml`` path, a
   :class:`~flexarm.FlexibleArm` or a callable (the ``case`` argument of ``flexarm reproduce``,
   ``flexarm compare`` and the robustness studies);
@@ -18,7 +20,20 @@ from pathlib import Path
 
 from ..model.arm import FlexibleArm
 
-__all__ = ["resolve_case", "parallel_map", "call_task", "cpu_seconds", "task_kind"]
+__all__ = ["default_workers", "resolve_case", "parallel_map", "call_task", "cpu_seconds", "task_kind"]
+
+
+def default_workers() -> int:
+    """The cores this process may use: the default number of worker processes of the reproduction, sweeps,
+    comparisons and tuning studies.
+
+    ``joblib.cpu_count()``: the machine's CPUs, limited by the process's CPU affinity (``taskset``), by a
+    container's CPU quota (Linux CFS, as Docker sets it) and by the environment variable ``LOKY_MAX_CPU_COUNT``.
+    ``os.cpu_count()`` sees none of these: in a container given two CPUs of a 64-core host it says 64.
+    """
+    from joblib import cpu_count
+
+    return max(1, int(cpu_count()))
 
 
 def cpu_seconds() -> float:

@@ -263,7 +263,7 @@ def compute_comparison(out_dir="flexarm-compare", controllers=None, case=None, s
         The whole experiment set; ``controllers``, ``speeds``, ``payloads``, ``duration`` given as well replace its
         fields.
     workers : int, optional
-        Local processes of the sweeps and of the analysis (default: every core).
+        Local processes of the sweeps and of the analysis (default: the cores this process may use).
     scheduler : str or distributed.Client, optional
         Run the sweeps on this Dask cluster (``"tcp://HOST:PORT"``); the analysis stays local.
     progress : bool

@@ -24,7 +24,7 @@ from ..._version import __version__
 from ...model import cases as _cases
 from ...simulation.compilation import compile_simulator
 from ...control.composite import PAPER_CONTROLLER_NAMES, build, from_paper
-from ..common import parallel_map, resolve_case as _resolve_case
+from ..common import default_workers, parallel_map, resolve_case as _resolve_case
 from . import paper
 from .claims import evaluate_claims
 from .config import CONTROLLERS, ReproductionSettings, default_settings
@@ -233,7 +233,8 @@ def compute_reproduction(out_dir="flexarm-report", quick: bool = False, workers:
     quick : bool
         Coarse grids and 4 s runs (:func:`flexarm.experiments.reproduce.default_settings`); ignored if ``settings`` is given.
     workers : int, optional
-        Worker processes (joblib, loky); default: all cores.  1 runs everything in this process.
+        Worker processes (joblib, loky); default: the cores this process may use
+        (:func:`flexarm.experiments.common.default_workers`).  1 runs everything in this process.
     case : str, path, FlexibleArm or callable
         The arm: a built-in case name (default :data:`flexarm.cases.DEFAULT_CASE`), an ``ARM.toml`` file, an arm, or a callable
         returning one.  The plant of a payload increase dM is ``arm.with_payload_increase(dM)``.
@@ -278,7 +279,7 @@ def compute_reproduction(out_dir="flexarm-report", quick: bool = False, workers:
     if not isinstance(settings, ReproductionSettings):
         raise ValueError(f"settings must be a ReproductionSettings, got {describe(settings)} of type "
                          f"{type(settings).__name__}")
-    workers = (os.cpu_count() or 1) if workers is None else integer_in("workers", workers, 1, 4096)
+    workers = default_workers() if workers is None else integer_in("workers", workers, 1, 4096)
     if controllers is not None:
         if isinstance(controllers, str) or not isinstance(controllers, (list, tuple)):
             raise ValueError(f"controllers must be a sequence of registered controller names, got "

@@ -74,7 +74,7 @@ def add_parsers(subparsers) -> None:
     p.add_argument("--timeseries", action="store_true", default=None, help="keep time series (NetCDF per chunk)")
     p.add_argument("--decimation", type=int, help="keep every k-th sample of the time series (default 10)")
     p.add_argument("--out", required=True, metavar="DIR", help="result store directory")
-    p.add_argument("--workers", type=int, help="local worker processes (default: all cores)")
+    p.add_argument("--workers", type=int, help="local worker processes (default: the cores this process may use)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler, e.g. tcp://HOST:8786")
     p.add_argument("--engine", choices=("auto", "serial", "processes", "threads", "dask"), help="execution engine")
     p.add_argument("--chunk-size", type=int, help="cases per chunk (default: automatic)")

@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import errno
 import math
-import os
 import signal
 import sys
 import threading
@@ -44,6 +43,7 @@ import time
 from dataclasses import dataclass, field
 from itertools import islice
 
+from ..common import default_workers
 from .sweepspec import ENGINES, SweepSpec
 from .store import ResultStore
 
@@ -55,14 +55,6 @@ CHUNK_SECONDS = {"serial": 1.0, "processes": 1.0, "threads": 1.0, "dask": 2.0}
 #: Rough cost of one case (s): fixed part + per RK4 step (liu2018 on this machine).
 CASE_FIXED_S = 0.01
 CASE_STEP_S = 3e-6
-
-
-def default_workers() -> int:
-    """Cores this process may run on."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        return os.cpu_count() or 1
 
 
 class _Terminate(KeyboardInterrupt):
@@ -524,7 +516,8 @@ def run_sweep(spec: SweepSpec, out, *, workers: int | None = None, scheduler=Non
     out : path
         Result store directory (created; resumed when it holds results of the same spec).
     workers : int, optional
-        Local workers (default: all cores; spec ``[execution]`` first).  Ignored with a scheduler.
+        Local workers (default: spec ``[execution]``, else the cores this process may use,
+        :func:`~flexarm.experiments.common.default_workers`).  Ignored with a scheduler.
     scheduler : str or distributed.Client, optional
         Dask scheduler address (``"tcp://HOST:PORT"``) or a client: run on that cluster.
     engine : {"auto", "serial", "processes", "threads", "dask"}

@@ -221,7 +221,7 @@ def run_tuning(spec: TuneSpec, out, *, workers: int | None = None, scheduler=Non
     out : path
         Tuning directory (created; resumed when it holds a tuning of the same problem).
     workers : int, optional
-        Local worker processes (default ``[execution] workers`` or every core).
+        Local worker processes (default ``[execution] workers`` or the cores this process may use).
     scheduler : str or distributed.Client, optional
         Dask scheduler: evaluate the trials on that cluster.
     engine : {"auto", "serial", "processes", "threads", "dask"}, optional

@@ -49,7 +49,7 @@ def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--out", default="flexarm-report", metavar="DIR", help="output directory (default ./flexarm-report)")
     p.add_argument("--quick", action="store_true", help="coarse grids and 4 s runs (for tests, < 20 s)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="worker processes for the runs and figures (default: all cores)")
+                   help="worker processes for the runs and figures (default: the cores this process may use)")
     from ...model.cases import DEFAULT_CASE
 
     p.add_argument("--case", default=DEFAULT_CASE,
