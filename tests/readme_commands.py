@@ -44,13 +44,21 @@ def readme_commands(text: str) -> list[str]:
 
 
 def command_env(tmp_path: Path) -> dict:
-    """This tree's flexarm on PYTHONPATH and a ``flexarm`` executable for it first on PATH."""
+    """This tree's flexarm on PYTHONPATH and a ``flexarm`` executable for it first on PATH.
+
+    ``LOKY_MAX_CPU_COUNT=1``: a command sees one core (:func:`flexarm.experiments.common.default_workers`), as
+    on a one-core machine, so the reproductions and the sweep run their work in their own process instead of
+    starting two workers that each import flexarm, matplotlib and python-control and load the compiled loops
+    (the quick reproduction: 15.8-18.2 CPU-s against 22.4-25.1 s with two): the suite's own workers keep both
+    cores busy already.  The pools are tested where they are the subject (tests/test_reproduce.py,
+    tests/test_sweep_*.py, tests/test_tune.py)."""
     bin_dir = tmp_path / "_bin"
     bin_dir.mkdir(exist_ok=True)
     shim = bin_dir / "flexarm"
     shim.write_text(f"#!/bin/sh\nexec {shlex.quote(sys.executable)} -m flexarm.cli \"$@\"\n")
     shim.chmod(shim.stat().st_mode | stat.S_IEXEC)
-    env = dict(os.environ, MPLBACKEND="Agg", PATH=f"{bin_dir}{os.pathsep}{os.environ.get('PATH', '')}")
+    env = dict(os.environ, MPLBACKEND="Agg", LOKY_MAX_CPU_COUNT="1",
+               PATH=f"{bin_dir}{os.pathsep}{os.environ.get('PATH', '')}")
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "src")] + [p for p in [os.environ.get("PYTHONPATH")] if p])
     return env
 

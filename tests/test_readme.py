@@ -55,6 +55,7 @@ def test_every_readme_command_runs_as_written(tmp_path, quick_report):
     assert "continuous: UNSTABLE" in liu
     assert (work / "run.nc").is_file()
     assert summary["case"]["name"] == "geared_two_link" and summary["settings"]["quick"]
+    assert summary["workers"] == 1  # command_env's LOKY_MAX_CPU_COUNT=1, honoured by the default worker count
     assert (work / "sweep-out").is_dir()
 
 
