@@ -9,6 +9,7 @@ command line.  Each module's docstring starts with its stage in brackets.
 """
 
 import ast
+import functools
 from pathlib import Path
 
 import pytest
@@ -45,9 +46,15 @@ def _rank(module: str) -> int:
     return RANK[parts[1]]
 
 
+@functools.cache
+def _tree(path: Path) -> ast.Module:
+    """The parsed source of ``path``, once per session (the tests below only read it)."""
+    return ast.parse(path.read_text(), str(path))
+
+
 def _imports(module: str, path: Path, is_pkg: bool):
     package = module if is_pkg else module.rsplit(".", 1)[0]
-    tree = ast.parse(path.read_text(), str(path))
+    tree = _tree(path)
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom):
             if node.level:
@@ -94,7 +101,7 @@ def test_allowed_exceptions_are_still_needed():
 def test_first_docstring_line_names_the_stage():
     bad = []
     for module, path, is_pkg in _modules():
-        doc = ast.get_docstring(ast.parse(path.read_text())) or ""
+        doc = ast.get_docstring(_tree(path)) or ""
         tag = TAG[_rank(module)] if module.count(".") else TAG[8]
         if module.split(".")[-1] in ("_validation", "_version", "_startup"):
             tag = TAG[0]
@@ -260,7 +267,7 @@ def test_every_import_from_the_split_modules_resolves():
     missing, checked = [], 0
     for module, path, is_pkg in files:
         package = (module if is_pkg else module.rsplit(".", 1)[0]) if module else ""
-        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        for node in ast.walk(_tree(path)):
             if not isinstance(node, ast.ImportFrom):
                 continue
             if node.level:
