@@ -12,17 +12,18 @@ baseline has no ESO), a few control steps each; plus the paths the grid does not
 reach (unequal mode counts, a plant with more modes than the design model, sensor
 delay and noise, torque limits, a control period of 2 steps, the Euler ESO, the
 commanded ESO input, an LQR schedule) and the public :class:`flexarm.FlexibleArm`
-methods backed by compiled kernels, but for ``accelerations``: its kernel, ``accelerations_k``, runs the
-statements that the plant step ``advance_k`` runs at each RK4 stage (both are generated from
-``flexarm.model._kernels._accelerations_body``; tests/test_simulation_kernels.py checks the plant step's copy line
-by line), on arrays of the same shapes, and every run of the grid runs the plant step, so a second bounds-checked
-compilation of them (~21 s of CPU) would check no access the plant step's does not.  Two compiled loops serve all of it (the PD one and
-the ADRC one).  Not compiled a third time: the true-rate source (``rate_source="true"``),
-a composition that differs from the ADRC one only by the missing ``DeflectionRateTD``
-part, i.e. by ``estimator_defaults_k``'s copy of the true rates, which every loop runs
-(~12 s of compilation with bounds checks).  It only uses public entry points
-(``flexarm.simulate``, ``flexarm.controllers.from_paper``, ``FlexibleArm`` methods),
-so it exercises whatever loop the simulator has.
+methods backed by compiled kernels, but for ``accelerations``: its kernel, ``accelerations_k``,
+runs the statements that the plant step ``advance_k`` runs at each RK4 stage (both are
+generated from ``flexarm.model._kernels._accelerations_body``; tests/test_simulation_kernels.py
+checks the plant step's copy line by line) on arrays of the same shapes, and every run of
+the grid runs the plant step: a second bounds-checked compilation of those statements
+(~21 s of CPU) would check no access that the plant step's does not.  Two compiled loops
+serve all of it (the PD one and the ADRC one).  Not compiled a third time: the true-rate
+source (``rate_source="true"``), a composition that differs from the ADRC one only by the
+missing ``DeflectionRateTD`` part, i.e. by ``estimator_defaults_k``'s copy of the true
+rates, which every loop runs (~12 s of compilation with bounds checks).  It only uses public
+entry points (``flexarm.simulate``, ``flexarm.controllers.from_paper``, ``FlexibleArm``
+methods), so it exercises whatever loop the simulator has.
 
 Prints one JSON line ``{"runs": ..., "arm_calls": ..., "boundscheck": ...}`` on
 success; any exception propagates (non-zero exit status, traceback on stderr).

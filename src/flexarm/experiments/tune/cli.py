@@ -21,7 +21,8 @@ def add_parser(subparsers, report_writer=None) -> None:
                     "(docs/tuning.md). Needs Optuna (pip install 'flexarm[tune]').")
     p.add_argument("spec", metavar="SPEC.toml", help="tuning spec (see docs/tuning.md, examples/specs/)")
     p.add_argument("--out", required=True, metavar="DIR", help="tuning directory (created; resumed if it exists)")
-    p.add_argument("--workers", type=int, default=None, help="local worker processes (default: spec, else the cores this process may use)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="local worker processes (default: spec, else the cores this process may use)")
     p.add_argument("--scheduler", default=None, metavar="ADDR",
                    help="Dask scheduler address (tcp://HOST:PORT): evaluate the trials on that cluster")
     p.add_argument("--trials", type=int, default=None, help="total trials (default: the spec's [search] trials)")

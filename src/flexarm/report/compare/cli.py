@@ -55,7 +55,8 @@ def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None, metavar="S", help="simulated time of every run (s), default 8")
     p.add_argument("--quick", action="store_true", help="coarse set: 4 s runs, speeds 2,10,50, payloads 0,24.75")
     p.add_argument("--out", default="flexarm-compare", metavar="DIR", help="output directory (default ./flexarm-compare)")
-    p.add_argument("--workers", type=int, default=None, metavar="N", help="local worker processes (default: the cores this process may use)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="local worker processes (default: the cores this process may use)")
     p.add_argument("--scheduler", default=None, metavar="ADDR",
                    help="run the sweeps on this Dask scheduler (tcp://HOST:PORT); the analysis stays local")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bars")
