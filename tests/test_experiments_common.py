@@ -58,7 +58,8 @@ def test_meanwhile_runs_first_with_one_worker(tmp_path):
 def test_default_workers_are_the_cores_this_process_may_use(monkeypatch):
     # not os.cpu_count(): the CPU affinity and LOKY_MAX_CPU_COUNT limit it (and a container's quota, not set here)
     monkeypatch.delenv("LOKY_MAX_CPU_COUNT", raising=False)
-    assert 1 <= default_workers() <= len(os.sched_getaffinity(0))
+    allowed = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    assert 1 <= default_workers() <= allowed
     monkeypatch.setenv("LOKY_MAX_CPU_COUNT", "1")
     assert default_workers() == 1
     # every study takes its default from here

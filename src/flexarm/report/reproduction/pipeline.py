@@ -92,7 +92,8 @@ def run_reproduction(out_dir="flexarm-report", quick: bool = False, workers: int
         Coarse grids and 4 s runs (:func:`flexarm.experiments.reproduce.default_settings`); ignored if
         ``settings`` is given.
     workers : int, optional
-        Worker processes (joblib, loky); default: the cores this process may use.  1 runs everything in this process.
+        Worker processes (joblib, loky); default: the cores this process may use.  1 runs everything in this
+        process.
     case : str, path, FlexibleArm or callable
         The arm (default :data:`flexarm.cases.DEFAULT_CASE`).
     controller_overrides : dict, optional
