@@ -8,7 +8,8 @@ length ``max(N_d, n_eso)`` passed as a length-``N_d`` state).  With
 order 1..3, plus plant/sensor/actuator variants and the arm's own kernels) in one
 subprocess with bounds checking and a fresh numba cache directory, so the checked
 machine code never reaches the normal cache.  Compilation dominates its cost
-(~70 s of CPU with ``NUMBA_OPT=0``, which the test sets; 87 s at numba's default level 3).
+(~70 s of CPU with ``NUMBA_OPT=0``, which the test sets, 87 s at numba's default level 3, both measured before the
+grid left out ``accelerations_k``, ~21 s of it).
 The shapes that hung are also compared with the plain-Python reference loop (same
 numbers, in the normal process).
 """
