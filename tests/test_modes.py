@@ -175,17 +175,31 @@ def test_heavy_tip_mass_roots_follow_the_closed_form_and_the_static_limit(mu):
 def test_no_root_is_lost_up_to_the_supported_ratios():
     from scipy.optimize import brentq
 
-    from flexarm.model.modes import MAX_RATIO, _frequency_function
+    from flexarm.model.modes import MAX_RATIO, _boundary_matrices, _frequency_function
 
     for m_ratio in (0.0, 1.0, 1e3, MAX_RATIO):
         for j_ratio in (0.0, 1.0, 1e3, MAX_RATIO):
             roots = clamped_mass_roots(3, m_ratio, j_ratio)
             # sign changes of the determinant on a grid ~10x finer than the scan (geometric near 0)
             xs = np.concatenate([np.geomspace(1e-4, 0.05, 400), np.linspace(0.05, roots[-1] + 0.1, 4000)])
-            v = np.array([_frequency_function(x, m_ratio, j_ratio) for x in xs])
+            v = np.linalg.det(_boundary_matrices(xs, m_ratio, j_ratio))  # = _frequency_function at each (below)
             idx = np.flatnonzero(np.sign(v[:-1]) != np.sign(v[1:]))[:3]
             found = [brentq(_frequency_function, xs[i], xs[i + 1], args=(m_ratio, j_ratio), xtol=1e-15) for i in idx]
             np.testing.assert_allclose(roots, found, rtol=1e-9)
+
+
+def test_the_scan_s_batched_determinants_are_the_scalar_function_s_bit_for_bit():
+    """The root scan evaluates the frequency equation in blocks (``_boundary_matrices``); Brent's method refines
+    with the scalar function: the two must agree exactly, or a bracket could differ from the scalar scan's."""
+    from flexarm.model.modes import _boundary_matrices, _boundary_matrix, _frequency_function
+
+    rng = np.random.default_rng(5)
+    xs = np.concatenate([[1e-3], np.sort(rng.uniform(1e-3, 60.0, 300))])
+    for m_ratio, j_ratio in ((0.0, 0.0), (0.7, 0.0), (0.0, 0.03), (2.5, 0.4), (1e6, 1e6)):
+        batched = _boundary_matrices(xs, m_ratio, j_ratio)
+        scalar = np.array([_boundary_matrix(x, m_ratio, j_ratio) for x in xs.tolist()])
+        assert np.array_equal(batched, scalar)
+        assert np.array_equal(np.linalg.det(batched), [_frequency_function(x, m_ratio, j_ratio) for x in xs.tolist()])
 
 
 @pytest.mark.parametrize("kwargs, field", [

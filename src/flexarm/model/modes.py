@@ -85,6 +85,25 @@ def _frequency_function(x: float, mass_ratio: float, inertia_ratio: float) -> fl
     return float(np.linalg.det(_boundary_matrix(x, mass_ratio, inertia_ratio)))
 
 
+def _boundary_matrices(x: np.ndarray, mass_ratio: float, inertia_ratio: float) -> np.ndarray:
+    """:func:`_boundary_matrix` at every point of the array ``x``, stacked (``x.size`` x 4 x 4): the same
+    operations, elementwise, so each matrix equals the one of the scalar function bit for bit."""
+    ex = np.exp(-x)
+    c, s = np.cos(x), np.sin(x)
+    jx3 = inertia_ratio * x**3
+    mx = mass_ratio * x
+    out = np.empty((x.size, 4, 4))
+    out[:, 0] = np.stack([ex, np.ones_like(x), np.ones_like(x), np.zeros_like(x)], axis=-1)
+    out[:, 1] = np.stack([ex, -np.ones_like(x), np.zeros_like(x), np.ones_like(x)], axis=-1)
+    out[:, 2] = np.stack([1.0 - jx3, ex * (1.0 + jx3), -c + jx3 * s, -s - jx3 * c], axis=-1) / (1.0 + jx3)[:, None]
+    out[:, 3] = np.stack([1.0 + mx, ex * (-1.0 + mx), s + mx * c, -c + mx * s], axis=-1) / (1.0 + mx)[:, None]
+    return out
+
+
+#: Scan points evaluated at once by :func:`clamped_mass_roots` (one batched determinant per block).
+_SCAN_BLOCK = 128
+
+
 def clamped_mass_roots(count: int, mass_ratio: float = 0.0, inertia_ratio: float = 0.0) -> np.ndarray:
     """First ``count`` roots ``beta_j l`` of the clamped-mass frequency equation.
 
@@ -107,7 +126,9 @@ def clamped_mass_roots(count: int, mass_ratio: float = 0.0, inertia_ratio: float
     For ``M = J = 0`` this is the cantilever equation ``1 + cos x cosh x = 0``
     (roots 1.87510, 4.69409, 7.85476, ...).  Roots are bracketed by a sign scan
     with step 0.02 (consecutive roots are more than ``pi/2`` apart for this
-    Sturm-Liouville problem) and refined with Brent's method to 1e-14.
+    Sturm-Liouville problem; the determinants of a block of 128 scan points in
+    one batched call, the same values as one by one) and refined with Brent's
+    method to 1e-14.
     """
     count = integer_in("count", count, 1, MAX_MODES, "modes per link the modal quadrature resolves")
     mass_ratio = _ratio("mass_ratio", mass_ratio)
@@ -116,13 +137,19 @@ def clamped_mass_roots(count: int, mass_ratio: float = 0.0, inertia_ratio: float
     a = 1e-3
     fa = _frequency_function(a, mass_ratio, inertia_ratio)
     while len(roots) < count:
-        b = a + _SCAN_STEP
-        fb = _frequency_function(b, mass_ratio, inertia_ratio)
-        if fa == 0.0:
-            roots.append(a)
-        elif fa * fb < 0.0:
-            roots.append(brentq(_frequency_function, a, b, args=(mass_ratio, inertia_ratio), xtol=1e-14, rtol=1e-15))
-        a, fa = b, fb
+        # the next block of scan points a + step, a + 2 step, ... (added one after the other, as a loop would) and
+        # their determinants in one call
+        xs = np.add.accumulate(np.concatenate([[a], np.full(_SCAN_BLOCK, _SCAN_STEP)]))[1:]
+        fs = np.linalg.det(_boundary_matrices(xs, mass_ratio, inertia_ratio))
+        for b, fb in zip(xs.tolist(), fs.tolist()):
+            if fa == 0.0:
+                roots.append(a)
+            elif fa * fb < 0.0:
+                roots.append(brentq(_frequency_function, a, b, args=(mass_ratio, inertia_ratio), xtol=1e-14,
+                                    rtol=1e-15))
+            a, fa = b, fb
+            if len(roots) == count:
+                break
         if a > 10.0 * (count + 2) * np.pi:  # pragma: no cover - cannot happen for a physical beam
             raise RuntimeError("clamped-mass frequency equation: roots not found")
     return np.array(roots)
