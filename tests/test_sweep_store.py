@@ -90,7 +90,11 @@ def test_stale_lock_of_a_dead_process_is_taken_over(tmp_path):
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="POSIX flock, signals and processes")
-def test_another_process_holds_the_lock_then_is_killed(tmp_path):
+def test_another_process_holds_the_lock_then_is_killed(tmp_path, capsys):
+    """The lock is held by another process; the sweep command runs in this one (its ``main``, what
+    ``python -m flexarm.experiments.sweep`` calls): its exit status and stderr are the command's."""
+    from flexarm.experiments.sweep.__main__ import main
+
     out = tmp_path / "store"
     out.mkdir()
     holder = subprocess.Popen(
@@ -99,17 +103,20 @@ def test_another_process_holds_the_lock_then_is_killed(tmp_path):
         env=_env(), stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout.readline().strip() == "locked"
-        cmd = [sys.executable, "-m", "flexarm.experiments.sweep", "sweep", "--controller", "pd,adrc-pd", "--speed", "2,20",
-               "--payload", "0,24.75", "--duration", "0.05", "--out", str(out), "--workers", "1", "--no-progress"]
-        second = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=300)
-        assert second.returncode == 4, second.stderr
-        assert f"pid {holder.pid} on host" in second.stderr and len(second.stderr.strip().splitlines()) == 1
-        assert "Traceback" not in second.stderr and not parts(out)  # nothing was run or written
+        argv = ["sweep", "--controller", "pd,adrc-pd", "--speed", "2,20", "--payload", "0,24.75", "--duration", "0.05",
+                "--out", str(out), "--workers", "1", "--no-progress"]
+        capsys.readouterr()
+        rc = main(argv)
+        err = capsys.readouterr().err
+        assert rc == 4, err
+        assert f"pid {holder.pid} on host" in err and len(err.strip().splitlines()) == 1
+        assert "Traceback" not in err and not parts(out)  # nothing was run or written
         holder.kill()  # kill -9: the lock file still names it, but the kernel dropped its flock
         holder.wait()
-        third = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=300)
-        assert third.returncode == 0, third.stderr
-        assert f"took over the stale lock of {out}: pid {holder.pid}" in third.stderr
+        rc = main(argv)
+        err = capsys.readouterr().err
+        assert rc == 0, err
+        assert f"flexarm sweep: warning: took over the stale lock of {out}: pid {holder.pid}" in err
     finally:
         if holder.poll() is None:
             holder.kill()
