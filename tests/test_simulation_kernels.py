@@ -2,18 +2,33 @@
 
 import numpy as np
 import pytest
-from numba import njit
 
 import flexarm
 from flexarm.model import _kernels as dk
 from flexarm.simulation import _kernels as sk
 
 
-@njit(cache=True)
 def _reference_advance(x, xd, tau, dt, plant, stiff, bufs, stage, limits, rate_limit):
-    """The plant step as it was written before the dynamics were pasted in: rk4_step_k (four calls of
-    accelerations_k), then the divergence checks."""
-    if not sk.rk4_step_k(x, xd, tau, dt, plant, stiff, bufs, stage):
+    """The plant step written as classical RK4 in NumPy around four calls of the compiled ``accelerations_k`` (the
+    form before the dynamics were pasted into the stages), then the divergence checks.  The same operations in the
+    same order as the compiled stages (numba contracts nothing into FMA without fastmath), so bit for bit."""
+    M, H, rhs, L, work = bufs
+    a1, a2, a3, a4 = stage[2], stage[3], stage[4], stage[5]
+
+    def accelerations(xs, vs, out):
+        return dk.accelerations_k(xs, vs, tau, *plant, stiff, M, H, rhs, L, work, out)
+
+    h2 = 0.5 * dt
+    # velocities at stages: k1 = xd, k2 = xd + h/2 a1, k3 = xd + h/2 a2, k4 = xd + h a3
+    ok = accelerations(x.copy(), xd.copy(), a1)
+    ok &= accelerations(x + h2 * xd, xd + h2 * a1, a2)
+    ok &= accelerations(x + h2 * (xd + h2 * a1), xd + h2 * a2, a3)
+    ok &= accelerations(x + dt * (xd + h2 * a2), xd + dt * a3, a4)
+    h6 = dt / 6.0
+    v1, v2, v3, v4 = xd.copy(), xd + h2 * a1, xd + h2 * a2, xd + dt * a3
+    x += h6 * (v1 + 2.0 * v2 + 2.0 * v3 + v4)
+    xd += h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+    if not ok:
         return 3
     for r in range(x.shape[0]):
         if not (np.isfinite(x[r]) and np.isfinite(xd[r])):
@@ -92,15 +107,14 @@ def test_plant_step_name_follows_the_dynamics_source():
     assert lines[start:start + len(body)] == ["    " + line for line in body]
 
 
-@njit(cache=True)
 def _reference_design_model(theta_m, xhat, design, M, H, xs, vs, work):
-    """The design-model evaluation as written before: the state set, then a call of slow_mass_bias_k."""
-    for r in range(xs.shape[0]):
-        xs[r] = 0.0
-        vs[r] = 0.0
-    for i in range(theta_m.shape[0]):
-        xs[i] = theta_m[i]
-        vs[i] = xhat[i, 1]
+    """The design-model evaluation as written before: the state set (NumPy), then a call of the compiled
+    slow_mass_bias_k."""
+    xs[:] = 0.0
+    vs[:] = 0.0
+    n = theta_m.shape[0]
+    xs[:n] = theta_m
+    vs[:n] = xhat[:, 1]
     dk.slow_mass_bias_k(xs, vs, *design, M, H, work)
 
 

@@ -6,9 +6,9 @@ called directly) and calls these kernels, compiled once and cached on disk:
 
 * :func:`advance_k` -- one classical RK4 step of the plant (Eq. 1) with the torque
   held, and the divergence checks: generated source, the statements of the dynamics
-  kernel pasted into the four stages (:func:`_advance_source`); :func:`rk4_step_k`
-  is the same step written around calls of ``accelerations_k`` (the readable form,
-  which the tests compare it with bit for bit);
+  kernel pasted into the four stages (:func:`_advance_source`); the tests compare it
+  bit for bit with the readable form, RK4 in NumPy around four calls of
+  ``accelerations_k`` (tests/test_simulation_kernels.py);
 * :func:`measure_k` -- the sensors of :mod:`flexarm.simulation.sensing`
   (quantisation, noise, delay) and the strain-gauge fit ``q_d = C_q q``;
 * :func:`design_model_k` -- the design model's slow quantities ``M(theta_m, 0)``,
@@ -42,9 +42,9 @@ from numba.extending import intrinsic
 from numba.np.arrayobj import populate_array
 
 from ..model import _kernels as _dk
-from ..model._kernels import WORK_ROWS, _borrow, accelerations_k
+from ..model._kernels import WORK_ROWS, _borrow
 
-__all__ = ["STATUS_MESSAGES", "PART_STATUS", "INVERSE_STATUS", "borrow_all", "rk4_step_k", "advance_k", "measure_k",
+__all__ = ["STATUS_MESSAGES", "PART_STATUS", "INVERSE_STATUS", "borrow_all", "advance_k", "measure_k",
            "design_model_k", "limit_slow_k", "actuate_k", "save_k", "record_k", "WORK_ROWS"]
 
 STATUS_MESSAGES = {
@@ -80,54 +80,8 @@ def borrow_all(typingctx, tup):
     return tup(tup), codegen
 
 
-@njit(cache=True, inline="always")
-def rk4_step_k(x, xd, tau, dt, plant, stiff, bufs, stage):
-    """One classical RK4 step of ``M xdd + H + K x = [tau; 0]`` in place on ``x, xd``.
-
-    ``plant`` is the tuple of arm arrays (``ArmArrays.dynamics_args()``), ``bufs`` the
-    tuple (M, H, rhs, L, work), ``stage`` a (6, N) scratch array.  Returns False if
-    the mass matrix is not positive definite at a stage.  The readable form of the
-    plant step: :func:`advance_k` computes the same stages with the dynamics pasted in
-    (no call of ``accelerations_k``), bit for bit the same (tests/test_simulation_kernels.py).
-    """
-    arm = borrow_all(plant)
-    M, H, rhs, L, work = borrow_all(bufs)
-    x, xd, tau, stiff = _borrow(x), _borrow(xd), _borrow(tau), _borrow(stiff)
-    N = x.shape[0]
-    xs = _borrow(stage[0])
-    vs = _borrow(stage[1])
-    a1 = _borrow(stage[2])
-    a2 = _borrow(stage[3])
-    a3 = _borrow(stage[4])
-    a4 = _borrow(stage[5])
-    ok = accelerations_k(x, xd, tau, *arm, stiff, M, H, rhs, L, work, a1)
-    h2 = 0.5 * dt
-    for r in range(N):
-        xs[r] = x[r] + h2 * xd[r]
-        vs[r] = xd[r] + h2 * a1[r]
-    ok &= accelerations_k(xs, vs, tau, *arm, stiff, M, H, rhs, L, work, a2)
-    # velocities at stages: k1 = xd, k2 = xd + h/2 a1, k3 = xd + h/2 a2, k4 = xd + h a3
-    for r in range(N):
-        xs[r] = x[r] + h2 * (xd[r] + h2 * a1[r])
-        vs[r] = xd[r] + h2 * a2[r]
-    ok &= accelerations_k(xs, vs, tau, *arm, stiff, M, H, rhs, L, work, a3)
-    for r in range(N):
-        xs[r] = x[r] + dt * (xd[r] + h2 * a2[r])
-        vs[r] = xd[r] + dt * a3[r]
-    ok &= accelerations_k(xs, vs, tau, *arm, stiff, M, H, rhs, L, work, a4)
-    h6 = dt / 6.0
-    for r in range(N):
-        v1 = xd[r]
-        v2 = xd[r] + h2 * a1[r]
-        v3 = xd[r] + h2 * a2[r]
-        v4 = xd[r] + dt * a3[r]
-        x[r] += h6 * (v1 + 2.0 * v2 + 2.0 * v3 + v4)
-        xd[r] += h6 * (a1[r] + 2.0 * a2[r] + 2.0 * a3[r] + a4[r])
-    return ok
-
-
 def _advance_source(name: str) -> str:
-    """Source of :func:`advance_k`: the RK4 of :func:`rk4_step_k` with the statements of
+    """Source of :func:`advance_k`: classical RK4 with the statements of
     :func:`flexarm.model._kernels.accelerations_k` pasted into one loop over the four stages.
 
     A call of ``accelerations_k`` passes ~30 arrays (each a struct of 7-9 words): the four calls'
@@ -135,9 +89,10 @@ def _advance_source(name: str) -> str:
     numba's own inlining (``inline="always"``) deep-copies the IR of the generated dynamics for
     each inlining and took ~30 s per compilation.
     Pasted as text the dynamics are compiled once, inside this function, with the model's
-    error model (``error_model="numpy"``).  The arithmetic of every stage is the same, token for
-    token, as :func:`rk4_step_k` around ``accelerations_k`` (stage 1 reads a copy of the state):
-    the results are bitwise equal (``tests/test_simulation_kernels.py``).
+    error model (``error_model="numpy"``).  The arithmetic of every stage is the same, operation for
+    operation, as RK4 around four calls of ``accelerations_k`` (stage 1 reads a copy of the state):
+    the results are bitwise equal (``tests/test_simulation_kernels.py``, whose reference is that RK4
+    written in NumPy).
     """
     names = _dk._ARGS.split(", ")
     arm = names[3:names.index("stiff")]
