@@ -47,8 +47,8 @@ def test_kernels_match_the_numpy_reference(name):
     """M, H, accelerations (generated and generic code), tip positions and energy agree to 1e-12.
 
     ``arm.accelerations`` runs the generated code for the (2, 2) and (3, 3) arms and the generic assembly for the
-    others; the generic assembly on (2, 2) and (3, 3) arms with foreshortening is compared with the reference in
-    tests/test_dynamics_kernels.py (its ``*_fore`` arms, through the kernel that does not specialise them)."""
+    others (the generic assembly with foreshortening is compared with the reference here on the other shapes and in
+    tests/test_dynamics_kernels.py on the three-link and one-link ``*_fore`` arms)."""
     arm = _on(name)
     assert arm.arrays.fore2.shape[0] == arm.n_joints
     rng = np.random.default_rng(11)

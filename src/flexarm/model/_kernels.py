@@ -995,11 +995,15 @@ def _branch_locals(lines, modes, args):
 
 
 @functools.lru_cache(maxsize=16)
-def _accelerations_body(shapes=SPECIALISED_MODES, fore_shapes=None) -> tuple:
+def _accelerations_body(shapes=SPECIALISED_MODES, fore_shapes=None, generic=True) -> tuple:
     """The statements of :func:`accelerations_k` after its arguments are borrowed, at the indentation of a
     function body (four spaces): the shape test, a branch of generated code per shape in ``shapes`` (tuples of
     mode counts), the generic loops otherwise.  They read the arguments by the names of ``_ARGS``, write
-    ``xdd`` and set ``ok``; :func:`flexarm.simulation._kernels.advance_k` pastes them into its RK4 stages."""
+    ``xdd`` and set ``ok``; :func:`flexarm.simulation._kernels.advance_k` pastes them into its RK4 stages.
+    ``generic=False``: no generic loops, ``ok = False`` for any other arm (a kernel that serves its shapes only;
+    the tests compile one for shapes that the production kernel does not specialise)."""
+    if not generic and not shapes:
+        raise ValueError("generic=False needs at least one shape")
     fore_shapes = shapes if fore_shapes is None else tuple(tuple(m) for m in fore_shapes)
     names = _ARGS.split(", ")
     src = ["    n = nmodes.shape[0]"]
@@ -1012,25 +1016,27 @@ def _accelerations_body(shapes=SPECIALISED_MODES, fore_shapes=None) -> tuple:
         lines = _branch_locals(_specialised_lines(tuple(modes), fore=fore), modes, names)
         src += ["        " + line for line in lines]
         kw = "elif"
-    call = f"_accelerations_generic({_ARGS})"
+    call = f"_accelerations_generic({_ARGS})" if generic else "False"
     src += ["    else:", f"        ok = {call}"] if shapes else [f"    ok = {call}"]
     return tuple(src)  # memoised (the plant step pastes the same statements): immutable
 
 
-def _accelerations_source(shapes=SPECIALISED_MODES, name="accelerations_k", fore_shapes=None) -> str:
+def _accelerations_source(shapes=SPECIALISED_MODES, name="accelerations_k", fore_shapes=None, generic=True) -> str:
     """Source of :func:`accelerations_k` (as function ``name``): a branch of generated
-    code per shape in ``shapes`` (tuples of mode counts), the generic loops otherwise.  The
-    branches of the shapes in ``fore_shapes`` (default: all) also hold the foreshortening
-    terms, under a run-time test; the others serve arms without it only."""
+    code per shape in ``shapes`` (tuples of mode counts), the generic loops otherwise (none with
+    ``generic=False``: see :func:`_accelerations_body`).  The branches of the shapes in ``fore_shapes``
+    (default: all) also hold the foreshortening terms, under a run-time test; the others serve arms
+    without it only."""
     src = ["@njit(**_OPTS)", f"def {name}({_ARGS}):", "    " + _ACCELERATIONS_DOC]
     src += [f"    {name} = _borrow({name})" for name in _ARGS.split(", ")]
-    src += _accelerations_body(shapes, fore_shapes)
+    src += _accelerations_body(shapes, fore_shapes, generic)
     src += ["    return ok", ""]
     return "\n".join(src)
 
 
-def _accelerations_kernel(shapes=SPECIALISED_MODES, cache=True, fore_shapes=None):
-    """A new ``accelerations_k`` dispatcher specialised for ``shapes`` (see :func:`_accelerations_source`).
+def _accelerations_kernel(shapes=SPECIALISED_MODES, cache=True, fore_shapes=None, generic=True):
+    """A new ``accelerations_k`` dispatcher specialised for ``shapes`` (see :func:`_accelerations_source`;
+    ``generic=False``: without the generic loops, ``False`` for the arms of other shapes).
 
     The generated code is attributed to this file, past its last line, so that
     numba's on-disk cache (keyed on the source file's stamp and on the bytecode)
@@ -1041,15 +1047,15 @@ def _accelerations_kernel(shapes=SPECIALISED_MODES, cache=True, fore_shapes=None
     """
     shapes = tuple(tuple(int(m) for m in modes) for modes in shapes)
     fore_shapes = shapes if fore_shapes is None else tuple(tuple(int(m) for m in modes) for modes in fore_shapes)
-    if cache and shapes == SPECIALISED_MODES and fore_shapes == shapes:
+    if cache and shapes == SPECIALISED_MODES and fore_shapes == shapes and generic:
         name = "accelerations_k"
     else:
         tag = "_".join(map(_shape_tag, shapes)) or "generic"
         if fore_shapes != shapes:
             tag += "_fore_" + ("_".join(map(_shape_tag, fore_shapes)) or "generic")
-        name = f"_accelerations_k_{tag}" + ("" if cache else "_uncached")
+        name = f"_accelerations_k_{tag}" + ("" if generic else "_only") + ("" if cache else "_uncached")
     ns = dict(globals(), _OPTS=dict(_OPTS, cache=cache))
-    exec(compile("\n" * 100_000 + _accelerations_source(shapes, name, fore_shapes), __file__, "exec"), ns)
+    exec(compile("\n" * 100_000 + _accelerations_source(shapes, name, fore_shapes, generic), __file__, "exec"), ns)
     return ns[name]
 
 
