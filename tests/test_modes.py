@@ -189,17 +189,15 @@ def test_no_root_is_lost_up_to_the_supported_ratios():
 
 
 def test_the_scan_s_batched_determinants_are_the_scalar_function_s_bit_for_bit():
-    """The root scan evaluates the frequency equation in blocks (``_boundary_matrices``); Brent's method refines
+    """The root scan evaluates the frequency equation in blocks (one batched determinant); Brent's method refines
     with the scalar function: the two must agree exactly, or a bracket could differ from the scalar scan's."""
-    from flexarm.model.modes import _boundary_matrices, _boundary_matrix, _frequency_function
+    from flexarm.model.modes import _boundary_matrices, _frequency_function
 
     rng = np.random.default_rng(5)
     xs = np.concatenate([[1e-3], np.sort(rng.uniform(1e-3, 60.0, 300))])
     for m_ratio, j_ratio in ((0.0, 0.0), (0.7, 0.0), (0.0, 0.03), (2.5, 0.4), (1e6, 1e6)):
-        batched = _boundary_matrices(xs, m_ratio, j_ratio)
-        scalar = np.array([_boundary_matrix(x, m_ratio, j_ratio) for x in xs.tolist()])
-        assert np.array_equal(batched, scalar)
-        assert np.array_equal(np.linalg.det(batched), [_frequency_function(x, m_ratio, j_ratio) for x in xs.tolist()])
+        batched = np.linalg.det(_boundary_matrices(xs, m_ratio, j_ratio))
+        assert np.array_equal(batched, [_frequency_function(x, m_ratio, j_ratio) for x in xs.tolist()])
 
 
 @pytest.mark.parametrize("kwargs, field", [

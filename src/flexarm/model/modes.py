@@ -64,40 +64,36 @@ _QUAD_PANELS = 8
 _QUAD_POINTS = 24
 
 
-def _boundary_matrix(x: float, mass_ratio: float, inertia_ratio: float) -> np.ndarray:
-    """Scaled boundary-condition matrix of the clamped-mass beam at ``x = beta l``.
+def _boundary_matrices(x, mass_ratio: float, inertia_ratio: float) -> np.ndarray:
+    """Scaled boundary-condition matrices of the clamped-mass beam at the points ``x = beta l`` (an array; the
+    matrices stacked, ``x.size`` x 4 x 4).
 
     ``mass_ratio = M / (rho l)`` and ``inertia_ratio = J / (rho l^3)``.
     Rows: ``phi(0)``, ``phi'(0)/beta``, ``phi''(l)/beta^2 - j x^3 phi'(l)/beta``
     and ``phi'''(l)/beta^3 + mu x phi(l)``, the last two divided by
     ``1 + j x^3`` and ``1 + mu x`` so that every entry is O(1).
     """
+    x = np.asarray(x, dtype=float)
     ex = np.exp(-x)
     c, s = np.cos(x), np.sin(x)
     jx3 = inertia_ratio * x**3
     mx = mass_ratio * x
-    r3 = np.array([1.0 - jx3, ex * (1.0 + jx3), -c + jx3 * s, -s - jx3 * c]) / (1.0 + jx3)
-    r4 = np.array([1.0 + mx, ex * (-1.0 + mx), s + mx * c, -c + mx * s]) / (1.0 + mx)
-    return np.array([[ex, 1.0, 1.0, 0.0], [ex, -1.0, 0.0, 1.0], r3, r4])
+    one, zero = np.ones_like(x), np.zeros_like(x)
+    out = np.empty((x.size, 4, 4))
+    out[:, 0] = np.stack([ex, one, one, zero], axis=-1)
+    out[:, 1] = np.stack([ex, -one, zero, one], axis=-1)
+    out[:, 2] = np.stack([1.0 - jx3, ex * (1.0 + jx3), -c + jx3 * s, -s - jx3 * c], axis=-1) / (1.0 + jx3)[:, None]
+    out[:, 3] = np.stack([1.0 + mx, ex * (-1.0 + mx), s + mx * c, -c + mx * s], axis=-1) / (1.0 + mx)[:, None]
+    return out
+
+
+def _boundary_matrix(x: float, mass_ratio: float, inertia_ratio: float) -> np.ndarray:
+    """The boundary matrix at one point ``x`` (:func:`_boundary_matrices`)."""
+    return _boundary_matrices(np.array([x], dtype=float), mass_ratio, inertia_ratio)[0]
 
 
 def _frequency_function(x: float, mass_ratio: float, inertia_ratio: float) -> float:
     return float(np.linalg.det(_boundary_matrix(x, mass_ratio, inertia_ratio)))
-
-
-def _boundary_matrices(x: np.ndarray, mass_ratio: float, inertia_ratio: float) -> np.ndarray:
-    """:func:`_boundary_matrix` at every point of the array ``x``, stacked (``x.size`` x 4 x 4): the same
-    operations, elementwise, so each matrix equals the one of the scalar function bit for bit."""
-    ex = np.exp(-x)
-    c, s = np.cos(x), np.sin(x)
-    jx3 = inertia_ratio * x**3
-    mx = mass_ratio * x
-    out = np.empty((x.size, 4, 4))
-    out[:, 0] = np.stack([ex, np.ones_like(x), np.ones_like(x), np.zeros_like(x)], axis=-1)
-    out[:, 1] = np.stack([ex, -np.ones_like(x), np.zeros_like(x), np.ones_like(x)], axis=-1)
-    out[:, 2] = np.stack([1.0 - jx3, ex * (1.0 + jx3), -c + jx3 * s, -s - jx3 * c], axis=-1) / (1.0 + jx3)[:, None]
-    out[:, 3] = np.stack([1.0 + mx, ex * (-1.0 + mx), s + mx * c, -c + mx * s], axis=-1) / (1.0 + mx)[:, None]
-    return out
 
 
 #: Scan points evaluated at once by :func:`clamped_mass_roots` (one batched determinant per block).
