@@ -138,10 +138,9 @@ LONG_GROUPS = ("tests/test_builtin_controllers.py", "quick_report",
                "tests/test_contract.py", "tests/test_examples.py", "tests/test_readme.py",
                "tests/test_exudyn_validation.py", "tests/test_strain_feedback.py", "tests/test_linear_analysis.py",
                "tests/test_tune.py", "tests/test_arm.py", "tests/test_fuzz_cli.py", "tests/test_fe_validation.py",
-               "tests/test_layout.py", "tests/test_sweep_interrupt.py", "tests/test_simulation_kernels.py",
-               "tests/test_sweep_dask.py", "tests/test_foreshortening.py", "tests/test_sweep_batch.py",
-               "tests/test_compare.py", "tests/test_sweep_store.py", "tests/test_fuzz_control.py",
-               "tests/test_sweep_run.py")
+               "tests/test_layout.py", "tests/test_sweep_interrupt.py", "tests/test_sweep_batch.py",
+               "tests/test_sweep_dask.py", "tests/test_foreshortening.py", "tests/test_compare.py",
+               "tests/test_fuzz_control.py", "tests/test_sweep_run.py")
 
 
 def pytest_collection_modifyitems(config, items):
