@@ -231,7 +231,8 @@ def test_import_circles_are_only_the_stated_ones():
 
 
 def test_split_modules_import_first_in_a_fresh_interpreter():
-    """Each module of the split sweep spec and extended reproduction imports on its own (no order dependence)."""
+    """Each module of the split sweep spec and extended reproduction imports on its own (no order dependence); and
+    ``import flexarm.cli`` imports no SciPy submodule, pandas, matplotlib, python-control or xarray."""
     import subprocess
     import sys
 
@@ -240,7 +241,14 @@ def test_split_modules_import_first_in_a_fresh_interpreter():
     modules += [f"flexarm.experiments.reproduce.{m}" for m in ("extended_settings", "extended_runs", "study_sensors",
                                                                "study_torque", "study_modes", "study_montecarlo",
                                                                "extended", "study_tuning")]
+    # first: flexarm and its command line import none of the heavy libraries, which the functions that use them
+    # import (`flexarm simulate --help`: 0.7 instead of 1.2 s)
+    heavy = ("scipy.linalg", "scipy.optimize", "scipy.interpolate", "scipy.integrate", "pandas", "matplotlib",
+             "control", "xarray")
     code = ("import importlib, sys\n"
+            "import flexarm.cli\n"
+            f"loaded = [m for m in {heavy!r} if m in sys.modules]\n"
+            "assert not loaded, f'import flexarm.cli imported {loaded}'\n"
             f"for name in {modules!r}:\n"
             "    for k in [k for k in sys.modules if k == 'flexarm' or k.startswith('flexarm.')]:\n"
             "        del sys.modules[k]\n"

@@ -26,7 +26,6 @@ import math
 
 import numpy as np
 import pandas as pd
-import scipy.optimize
 
 from .._validation import (angles, boolean, describe, in_interval, integer_in, per_entry, physical, positive, ranged,
                            real_array, time_step)
@@ -193,6 +192,8 @@ def rk4_resolution(arm, theta2=None, dt: float = 5e-4) -> dict:
     omega_dt, resolved = omega_dt < 0.5, lowest_frequency (rad/s), lowest_locked_frequency
     (rad/s))``; the last two over the grid only.
     """
+    import scipy.optimize
+
     _check_arm(arm)
     dt = time_step("dt", dt)
     theta2 = _theta2(theta2, None)

@@ -39,8 +39,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
-import scipy.optimize
 
 from .._validation import angles, boolean, choice, describe, in_interval, integer_at_least, integer_in, physical, \
     positive, time_step
@@ -179,6 +177,8 @@ def _closed_loop_parts(controller, theta0, plant, sampled, dt, control_every):
     the sampled loop also the ESO correction with the next sample); ``period``
     is ``None`` for the continuous loop.
     """
+    import scipy.linalg
+
     plant = controller.design_arm if plant is None else plant
     n = plant.n_joints
     Np = plant.n_coordinates
@@ -438,6 +438,8 @@ def _continuous_eigenvalues(A, period):
 
 def _frequency_grid(L, w_min, w_max, points):
     """Logarithmic grid refined around the lightly damped poles and zeros of ``L``."""
+    import scipy.linalg
+
     T = L.dt if L.isdtime(strict=True) else None
     n = L.A.shape[0]
     pencil = np.block([[L.A, L.B], [L.C, L.D]])
@@ -461,6 +463,8 @@ def _frequency_grid(L, w_min, w_max, points):
 def _bracketed_root(f, a, b):
     """The root of ``f`` in the grid interval ``[a, b]`` (a sign change of ``f`` there) by Brent's method; the end
     nearer to zero if ``f`` evaluated alone lost the sign change (a grid value within rounding of zero)."""
+    import scipy.optimize
+
     fa, fb = f(a), f(b)
     if not (np.isfinite(fa) and np.isfinite(fb) and fa * fb <= 0.0):
         return float(a if abs(fa) <= abs(fb) else b)
@@ -541,6 +545,7 @@ def loop_margins(L, w_min, w_max=None, points=2000):
         rad/s; ``nan`` when there is no crossing, ``wms = inf`` for the limit at
         infinite frequency).
     """
+    import scipy.optimize
     import control
 
     if not isinstance(L, control.StateSpace) or L.ninputs != 1 or L.noutputs != 1:
@@ -842,6 +847,7 @@ def sampled_loop_numerically(controller, theta0, plant=None, dt=5e-4, control_ev
     ``sampled=True`` in other state coordinates (tested: same nonzero eigenvalues, same
     loop-at-a-time margins); it works for any controller, compiled or plain Python.
     """
+    import scipy.linalg
     from ..control.contract import Controller
     from ..control.trajectories import Step
     from ..simulation import _reference as ref_loop

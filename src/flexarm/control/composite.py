@@ -43,7 +43,6 @@ import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 
 from .._validation import (angles, boolean, choice, describe, integer_at_least, integer_in, per_entry,
                            physical, ranged)
@@ -83,6 +82,8 @@ def lqr_gain(A, B, Q, R) -> np.ndarray:
     (the paper prints ``K = -R^-1 B^T P`` next to ``tau_f = -K_f x_f``, a sign
     slip: with both minus signs the loop would be unstable).
     """
+    import scipy.linalg
+
     P = scipy.linalg.solve_continuous_are(A, B, Q, R)
     return np.linalg.solve(R, B.T @ P)
 

@@ -31,7 +31,6 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-import scipy.linalg
 
 from . import _kernels
 from .feedback import _finite, _float_array, _positive
@@ -313,6 +312,8 @@ class LinearESO:
         return Phi - np.outer(Lc, C @ Phi)
 
     def _zoh(self, A, B):
+        import scipy.linalg
+
         n = self.n_states
         M = np.zeros((n + 1, n + 1))
         M[:n, :n] = A

@@ -64,8 +64,6 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
-import scipy.linalg
-import scipy.optimize
 
 from .._validation import choice, describe, in_interval, integer_at_least, integer_in, is_number, physical, positive
 from .contract import Controller, NoPrefilter, Prefilter
@@ -167,6 +165,8 @@ def ei_shaper(omega, zeta=0.0, tolerance=0.05) -> Shaper:
 @functools.lru_cache(maxsize=1024)
 def _ei_normalised(zeta, V):
     """EI amplitudes and times ``omega t`` (they depend on zeta and V only): cached, immutable."""
+    import scipy.optimize
+
     c = math.sqrt(1.0 - zeta * zeta)
     r = math.acos(-(1.0 - V) / (1.0 + V)) / math.pi  # undamped zero-vibration frequencies r and 2 - r
     if zeta == 0.0:
@@ -218,6 +218,8 @@ def flexible_mode(arm, theta, mode=1, joints="free") -> tuple[float, float]:
     ``zeta = -Re(lambda) / |lambda|``, sorted by ``omega``.  Without damping ``omega`` is
     :meth:`flexarm.FlexibleArm.natural_frequencies`.
     """
+    import scipy.linalg
+
     choice("joints", joints, _BASES)
     mode = integer_at_least("mode", mode, 1)
     nq = arm.n_modes

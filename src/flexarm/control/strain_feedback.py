@@ -52,8 +52,6 @@ from dataclasses import dataclass, field
 
 import numba
 import numpy as np
-import scipy.linalg
-import scipy.optimize
 
 from .._validation import choice, finite_vector, in_interval, integer_at_least, integer_in, positive
 from .contract import Controller, FastLaw, NoDecoupling, NoPrefilter
@@ -122,6 +120,8 @@ def modal_rate_direction(arm, theta, mode=1):
     free-joint frequency (rad/s); ``psi`` normalised ``psi^T S psi = 1``, signed so that
     its largest entry is positive.
     """
+    import scipy.linalg
+
     mode = integer_at_least("strain_mode", mode, 1)
     n, nq = arm.n_joints, arm.n_modes
     if mode > nq:
@@ -262,6 +262,8 @@ def design_strain_rate_feedback(arm, torque_kp, torque_kd, theta, zeta=0.3, mode
     The module docstring gives the loop and the search (root locus followed from ``g = 0``
     on a geometric grid, then :func:`scipy.optimize.brentq` to ``xtol = 1e-12 g``).
     """
+    import scipy.optimize
+
     if any(g != 0.0 for g in arm.gravity):
         raise ValueError("gravity must be zero: the design linearises about a resting configuration of a horizontal arm")
     n = arm.n_joints

@@ -53,7 +53,6 @@ from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.interpolate import CubicSpline
 
 __all__ = [
     "Trajectory",
@@ -517,6 +516,8 @@ class Sampled(Trajectory):
     theta: FloatArray
 
     def __post_init__(self) -> None:
+        from scipy.interpolate import CubicSpline
+
         cls = type(self).__name__
         t = _float_array(cls, "t", self.t)
         if t.ndim != 1 or t.size < 2:

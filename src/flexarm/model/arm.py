@@ -39,7 +39,6 @@ from dataclasses import dataclass, replace
 from functools import cached_property
 
 import numpy as np
-import scipy.linalg
 
 from . import _kernels as _k
 from .._validation import RANGES, choice, describe, in_interval, integer_in, per_joint, physical, real_array
@@ -579,6 +578,8 @@ class FlexibleArm:
         generalised problem ``K z = omega^2 S z`` with ``S = N_qq^-1 = M_qq -
         M_qtheta M_thetatheta^-1 M_thetaq`` (free) or ``S = M_qq`` (locked).
         """
+        import scipy.linalg
+
         choice("joints", joints, ("free", "locked"))
         M = self.mass_matrix(self.configuration(theta))
         n = self.n_joints

@@ -46,8 +46,6 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import eigh
-from scipy.optimize import brentq
 
 from .._validation import integer_in, nonnegative, physical
 
@@ -126,6 +124,8 @@ def clamped_mass_roots(count: int, mass_ratio: float = 0.0, inertia_ratio: float
     one batched call, the same values as one by one) and refined with Brent's
     method to 1e-14.
     """
+    from scipy.optimize import brentq
+
     count = integer_in("count", count, 1, MAX_MODES, "modes per link the modal quadrature resolves")
     mass_ratio = _ratio("mass_ratio", mass_ratio)
     inertia_ratio = _ratio("inertia_ratio", inertia_ratio)
@@ -468,6 +468,8 @@ def servo_modes(
     tip_moment : bool
         Add the tip-moment shape.
     """
+    from scipy.linalg import eigh
+
     if int(count) != count or count < 1:
         raise ValueError(f"count must be an integer >= 1, got {count!r}")
     if count == 1 or not tip_moment:

@@ -17,8 +17,6 @@ import itertools
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
-import scipy.optimize
 
 from .._validation import integer_at_least
 
@@ -55,6 +53,8 @@ class InverseMassBlocks:
 
 def inverse_mass_blocks(arm, theta, q=None) -> InverseMassBlocks:
     """Partition ``M(theta, q)`` and ``N = M^-1`` (default ``q = 0``, the ",0" quantities)."""
+    import scipy.linalg
+
     x = arm.configuration(theta)
     if q is not None:
         x[arm.n_joints:] = np.asarray(q, dtype=float)
@@ -125,6 +125,8 @@ def perturbation_parameter(arm, ranges=None, resolution: int | None = None, refi
     ``theta_2 .. theta_n`` are gridded; ``theta_1`` is reported at the low end
     of its range.
     """
+    import scipy.optimize
+
     n = arm.n_joints
     if ranges is None:
         ranges = [(0.0, 2.0 * np.pi)] * n

@@ -12,7 +12,6 @@ used to measure the RK4 error.
 from __future__ import annotations
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from ..control.contract import BUS_FIELDS, Bus
 from ..model import _reference as _dynamics_reference
@@ -179,6 +178,8 @@ def run_reference(setup, dynamics="compiled", integrator="rk4", rtol=1e-11, atol
     integrator : {"rk4", "dop853"}
         Fixed-step RK4 (as the compiled loop) or DOP853 between control instants.
     """
+    from scipy.integrate import solve_ivp
+
     a = setup.arg
     Cq, ipar, fpar = a("Cq"), a("ipar"), a("fpar")
     x0, xd0, limits = a("x"), a("xd"), a("limits")
