@@ -6,29 +6,24 @@ import pytest
 import flexarm
 from flexarm.model import _kernels as dk
 from flexarm.simulation import _kernels as sk
+from flexarm.simulation import _reference as ref_loop
 
 
 def _reference_advance(x, xd, tau, dt, plant, stiff, bufs, stage, limits, rate_limit):
-    """The plant step written as classical RK4 in NumPy around four calls of the compiled ``accelerations_k`` (the
-    form before the dynamics were pasted into the stages), then the divergence checks.  The same operations in the
-    same order as the compiled stages (numba contracts nothing into FMA without fastmath), so bit for bit."""
+    """The plant step written as the reference loop's RK4 in NumPy (``flexarm.simulation._reference._rk4``) around
+    four calls of the compiled ``accelerations_k`` (the form before the dynamics were pasted into the stages), then
+    the divergence checks.  The same operations in the same order as the compiled stages (numba contracts nothing
+    into FMA without fastmath), so bit for bit; the four accelerations land in ``stage[2:6]``."""
     M, H, rhs, L, work = bufs
-    a1, a2, a3, a4 = stage[2], stage[3], stage[4], stage[5]
+    rows, oks = iter(stage[2:6]), []
 
-    def accelerations(xs, vs, out):
-        return dk.accelerations_k(xs, vs, tau, *plant, stiff, M, H, rhs, L, work, out)
+    def accelerations(xs, vs):
+        out = next(rows)
+        oks.append(dk.accelerations_k(xs, vs, tau, *plant, stiff, M, H, rhs, L, work, out))
+        return out
 
-    h2 = 0.5 * dt
-    # velocities at stages: k1 = xd, k2 = xd + h/2 a1, k3 = xd + h/2 a2, k4 = xd + h a3
-    ok = accelerations(x.copy(), xd.copy(), a1)
-    ok &= accelerations(x + h2 * xd, xd + h2 * a1, a2)
-    ok &= accelerations(x + h2 * (xd + h2 * a1), xd + h2 * a2, a3)
-    ok &= accelerations(x + dt * (xd + h2 * a2), xd + dt * a3, a4)
-    h6 = dt / 6.0
-    v1, v2, v3, v4 = xd.copy(), xd + h2 * a1, xd + h2 * a2, xd + dt * a3
-    x += h6 * (v1 + 2.0 * v2 + 2.0 * v3 + v4)
-    xd += h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-    if not ok:
+    x[:], xd[:] = ref_loop._rk4(accelerations, x, xd, dt)
+    if not all(oks):
         return 3
     for r in range(x.shape[0]):
         if not (np.isfinite(x[r]) and np.isfinite(xd[r])):
