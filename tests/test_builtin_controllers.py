@@ -126,8 +126,12 @@ def test_lqr_full_refuses_a_design_arm_with_gravity(arm):
 
 
 # --------------------------------------------------------------------------------------------- compiled = reference
+# ct-lqr as built by default (measured joint rates): the composition of the tests below and of the reproduction,
+# compiled once for all of them.  With joint_rates="observer" the estimator slot holds the paper's ESO, a part
+# compiled and compared in every ADRC loop (tests/test_simulation.py) and in adrc-bw's (below); the option's
+# parts are checked where they are built (test_ct_lqr_is_adrc_pd_with_the_eso_replaced_by_the_model)
 @pytest.mark.parametrize("name, params", [
-    ("ct-lqr", {"joint_rates": "observer"}),
+    ("ct-lqr", {}),
     ("adrc-bw", {"b0_scale": 1.4, "extended_states": 2, "omega_c": 3.0, "observer_ratio": 6.0, "feedback": "npd"}),
     ("lqr-full", {"integral": True}),
 ])

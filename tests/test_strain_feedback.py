@@ -147,19 +147,26 @@ def test_pd_strain_compiled_equals_the_reference_loop(arm, ctrl):
     from flexarm.simulation._reference import simulate_reference
     from flexarm.simulation.loop import _build_result, prepare, run_compiled
 
+    # pd-strain's loop, which the decay test and the command line run too.  (An input shaper in front, "zv+pd-strain",
+    # is the registry's shaper-plus-name composition, compiled and compared on other schemes in
+    # tests/test_input_shaping.py; the strain-rate part is this loop's.)
     traj = flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(50.0, 50.0))
-    for c in (ctrl, flexarm.controllers.build("zv+pd-strain", arm)):
-        setup = prepare(arm, c, traj, duration=0.15, plant=arm.with_payload_increase(10.0),
-                        sensors=flexarm.Sensors(deflection_noise=1e-5, seed=3))
-        status, _, _, _ = run_compiled(setup)
-        assert status == 0
-        comp = _build_result(setup, setup.n_saved)
-        ref = simulate_reference(setup)
-        for name, a, r in (("x", np.hstack([comp.theta, comp.q]), ref["x"]), ("tau_f", comp.tau_f, ref["tau_f"]),
-                           ("tau", comp.tau_applied, ref["tau"])):
-            assert np.abs(a - r).max() / max(1.0, np.abs(r).max()) < 1e-9, (c.name, name)
-        # the strain-rate torque was active
-        assert np.abs(comp.tau_f).max() > 10.0
+    setup = prepare(arm, ctrl, traj, duration=0.15, plant=arm.with_payload_increase(10.0),
+                    sensors=flexarm.Sensors(deflection_noise=1e-5, seed=3))
+    status, _, _, _ = run_compiled(setup)
+    assert status == 0
+    comp = _build_result(setup, setup.n_saved)
+    ref = simulate_reference(setup)
+    for name, a, r in (("x", np.hstack([comp.theta, comp.q]), ref["x"]), ("tau_f", comp.tau_f, ref["tau_f"]),
+                       ("tau", comp.tau_applied, ref["tau"])):
+        assert np.abs(a - r).max() / max(1.0, np.abs(r).max()) < 1e-9, name
+    # the strain-rate torque was active
+    assert np.abs(comp.tau_f).max() > 10.0
+    # the shaped variant is this composition behind a shaper, every part compiled
+    shaped = flexarm.controllers.build("zv+pd-strain", arm)
+    assert [role for role, _ in shaped.parts] == ["prefilter"] + [role for role, _ in ctrl.parts][1:]
+    assert type(shaped.prefilter).__name__ == "InputShaper" and shaped.compiled
+    assert type(shaped.fast_law) is StrainRateFeedback and np.array_equal(shaped.fast_law.gains, ctrl.fast_law.gains)
 
 
 def test_pd_strain_refuses_bad_input(arm):
