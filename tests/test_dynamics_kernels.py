@@ -10,7 +10,7 @@ from numba import njit
 import flexarm
 from flexarm.model import _kernels as k
 from flexarm.model import _reference as ref
-from conftest import random_state, three_link_arm
+from conftest import random_state, slow_mass_bias, three_link_arm
 
 # one extra kernel with generated code for more shapes (and no generic assembly, which the production kernel runs
 # for them): three links with unequal mode counts, one link.  (1, 2, 1) rather than conftest's (2, 3, 1): still a
@@ -249,7 +249,8 @@ def test_generated_branches_assign_disjoint_locals(source):
 
 @pytest.mark.parametrize("name", list(SPECIALISED_ARMS))
 def test_slow_mass_bias_equals_the_reference_for_undeformed_links(name):
-    # M(theta, 0), H(theta, dtheta, 0, 0): generated for (2, 2) and (3, 3), generic loops otherwise
+    # M(theta, 0), H(theta, dtheta, 0, 0) from the design model's kernel (slow_mass_bias_k's statements): generated
+    # for (2, 2) and (3, 3), generic loops otherwise
     arm = SPECIALISED_ARMS[name]()
     a = arm.arrays
     N, n = arm.n_coordinates, arm.n_joints
@@ -258,8 +259,7 @@ def test_slow_mass_bias_equals_the_reference_for_undeformed_links(name):
         x, xd = np.zeros(N), np.zeros(N)
         x[:n] = rng.uniform(-np.pi, np.pi, n)
         xd[:n] = rng.normal(size=n)
-        M, H = np.full((N, N), np.nan), np.full(N, np.nan)
-        k.slow_mass_bias_k(x, xd, *a.dynamics_args(), M, H, np.full((k.WORK_ROWS, N), np.nan))
+        M, H = slow_mass_bias(arm, x, xd)
         M_ref, H_ref = ref.mass_bias(arm, x, xd)
         np.testing.assert_allclose(M, M_ref, rtol=0, atol=1e-12 * np.abs(M_ref).max())
         np.testing.assert_allclose(H, H_ref, rtol=0, atol=1e-12 * max(1.0, np.abs(H_ref).max()))

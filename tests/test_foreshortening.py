@@ -19,7 +19,7 @@ from scipy.linalg import eigh
 import flexarm
 from flexarm.model import _kernels as k
 from flexarm.model import _reference as ref
-from conftest import random_state, three_link_arm
+from conftest import random_state, slow_mass_bias, three_link_arm
 
 ROTORS = dict(rotor_inertia=[2e-5, 1e-5, 5e-6], gear_ratio=[50.0, -30.0, 20.0])
 ARMS = {
@@ -228,10 +228,7 @@ def test_option_off_is_bit_identical_to_the_kernels_before_the_option():
         for r in range(2):
             key = f"{name}/{r}"
             x, xd, tau = pin[f"{key}/x"], pin[f"{key}/xd"], pin[f"{key}/tau"]
-            Ms, Hs = np.empty((N, N)), np.empty(N)
-            xs, vs = np.zeros(N), np.zeros(N)
-            xs[:n], vs[:n] = x[:n], xd[:n]
-            k.slow_mass_bias_k(xs, vs, *arm.arrays.dynamics_args(), Ms, Hs, np.empty((k.WORK_ROWS, N)))
+            Ms, Hs = slow_mass_bias(arm, x, xd)  # the undeformed arm's, from the design model's kernel
             for field, value in (("M", arm.mass_matrix(x)), ("H", arm.bias_forces(x, xd)),
                                  ("xdd", arm.accelerations(x, xd, tau)), ("Ms", Ms), ("Hs", Hs),
                                  ("tips", arm.tip_positions(x)), ("V", np.array(arm.potential_energy(x)))):
@@ -252,9 +249,7 @@ def test_slow_quantities_and_linearisation_unchanged(name):
         xs[:n], vs[:n] = rng.normal(size=n), rng.normal(size=n)
         out = []
         for a in (arm, plain):
-            M, H = np.empty((N, N)), np.empty(N)
-            k.slow_mass_bias_k(xs, vs, *a.arrays.dynamics_args(), M, H, np.empty((k.WORK_ROWS, N)))
-            out.append((M, H))
+            out.append(slow_mass_bias(a, xs, vs))  # the design model's kernel (slow_mass_bias_k's statements)
         np.testing.assert_array_equal(out[0][0], out[1][0])
         np.testing.assert_allclose(out[0][1], out[1][1], rtol=0, atol=1e-15 * np.abs(out[1][1]).max())
         np.testing.assert_allclose(arm.mass_matrix(xs), plain.mass_matrix(xs), rtol=0,

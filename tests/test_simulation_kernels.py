@@ -103,22 +103,37 @@ def test_plant_step_name_follows_the_dynamics_source():
 
 
 def _reference_design_model(theta_m, xhat, design, M, H, xs, vs, work):
-    """The design-model evaluation as written before: the state set (NumPy), then a call of the compiled
-    slow_mass_bias_k."""
+    """The design-model evaluation written out: the state set in NumPy, then the compiled full ``mass_bias_k`` at
+    that undeformed state (zero modal coordinates and rates)."""
     xs[:] = 0.0
     vs[:] = 0.0
     n = theta_m.shape[0]
     xs[:n] = theta_m
     vs[:n] = xhat[:, 1]
-    dk.slow_mass_bias_k(xs, vs, *design, M, H, work)
+    dk.mass_bias_k(xs, vs, *design, M, H, work)
+
+
+def test_design_model_source_is_the_slow_mass_bias_statements():
+    """The design model pastes the statements of slow_mass_bias_k (generated rigid code per shape, mass_bias_k
+    otherwise) after setting the state, in order, at their indentation."""
+    assert sk.design_model_k.__name__.startswith("design_model_k_")
+    body = dk._slow_mass_bias_body()
+    lines = sk._design_model_source("f").splitlines()
+    start = lines.index(body[0])
+    assert lines[start:start + len(body)] == list(body)
+    assert body[-1].strip() == f"mass_bias_k({dk._SLOW_ARGS})"
+    assert lines[:start].count("        xs[i] = theta_m[i]") == 1 and lines[:start].count("        vs[i] = xhat[i, 1]") == 1
 
 
 @pytest.mark.parametrize("modes", [(2, 2), (3, 3), (3, 3, 3), (1, 3), (2, 1, 2)])
-def test_design_model_is_bitwise_the_slow_mass_bias_kernel(modes):
+def test_design_model_is_the_mass_matrix_and_bias_of_the_undeformed_arm(modes):
+    # generated rigid code for (2, 2) and (3, 3): the full kernel's values to round-off; the other shapes call the
+    # full kernel itself, so bit for bit
     arm = _chain(len(modes), modes, False)
     design = arm.arrays.dynamics_args()
     N, n = arm.n_coordinates, arm.n_joints
     rng = np.random.default_rng(sum(modes))
+    generated = tuple(modes) in dk.SPECIALISED_MODES
     for trial in range(5):
         theta, xhat = rng.normal(0.0, 1.0, n), rng.normal(0.0, 2.0, (n, 3))
         out = []
@@ -127,7 +142,11 @@ def test_design_model_is_bitwise_the_slow_mass_bias_kernel(modes):
             kern(theta, xhat, design, M, H, np.empty(N), np.empty(N), np.empty((dk.WORK_ROWS, N)))
             out.append((M, H))
         assert np.all(np.isfinite(out[0][0])) and np.all(np.isfinite(out[0][1]))
-        assert out[0][0].tobytes() == out[1][0].tobytes() and out[0][1].tobytes() == out[1][1].tobytes()
+        if generated:
+            np.testing.assert_allclose(out[0][0], out[1][0], rtol=0, atol=1e-13 * np.abs(out[1][0]).max())
+            np.testing.assert_allclose(out[0][1], out[1][1], rtol=0, atol=1e-13 * max(1.0, np.abs(out[1][1]).max()))
+        else:
+            assert out[0][0].tobytes() == out[1][0].tobytes() and out[0][1].tobytes() == out[1][1].tobytes()
         # and they are the mass matrix and bias of the undeformed arm at (theta, dtheta) (model API, NumPy-level)
         x, xd = np.zeros(N), np.zeros(N)
         x[:n], xd[:n] = theta, xhat[:, 1]
