@@ -5,7 +5,7 @@ short runs, in CPU time of the process: ``time.process_time``), so that a shared
 the ratios less than the absolute times; the load average is printed before and after.  Sections:
 
 1. **Anchor**: a plain hand-written numba loop of the same model size -- RK4 at 0.5 ms, four
-   calls of the arm's compiled dynamics (:func:`flexarm.model._kernels.accelerations_k`) per step,
+   calls of the arm's compiled dynamics (the separately compiled kernel of `flexarm.model._kernels._accelerations_kernel`) per step,
    a joint PD ``tau = -Kp theta - Kd dtheta`` computed inline every step -- and, next to it, the
    full closed loop of every paper controller and of the other built-ins, through the compiled
    loop ``flexarm.simulate`` generates (:mod:`flexarm.simulation._loopgen`), called directly on
@@ -51,6 +51,9 @@ from flexarm.simulation._kernels import advance_k
 from flexarm.simulation.loop import LOOP_ARGUMENTS, compiled_loop_for, prepare
 
 DT = 5e-4
+#: The dynamics as a separately compiled kernel (the anchor calls it four times per step; flexarm's own
+#: ``accelerations_k`` is the plant step with a zero step, for Python callers).
+accelerations_k = dk._accelerations_kernel()
 #: CPU time of this process: on a shared machine it leaves out the time the process waits for a core
 #: (wall-clock best-of-N is hopeless at a load of 10+ on 2 cores); ns resolution on Linux.
 _clock = time.process_time
@@ -77,22 +80,22 @@ def anchor_loop(n_steps, x, xd, kp, kd, dt, nmodes, off, length, c0, c1, c2, jti
     for k in range(n_steps):
         for i in range(n):
             tau[i] = -kp * x[i] - kd * xd[i]
-        ok = dk.accelerations_k(x, xd, tau, nm, of, ln, a0, a1_, a2_, jt, jh, jr, gr, vv, svv, ww, tp, sl, g, dm, f2, f3,
+        ok = accelerations_k(x, xd, tau, nm, of, ln, a0, a1_, a2_, jt, jh, jr, gr, vv, svv, ww, tp, sl, g, dm, f2, f3,
                                 f4, K, M, H, rhs, L, work, k1)
         for r in range(N):
             xs[r] = x[r] + h2 * xd[r]
             vs[r] = xd[r] + h2 * k1[r]
-        ok &= dk.accelerations_k(xs, vs, tau, nm, of, ln, a0, a1_, a2_, jt, jh, jr, gr, vv, svv, ww, tp, sl, g, dm, f2,
+        ok &= accelerations_k(xs, vs, tau, nm, of, ln, a0, a1_, a2_, jt, jh, jr, gr, vv, svv, ww, tp, sl, g, dm, f2,
                                  f3, f4, K, M, H, rhs, L, work, k2)
         for r in range(N):
             xs[r] = x[r] + h2 * (xd[r] + h2 * k1[r])
             vs[r] = xd[r] + h2 * k2[r]
-        ok &= dk.accelerations_k(xs, vs, tau, nm, of, ln, a0, a1_, a2_, jt, jh, jr, gr, vv, svv, ww, tp, sl, g, dm, f2,
+        ok &= accelerations_k(xs, vs, tau, nm, of, ln, a0, a1_, a2_, jt, jh, jr, gr, vv, svv, ww, tp, sl, g, dm, f2,
                                  f3, f4, K, M, H, rhs, L, work, k3)
         for r in range(N):
             xs[r] = x[r] + dt * (xd[r] + h2 * k2[r])
             vs[r] = xd[r] + dt * k3[r]
-        ok &= dk.accelerations_k(xs, vs, tau, nm, of, ln, a0, a1_, a2_, jt, jh, jr, gr, vv, svv, ww, tp, sl, g, dm, f2,
+        ok &= accelerations_k(xs, vs, tau, nm, of, ln, a0, a1_, a2_, jt, jh, jr, gr, vv, svv, ww, tp, sl, g, dm, f2,
                                  f3, f4, K, M, H, rhs, L, work, k4)
         for r in range(N):
             v1 = xd[r]

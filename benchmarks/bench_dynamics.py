@@ -45,7 +45,9 @@ def _make_loop(kernel):
     return loop
 
 
-_loop = _make_loop(k.accelerations_k)
+# the accelerations as a compiled kernel of their own (the statements of the plant step; flexarm.model._kernels.
+# accelerations_k, for Python callers, evaluates them through the plant step)
+_loop = _make_loop(k._accelerations_kernel())
 
 
 def kernel_args(arm) -> tuple:

@@ -1,4 +1,5 @@
-"""[benchmarks] The closed loop as it was before the controller contract (commit cda1edd), kept verbatim but for the two rotor arrays (jrot, gear) added to the arm arrays since.
+"""[benchmarks] The closed loop as it was before the controller contract (commit cda1edd), kept verbatim but for the two rotor arrays (jrot, gear) added to the arm arrays since and its
+dynamics kernel, built here by the kernel factory (``accelerations_k`` below).
 
 Used only by ``benchmarks/bench_simulation.py`` (old and new loop side by side in one process) and
 ``benchmarks/compare_legacy_loop.py`` (states and torques of the paper's schemes to 1e-12).
@@ -27,8 +28,12 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from flexarm.model._kernels import WORK_ROWS, _borrow, accelerations_k, cholesky_solve_k, slow_mass_bias_k
+from flexarm.model._kernels import WORK_ROWS, _accelerations_kernel, _borrow, cholesky_solve_k, slow_mass_bias_k
 from flexarm.control._kernels import eso_step_euler_k, eso_step_zoh_k, td_step_k, virtual_control_k
+
+# the dynamics as the kernel of their own that this loop called (flexarm's accelerations_k is now the plant step with
+# a zero step; the factory builds the separately compiled kernel of the same statements)
+accelerations_k = _accelerations_kernel()
 
 STATUS_MESSAGES = {
     1: "the state became non-finite",

@@ -12,12 +12,10 @@ baseline has no ESO), a few control steps each; plus the paths the grid does not
 reach (unequal mode counts, a plant with more modes than the design model, sensor
 delay and noise, torque limits, a control period of 2 steps, the Euler ESO, the
 commanded ESO input, an LQR schedule) and the public :class:`flexarm.FlexibleArm`
-methods backed by compiled kernels, but for ``accelerations``: its kernel, ``accelerations_k``,
-runs the statements that the plant step ``advance_k`` runs at each RK4 stage (both are
-generated from ``flexarm.model._kernels._accelerations_body``; tests/test_simulation_kernels.py
-checks the plant step's copy line by line) on arrays of the same shapes, and every run of
-the grid runs the plant step: a second bounds-checked compilation of those statements
-(~21 s of CPU) would check no access that the plant step's does not.  Two compiled loops
+methods backed by compiled kernels, ``accelerations`` among them: it runs the plant step
+``advance_k`` with a step of zero length, the kernel that every run of the grid runs, so it
+compiles nothing more (``callee_compiles`` below counts one compilation of the plant step:
+the method passes the loops' argument types).  Two compiled loops
 serve all of it (the PD one and the ADRC one).  Not compiled a third time: the true-rate
 source (``rate_source="true"``), a composition that differs from the ADRC one only by the
 missing ``DeflectionRateTD`` part, i.e. by ``estimator_defaults_k``'s copy of the true
@@ -130,10 +128,12 @@ def _arm_methods(arm) -> int:
     if M.shape != (N, N):
         raise AssertionError("mass matrix shape")
     arm.bias_forces(x, xd)
+    if not np.all(np.isfinite(arm.accelerations(x, xd, np.zeros(arm.n_joints)))):
+        raise AssertionError("non-finite accelerations")
     arm.energy(x, xd)
     arm.tip_positions(x)
     arm.tip_deflections(x)
-    return 5
+    return 6
 
 
 def _compile_callees_first():

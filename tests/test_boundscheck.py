@@ -8,8 +8,9 @@ length ``max(N_d, n_eso)`` passed as a length-``N_d`` state).  With
 order 1..3, plus plant/sensor/actuator variants and the arm's own kernels) in one
 subprocess with bounds checking and a fresh numba cache directory, so the checked
 machine code never reaches the normal cache.  Compilation dominates its cost
-(~70 s of CPU with ``NUMBA_OPT=0``, which the test sets, 87 s at numba's default level 3, both measured before the
-grid left out ``accelerations_k``, ~21 s of it).
+(~70 s of CPU with ``NUMBA_OPT=0``, which the test sets, 87 s at numba's default level 3, both measured when the
+grid still compiled a separate accelerations kernel, ~21 s of it; ``FlexibleArm.accelerations`` now runs the plant
+step).
 The shapes that hung are also compared with the plain-Python reference loop (same
 numbers, in the normal process).
 """
@@ -40,12 +41,12 @@ def test_kernels_in_bounds_over_the_shape_grid(tmp_path):
     assert rc == 0, stderr[-3000:]
     report = json.loads(stdout.strip().splitlines()[-1])
     assert report["boundscheck"] is True and report["opt"] == 0  # the subprocess ran with bounds checking
-    # 20 shapes x (pd + 2 ADRC x 3 ESO orders) + 4 variants; 5 arm methods on 21 arms (not `accelerations`: the
-    # plant step runs its statements, see tests/boundscheck_grid.py)
-    assert report["runs"] == 20 * 7 + 4 and report["arm_calls"] == 21 * 5
+    # 20 shapes x (pd + 2 ADRC x 3 ESO orders) + 4 variants; 6 arm methods on 21 arms (`accelerations` through the
+    # plant step, see tests/boundscheck_grid.py)
+    assert report["runs"] == 20 * 7 + 4 and report["arm_calls"] == 21 * 6
     # compile_simulator's split of the plant-side kernels between two processes works: compiled alone first
     # (flexarm.simulation._loopgen.compile_callees), the plant step and the design model were not compiled again
-    # by any loop of the grid (their argument types are the loops')
+    # by any loop of the grid (their argument types are the loops'), nor the plant step by FlexibleArm.accelerations
     assert report["callee_compiles"] == {"advance_k": 1, "design_model_k": 1}, report["callee_compiles"]
     # the checked code was written to the fresh cache, not next to the sources
     assert any((run / "numba-cache").rglob("*.nbi"))

@@ -1,5 +1,6 @@
 """Compiled dynamics kernels: generated (specialised) vs generic code paths, failure returns,
-scratch handling, and the absence of reference counting in the compiled accelerations_k."""
+scratch handling, and the absence of reference counting in compiled kernels.  The production accelerations,
+``accelerations_k``, are the plant step's statements (evaluated through it with a zero step)."""
 
 import dataclasses
 

@@ -11,8 +11,8 @@ from flexarm.simulation import _reference as ref_loop
 
 def _reference_advance(x, xd, tau, dt, plant, stiff, bufs, stage, limits, rate_limit):
     """The plant step written as the reference loop's RK4 in NumPy (``flexarm.simulation._reference._rk4``) around
-    four calls of the compiled ``accelerations_k`` (the form before the dynamics were pasted into the stages), then
-    the divergence checks.  The same operations in the same order as the compiled stages (numba contracts nothing
+    four calls of ``accelerations_k`` (the form before the dynamics were pasted into the stages; each call is the
+    plant step's first stage at the stage state, a step of zero length), then the divergence checks.  The same operations in the same order as the compiled stages (numba contracts nothing
     into FMA without fastmath), so bit for bit; the four accelerations land in ``stage[2:6]``."""
     M, H, rhs, L, work = bufs
     rows, oks = iter(stage[2:6]), []
@@ -75,6 +75,34 @@ def test_plant_step_is_bitwise_rk4_around_the_dynamics_kernel(modes, fore):
         assert not np.array_equal(new[0], x)  # the step moved the state
 
 
+@pytest.mark.parametrize("modes", [(2, 2), (1, 3)])
+def test_a_step_of_zero_length_evaluates_the_accelerations_and_keeps_the_state(modes):
+    # what accelerations_k (FlexibleArm.accelerations) reads: the four stages at the state itself, the same values,
+    # the state unchanged bit for bit; the NumPy reference's accelerations to round-off
+    from flexarm.model import _reference as dyn_ref
+
+    arm = _chain(len(modes), modes, True)
+    a = arm.arrays
+    N, n = arm.n_coordinates, arm.n_joints
+    rng = np.random.default_rng(7)
+    x, xd, tau = rng.normal(0.0, 0.5, N), rng.normal(0.0, 1.0, N), rng.normal(0.0, 2.0, n)
+    x[n:] *= 0.02
+    xs, vs, stage = x.copy(), xd.copy(), np.full((6, N), np.nan)
+    assert sk.advance_k(xs, vs, tau, 0.0, a.dynamics_args(), a.stiff, _bufs(N), stage, np.full(N, np.inf), np.inf) == 0
+    assert xs.tobytes() == x.tobytes() and vs.tobytes() == xd.tobytes()
+    for row in stage[3:]:
+        assert row.tobytes() == stage[2].tobytes()
+    x0, xd0 = x.copy(), xd.copy()
+    xdd = arm.accelerations(x, xd, tau)
+    assert xdd.tobytes() == stage[2].tobytes() and x.tobytes() == x0.tobytes() and xd.tobytes() == xd0.tobytes()
+    expect = dyn_ref.accelerations(arm, x, xd, tau)
+    np.testing.assert_allclose(xdd, expect, rtol=0, atol=1e-10 * np.abs(expect).max())
+    # a state at which the mass matrix cannot be factorised is refused
+    bad = x.copy()
+    bad[0] = np.nan
+    assert not dk.accelerations_k(bad, xd, tau, *a.dynamics_args(), a.stiff, *_bufs(N), np.empty(N))
+
+
 def test_plant_step_reports_what_diverged_as_the_reference_does():
     arm = _chain(2, (2, 2), False)
     a = arm.arrays
@@ -93,7 +121,7 @@ def test_plant_step_name_follows_the_dynamics_source():
     """The cached plant step is named after a hash of its source and of the model's kernel file (numba's cache
     checks only the stamp of the file the function is attributed to)."""
     assert sk.advance_k.__name__.startswith("advance_k_")
-    src = sk._advance_source("f")
+    src = dk._advance_source("f")
     assert src.count("for rk_stage in range(4):") == 1
     # every line of the dynamics kernel's body is in the plant step, in order, one indentation deeper
     body = dk._accelerations_body()

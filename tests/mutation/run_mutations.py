@@ -219,12 +219,12 @@ MUTATIONS: tuple[Mutation, ...] = (
       "PD baseline's torque gain K_P not scaled by the joint inertia",
       ("tests/test_controllers.py",) + LINEAR),
     # ------------------------------------------------------------------ simulation loop, sensors, actuators
-    M("rk4-stage-3-drops-a-term", "simulation/_kernels.py",
+    M("rk4-stage-3-drops-a-term", "model/_kernels.py",
       "xs[r] = x_state[r] + h2 * (xd_state[r] + h2 * a1[r])",
       "xs[r] = x_state[r] + h2 * xd_state[r]",
       "RK4 (the generated plant step): the third stage's position without the h/2 a1 velocity correction",
       ("tests/test_simulation.py", "tests/test_simulation_kernels.py")),
-    M("rk4-weights-permuted", "simulation/_kernels.py",
+    M("rk4-weights-permuted", "model/_kernels.py",
       "xd_state[r] += h6 * (a1[r] + 2.0 * a2[r] + 2.0 * a3[r] + a4[r])",
       "xd_state[r] += h6 * (a1[r] + 2.0 * a2[r] + a3[r] + 2.0 * a4[r])",
       "RK4 velocity update (the generated plant step) with the stage weights 1-2-1-2 instead of 1-2-2-1 (still "

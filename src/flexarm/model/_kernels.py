@@ -96,12 +96,16 @@ needs no sine or cosine.  Only the lower triangle of ``M`` is assembled, and eac
 row is first written (not accumulated) by the first link whose prefix holds it,
 so nothing needs clearing.
 
-:func:`accelerations_k` solves with a square-root-free Cholesky (``L D L^T``)
-merged with the forward substitution, in the internal order, and scatters
+The accelerations (:func:`_accelerations_body`) solve with a square-root-free Cholesky
+(``L D L^T``) merged with the forward substitution, in the internal order, and scatter
 ``xdd`` back to the public order.  For the mode counts in
-:data:`SPECIALISED_MODES` it runs straight-line code generated at import by
-:func:`_accelerations_source` (sizes as constants, every intermediate a scalar,
-structural zeros and ones folded); other arms take the generic loops.  The
+:data:`SPECIALISED_MODES` they are straight-line code generated at import
+(sizes as constants, every intermediate a scalar, structural zeros and ones
+folded); other arms take the generic loops.  Their one compiled copy is the plant
+step :data:`advance_k` (classical RK4, the statements pasted into its stages);
+:func:`accelerations_k` evaluates them through it with a step of zero length, and
+:func:`_accelerations_kernel` compiles them as a kernel of their own (the tests' and
+benchmarks' kernels for other shapes).  The
 foreshortening terms are in both: in :func:`_assemble` under ``if fs:``, in the
 generated code as blocks under ``if fsh:`` after the unchanged expressions of the
 model without them, their sums computed by :func:`_foreshortening_all` (loops, in
@@ -115,13 +119,14 @@ unless its ``refprune`` pass can pair them up, which it fails to do across
 complex control flow; with ~25 array arguments those atomic operations cost
 more than the arithmetic.  The public kernels therefore rebind their array
 arguments to borrowed views (:func:`_borrow`) on entry, and the helpers are
-inlined at numba-IR level (``inline="always"``); the tests check that the
-compiled :func:`accelerations_k` holds no reference counting.
+inlined at numba-IR level (``inline="always"``); the tests check that a compiled
+accelerations kernel and :func:`mass_bias_k` hold no reference counting.
 """
 
 from __future__ import annotations
 
 import functools
+import hashlib
 import re
 
 import numpy as np
@@ -131,7 +136,7 @@ from numba.np.arrayobj import populate_array
 
 WORK_ROWS = 24  # rows 8.. are the generated code's foreshortening scratch (rows 0-7: the generic assembly)
 
-# Shapes (modes per link) that get generated straight-line code in accelerations_k.
+# Shapes (modes per link) that get generated straight-line code in the accelerations (the plant step).
 # Each adds a few seconds to the (cached) first compilation.
 SPECIALISED_MODES = ((2, 2), (3, 3))
 
@@ -169,6 +174,28 @@ def _borrow(typingctx, arr):
         return dst._getvalue()
 
     return arr(arr), codegen
+
+
+@intrinsic
+def borrow_all(typingctx, tup):
+    """A tuple of arrays as borrowed views (same data, shapes and strides, NULL meminfo); any length, any types.
+
+    Only valid while the caller holds the tuple (see :func:`_borrow`).
+    """
+    if not isinstance(tup, types.BaseTuple) or not all(isinstance(t, types.Array) for t in tup):
+        return None
+
+    def codegen(context, builder, sig, args):
+        vals = []
+        for i, ty in enumerate(sig.args[0]):
+            src = context.make_array(ty)(context, builder, builder.extract_value(args[0], i))
+            dst = context.make_array(ty)(context, builder)
+            populate_array(dst, data=src.data, shape=src.shape, strides=src.strides, itemsize=src.itemsize,
+                           meminfo=None)
+            vals.append(dst._getvalue())
+        return context.make_tuple(builder, sig.return_type, vals)
+
+    return tup(tup), codegen
 
 
 @njit(inline="always", **_OPTS)
@@ -428,7 +455,7 @@ def _accelerations_generic(
     x, xd, tau, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v, sv, w, tip, slope, gravity, damping,
     fore2, fore3, fore4, stiff, M, H, rhs, L, work, xdd
 ):
-    """:func:`accelerations_k` for any mode counts (loops)."""
+    """The accelerations (:func:`accelerations_k`) for any mode counts (loops)."""
     _assemble(x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v, sv, w, tip, slope, gravity, damping,
               fore2, fore3, fore4, M, H, work)
     n = nmodes.shape[0]
@@ -704,7 +731,7 @@ def _foreshortening_lines(i, m, start, let):
 
 
 def _specialised_lines(modes, rigid=False, fore=False):
-    """Straight-line body of accelerations_k for these mode counts (the algorithm of
+    """Straight-line body of the accelerations for these mode counts (the algorithm of
     :func:`_assemble`, the right-hand side and :func:`_ldl_solve`, unrolled).
 
     Every intermediate is a local scalar; values known to be 0 or 1 (the origin
@@ -996,10 +1023,10 @@ def _branch_locals(lines, modes, args):
 
 @functools.lru_cache(maxsize=16)
 def _accelerations_body(shapes=SPECIALISED_MODES, fore_shapes=None, generic=True) -> tuple:
-    """The statements of :func:`accelerations_k` after its arguments are borrowed, at the indentation of a
+    """The statements of the accelerations after their arguments are borrowed, at the indentation of a
     function body (four spaces): the shape test, a branch of generated code per shape in ``shapes`` (tuples of
     mode counts), the generic loops otherwise.  They read the arguments by the names of ``_ARGS``, write
-    ``xdd`` and set ``ok``; :func:`flexarm.simulation._kernels.advance_k` pastes them into its RK4 stages.
+    ``xdd`` and set ``ok``; the plant step :data:`advance_k` pastes them into its RK4 stages.
     ``generic=False``: no generic loops, ``ok = False`` for any other arm (a kernel that serves its shapes only;
     the tests compile one for shapes that the production kernel does not specialise)."""
     if not generic and not shapes:
@@ -1035,13 +1062,16 @@ def _accelerations_source(shapes=SPECIALISED_MODES, name="accelerations_k", fore
 
 
 def _accelerations_kernel(shapes=SPECIALISED_MODES, cache=True, fore_shapes=None, generic=True):
-    """A new ``accelerations_k`` dispatcher specialised for ``shapes`` (see :func:`_accelerations_source`;
-    ``generic=False``: without the generic loops, ``False`` for the arms of other shapes).
+    """A compiled kernel of the accelerations alone, specialised for ``shapes`` (see :func:`_accelerations_source`;
+    ``generic=False``: without the generic loops, ``False`` for the arms of other shapes), with the arguments of
+    :func:`accelerations_k`, callable from compiled code.  flexarm itself compiles these statements only inside the
+    plant step (:data:`advance_k`); the tests build kernels for other shapes, the benchmarks the readable
+    four-calls RK4.
 
     The generated code is attributed to this file, past its last line, so that
     numba's on-disk cache (keyed on the source file's stamp and on the bytecode)
     works; ``cache=False`` gives an uncached dispatcher whose compiled code can be
-    inspected.  Only the module's own kernel is named ``accelerations_k``: numba's
+    inspected.  Only the production configuration's kernel is named ``accelerations_k``: numba's
     symbol names derive from the qualified name and a per-process counter, so two
     cached kernels of one name could collide when loaded into one process.
     """
@@ -1059,7 +1089,130 @@ def _accelerations_kernel(shapes=SPECIALISED_MODES, cache=True, fore_shapes=None
     return ns[name]
 
 
-accelerations_k = _accelerations_kernel(SPECIALISED_MODES, cache=True)
+def _advance_source(name: str) -> str:
+    """Source of :func:`advance_k`: classical RK4 with the statements of the accelerations
+    (:func:`_accelerations_body`: generated code per shape of :data:`SPECIALISED_MODES`, the generic loops
+    otherwise) pasted into one loop over the four stages.
+
+    A call of a separately compiled accelerations kernel passes ~30 arrays (each a struct of 7-9 words): the four
+    calls' argument copies took about a third of the plant step's time (a profile of the compiled loop).
+    numba's own inlining (``inline="always"``) deep-copies the IR of the generated dynamics for
+    each inlining and took ~30 s per compilation.
+    Pasted as text the dynamics are compiled once, inside this function, with the model's
+    error model (``error_model="numpy"``).  The arithmetic of every stage is the same, operation for
+    operation, as RK4 around four evaluations of the accelerations (stage 1 reads a copy of the state):
+    the results are bitwise equal (``tests/test_simulation_kernels.py``, whose reference is that RK4
+    written in NumPy around :func:`accelerations_k`).
+    """
+    names = _ARGS.split(", ")
+    arm = names[3:names.index("stiff")]
+    body = ["    " + line for line in _accelerations_body()]  # body lines are indented 4: 8 in the loop
+    src = [
+        f"def {name}(x_state, xd_state, tau, dt, plant, stiff, bufs, stage, limits, rate_limit):",
+        '    """One RK4 step of ``M xdd + H + K x = [tau; 0]`` with the torque held, then the divergence checks.',
+        "",
+        "    ``plant`` the tuple of arm arrays (``ArmArrays.dynamics_args()``), ``bufs`` (M, H, rhs, L, work),",
+        "    ``stage`` a (6, N) scratch array; returns a status code (0: fine, 1-3: see flexarm.simulation._kernels).",
+        '    """',
+        f"    {', '.join(arm)} = borrow_all(plant)",
+        "    M, H, rhs, L, work = borrow_all(bufs)",
+        "    x_state, xd_state, tau, stiff, limits = _borrow(x_state), _borrow(xd_state), _borrow(tau), "
+        "_borrow(stiff), _borrow(limits)",
+        "    N = x_state.shape[0]",
+        "    xs = _borrow(stage[0])",
+        "    vs = _borrow(stage[1])",
+        "    a1 = _borrow(stage[2])",
+        "    a2 = _borrow(stage[3])",
+        "    a3 = _borrow(stage[4])",
+        "    a4 = _borrow(stage[5])",
+        "    h2 = 0.5 * dt",
+        "    ok_all = True",
+        "    for rk_stage in range(4):",
+        "        # velocities at stages: k1 = xd, k2 = xd + h/2 a1, k3 = xd + h/2 a2, k4 = xd + h a3",
+        "        if rk_stage == 0:",
+        "            for r in range(N):",
+        "                xs[r] = x_state[r]",
+        "                vs[r] = xd_state[r]",
+        "        elif rk_stage == 1:",
+        "            for r in range(N):",
+        "                xs[r] = x_state[r] + h2 * xd_state[r]",
+        "                vs[r] = xd_state[r] + h2 * a1[r]",
+        "        elif rk_stage == 2:",
+        "            for r in range(N):",
+        "                xs[r] = x_state[r] + h2 * (xd_state[r] + h2 * a1[r])",
+        "                vs[r] = xd_state[r] + h2 * a2[r]",
+        "        else:",
+        "            for r in range(N):",
+        "                xs[r] = x_state[r] + dt * (xd_state[r] + h2 * a2[r])",
+        "                vs[r] = xd_state[r] + dt * a3[r]",
+        "        x = xs",
+        "        xd = vs",
+        "        xdd = _borrow(stage[2 + rk_stage])",
+        "        # ---- the accelerations at (x, xd): the statements of _accelerations_body",
+        *body,
+        "        ok_all &= ok",
+        "    h6 = dt / 6.0",
+        "    for r in range(N):",
+        "        v1 = xd_state[r]",
+        "        v2 = xd_state[r] + h2 * a1[r]",
+        "        v3 = xd_state[r] + h2 * a2[r]",
+        "        v4 = xd_state[r] + dt * a3[r]",
+        "        x_state[r] += h6 * (v1 + 2.0 * v2 + 2.0 * v3 + v4)",
+        "        xd_state[r] += h6 * (a1[r] + 2.0 * a2[r] + 2.0 * a3[r] + a4[r])",
+        "    if not ok_all:",
+        "        return 3",
+        "    for r in range(N):",
+        "        if not (np.isfinite(x_state[r]) and np.isfinite(xd_state[r])):",
+        "            return 1",
+        "        if abs(x_state[r]) > limits[r] or abs(xd_state[r]) > rate_limit:",
+        "            return 2",
+        "    return 0",
+        "",
+    ]
+    return "\n".join(src)
+
+
+def _advance_kernel():
+    """The dispatcher of :func:`_advance_source`, named ``advance_k_`` plus a hash of its source and of this file
+    (the statements it pastes come from here), attributed to this file past its other generated kernels (numba's
+    on-disk cache keys on the file's stamp and the line)."""
+    src = _advance_source("advance_k")
+    with open(__file__, "rb") as f:
+        text = f.read()
+    name = f"advance_k_{hashlib.sha1(src.encode() + text).hexdigest()[:12]}"
+    src = src.replace("def advance_k(", f"def {name}(", 1)
+    ns = dict(globals())
+    exec(compile("\n" * 300_000 + src, __file__, "exec"), ns)
+    return njit(**_OPTS)(ns[name])
+
+
+#: One RK4 step of Eq. 1 with the torque held, then the divergence checks: the plant step of every generated closed
+#: loop (:mod:`flexarm.simulation._kernels` re-exports it) and, with ``dt = 0``, the accelerations of
+#: :func:`accelerations_k` -- one compiled copy of the generated dynamics for both.  ``__name__`` carries a hash.
+advance_k = _advance_kernel()
+
+
+def accelerations_k(x, xd, tau, *args):
+    """``xdd`` from ``M xdd + H + K x = [tau; 0]`` (Eq. 1) at the state ``(x, xd)``, written into the last argument;
+    returns False if the mass matrix is not positive definite there (or the result is not finite).
+
+    Arguments as the accelerations statements read them (:data:`_ARGS`): ``x, xd, tau``, the arm arrays
+    (``ArmArrays.dynamics_args()``), ``stiff``, the scratch ``M, H, rhs, L, work`` and the output ``xdd`` (N,).
+    Evaluated by the compiled plant step :data:`advance_k` with a step of zero length on copies of the state: its
+    first stage computes exactly these statements at ``(x, xd)`` into ``stage[2]``, and the three others the same
+    values again (every stage state equals the state).  So :class:`flexarm.FlexibleArm` and the simulator share one
+    compiled copy of the generated dynamics (their numbers bit for bit), and a process that has simulated compiles
+    nothing more for this (a separate kernel of the same statements took ~19 CPU-s to compile).
+    """
+    *arm, stiff, M, H, rhs, L, work, xdd = args
+    N = xdd.shape[0]
+    xs = np.array(x, dtype=np.float64)
+    vs = np.array(xd, dtype=np.float64)
+    stage = np.empty((6, N))
+    status = advance_k(xs, vs, np.ascontiguousarray(tau, dtype=np.float64), 0.0, tuple(arm), stiff,
+                       (M, H, rhs, L, work), stage, np.full(N, np.inf), np.inf)
+    xdd[:] = stage[2]
+    return status == 0
 
 _SLOW_ARGS = ("x, xd, nmodes, off, length, c0, c1, c2, jtip, jhub, jrot, gear, v, sv, w, tip, slope, gravity, damping, "
               "fore2, fore3, fore4, M, H, work")
@@ -1100,7 +1253,7 @@ def _slow_mass_bias_source(shapes=SPECIALISED_MODES) -> str:
 
 def _slow_mass_bias_kernel():
     ns = dict(globals())
-    # attributed past the end of this file (after accelerations_k's lines) for numba's on-disk cache
+    # attributed past the end of this file (after the accelerations kernels' lines) for numba's on-disk cache
     exec(compile("\n" * 200_000 + _slow_mass_bias_source(), __file__, "exec"), ns)
     return ns["slow_mass_bias_k"]
 

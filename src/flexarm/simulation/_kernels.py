@@ -6,9 +6,10 @@ called directly) and calls these kernels, compiled once and cached on disk:
 
 * :func:`advance_k` -- one classical RK4 step of the plant (Eq. 1) with the torque
   held, and the divergence checks: generated source, the statements of the dynamics
-  kernel pasted into the four stages (:func:`_advance_source`); the tests compare it
-  bit for bit with the readable form, RK4 in NumPy around four calls of
-  ``accelerations_k`` (tests/test_simulation_kernels.py);
+  pasted into the four stages (:func:`flexarm.model._kernels._advance_source`; defined
+  with the dynamics kernels, whose ``accelerations_k`` is this step with ``dt = 0``, and
+  re-exported here); the tests compare it bit for bit with the readable form, RK4 in
+  NumPy around four evaluations of the accelerations (tests/test_simulation_kernels.py);
 * :func:`measure_k` -- the sensors of :mod:`flexarm.simulation.sensing`
   (quantisation, noise, delay) and the strain-gauge fit ``q_d = C_q q``;
 * :func:`design_model_k` -- the design model's slow quantities ``M(theta_m, 0)``,
@@ -37,12 +38,10 @@ import functools
 import hashlib
 
 import numpy as np
-from numba import njit, types
-from numba.extending import intrinsic
-from numba.np.arrayobj import populate_array
+from numba import njit
 
 from ..model import _kernels as _dk
-from ..model._kernels import WORK_ROWS, _borrow
+from ..model._kernels import WORK_ROWS, _borrow, advance_k, borrow_all
 
 __all__ = ["STATUS_MESSAGES", "PART_STATUS", "INVERSE_STATUS", "borrow_all", "advance_k", "measure_k",
            "design_model_k", "limit_slow_k", "actuate_k", "save_k", "record_k", "WORK_ROWS"]
@@ -58,113 +57,9 @@ PART_STATUS = 10
 INVERSE_STATUS = 30
 
 
-@intrinsic
-def borrow_all(typingctx, tup):
-    """A tuple of arrays as borrowed views (same data, shapes and strides, NULL meminfo); any length, any types.
-
-    Only valid while the caller holds the tuple (see :func:`flexarm.model._kernels._borrow`).
-    """
-    if not isinstance(tup, types.BaseTuple) or not all(isinstance(t, types.Array) for t in tup):
-        return None
-
-    def codegen(context, builder, sig, args):
-        vals = []
-        for i, ty in enumerate(sig.args[0]):
-            src = context.make_array(ty)(context, builder, builder.extract_value(args[0], i))
-            dst = context.make_array(ty)(context, builder)
-            populate_array(dst, data=src.data, shape=src.shape, strides=src.strides, itemsize=src.itemsize,
-                           meminfo=None)
-            vals.append(dst._getvalue())
-        return context.make_tuple(builder, sig.return_type, vals)
-
-    return tup(tup), codegen
-
-
-def _advance_source(name: str) -> str:
-    """Source of :func:`advance_k`: classical RK4 with the statements of
-    :func:`flexarm.model._kernels.accelerations_k` pasted into one loop over the four stages.
-
-    A call of ``accelerations_k`` passes ~30 arrays (each a struct of 7-9 words): the four calls'
-    argument copies took about a third of the plant step's time (a profile of the compiled loop).
-    numba's own inlining (``inline="always"``) deep-copies the IR of the generated dynamics for
-    each inlining and took ~30 s per compilation.
-    Pasted as text the dynamics are compiled once, inside this function, with the model's
-    error model (``error_model="numpy"``).  The arithmetic of every stage is the same, operation for
-    operation, as RK4 around four calls of ``accelerations_k`` (stage 1 reads a copy of the state):
-    the results are bitwise equal (``tests/test_simulation_kernels.py``, whose reference is that RK4
-    written in NumPy).
-    """
-    names = _dk._ARGS.split(", ")
-    arm = names[3:names.index("stiff")]
-    body = ["    " + line for line in _dk._accelerations_body()]  # body lines are indented 4: 8 in the loop
-    src = [
-        f"def {name}(x_state, xd_state, tau, dt, plant, stiff, bufs, stage, limits, rate_limit):",
-        '    """One RK4 step of ``M xdd + H + K x = [tau; 0]`` with the torque held, then the divergence checks.',
-        "",
-        "    ``plant`` the tuple of arm arrays (``ArmArrays.dynamics_args()``), ``bufs`` (M, H, rhs, L, work),",
-        "    ``stage`` a (6, N) scratch array; returns a status code (0: fine, 1-3: see the module).",
-        '    """',
-        f"    {', '.join(arm)} = borrow_all(plant)",
-        "    M, H, rhs, L, work = borrow_all(bufs)",
-        "    x_state, xd_state, tau, stiff, limits = _borrow(x_state), _borrow(xd_state), _borrow(tau), "
-        "_borrow(stiff), _borrow(limits)",
-        "    N = x_state.shape[0]",
-        "    xs = _borrow(stage[0])",
-        "    vs = _borrow(stage[1])",
-        "    a1 = _borrow(stage[2])",
-        "    a2 = _borrow(stage[3])",
-        "    a3 = _borrow(stage[4])",
-        "    a4 = _borrow(stage[5])",
-        "    h2 = 0.5 * dt",
-        "    ok_all = True",
-        "    for rk_stage in range(4):",
-        "        # velocities at stages: k1 = xd, k2 = xd + h/2 a1, k3 = xd + h/2 a2, k4 = xd + h a3",
-        "        if rk_stage == 0:",
-        "            for r in range(N):",
-        "                xs[r] = x_state[r]",
-        "                vs[r] = xd_state[r]",
-        "        elif rk_stage == 1:",
-        "            for r in range(N):",
-        "                xs[r] = x_state[r] + h2 * xd_state[r]",
-        "                vs[r] = xd_state[r] + h2 * a1[r]",
-        "        elif rk_stage == 2:",
-        "            for r in range(N):",
-        "                xs[r] = x_state[r] + h2 * (xd_state[r] + h2 * a1[r])",
-        "                vs[r] = xd_state[r] + h2 * a2[r]",
-        "        else:",
-        "            for r in range(N):",
-        "                xs[r] = x_state[r] + dt * (xd_state[r] + h2 * a2[r])",
-        "                vs[r] = xd_state[r] + dt * a3[r]",
-        "        x = xs",
-        "        xd = vs",
-        "        xdd = _borrow(stage[2 + rk_stage])",
-        "        # ---- accelerations_k(x, xd, tau, *plant, stiff, M, H, rhs, L, work, xdd), its statements",
-        *body,
-        "        ok_all &= ok",
-        "    h6 = dt / 6.0",
-        "    for r in range(N):",
-        "        v1 = xd_state[r]",
-        "        v2 = xd_state[r] + h2 * a1[r]",
-        "        v3 = xd_state[r] + h2 * a2[r]",
-        "        v4 = xd_state[r] + dt * a3[r]",
-        "        x_state[r] += h6 * (v1 + 2.0 * v2 + 2.0 * v3 + v4)",
-        "        xd_state[r] += h6 * (a1[r] + 2.0 * a2[r] + 2.0 * a3[r] + a4[r])",
-        "    if not ok_all:",
-        "        return 3",
-        "    for r in range(N):",
-        "        if not (np.isfinite(x_state[r]) and np.isfinite(xd_state[r])):",
-        "            return 1",
-        "        if abs(x_state[r]) > limits[r] or abs(xd_state[r]) > rate_limit:",
-        "            return 2",
-        "    return 0",
-        "",
-    ]
-    return "\n".join(src)
-
-
 @functools.cache
 def _model_text() -> bytes:
-    """The bytes of ``flexarm/model/_kernels.py`` (read once: both generated kernels' names hash it)."""
+    """The bytes of ``flexarm/model/_kernels.py`` (read once: the design model's name hashes it)."""
     with open(_dk.__file__, "rb") as f:
         return f.read()
 
@@ -181,10 +76,6 @@ def _generated_kernel(prefix: str, source, first_line: int):
     ns.update(np=np, borrow_all=borrow_all, _borrow=_borrow)
     exec(compile("\n" * first_line + src, __file__, "exec"), ns)
     return njit(**_dk._OPTS)(ns[name])  # the dynamics kernels' own options
-
-
-#: The plant step of every generated closed loop (:func:`_advance_source`); ``__name__`` carries a hash.
-advance_k = _generated_kernel("advance_k", _advance_source, 100_000)
 
 
 @njit(cache=True)
@@ -252,7 +143,8 @@ def estimator_defaults_k(theta_m, dtheta_m, dq_m, xhat, dq_hat):
 
 def _design_model_source(name: str) -> str:
     """Source of :func:`design_model_k`: the statements of :func:`flexarm.model._kernels.slow_mass_bias_k`
-    pasted after the state is set (one call of ~25 arrays less per control period; see :func:`_advance_source`)."""
+    pasted after the state is set (one call of ~25 arrays less per control period; see
+    :func:`flexarm.model._kernels._advance_source`)."""
     arm = _dk._SLOW_ARGS.split(", ")[2:-3]
     src = [
         f"def {name}(theta_m, xhat, design, M, H, xs, vs, work):",
