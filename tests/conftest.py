@@ -76,6 +76,7 @@ def pytest_sessionstart(session):
     t0 = time.monotonic()
     compile_simulator(workers=2, progress=False)
     _PRECOMPILE_S = time.monotonic() - t0
+    _raise_grid_priority()
 
 
 _GRID = {}
@@ -101,6 +102,24 @@ def _start_boundscheck_grid(config):
     run = Path(tempfile.mkdtemp(prefix="flexarm-boundscheck-"))
     _GRID["run"], _GRID["proc"] = run, boundscheck_grid.start(run, nice=10)
     os.environ[boundscheck_grid.BACKGROUND_ENV] = str(run)
+
+
+def _raise_grid_priority():
+    """The background grid back to the normal priority once the precompile is done (its processes' nice value 0).
+
+    At nice 10 it used the core that the precompile leaves idle, but beside the two busy test workers it got a
+    tenth of a core: the fewer CPU-seconds the tests take, the longer their last test waited for it at the end
+    of the run (3-8 s, then 17 s once the tests stopped compiling a separate accelerations kernel), with a core
+    idle whenever the other worker had finished.  At the normal priority it shares the cores from the workers'
+    start and ends before them.  Raising a priority needs the privilege to (root, ``CAP_SYS_NICE`` or
+    ``RLIMIT_NICE``); without it the grid stays at nice 10, as before."""
+    proc = _GRID.get("proc")
+    if proc is None or proc.poll() is not None:
+        return
+    try:
+        os.setpriority(os.PRIO_PGRP, proc.pid, 0)  # its own process group: the shell and the script
+    except OSError:
+        pass
 
 
 def pytest_sessionfinish(session):
