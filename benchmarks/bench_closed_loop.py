@@ -5,7 +5,8 @@ short runs, in CPU time of the process: ``time.process_time``), so that a shared
 the ratios less than the absolute times; the load average is printed before and after.  Sections:
 
 1. **Anchor**: a plain hand-written numba loop of the same model size -- RK4 at 0.5 ms, four
-   calls of the arm's compiled dynamics (the separately compiled kernel of `flexarm.model._kernels._accelerations_kernel`) per step,
+   calls of the arm's compiled dynamics per step (the separately compiled kernel of
+   ``flexarm.model._kernels._accelerations_kernel``),
    a joint PD ``tau = -Kp theta - Kd dtheta`` computed inline every step -- and, next to it, the
    full closed loop of every paper controller and of the other built-ins, through the compiled
    loop ``flexarm.simulate`` generates (:mod:`flexarm.simulation._loopgen`), called directly on

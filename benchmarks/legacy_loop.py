@@ -1,5 +1,6 @@
-"""[benchmarks] The closed loop as it was before the controller contract (commit cda1edd), kept verbatim but for the two rotor arrays (jrot, gear) added to the arm arrays since and its
-dynamics kernel, built here by the kernel factory (``accelerations_k`` below).
+"""[benchmarks] The closed loop as it was before the controller contract (commit cda1edd), kept verbatim but for the two rotor arrays (jrot, gear) added to the arm arrays since.
+
+Its dynamics kernel is built here by the kernel factory (``accelerations_k`` below).
 
 Used only by ``benchmarks/bench_simulation.py`` (old and new loop side by side in one process) and
 ``benchmarks/compare_legacy_loop.py`` (states and torques of the paper's schemes to 1e-12).

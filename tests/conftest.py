@@ -214,13 +214,12 @@ def random_state(arm, rng, qscale=0.05):
     return x, xd
 
 
-def slow_mass_bias(arm, theta, dtheta, design=None):
+def slow_mass_bias(arm, theta, dtheta):
     """``M(theta, 0)`` and ``H(theta, dtheta, 0, 0)`` of ``arm`` (the slow quantities, Eqs. 5-8) from the compiled
     design model that every loop calls, :func:`flexarm.simulation._kernels.design_model_k` (the statements of
     :func:`flexarm.model._kernels.slow_mass_bias_k` after the state is set; tests/test_simulation_kernels.py), on
     the argument types of the loop's call, so a session compiles it once (the simulator's precompile).  Only the
-    first ``n`` entries of ``theta`` and ``dtheta`` are read; ``design``: the arrays of another arm (default:
-    ``arm``'s)."""
+    first ``n`` entries of ``theta`` and ``dtheta`` are read."""
     import numpy as np
 
     from flexarm.model._kernels import WORK_ROWS
@@ -230,7 +229,7 @@ def slow_mass_bias(arm, theta, dtheta, design=None):
     xhat = np.zeros((n, 3))
     xhat[:, 1] = dtheta[:n]
     M, H = np.full((N, N), np.nan), np.full(N, np.nan)
-    design_model_k(np.array(theta[:n], dtype=float), xhat, (design or arm.arrays).dynamics_args(), M, H,
+    design_model_k(np.array(theta[:n], dtype=float), xhat, arm.arrays.dynamics_args(), M, H,
                    np.empty(N), np.empty(N), np.full((WORK_ROWS, N), np.nan))
     return M, H
 

@@ -12,8 +12,9 @@ from flexarm.simulation import _reference as ref_loop
 def _reference_advance(x, xd, tau, dt, plant, stiff, bufs, stage, limits, rate_limit):
     """The plant step written as the reference loop's RK4 in NumPy (``flexarm.simulation._reference._rk4``) around
     four calls of ``accelerations_k`` (the form before the dynamics were pasted into the stages; each call is the
-    plant step's first stage at the stage state, a step of zero length), then the divergence checks.  The same operations in the same order as the compiled stages (numba contracts nothing
-    into FMA without fastmath), so bit for bit; the four accelerations land in ``stage[2:6]``."""
+    plant step's first stage at the stage state, a step of zero length), then the divergence checks.  The same
+    operations in the same order as the compiled stages (numba contracts nothing into FMA without fastmath), so bit
+    for bit; the four accelerations land in ``stage[2:6]``."""
     M, H, rhs, L, work = bufs
     rows, oks = iter(stage[2:6]), []
 
@@ -150,7 +151,8 @@ def test_design_model_source_is_the_slow_mass_bias_statements():
     start = lines.index(body[0])
     assert lines[start:start + len(body)] == list(body)
     assert body[-1].strip() == f"mass_bias_k({dk._SLOW_ARGS})"
-    assert lines[:start].count("        xs[i] = theta_m[i]") == 1 and lines[:start].count("        vs[i] = xhat[i, 1]") == 1
+    head = lines[:start]
+    assert head.count("        xs[i] = theta_m[i]") == 1 and head.count("        vs[i] = xhat[i, 1]") == 1
 
 
 @pytest.mark.parametrize("modes", [(2, 2), (3, 3), (3, 3, 3), (1, 3), (2, 1, 2)])
