@@ -91,6 +91,7 @@ def test_a_step_of_zero_length_evaluates_the_accelerations_and_keeps_the_state(m
     xs, vs, stage = x.copy(), xd.copy(), np.full((6, N), np.nan)
     assert sk.advance_k(xs, vs, tau, 0.0, a.dynamics_args(), a.stiff, _bufs(N), stage, np.full(N, np.inf), np.inf) == 0
     assert xs.tobytes() == x.tobytes() and vs.tobytes() == xd.tobytes()
+    assert np.all(np.isfinite(stage[2]))
     for row in stage[3:]:
         assert row.tobytes() == stage[2].tobytes()
     x0, xd0 = x.copy(), xd.copy()

@@ -1102,7 +1102,8 @@ def _advance_source(name: str) -> str:
     error model (``error_model="numpy"``).  The arithmetic of every stage is the same, operation for
     operation, as RK4 around four evaluations of the accelerations (stage 1 reads a copy of the state):
     the results are bitwise equal (``tests/test_simulation_kernels.py``, whose reference is that RK4
-    written in NumPy around :func:`accelerations_k`).
+    written in NumPy around :func:`accelerations_k`).  With ``dt = 0`` every stage state is the state, each stage
+    writes the accelerations at the state (``stage[2]`` the first) and the update adds zeros: :func:`accelerations_k`.
     """
     names = _ARGS.split(", ")
     arm = names[3:names.index("stiff")]
@@ -1200,17 +1201,26 @@ def accelerations_k(x, xd, tau, *args):
     (``ArmArrays.dynamics_args()``), ``stiff``, the scratch ``M, H, rhs, L, work`` and the output ``xdd`` (N,).
     Evaluated by the compiled plant step :data:`advance_k` with a step of zero length on copies of the state: its
     first stage computes exactly these statements at ``(x, xd)`` into ``stage[2]``, and the three others the same
-    values again (every stage state equals the state).  So :class:`flexarm.FlexibleArm` and the simulator share one
-    compiled copy of the generated dynamics (their numbers bit for bit), and a process that has simulated compiles
-    nothing more for this (a separate kernel of the same statements took ~19 CPU-s to compile).
+    values again (every stage state is the state; the plant step has no branch for this case, so the closed loops'
+    machine code is the same as without this use).  So
+    :class:`flexarm.FlexibleArm` and the simulator share one compiled copy of the generated dynamics (their numbers
+    bit for bit), and a process that has simulated compiles nothing more for this (a separate kernel of the same
+    statements took ~19 CPU-s to compile).
     """
     *arm, stiff, M, H, rhs, L, work, xdd = args
+    as_float = functools.partial(np.ascontiguousarray, dtype=np.float64)
+    return accelerations_through_step(as_float(x), as_float(xd), as_float(tau), tuple(arm), stiff,
+                                      (M, H, rhs, L, work), xdd)
+
+
+def accelerations_through_step(x, xd, tau, plant, stiff, bufs, xdd) -> bool:
+    """:func:`accelerations_k` with the arm arrays as the tuple ``plant`` (``ArmArrays.dynamics_args()``) and the
+    scratch as ``bufs = (M, H, rhs, L, work)``: the plant step's own arguments.  ``x``, ``xd``, ``tau`` float64 and
+    contiguous (the types the loops pass, so the call hits the plant step's compiled code); not changed (the step
+    runs on copies: its update adds zeros, which would turn a -0.0 into 0.0)."""
     N = xdd.shape[0]
-    xs = np.array(x, dtype=np.float64)
-    vs = np.array(xd, dtype=np.float64)
     stage = np.empty((6, N))
-    status = advance_k(xs, vs, np.ascontiguousarray(tau, dtype=np.float64), 0.0, tuple(arm), stiff,
-                       (M, H, rhs, L, work), stage, np.full(N, np.inf), np.inf)
+    status = advance_k(x.copy(), xd.copy(), tau, 0.0, plant, stiff, bufs, stage, np.full(N, np.inf), np.inf)
     xdd[:] = stage[2]
     return status == 0
 

@@ -509,9 +509,10 @@ class FlexibleArm:
         tau = _finite_vector("tau", tau, self.n_joints, "one torque per joint")
         N = self.n_coordinates
         out = np.empty(N)
-        ok = _k.accelerations_k(
-            x, xd, tau, *self.arrays.dynamics_args(), self.arrays.stiff,
-            np.empty((N, N)), np.empty(N), np.empty(N), np.empty((N, N)), np.empty((_k.WORK_ROWS, N)), out,
+        # the plant step of the simulator with a step of zero length (flexarm.model._kernels.accelerations_k)
+        ok = _k.accelerations_through_step(
+            x, xd, tau, self.arrays.dynamics_args(), self.arrays.stiff,
+            (np.empty((N, N)), np.empty(N), np.empty(N), np.empty((N, N)), np.empty((_k.WORK_ROWS, N))), out,
         )
         if not ok:
             raise FloatingPointError("mass matrix is not positive definite at this state")
