@@ -1173,24 +1173,31 @@ def _advance_source(name: str) -> str:
     return "\n".join(src)
 
 
-def _advance_kernel():
-    """The dispatcher of :func:`_advance_source`, named ``advance_k_`` plus a hash of its source and of this file
-    (the statements it pastes come from here), attributed to this file past its other generated kernels (numba's
-    on-disk cache keys on the file's stamp and the line)."""
-    src = _advance_source("advance_k")
+@functools.cache
+def _own_text() -> bytes:
+    """The bytes of this file (read once: the generated kernels' names hash it)."""
     with open(__file__, "rb") as f:
-        text = f.read()
-    name = f"advance_k_{hashlib.sha1(src.encode() + text).hexdigest()[:12]}"
-    src = src.replace("def advance_k(", f"def {name}(", 1)
+        return f.read()
+
+
+def _generated_kernel(prefix: str, source, first_line: int, filename: str = __file__):
+    """The dispatcher of ``source(name)`` (a generator of source text over this module's names), named ``prefix``
+    plus a hash of that source and of this file: numba's on-disk cache checks only the stamp of the file a function
+    is attributed to (``filename``, from ``first_line`` on, past its end), so an edit of the dynamics here gives a
+    new name, hence no stale cached kernel, also for a kernel attributed to another module's file
+    (:func:`flexarm.simulation._kernels.design_model_k`).  The dynamics kernels' options."""
+    src = source(prefix)
+    name = f"{prefix}_{hashlib.sha1(src.encode() + _own_text()).hexdigest()[:12]}"
+    src = src.replace(f"def {prefix}(", f"def {name}(", 1)
     ns = dict(globals())
-    exec(compile("\n" * 300_000 + src, __file__, "exec"), ns)
+    exec(compile("\n" * first_line + src, filename, "exec"), ns)
     return njit(**_OPTS)(ns[name])
 
 
 #: One RK4 step of Eq. 1 with the torque held, then the divergence checks: the plant step of every generated closed
 #: loop (:mod:`flexarm.simulation._kernels` re-exports it) and, with ``dt = 0``, the accelerations of
 #: :func:`accelerations_k` -- one compiled copy of the generated dynamics for both.  ``__name__`` carries a hash.
-advance_k = _advance_kernel()
+advance_k = _generated_kernel("advance_k", _advance_source, 300_000)
 
 
 def accelerations_k(x, xd, tau, *args):

@@ -34,9 +34,6 @@ returned False (:attr:`Part.failure`), ``30``: the decoupling's inverse did.
 
 from __future__ import annotations
 
-import functools
-import hashlib
-
 import numpy as np
 from numba import njit
 
@@ -55,27 +52,6 @@ STATUS_MESSAGES = {
 PART_STATUS = 10
 #: the decoupling's inverse returned False.
 INVERSE_STATUS = 30
-
-
-@functools.cache
-def _model_text() -> bytes:
-    """The bytes of ``flexarm/model/_kernels.py`` (read once: the design model's name hashes it)."""
-    with open(_dk.__file__, "rb") as f:
-        return f.read()
-
-
-def _generated_kernel(prefix: str, source, first_line: int):
-    """The dispatcher of ``source(name)`` (one of this module's generators), named ``prefix`` plus a hash of its
-    source and of the model's kernel file: numba's on-disk cache checks only the stamp of the file a function is
-    attributed to (this one), so an edit of the dynamics in ``flexarm/model/_kernels.py`` gives a new name, hence
-    no stale cached kernel.  Attributed to this file from ``first_line`` on (past its end)."""
-    src = source(prefix)
-    name = f"{prefix}_{hashlib.sha1(src.encode() + _model_text()).hexdigest()[:12]}"
-    src = src.replace(f"def {prefix}(", f"def {name}(", 1)
-    ns = dict(vars(_dk))
-    ns.update(np=np, borrow_all=borrow_all, _borrow=_borrow)
-    exec(compile("\n" * first_line + src, __file__, "exec"), ns)
-    return njit(**_dk._OPTS)(ns[name])  # the dynamics kernels' own options
 
 
 @njit(cache=True)
@@ -168,7 +144,7 @@ def _design_model_source(name: str) -> str:
 
 
 #: The design model's slow quantities for the controller parts (:func:`_design_model_source`); hashed name.
-design_model_k = _generated_kernel("design_model_k", _design_model_source, 200_000)
+design_model_k = _dk._generated_kernel("design_model_k", _design_model_source, 200_000, __file__)
 
 
 @njit(inline="always")
