@@ -92,37 +92,40 @@ def test_a_new_composition_of_builtin_parts_runs_compiled_and_equals_the_referen
 
 
 @numba.njit(cache=True)
-def _td_prefilter_allocating_k(k, t, bus, par, h, state):
-    """TDPrefilter's step, after allocating temporaries filled with NaN of the sizes of the loop's own scratch
-    arrays (the bus fields, the plant step's and the design model's buffers, the delay ring), 16 of each at once
-    (any freed chunk of the allocator's lists would be handed out)."""
+def _copy_reference_allocating_k(k, t, bus):
+    """NoPrefilter's step (``r = ref``), after allocating temporaries filled with NaN of the sizes of the loop's own
+    scratch arrays (the bus fields, the plant step's and the design model's buffers, the delay ring), 16 of each at
+    once (any freed chunk of the allocator's lists would be handed out)."""
     n, N = bus.ref.shape[0], bus.M.shape[0]
     for size in (n, 3 * n, N, N * N, 2 * N, 6 * N, WORK_ROWS * N, 64, 256, 1024):
         tmps = [np.full(size, np.nan) for _ in range(16)]
         tmps[0][0] = 1.0
-    return ck.td_prefilter_step_k(k, t, bus, par, h, state)
+    return ck.copy_reference_step_k(k, t, bus)
 
 
 @dataclass(frozen=True, kw_only=True)
-class _AllocatingTDPrefilter(TDPrefilter):
-    compiled_step = staticmethod(_td_prefilter_allocating_k)
+class _AllocatingNoPrefilter(NoPrefilter):
+    compiled_step = staticmethod(_copy_reference_allocating_k)
 
 
 def test_a_step_that_allocates_does_not_reach_the_loop_s_memory(arm):
     # the contract asks for allocation-free steps (speed); one that allocates must still give the same numbers: the
-    # loop's scratch and bus arrays stay allocated while it runs (numba frees an array after its last use, and the
-    # loop uses them through borrowed views that hold no reference), so a temporary never lands on them.  The
-    # plain run is the paper's ADRC-NPD (its loop compiled with the session); the other differs only in a
-    # prefilter that allocates before the same TD step
-    paper = from_paper("adrc-npd", arm, mu_resolution=19)
-    pre = _AllocatingTDPrefilter(**{f: getattr(paper.prefilter, f) for f in ("r1", "h10", "r2", "h20")})
-    allocating = Controller(name="copy", design_arm=arm, prefilter=pre, estimator=paper.estimator,
+    # loop's scratch and bus arrays (one block, the design model's buffers and a delay ring among them) stay
+    # allocated while it runs (numba frees an array after its last use, and the loop uses them through borrowed
+    # views that hold no reference), so a temporary never lands on them.  The plain run is the paper's PD (its
+    # loop compiled with the session; the same template and scratch block as every loop, and the cheapest
+    # composition to compile a second time); the other differs only in a prefilter that allocates before the same
+    # copy of the reference
+    paper = from_paper("pd", arm, mu_resolution=19)
+    assert paper.needs_design_model  # its fast law reads the design model's M and H (the design buffers in use)
+    allocating = Controller(name="copy", design_arm=arm, prefilter=_AllocatingNoPrefilter(), estimator=paper.estimator,
                             slow_law=paper.slow_law, decoupling=paper.decoupling, fast_law=paper.fast_law)
     plain, allocating = (flexarm.simulate(arm, c, FAST, duration=0.1, sensors=flexarm.Sensors(delay=3),
                                           actuators=flexarm.Actuators(torque_limit=(40.0, 15.0)))
                          for c in (paper, allocating))
-    for name in ("theta", "q", "dtheta", "tau_s", "tau_f", "tau_applied", "eso", "theta_d_hat"):
+    for name in ("theta", "q", "dtheta", "dq", "tau_s", "tau_f", "tau_applied"):
         assert np.array_equal(getattr(plain, name), getattr(allocating, name)), name
+    assert np.abs(plain.tau_f).max() > 0.0  # the fast law (and so the design model) acted
     assert np.abs(plain.tau_applied).max() > 1.0  # a run that moved
 
 

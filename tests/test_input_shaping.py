@@ -410,7 +410,10 @@ def test_configuration_initial_final_mean_design_at_those_configurations(arm):
 
 def test_two_prefilters_in_series_shape_the_shaped_reference(arm):
     # the contract's prefilter tuple: the loop copies r into ref between stages, so two ZV shapers in
-    # series equal the one convolved shaper (delays of whole periods: no interpolation, exact)
+    # series equal the one convolved shaper (delays of whole periods: no interpolation, exact).  Run on the
+    # reference loop (the contract's semantics): the compiled loop's copy between stages is checked against it by
+    # test_shaped_controllers_compiled_equal_the_reference_loop ("zvd+adrc-pd", "zv+adrc-npd": a shaper, then the
+    # TD, which tracks the shaped reference only through that copy), so a third shaper loop is not compiled here
     Tc = 5e-4
     wa, wb = pi / (40 * Tc), pi / (64 * Tc)  # half periods 40 and 64 control periods
     a = InputShaper(kind="zv", frequency=wa, damping=0.0)
@@ -423,12 +426,18 @@ def test_two_prefilters_in_series_shape_the_shaped_reference(arm):
     assert chained.prefilters == (a, b) and single.prefilter is one
     assert [r for r, _ in chained.parts][:2] == ["prefilter", "prefilter"]
     traj = flexarm.trajectories.Maneuver(final=(pi / 3, pi / 4), speed=(50.0, 50.0))
-    r1 = flexarm.simulate(arm, chained, traj, duration=0.2)
-    r2 = flexarm.simulate(arm, single, traj, duration=0.2)
-    np.testing.assert_allclose(r1.theta_d_hat, r2.theta_d_hat, atol=1e-14)
-    np.testing.assert_allclose(r1.theta, r2.theta, atol=1e-12)
+    from flexarm.simulation._reference import simulate_reference
+    from flexarm.simulation.loop import prepare
+
+    setups = [prepare(arm, c, traj, duration=0.2) for c in (chained, single)]
+    r1, r2 = (simulate_reference(s) for s in setups)
+    np.testing.assert_allclose(r1["td"], r2["td"], atol=1e-14)
+    np.testing.assert_allclose(r1["x"], r2["x"], atol=1e-12)
+    # and the shaping happened: the shaped reference lags the raw one
+    raw = setups[0].arg("ref")[: r1["td"].shape[0], :, 0]
+    assert np.all(np.abs(r1["td"][:, :, 0] - raw).max(axis=0) > 0.05)
     # the recorded signals: the first stage's output is its own shaped reference
-    assert "shaped_reference" in r2.signals
+    assert "shaped_reference" in r2["signals"]
     with pytest.raises(TypeError, match=r"prefilter\[1\]"):
         Controller(name="bad", design_arm=arm, prefilter=(a, "td"), slow_law=pd.slow_law)
     assert isinstance(Controller(name="none", design_arm=arm, prefilter=(), slow_law=pd.slow_law).prefilter,
