@@ -57,8 +57,9 @@ def extra_kernel():
 def kernels_for(arm, extra_kernel):
     """The kernels that compute ``arm``'s accelerations, generated code first: for the shapes of EXTRA_SHAPES the
     extra kernel's generated code and the production kernel's generic assembly; for SPECIALISED_MODES the production
-    kernel's generated code alone (production never runs the generic assembly on those shapes; it is tested on every
-    other shape, here and in tests/test_simulation_kernels.py, tests/test_foreshortening.py)."""
+    kernel alone: its generated code (production never runs the generic assembly on those shapes, but for the
+    foreshortened arms of the shapes not in FORESHORTENING_MODES; it is tested on every other shape, here and in
+    tests/test_simulation_kernels.py, tests/test_foreshortening.py)."""
     shape = tuple(arm.modes)
     assert (shape in k.SPECIALISED_MODES) != (shape in EXTRA_SHAPES), shape
     return (extra_kernel, k.accelerations_k) if shape in EXTRA_SHAPES else (k.accelerations_k,)
@@ -86,6 +87,13 @@ def call(kernel, arm, x, xd, tau, arrays=None, fill=np.nan):
 
 def test_liu2018_is_specialised():
     assert (2, 2) in k.SPECIALISED_MODES and (3, 3) in k.SPECIALISED_MODES
+    # the foreshortening terms generated for (2, 2) only (the default arm's and liu2018's shape): a foreshortened
+    # 2 x 3 arm takes the generic loops (test_generated_and_generic_match_reference[deluca_3_modes_fore])
+    assert k.FORESHORTENING_MODES == ((2, 2),)
+    body = "\n".join(k._accelerations_body())
+    branches = body.split("    elif ")
+    assert "fore2.shape[0] == 0" not in branches[0] and "fsh" in branches[0]  # (2, 2): with the terms
+    assert branches[1].startswith("fore2.shape[0] == 0 and") and "fsh" not in branches[1].split("    else:")[0]
 
 
 @pytest.mark.parametrize("name", list(SPECIALISED_ARMS))

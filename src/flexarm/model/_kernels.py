@@ -139,6 +139,11 @@ WORK_ROWS = 24  # rows 8.. are the generated code's foreshortening scratch (rows
 # Shapes (modes per link) that get generated straight-line code in the accelerations (the plant step).
 # Each adds a few seconds to the (cached) first compilation.
 SPECIALISED_MODES = ((2, 2), (3, 3))
+# The shapes among them whose generated code also holds the foreshortening terms (``geometric_nonlinearity``); with
+# the option on, the others take the generic loops.  (3, 3) is not among them: its terms took ~4.5 s of the plant
+# step's first compilation (17.5-19 instead of 22-23 s, in every user's first run), and the generic loops cost a
+# foreshortened 2 x 3 arm 24 % per closed-loop step (adrc-npd: 5.75 against 4.64 us; docs/performance.md).
+FORESHORTENING_MODES = ((2, 2),)
 
 # Floating-point contraction/reassociation are allowed (FMA, vectorisation); NaN and
 # infinity semantics are kept so divergence checks downstream stay valid.
@@ -1021,23 +1026,33 @@ def _branch_locals(lines, modes, args):
     return [line if line.lstrip().startswith("#") else _IDENT.sub(sub, line) for line in lines]
 
 
+def _fore_shapes(shapes, fore_shapes=None) -> tuple:
+    """The shapes of ``shapes`` whose generated code holds the foreshortening terms: ``fore_shapes`` if given, else
+    those in :data:`FORESHORTENING_MODES` and those that production does not specialise (a test's extra shapes)."""
+    if fore_shapes is not None:
+        return tuple(tuple(int(m) for m in modes) for modes in fore_shapes)
+    shapes = tuple(tuple(int(m) for m in modes) for modes in shapes)
+    return tuple(m for m in shapes if m in FORESHORTENING_MODES or m not in SPECIALISED_MODES)
+
+
 @functools.lru_cache(maxsize=16)
 def _accelerations_body(shapes=SPECIALISED_MODES, fore_shapes=None, generic=True) -> tuple:
     """The statements of the accelerations after their arguments are borrowed, at the indentation of a
     function body (four spaces): the shape test, a branch of generated code per shape in ``shapes`` (tuples of
-    mode counts), the generic loops otherwise.  They read the arguments by the names of ``_ARGS``, write
+    mode counts), the generic loops otherwise (the foreshortening terms in the branches of ``fore_shapes``: see
+    :func:`_fore_shapes`).  They read the arguments by the names of ``_ARGS``, write
     ``xdd`` and set ``ok``; the plant step :data:`advance_k` pastes them into its RK4 stages.
     ``generic=False``: no generic loops, ``ok = False`` for any other arm (a kernel that serves its shapes only;
     the tests compile one for shapes that the production kernel does not specialise)."""
     if not generic and not shapes:
         raise ValueError("generic=False needs at least one shape")
-    fore_shapes = shapes if fore_shapes is None else tuple(tuple(m) for m in fore_shapes)
+    fore_shapes = _fore_shapes(shapes, fore_shapes)
     names = _ARGS.split(", ")
     src = ["    n = nmodes.shape[0]"]
     kw = "if"
     for modes in shapes:
         n = len(modes)
-        fore = modes in fore_shapes and sum(_fs_size(m) for m in modes) <= (WORK_ROWS - 8) * (n + sum(modes))
+        fore = tuple(modes) in fore_shapes and sum(_fs_size(m) for m in modes) <= (WORK_ROWS - 8) * (n + sum(modes))
         cond = [] if fore else ["fore2.shape[0] == 0"]  # without foreshortening code: the generic loops for it
         src.append(f"    {kw} " + " and ".join(cond + _shape_test(modes)) + ":")
         lines = _branch_locals(_specialised_lines(tuple(modes), fore=fore), modes, names)
@@ -1052,8 +1067,8 @@ def _accelerations_source(shapes=SPECIALISED_MODES, name="accelerations_k", fore
     """Source of :func:`accelerations_k` (as function ``name``): a branch of generated
     code per shape in ``shapes`` (tuples of mode counts), the generic loops otherwise (none with
     ``generic=False``: see :func:`_accelerations_body`).  The branches of the shapes in ``fore_shapes``
-    (default: all) also hold the foreshortening terms, under a run-time test; the others serve arms
-    without it only."""
+    (default: :func:`_fore_shapes`) also hold the foreshortening terms, under a run-time test; the others serve
+    arms without it only (the generic loops the others)."""
     src = ["@njit(**_OPTS)", f"def {name}({_ARGS}):", "    " + _ACCELERATIONS_DOC]
     src += [f"    {name} = _borrow({name})" for name in _ARGS.split(", ")]
     src += _accelerations_body(shapes, fore_shapes, generic)
@@ -1076,12 +1091,12 @@ def _accelerations_kernel(shapes=SPECIALISED_MODES, cache=True, fore_shapes=None
     cached kernels of one name could collide when loaded into one process.
     """
     shapes = tuple(tuple(int(m) for m in modes) for modes in shapes)
-    fore_shapes = shapes if fore_shapes is None else tuple(tuple(int(m) for m in modes) for modes in fore_shapes)
-    if cache and shapes == SPECIALISED_MODES and fore_shapes == shapes and generic:
+    fore_shapes = _fore_shapes(shapes, fore_shapes)
+    if cache and shapes == SPECIALISED_MODES and fore_shapes == _fore_shapes(shapes) and generic:
         name = "accelerations_k"
     else:
         tag = "_".join(map(_shape_tag, shapes)) or "generic"
-        if fore_shapes != shapes:
+        if fore_shapes != _fore_shapes(shapes):
             tag += "_fore_" + ("_".join(map(_shape_tag, fore_shapes)) or "generic")
         name = f"_accelerations_k_{tag}" + ("" if generic else "_only") + ("" if cache else "_uncached")
     ns = dict(globals(), _OPTS=dict(_OPTS, cache=cache))
