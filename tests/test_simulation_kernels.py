@@ -6,6 +6,7 @@ import pytest
 import flexarm
 from flexarm.model import _kernels as dk
 from flexarm.simulation import _kernels as sk
+from flexarm.simulation import _loopgen
 from flexarm.simulation import _reference as ref_loop
 
 
@@ -182,3 +183,85 @@ def test_design_model_is_the_mass_matrix_and_bias_of_the_undeformed_arm(modes):
         x, xd = np.zeros(N), np.zeros(N)
         x[:n], xd[:n] = theta, xhat[:, 1]
         np.testing.assert_allclose(out[0][0], arm.mass_matrix(x), rtol=1e-12, atol=1e-12)
+
+
+# ------------------------------------------------------------------------ the bookkeeping kernels pasted into the loop
+def _bookkeeping_arguments(name, rng):
+    """Arguments of one call of the bookkeeping kernel ``name`` (2 joints, 3 design and 4 plant modes)."""
+    n, nqd, nqp = 2, 3, 4
+    Nd = n + nqd
+    vec = lambda *shape: rng.normal(size=shape)  # noqa: E731
+    if name == "measure_k":
+        return [7, vec(n + nqp), vec(n + nqp), vec(nqd, nqp), 0.01, vec(9, n), vec(9, nqd), 3, vec(4, 2 * Nd),
+                vec(n), vec(n), vec(nqd), vec(nqd)]
+    if name == "estimator_defaults_k":
+        return [vec(n), vec(n), vec(nqd), vec(n, 3), vec(nqd)]
+    if name == "limit_slow_k":
+        return [10 * vec(n), vec(n), np.array([3.0, 2.0]), np.array([500.0, 800.0]), 5e-4, vec(n)]
+    if name == "actuate_k":
+        return [True, True, 10 * vec(n), vec(n), vec(n), np.array([3.0, 2.0]), np.array([500.0, 800.0]), 5e-4, vec(n)]
+    if name == "save_k":
+        bus = ref_loop.new_bus(n, nqd)
+        for a in bus:
+            a[...] = rng.normal(size=a.shape)
+        rows = 5
+        outs = (vec(rows), vec(rows, n + nqp), vec(rows, n + nqp), vec(rows, n, 3), vec(rows, n), vec(rows, n),
+                vec(rows, n), vec(rows, n), vec(rows, nqd))
+        return [2, 0.25, vec(n + nqp), vec(n + nqp), bus, outs]
+    if name == "record_k":
+        return [vec(6), vec(4, 6), 3]
+    raise AssertionError(name)
+
+
+def _copied(args):
+    import copy
+
+    return copy.deepcopy(args)
+
+
+@pytest.mark.parametrize("name", _loopgen._PASTED_KERNELS)
+def test_pasted_statements_of_a_bookkeeping_kernel_do_what_its_call_does(name):
+    """The generated loop runs these kernels as their statements pasted into its source
+    (flexarm.simulation._loopgen._kernel_statements): run as Python, with the arguments bound as the loop binds them
+    (plain names, and expressions such as ``bus.theta_m`` or ``sig_src[0]``), they change every array exactly as a
+    call of the compiled kernel does."""
+    lg = _loopgen
+    kernel = getattr(sk, name)
+    rng = np.random.default_rng(len(name))
+    args = _bookkeeping_arguments(name, rng)
+    called, pasted = _copied(args), _copied(args)
+    kernel(*called)
+    # every other argument as an expression (``args[i]``), the rest as plain names
+    ns = {"np": np, "args": pasted, "_borrow": lambda a: a, "borrow_all": lambda t: t,
+          "_limit_torque": sk._limit_torque.py_func}
+    exprs = []
+    for i, a in enumerate(pasted):
+        if i % 2:
+            exprs.append(f"args[{i}]")
+        else:
+            ns[f"a{i}"] = a
+            exprs.append(f"a{i}")
+    text = lg._kernel_statements(kernel, exprs, 0, "_p_")
+    assert "_p_" in text or name == "record_k"
+    exec(compile(text, f"<pasted {name}>", "exec"), ns)
+
+    def arrays(a):
+        if isinstance(a, np.ndarray):
+            return [a]
+        if isinstance(a, tuple):
+            return [x for e in a for x in arrays(e)]
+        return []
+
+    got, want = [x for a in pasted for x in arrays(a)], [x for a in called for x in arrays(a)]
+    assert len(got) == len(want) > 0
+    for g, w in zip(got, want):
+        np.testing.assert_array_equal(g, w)
+    assert any(not np.array_equal(c, o) for a, b in zip(called, args) for c, o in zip(arrays(a), arrays(b)))
+
+
+def test_a_kernel_with_a_return_statement_is_not_pasted():
+    lg = _loopgen
+    with pytest.raises(ValueError, match="return statement"):
+        lg._kernel_statements(sk._limit_torque, ["a", "b", "c", "d"], 4, "_p_")
+    with pytest.raises(ValueError, match="3 arguments for 6 parameters"):
+        lg._kernel_statements(sk.limit_slow_k, ["a", "b", "c"], 4, "_p_")

@@ -3,8 +3,9 @@
 For a :class:`flexarm.controllers.Controller` the loop is generated as Python
 source in which every part's compiled step is called directly (numba then
 compiles the whole loop as one function: the parts' code is inlined; no
-indirection at run time) and the plant step and the design model, each called
-once per step and too large to inline, are called by address
+indirection at run time), the loop's own bookkeeping kernels (sensors, actuators,
+saving) are pasted in as statements (:func:`_paste_calls`), and the plant step and
+the design model, each called once per step and too large to inline, are called by address
 (:mod:`flexarm.simulation._callee_table`: linked in, LLVM optimised and
 generated their machine code again in every loop: 8-29 % of a loop's
 compilation), ``exec``-ed with this file as its
@@ -342,8 +343,120 @@ def loop_source(plan: LoopPlan, name: str) -> str:
     ctl.append(f"{ind}if aware:\n{ind}    if not _inverse(k_ctrl, t, bus, dtau_b{arrays(dec)}):\n{ind}        return 30, k\n"
                f"{ind}    for i in range(n):\n{ind}        b_u[i] += dtau_b[i]")
     rec = "\n".join(f"            record_k(sig_src[{s}], sig_out[{s}], row)" for s in range(len(plan.signals)))
-    return _HEADER.format(name=name, scratch=_scratch_source(), bus_args=bus_args,
-                          part_borrow=part_borrow, control="\n".join(ctl), record=rec or "            pass")
+    src = _HEADER.format(name=name, scratch=_scratch_source(), bus_args=bus_args,
+                         part_borrow=part_borrow, control="\n".join(ctl), record=rec or "            pass")
+    return _paste_calls(src)
+
+
+#: The loop's own bookkeeping kernels of :mod:`flexarm.simulation._kernels` whose statements :func:`loop_source`
+#: pastes in place of their calls (:func:`_paste_calls`).
+_PASTED_KERNELS = ("measure_k", "estimator_defaults_k", "limit_slow_k", "actuate_k", "save_k", "record_k")
+
+
+def _split_arguments(text: str) -> list:
+    """The comma-separated expressions of a call's argument list (commas inside brackets kept)."""
+    out, depth, cur = [], 0, []
+    for ch in text:
+        depth += ch in "([{"
+        depth -= ch in ")]}"
+        if ch == "," and depth == 0:
+            out.append("".join(cur).strip())
+            cur = []
+        else:
+            cur.append(ch)
+    if "".join(cur).strip():
+        out.append("".join(cur).strip())
+    return out
+
+
+def _kernel_statements(kernel, arguments, indent: int, prefix: str) -> str:
+    """The statements of the compiled ``kernel``'s Python function with its parameters bound to the expressions
+    ``arguments``, at ``indent`` spaces: what a call of it does, as text.
+
+    Its locals are renamed with ``prefix``; a parameter bound to a plain name that the body does not assign is that
+    name, any other parameter a local assigned from its expression first; the docstring and the rebinding of a
+    parameter to its borrowed view (``a = _borrow(a)``: the loop's arrays are borrowed views already) are left out.
+    A kernel with a ``return`` statement is refused (``ValueError``): a pasted return would leave the loop.
+    """
+    import ast
+    import textwrap
+
+    fn = kernel.py_func
+    tree = ast.parse(textwrap.dedent(inspect.getsource(fn)))
+    func = tree.body[0]
+    params = [a.arg for a in func.args.args]
+    if len(params) != len(arguments):
+        raise ValueError(f"{fn.__name__}: {len(arguments)} arguments for {len(params)} parameters")
+    body = func.body
+    if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+        body = body[1:]
+    if any(isinstance(node, ast.Return) for st in body for node in ast.walk(st)):
+        raise ValueError(f"{fn.__name__} has a return statement: it cannot be pasted into the loop")
+
+    def self_borrow(target, value):
+        return (isinstance(target, ast.Name) and target.id in params and isinstance(value, ast.Call)
+                and getattr(value.func, "id", None) == "_borrow" and len(value.args) == 1
+                and isinstance(value.args[0], ast.Name) and value.args[0].id == target.id)
+
+    kept = []
+    for st in body:
+        if isinstance(st, ast.Assign) and len(st.targets) == 1:
+            targets = st.targets[0].elts if isinstance(st.targets[0], ast.Tuple) else [st.targets[0]]
+            values = st.value.elts if isinstance(st.value, ast.Tuple) else [st.value]
+            if len(targets) == len(values):
+                pairs = [(t, v) for t, v in zip(targets, values) if not self_borrow(t, v)]
+                if not pairs:
+                    continue
+                if len(pairs) < len(targets):
+                    st = ast.Assign(targets=[ast.Tuple(elts=[t for t, _ in pairs], ctx=ast.Store())],
+                                    value=ast.Tuple(elts=[v for _, v in pairs], ctx=ast.Load()), lineno=st.lineno)
+        kept.append(st)
+    stored = {node.id for st in kept for node in ast.walk(st) if isinstance(node, ast.Name)
+              and isinstance(node.ctx, ast.Store)}
+    names, first = {}, []
+    for par, arg in zip(params, arguments):
+        if arg.isidentifier() and par not in stored:
+            names[par] = arg
+        else:
+            names[par] = prefix + par
+            first.append(f"{prefix}{par} = {arg}")
+    for name in stored:
+        names.setdefault(name, prefix + name)
+
+    class _Rename(ast.NodeTransformer):
+        def visit_Name(self, node):
+            return ast.copy_location(ast.Name(id=names.get(node.id, node.id), ctx=node.ctx), node)
+
+    lines = first + [ast.unparse(_Rename().visit(st)) for st in kept]
+    return textwrap.indent("\n".join(lines), " " * indent)
+
+
+def _paste_calls(src: str) -> str:
+    """``src`` with every call statement of a kernel of :data:`_PASTED_KERNELS` replaced by its statements
+    (:func:`_kernel_statements`).
+
+    numba's own inlining (``inline="always"``) of the six kernels cost ~0.5 s of every loop's compilation
+    (0.4-0.8 s, 6-15 %, measured on the paper's compositions and a minimal one): it builds and copies the callee's IR
+    at each call and then re-analyses the grown function, where the text is compiled once with the loop.  The same
+    statements, so the same machine arithmetic (the loops' results are unchanged bit for bit).
+    """
+    import re
+
+    from . import _kernels as sk
+
+    count = 0
+    for kname in _PASTED_KERNELS:
+        pattern = re.compile(r"^( *)" + kname + r"\((.*?)\)\n", flags=re.S | re.M)
+        while True:
+            m = pattern.search(src)
+            if m is None:
+                break
+            args = _split_arguments(" ".join(m.group(2).split()))
+            text = _kernel_statements(getattr(sk, kname), args, len(m.group(1)), f"_{kname[:-2]}{count}_")
+            src = src[:m.start()] + f"{m.group(1)}# {kname}({', '.join(args)}), its statements\n" + text + "\n" \
+                + src[m.end():]
+            count += 1
+    return src
 
 
 def _inlined(step):
@@ -353,10 +466,6 @@ def _inlined(step):
     opts.pop("nopython", None)
     opts["inline"] = "always"
     return numba.njit(**opts)(step.py_func)
-
-
-#: The loop kernels of :mod:`flexarm.simulation._kernels` bound inlined into every generated loop.
-_INLINED_KERNELS = ("measure_k", "estimator_defaults_k", "limit_slow_k", "actuate_k", "save_k", "record_k")
 
 
 def compiled_loop(plan: LoopPlan):
@@ -369,17 +478,14 @@ def compiled_loop(plan: LoopPlan):
 
     name = "closed_loop_" + plan.key
     ns = {"__name__": __name__, "np": __import__("numpy"), "Bus": Bus, "WORK_ROWS": WORK_ROWS, "_borrow": _borrow,
-          "borrow_all": sk.borrow_all, "measure_k": sk.measure_k, "estimator_defaults_k": sk.estimator_defaults_k,
-          "design_model_k": table_call(sk.design_model_k), "limit_slow_k": sk.limit_slow_k, "actuate_k": sk.actuate_k,
-          "save_k": sk.save_k, "record_k": sk.record_k, "advance_k": table_call(sk.advance_k), "keep_alive": keep_alive,
+          "borrow_all": sk.borrow_all, "design_model_k": table_call(sk.design_model_k),
+          "_limit_torque": sk._limit_torque, "advance_k": table_call(sk.advance_k), "keep_alive": keep_alive,
           "scratch_view": scratch_view}
-    # the loop's own bookkeeping kernels inlined too (numba IR): each call passed the bus or the outputs, tens of
-    # arrays, by value; inlined, the eight built-in compositions run 7-39 % faster per step (the paper's three
-    # 19-39 %) for ~1.2 s more compile time
-    # (docs/performance.md, section 1).  The plant step (advance_k) and the design model stay calls, by address
+    # the loop's own bookkeeping kernels are pasted in as statements (_paste_calls): as calls each passed the bus or
+    # the outputs, tens of arrays, by value; inlined, the eight built-in compositions ran 7-39 % faster per step
+    # (the paper's three 19-39 %; docs/performance.md, section 1), and pasted they compile ~0.5 s faster than
+    # inlined by numba.  The plant step (advance_k) and the design model stay calls, by address
     # (flexarm.simulation._callee_table; register_callees enters them before a loop from the cache runs).
-    for nm in _INLINED_KERNELS:
-        ns[nm] = _inlined(ns[nm])
     for j, (_, step, _) in enumerate(plan.slots):
         ns[f"_step{j}"] = _inlined(step)
     ns["_inverse"] = _inlined(plan.inverse[0])
