@@ -25,8 +25,9 @@ __all__ = ["simulator_cache_is_warm", "compile_simulator", "notice", "COMPILE_ES
 #: Wall-clock estimate (s) of the first compilation of the paper's three schemes on an idle 2-core machine,
 #: in one process ("serial") and with the compositions in two processes ("parallel"); measured with
 #: ``benchmarks/bench_first_run.py`` and rounded up (17 Dec 2026: 71.6 s serial; 46.9 s parallel with the two
-#: processes splitting the plant-side kernels, 50.8 s before).
-COMPILE_ESTIMATE_S = {"serial": 75, "parallel": 50}
+#: processes splitting the plant-side kernels, 50.8 s before; 18 Dec 2026, the bookkeeping pasted into the loops and
+#: fewer foreshortening terms: 36.7 s serial, 25.7 s parallel).
+COMPILE_ESTIMATE_S = {"serial": 45, "parallel": 35}
 
 
 def _probe_trajectory(n):
