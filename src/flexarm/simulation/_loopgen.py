@@ -479,8 +479,12 @@ def compiled_loop(plan: LoopPlan):
     name = "closed_loop_" + plan.key
     ns = {"__name__": __name__, "np": __import__("numpy"), "Bus": Bus, "WORK_ROWS": WORK_ROWS, "_borrow": _borrow,
           "borrow_all": sk.borrow_all, "design_model_k": table_call(sk.design_model_k),
-          "_limit_torque": sk._limit_torque, "advance_k": table_call(sk.advance_k), "keep_alive": keep_alive,
-          "scratch_view": scratch_view}
+          "advance_k": table_call(sk.advance_k), "keep_alive": keep_alive, "scratch_view": scratch_view}
+    for nm in _PASTED_KERNELS:  # the globals their pasted statements read (sk._limit_torque, ...)
+        fn = getattr(sk, nm).py_func
+        for g in fn.__code__.co_names:
+            if g in fn.__globals__:
+                ns.setdefault(g, fn.__globals__[g])
     # the loop's own bookkeeping kernels are pasted in as statements (_paste_calls): as calls each passed the bus or
     # the outputs, tens of arrays, by value; inlined, the eight built-in compositions ran 7-39 % faster per step
     # (the paper's three 19-39 %; docs/performance.md, section 1), and pasted they compile ~0.5 s faster than
