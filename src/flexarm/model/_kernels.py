@@ -107,8 +107,9 @@ step :data:`advance_k` (classical RK4, the statements pasted into its stages);
 :func:`_accelerations_kernel` compiles them as a kernel of their own (the tests' and
 benchmarks' kernels for other shapes).  The
 foreshortening terms are in both: in :func:`_assemble` under ``if fs:``, in the
-generated code as blocks under ``if fsh:`` after the unchanged expressions of the
-model without them, their sums computed by :func:`_foreshortening_all` (loops, in
+generated code of the shapes of :data:`FORESHORTENING_MODES` as blocks under ``if fsh:``
+after the unchanged expressions of the model without them (the other generated shapes
+take the generic loops when the option is on), their sums computed by :func:`_foreshortening_all` (loops, in
 rows 8.. of ``work``) rather than unrolled, which kept the compile time of the
 generated function within ~30 % of what it was.  With the option off both compute
 bit for bit what they computed before it existed (tested against a stored pin).

@@ -435,10 +435,11 @@ def _paste_calls(src: str) -> str:
     """``src`` with every call statement of a kernel of :data:`_PASTED_KERNELS` replaced by its statements
     (:func:`_kernel_statements`).
 
-    numba's own inlining (``inline="always"``) of the six kernels cost ~0.5 s of every loop's compilation
-    (0.4-0.8 s, 6-15 %, measured on the paper's compositions and a minimal one): it builds and copies the callee's IR
-    at each call and then re-analyses the grown function, where the text is compiled once with the loop.  The same
-    statements, so the same machine arithmetic (the loops' results are unchanged bit for bit).
+    numba's own inlining (``inline="always"``) of the six kernels cost 0.4-0.8 s (6-15 %) of a loop's compilation
+    measured alone (the paper's compositions and a minimal one), 1.3-2.3 s per loop in a cold test session (two
+    loops compiling beside each other; docs/testing.md): it builds and copies the callee's IR at each call and
+    then re-analyses the grown function, where the text is compiled once with the loop.  The same statements, so
+    the same machine arithmetic (the loops' results are unchanged bit for bit).
     """
     import re
 
