@@ -1092,12 +1092,13 @@ def _accelerations_kernel(shapes=SPECIALISED_MODES, cache=True, fore_shapes=None
     cached kernels of one name could collide when loaded into one process.
     """
     shapes = tuple(tuple(int(m) for m in modes) for modes in shapes)
-    fore_shapes = _fore_shapes(shapes, fore_shapes)
-    if cache and shapes == SPECIALISED_MODES and fore_shapes == _fore_shapes(shapes) and generic:
+    default_fore = _fore_shapes(shapes)
+    fore_shapes = default_fore if fore_shapes is None else _fore_shapes(shapes, fore_shapes)
+    if cache and shapes == SPECIALISED_MODES and fore_shapes == default_fore and generic:
         name = "accelerations_k"
     else:
         tag = "_".join(map(_shape_tag, shapes)) or "generic"
-        if fore_shapes != _fore_shapes(shapes):
+        if fore_shapes != default_fore:
             tag += "_fore_" + ("_".join(map(_shape_tag, fore_shapes)) or "generic")
         name = f"_accelerations_k_{tag}" + ("" if generic else "_only") + ("" if cache else "_uncached")
     ns = dict(globals(), _OPTS=dict(_OPTS, cache=cache))

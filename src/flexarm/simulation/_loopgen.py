@@ -27,9 +27,12 @@ a part could not bring its own arrays.
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import inspect
 import os
+import re
+import textwrap
 from dataclasses import dataclass
 
 import numba
@@ -353,22 +356,6 @@ def loop_source(plan: LoopPlan, name: str) -> str:
 _PASTED_KERNELS = ("measure_k", "estimator_defaults_k", "limit_slow_k", "actuate_k", "save_k", "record_k")
 
 
-def _split_arguments(text: str) -> list:
-    """The comma-separated expressions of a call's argument list (commas inside brackets kept)."""
-    out, depth, cur = [], 0, []
-    for ch in text:
-        depth += ch in "([{"
-        depth -= ch in ")]}"
-        if ch == "," and depth == 0:
-            out.append("".join(cur).strip())
-            cur = []
-        else:
-            cur.append(ch)
-    if "".join(cur).strip():
-        out.append("".join(cur).strip())
-    return out
-
-
 def _kernel_statements(kernel, arguments, indent: int, prefix: str) -> str:
     """The statements of the compiled ``kernel``'s Python function with its parameters bound to the expressions
     ``arguments``, at ``indent`` spaces: what a call of it does, as text.
@@ -378,9 +365,6 @@ def _kernel_statements(kernel, arguments, indent: int, prefix: str) -> str:
     parameter to its borrowed view (``a = _borrow(a)``: the loop's arrays are borrowed views already) are left out.
     A kernel with a ``return`` statement is refused (``ValueError``): a pasted return would leave the loop.
     """
-    import ast
-    import textwrap
-
     fn = kernel.py_func
     tree = ast.parse(textwrap.dedent(inspect.getsource(fn)))
     func = tree.body[0]
@@ -441,18 +425,16 @@ def _paste_calls(src: str) -> str:
     then re-analyses the grown function, where the text is compiled once with the loop.  The same statements, so
     the same machine arithmetic (the loops' results are unchanged bit for bit).
     """
-    import re
-
     from . import _kernels as sk
 
     count = 0
     for kname in _PASTED_KERNELS:
-        pattern = re.compile(r"^( *)" + kname + r"\((.*?)\)\n", flags=re.S | re.M)
+        pattern = re.compile(r"^( *)" + kname + r"\(.*?\)\n", flags=re.S | re.M)
         while True:
             m = pattern.search(src)
             if m is None:
                 break
-            args = _split_arguments(" ".join(m.group(2).split()))
+            args = [ast.unparse(a) for a in ast.parse(m.group(0).strip()).body[0].value.args]
             text = _kernel_statements(getattr(sk, kname), args, len(m.group(1)), f"_{kname[:-2]}{count}_")
             src = src[:m.start()] + f"{m.group(1)}# {kname}({', '.join(args)}), its statements\n" + text + "\n" \
                 + src[m.end():]
