@@ -1,5 +1,7 @@
 """Tests of flexarm.simulation._kernels: the generated plant step against RK4 around the dynamics kernel."""
 
+import copy
+
 import numpy as np
 import pytest
 
@@ -213,12 +215,6 @@ def _bookkeeping_arguments(name, rng):
     raise AssertionError(name)
 
 
-def _copied(args):
-    import copy
-
-    return copy.deepcopy(args)
-
-
 @pytest.mark.parametrize("name", _loopgen._PASTED_KERNELS)
 def test_pasted_statements_of_a_bookkeeping_kernel_do_what_its_call_does(name):
     """The generated loop runs these kernels as their statements pasted into its source
@@ -229,7 +225,7 @@ def test_pasted_statements_of_a_bookkeeping_kernel_do_what_its_call_does(name):
     kernel = getattr(sk, name)
     rng = np.random.default_rng(len(name))
     args = _bookkeeping_arguments(name, rng)
-    called, pasted = _copied(args), _copied(args)
+    called, pasted = copy.deepcopy(args), copy.deepcopy(args)
     kernel(*called)
     # every other argument as an expression (``args[i]``), the rest as plain names
     ns = {"np": np, "args": pasted, "_borrow": lambda a: a, "borrow_all": lambda t: t,
